@@ -1,0 +1,224 @@
+//! The scenario and reward configuration (SPEC 2 and 6), with the thesis' defaults.
+//!
+//! Values are kept in the users' units (NM, kt, deg, s) so that `config.toml` reads
+//! like the thesis' tables; the simulator converts them once at construction.
+
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+/// A configuration value outside its allowed range.
+#[derive(Debug, Error, Clone, PartialEq)]
+#[error("configuration field `{field}`: {expected} (got {got})")]
+pub struct ConfigError {
+    /// The field, dotted path as in config.toml.
+    pub field: String,
+    /// What was expected.
+    pub expected: String,
+    /// The value seen.
+    pub got: String,
+}
+
+impl ConfigError {
+    /// An error for `field` that expected `expected` but got `got`.
+    pub fn new(field: &str, expected: &str, got: impl ToString) -> Self {
+        Self { field: field.into(), expected: expected.into(), got: got.to_string() }
+    }
+}
+
+/// Reward constants (SPEC 6, thesis eq. 3.10).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RewardConfig {
+    /// Bonus per step while the track is within `track_tolerance_deg` of the bearing to target.
+    pub k_track: f64,
+    /// Weight of the alert penalty (d_closest inside the alert distance).
+    pub k_alert: f64,
+    /// Weight of the conflict penalty (d_closest inside the minimum separation).
+    pub k_conflict: f64,
+    /// Half-width of the track bonus window, degrees.
+    pub track_tolerance_deg: f64,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        Self { k_track: 0.1, k_alert: 1.0, k_conflict: 10.0, track_tolerance_deg: 1.0 }
+    }
+}
+
+/// Everything that defines a scenario and its dynamics (SPEC 2, thesis Table 4.1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimConfig {
+    /// Number of flights N, all present at step 0.
+    pub flights: usize,
+    /// Time step, seconds.
+    pub dt_s: f64,
+    /// Smallest sector area for 10 flights, NM^2; scaled by flights / 10.
+    pub min_area_nm2: f64,
+    /// Largest sector area for 10 flights, NM^2; scaled by flights / 10.
+    pub max_area_nm2: f64,
+    /// Slowest cruise speed, kt.
+    pub min_speed_kt: f64,
+    /// Fastest cruise speed, kt.
+    pub max_speed_kt: f64,
+    /// Episode length limit, steps.
+    pub max_steps: u32,
+    /// Minimum separation d_min, NM: closer is a conflict (loss of separation).
+    pub min_separation_nm: f64,
+    /// Alert distance d_alert, NM: closer is penalised.
+    pub alert_distance_nm: f64,
+    /// Detection radius d_det, NM: intruders beyond it are not observed.
+    pub detection_radius_nm: f64,
+    /// Turn increment of the turn actions, degrees.
+    pub turn_step_deg: f64,
+    /// Speed increment of the speed actions, kt.
+    pub speed_step_kt: f64,
+    /// Smallest distance between two flights at spawn, NM.
+    pub spawn_separation_nm: f64,
+    /// Arrival tolerance as a multiple of max speed x dt.
+    pub arrival_tolerance_factor: f64,
+    /// Cap on the observed time to CPA, minutes.
+    pub tcpa_cap_min: f64,
+    /// Redraws allowed per flight before reset fails with an error.
+    pub spawn_max_tries: u32,
+    /// Reward constants.
+    pub reward: RewardConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            flights: 10,
+            dt_s: 5.0,
+            min_area_nm2: 15_625.0,
+            max_area_nm2: 40_000.0,
+            min_speed_kt: 400.0,
+            max_speed_kt: 500.0,
+            max_steps: 350,
+            min_separation_nm: 5.0,
+            alert_distance_nm: 15.0,
+            detection_radius_nm: 30.0,
+            turn_step_deg: 15.0,
+            speed_step_kt: 5.0,
+            spawn_separation_nm: 25.0,
+            arrival_tolerance_factor: 1.05,
+            tcpa_cap_min: 10.0,
+            spawn_max_tries: 10_000,
+            reward: RewardConfig::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// The default configuration with `n` flights (areas scale with it).
+    pub fn with_flights(n: usize) -> Self {
+        Self { flights: n, ..Self::default() }
+    }
+
+    /// The sector area range for this flight count, NM^2 (density held constant).
+    pub fn area_range_nm2(&self) -> (f64, f64) {
+        let k = self.flights as f64 / 10.0;
+        (self.min_area_nm2 * k, self.max_area_nm2 * k)
+    }
+
+    /// The arrival tolerance, NM (about 0.73 NM by default).
+    pub fn arrival_tolerance_nm(&self) -> f64 {
+        self.arrival_tolerance_factor * self.max_speed_kt * self.dt_s / 3600.0
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        fn pos(field: &str, v: f64) -> Result<(), ConfigError> {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::new(field, "a finite number > 0", v))
+            }
+        }
+        fn nonneg(field: &str, v: f64) -> Result<(), ConfigError> {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(ConfigError::new(field, "a finite number >= 0", v))
+            }
+        }
+        if self.flights == 0 || self.flights > 10_000 {
+            return Err(ConfigError::new("flights", "between 1 and 10000", self.flights));
+        }
+        pos("dt_s", self.dt_s)?;
+        pos("min_area_nm2", self.min_area_nm2)?;
+        pos("max_area_nm2", self.max_area_nm2)?;
+        if self.min_area_nm2 >= self.max_area_nm2 * 0.95 {
+            return Err(ConfigError::new(
+                "min_area_nm2",
+                "below 0.95 x max_area_nm2 (a hull in the disk cannot fill it)",
+                self.min_area_nm2,
+            ));
+        }
+        pos("min_speed_kt", self.min_speed_kt)?;
+        pos("max_speed_kt", self.max_speed_kt)?;
+        if self.min_speed_kt >= self.max_speed_kt {
+            return Err(ConfigError::new("min_speed_kt", "below max_speed_kt", self.min_speed_kt));
+        }
+        if self.max_steps == 0 {
+            return Err(ConfigError::new("max_steps", "at least 1", self.max_steps));
+        }
+        pos("min_separation_nm", self.min_separation_nm)?;
+        pos("alert_distance_nm", self.alert_distance_nm)?;
+        pos("detection_radius_nm", self.detection_radius_nm)?;
+        if self.alert_distance_nm < self.min_separation_nm {
+            return Err(ConfigError::new(
+                "alert_distance_nm",
+                "at least min_separation_nm",
+                self.alert_distance_nm,
+            ));
+        }
+        if self.detection_radius_nm < self.alert_distance_nm {
+            return Err(ConfigError::new(
+                "detection_radius_nm",
+                "at least alert_distance_nm",
+                self.detection_radius_nm,
+            ));
+        }
+        if !(self.turn_step_deg > 0.0 && self.turn_step_deg <= 60.0) {
+            return Err(ConfigError::new("turn_step_deg", "in (0, 60]", self.turn_step_deg));
+        }
+        pos("speed_step_kt", self.speed_step_kt)?;
+        nonneg("spawn_separation_nm", self.spawn_separation_nm)?;
+        pos("arrival_tolerance_factor", self.arrival_tolerance_factor)?;
+        pos("tcpa_cap_min", self.tcpa_cap_min)?;
+        if self.spawn_max_tries == 0 {
+            return Err(ConfigError::new("spawn_max_tries", "at least 1", 0));
+        }
+        nonneg("reward.k_track", self.reward.k_track)?;
+        nonneg("reward.k_alert", self.reward.k_alert)?;
+        nonneg("reward.k_conflict", self.reward.k_conflict)?;
+        pos("reward.track_tolerance_deg", self.reward.track_tolerance_deg)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_the_thesis_table() {
+        let c = SimConfig::default();
+        c.validate().unwrap();
+        assert_eq!(c.area_range_nm2(), (15_625.0, 40_000.0));
+        assert!((c.arrival_tolerance_nm() - 0.729_166).abs() < 1e-5);
+        assert_eq!(SimConfig::with_flights(20).area_range_nm2(), (31_250.0, 80_000.0));
+    }
+
+    #[test]
+    fn bad_values_name_their_field() {
+        let c = SimConfig { min_speed_kt: 600.0, ..SimConfig::default() };
+        let e = c.validate().unwrap_err();
+        assert_eq!(e.field, "min_speed_kt");
+        let c = SimConfig { dt_s: f64::NAN, ..SimConfig::default() };
+        assert_eq!(c.validate().unwrap_err().field, "dt_s");
+        let c = SimConfig { flights: 0, ..SimConfig::default() };
+        assert!(c.validate().unwrap_err().to_string().contains("flights"));
+    }
+}

@@ -1,0 +1,21 @@
+//! airsep: a 2D airspace simulator for aircraft conflict avoidance, its baseline
+//! policies, and the DQN maths and messages shared by the learner and the actors.
+//!
+//! The data path is visible from the module tree:
+//! `sim` (actor flies) -> `obs`/`reward` -> `ipc` (transitions) -> `dqn::replay`
+//! -> `dqn` learn step on `nn` -> `ipc` (weights) -> `policy::dqn` (actor flies).
+
+pub mod checkpoint;
+pub mod config;
+pub mod dqn;
+pub mod eval;
+pub mod geometry;
+pub mod ipc;
+pub mod metrics;
+pub mod nn;
+pub mod obs;
+pub mod policy;
+pub mod reward;
+pub mod sim;
+pub mod trace;
+pub mod units;

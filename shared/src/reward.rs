@@ -1,0 +1,72 @@
+//! The per-flight step reward (SPEC 6, thesis eq. 3.10), continuous in the separation.
+
+use crate::config::RewardConfig;
+
+/// Alert penalty shape: (d_alert - d) / d_alert inside the alert distance, else 0.
+#[inline]
+pub fn g_alert(d_closest: f64, d_alert: f64) -> f64 {
+    if d_closest <= d_alert { (d_alert - d_closest) / d_alert } else { 0.0 }
+}
+
+/// Conflict penalty shape: (d_min - d) / d_min inside the minimum separation, else 0.
+#[inline]
+pub fn g_conflict(d_closest: f64, d_min: f64) -> f64 {
+    if d_closest <= d_min { (d_min - d_closest) / d_min } else { 0.0 }
+}
+
+/// Reward of one flight for one step. `track_error_rad` is |track - bearing to target|
+/// wrapped to [0, pi]; `left_traffic` drops the separation terms for a flight that
+/// became done this step. Distances in any one unit.
+#[inline]
+pub fn step_reward(
+    k: &RewardConfig,
+    track_error_rad: f64,
+    d_closest: f64,
+    d_min: f64,
+    d_alert: f64,
+    left_traffic: bool,
+) -> f64 {
+    let on_track = track_error_rad < k.track_tolerance_deg.to_radians();
+    let bonus = if on_track { k.k_track } else { 0.0 };
+    if left_traffic {
+        return bonus;
+    }
+    bonus - k.k_alert * g_alert(d_closest, d_alert) - k.k_conflict * g_conflict(d_closest, d_min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn r(d: f64) -> f64 {
+        step_reward(&RewardConfig::default(), 0.0, d, 5.0, 15.0, false)
+    }
+
+    #[test]
+    fn values_by_hand() {
+        assert!((r(30.0) - 0.1).abs() < 1e-12);
+        assert!((r(10.0) - (0.1 - 1.0 / 3.0)).abs() < 1e-12);
+        // Inside d_min both penalties apply: at 2.5 NM, alert 12.5/15 and conflict 0.5.
+        assert!((r(2.5) - (0.1 - 12.5 / 15.0 - 5.0)).abs() < 1e-12);
+        // Off track by 1 degree or more: no bonus; the window is open, not closed.
+        let k = RewardConfig::default();
+        assert_eq!(step_reward(&k, 1.0f64.to_radians(), 30.0, 5.0, 15.0, false), 0.0);
+        assert_eq!(step_reward(&k, 0.99f64.to_radians(), 30.0, 5.0, 15.0, false), 0.1);
+        // A flight that left the traffic keeps only its bonus.
+        assert_eq!(step_reward(&k, 0.0, 1.0, 5.0, 15.0, true), 0.1);
+    }
+
+    #[test]
+    fn continuous_and_monotone_at_thresholds() {
+        for &t in &[5.0, 15.0] {
+            let eps = 1e-9;
+            assert!((r(t - eps) - r(t + eps)).abs() < 1e-6, "jump at {t}");
+        }
+        let mut prev = r(0.0);
+        for i in 1..=4000 {
+            let cur = r(i as f64 * 0.01);
+            assert!(cur >= prev - 1e-12, "not monotone at {}", i as f64 * 0.01);
+            prev = cur;
+        }
+    }
+}

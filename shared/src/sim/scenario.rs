@@ -1,0 +1,327 @@
+//! Scenarios: the sector and the flights' initial states, drawn from (seed, config)
+//! (SPEC 2) or read from a JSON file (INTERFACES "Scenario file").
+
+use std::path::Path;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use super::airspace::{Airspace, AirspaceError};
+use crate::config::{ConfigError, SimConfig};
+use crate::geometry::{Vec2, bearing_rad};
+use crate::units::{kt_to_mps, m_to_nm, mps_to_kt, nm_to_m};
+
+/// A flight's state at step 0, SI.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FlightInit {
+    /// Start position, m.
+    pub position: Vec2,
+    /// Exit point, m.
+    pub target: Vec2,
+    /// Speed, m/s.
+    pub speed_mps: f64,
+    /// Compass track, rad in [0, 2pi).
+    pub track_rad: f64,
+}
+
+/// A sector and its traffic at step 0.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// The sector.
+    pub airspace: Airspace,
+    /// The flights, by id.
+    pub flights: Vec<FlightInit>,
+}
+
+/// Why a scenario could not be made or read.
+#[derive(Debug, Error)]
+pub enum ScenarioError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The sector could not be made.
+    #[error("airspace: {0}")]
+    Airspace(#[from] AirspaceError),
+    /// Spawning ran out of tries.
+    #[error(
+        "cannot place flight {flight} of {flights} at least {sep_nm} NM from the others in a \
+         {area_nm2:.0} NM^2 sector after {tries} tries: lower `flights` or `spawn_separation_nm`, \
+         or raise the area"
+    )]
+    Spawn {
+        /// The flight that could not be placed.
+        flight: usize,
+        /// Flights asked for.
+        flights: usize,
+        /// The spawn separation, NM.
+        sep_nm: f64,
+        /// The sector's area, NM^2.
+        area_nm2: f64,
+        /// Tries spent on that flight.
+        tries: u32,
+    },
+    /// The file could not be read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file's content is wrong; `field` names where.
+    #[error("{path}: field `{field}`: {message}")]
+    Invalid {
+        /// The file.
+        path: String,
+        /// The JSON path of the bad value.
+        field: String,
+        /// What was wrong.
+        message: String,
+    },
+}
+
+impl Scenario {
+    /// The scenario of `seed` under `cfg`: a pure function of both.
+    pub fn generate(cfg: &SimConfig, seed: u64) -> Result<Self, ScenarioError> {
+        cfg.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (min_a, max_a) = cfg.area_range_nm2();
+        let nm2 = nm_to_m(1.0) * nm_to_m(1.0);
+        let airspace = Airspace::generate(&mut rng, min_a * nm2, max_a * nm2)?;
+        let tol = nm_to_m(cfg.arrival_tolerance_nm());
+        let sep = nm_to_m(cfg.spawn_separation_nm);
+        let (v_lo, v_hi) = (kt_to_mps(cfg.min_speed_kt), kt_to_mps(cfg.max_speed_kt));
+        let mut flights: Vec<FlightInit> = Vec::with_capacity(cfg.flights);
+        for f in 0..cfg.flights {
+            let mut tries = 0;
+            let start = loop {
+                if tries == cfg.spawn_max_tries {
+                    return Err(ScenarioError::Spawn {
+                        flight: f,
+                        flights: cfg.flights,
+                        sep_nm: cfg.spawn_separation_nm,
+                        area_nm2: airspace.area_m2() / nm2,
+                        tries,
+                    });
+                }
+                tries += 1;
+                let p = airspace.sample_inside(&mut rng);
+                if flights.iter().all(|o| (o.position - p).norm2() >= sep * sep) {
+                    break p;
+                }
+            };
+            // Any sector has boundary points farther than 5 tol from an inner point unless
+            // it is tiny; the bound keeps a pathological config from spinning.
+            let mut target = airspace.sample_boundary(&mut rng);
+            let mut t_tries = 0;
+            while (target - start).norm() < 5.0 * tol {
+                t_tries += 1;
+                if t_tries > cfg.spawn_max_tries {
+                    return Err(ScenarioError::Airspace(AirspaceError::Degenerate));
+                }
+                target = airspace.sample_boundary(&mut rng);
+            }
+            let speed = rng.random_range(v_lo..=v_hi);
+            flights.push(FlightInit {
+                position: start,
+                target,
+                speed_mps: speed,
+                track_rad: bearing_rad(start, target),
+            });
+        }
+        Ok(Self { airspace, flights })
+    }
+
+    /// Reads a scenario file; returns it with the configuration it implies (`base`
+    /// overlaid with the file's `"config"` and its flight count).
+    pub fn load(path: &Path, base: &SimConfig) -> Result<(Self, SimConfig), ScenarioError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ScenarioError::Io { path: p.clone(), source })?;
+        Self::parse(&text, &p, base)
+    }
+
+    /// Parses scenario JSON; `origin` names the source in errors.
+    pub fn parse(
+        text: &str,
+        origin: &str,
+        base: &SimConfig,
+    ) -> Result<(Self, SimConfig), ScenarioError> {
+        let invalid = |field: &str, message: String| ScenarioError::Invalid {
+            path: origin.to_string(),
+            field: field.to_string(),
+            message,
+        };
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let file: ScenarioFile = serde_path_to_error::deserialize(de).map_err(|e| {
+            let field = e.path().to_string();
+            invalid(if field == "." { "(root)" } else { &field }, e.into_inner().to_string())
+        })?;
+        let mut cfg = match &file.config {
+            None => base.clone(),
+            Some(over) => {
+                let mut v = serde_json::to_value(base).expect("SimConfig serialises");
+                merge(&mut v, over);
+                serde_path_to_error::deserialize::<_, SimConfig>(v).map_err(|e| {
+                    invalid(&format!("config.{}", e.path()), e.into_inner().to_string())
+                })?
+            }
+        };
+        cfg.flights = file.flights.len();
+        if cfg.flights == 0 {
+            return Err(invalid("flights", "expected at least one flight".into()));
+        }
+        cfg.validate().map_err(|e| invalid(&format!("config.{}", e.field), e.to_string()))?;
+        let verts: Vec<Vec2> =
+            file.airspace.iter().map(|p| Vec2::new(nm_to_m(p[0]), nm_to_m(p[1]))).collect();
+        let airspace =
+            Airspace::from_vertices(verts).map_err(|e| invalid("airspace", e.to_string()))?;
+        let mut flights = Vec::with_capacity(file.flights.len());
+        for (i, f) in file.flights.iter().enumerate() {
+            let pos = Vec2::new(nm_to_m(f.position[0]), nm_to_m(f.position[1]));
+            let tgt = Vec2::new(nm_to_m(f.target[0]), nm_to_m(f.target[1]));
+            if !(pos.x.is_finite() && pos.y.is_finite()) || !airspace.contains(pos) {
+                return Err(invalid(
+                    &format!("flights[{i}].position"),
+                    format!("{:?} NM is outside the airspace", f.position),
+                ));
+            }
+            if !(tgt.x.is_finite() && tgt.y.is_finite()) {
+                return Err(invalid(&format!("flights[{i}].target"), "not finite".into()));
+            }
+            if !(f.speed_kt >= cfg.min_speed_kt && f.speed_kt <= cfg.max_speed_kt) {
+                return Err(invalid(
+                    &format!("flights[{i}].speed_kt"),
+                    format!(
+                        "expected within [{}, {}] kt, got {}",
+                        cfg.min_speed_kt, cfg.max_speed_kt, f.speed_kt
+                    ),
+                ));
+            }
+            if !f.track_deg.is_finite() {
+                return Err(invalid(&format!("flights[{i}].track_deg"), "not finite".into()));
+            }
+            flights.push(FlightInit {
+                position: pos,
+                target: tgt,
+                speed_mps: kt_to_mps(f.speed_kt),
+                track_rad: crate::units::wrap_2pi(f.track_deg.to_radians()),
+            });
+        }
+        Ok((Self { airspace, flights }, cfg))
+    }
+
+    /// The scenario as file JSON (NM, kt, deg), with `cfg` under `"config"`.
+    pub fn to_json(&self, cfg: &SimConfig) -> serde_json::Value {
+        let file = ScenarioFile {
+            airspace: self
+                .airspace
+                .vertices()
+                .iter()
+                .map(|v| [m_to_nm(v.x), m_to_nm(v.y)])
+                .collect(),
+            flights: self
+                .flights
+                .iter()
+                .map(|f| FlightFile {
+                    position: [m_to_nm(f.position.x), m_to_nm(f.position.y)],
+                    target: [m_to_nm(f.target.x), m_to_nm(f.target.y)],
+                    speed_kt: mps_to_kt(f.speed_mps),
+                    track_deg: f.track_rad.to_degrees(),
+                })
+                .collect(),
+            config: Some(serde_json::to_value(cfg).expect("SimConfig serialises")),
+        };
+        serde_json::to_value(file).expect("scenario serialises")
+    }
+}
+
+/// The file form of a scenario.
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ScenarioFile {
+    airspace: Vec<[f64; 2]>,
+    flights: Vec<FlightFile>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    config: Option<serde_json::Value>,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FlightFile {
+    position: [f64; 2],
+    target: [f64; 2],
+    speed_kt: f64,
+    track_deg: f64,
+}
+
+/// Overlays the keys of `over` onto `base`, recursively for objects.
+fn merge(base: &mut serde_json::Value, over: &serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(k) {
+                    Some(slot) if slot.is_object() && v.is_object() => merge(slot, v),
+                    _ => {
+                        b.insert(k.clone(), v.clone());
+                    }
+                }
+            }
+        }
+        (b, o) => *b = o.clone(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_same_scenario_and_spawn_rules_hold() {
+        let cfg = SimConfig::default();
+        for seed in 0..50 {
+            let a = Scenario::generate(&cfg, seed).unwrap();
+            let b = Scenario::generate(&cfg, seed).unwrap();
+            assert_eq!(a, b);
+            let tol = nm_to_m(cfg.arrival_tolerance_nm());
+            for (i, f) in a.flights.iter().enumerate() {
+                assert!(a.airspace.contains(f.position));
+                assert!((f.target - f.position).norm() >= 5.0 * tol);
+                let kt = mps_to_kt(f.speed_mps);
+                assert!((400.0..=500.0).contains(&kt));
+                assert!((f.track_rad - bearing_rad(f.position, f.target)).abs() < 1e-12);
+                for g in &a.flights[..i] {
+                    assert!((g.position - f.position).norm() >= nm_to_m(25.0) - 1e-6);
+                }
+            }
+        }
+        assert_ne!(
+            Scenario::generate(&cfg, 1).unwrap(),
+            Scenario::generate(&cfg, 2).unwrap()
+        );
+    }
+
+    #[test]
+    fn impossible_spawn_is_a_clear_error() {
+        let cfg = SimConfig { spawn_separation_nm: 200.0, spawn_max_tries: 100, ..Default::default() };
+        let e = Scenario::generate(&cfg, 3).unwrap_err();
+        assert!(matches!(e, ScenarioError::Spawn { .. }), "{e}");
+        assert!(e.to_string().contains("spawn_separation_nm"));
+    }
+
+    #[test]
+    fn json_round_trip() {
+        let cfg = SimConfig::default();
+        let s = Scenario::generate(&cfg, 7).unwrap();
+        let text = s.to_json(&cfg).to_string();
+        let (back, cfg2) = Scenario::parse(&text, "mem", &cfg).unwrap();
+        assert_eq!(cfg2, cfg);
+        assert_eq!(back.flights.len(), s.flights.len());
+        for (a, b) in back.flights.iter().zip(&s.flights) {
+            assert!((a.position - b.position).norm() < 1e-6);
+            assert!((a.speed_mps - b.speed_mps).abs() < 1e-9);
+        }
+    }
+}

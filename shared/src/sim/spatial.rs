@@ -1,0 +1,152 @@
+//! Neighbour search: every pair of active flights closer than the detection radius.
+//!
+//! Density is fixed by the configuration, so a uniform grid with cells of the detection
+//! radius keeps the work per flight constant as the flight count grows.
+
+use crate::geometry::Vec2;
+
+/// Two flights `i < j` at distance `d_m` within the search radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pair {
+    /// The lower flight id.
+    pub i: u32,
+    /// The higher flight id.
+    pub j: u32,
+    /// Their distance, m.
+    pub d_m: f64,
+}
+
+/// Below this many active flights, all pairs are cheaper than building a grid.
+const BRUTE_FORCE_MAX: usize = 24;
+
+/// Reusable buffers for the grid search.
+#[derive(Debug, Default, Clone)]
+pub struct NeighbourGrid {
+    cell_of: Vec<u32>,
+    cell_start: Vec<u32>,
+    sorted: Vec<u32>,
+    fill: Vec<u32>,
+}
+
+impl NeighbourGrid {
+    /// Writes into `out` every pair among `ids` (ascending flight ids) whose distance is
+    /// at most `radius_m`.
+    pub fn pairs_within(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Vec<Pair>) {
+        out.clear();
+        let r2 = radius_m * radius_m;
+        let mut push = |i: u32, j: u32| {
+            let (a, b) = if i < j { (i, j) } else { (j, i) };
+            let d2 = (pos[a as usize] - pos[b as usize]).norm2();
+            if d2 <= r2 {
+                out.push(Pair { i: a, j: b, d_m: d2.sqrt() });
+            }
+        };
+        if ids.len() <= BRUTE_FORCE_MAX {
+            for (k, &i) in ids.iter().enumerate() {
+                for &j in &ids[k + 1..] {
+                    push(i, j);
+                }
+            }
+            return;
+        }
+        let (mut lo_x, mut lo_y, mut hi_x, mut hi_y) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+        for &i in ids {
+            let p = pos[i as usize];
+            lo_x = lo_x.min(p.x);
+            lo_y = lo_y.min(p.y);
+            hi_x = hi_x.max(p.x);
+            hi_y = hi_y.max(p.y);
+        }
+        let gx = (((hi_x - lo_x) / radius_m) as usize + 1).max(1);
+        let gy = (((hi_y - lo_y) / radius_m) as usize + 1).max(1);
+        let cells = gx * gy;
+        let cell = |p: Vec2| {
+            let cx = (((p.x - lo_x) / radius_m) as usize).min(gx - 1);
+            let cy = (((p.y - lo_y) / radius_m) as usize).min(gy - 1);
+            (cx, cy)
+        };
+        // Counting sort of the flights by cell.
+        self.cell_start.clear();
+        self.cell_start.resize(cells + 1, 0);
+        self.cell_of.clear();
+        for &i in ids {
+            let (cx, cy) = cell(pos[i as usize]);
+            let c = (cy * gx + cx) as u32;
+            self.cell_of.push(c);
+            self.cell_start[c as usize + 1] += 1;
+        }
+        for c in 0..cells {
+            self.cell_start[c + 1] += self.cell_start[c];
+        }
+        self.sorted.clear();
+        self.sorted.resize(ids.len(), 0);
+        self.fill.clear();
+        self.fill.extend_from_slice(&self.cell_start);
+        for (k, &i) in ids.iter().enumerate() {
+            let c = self.cell_of[k] as usize;
+            self.sorted[self.fill[c] as usize] = i;
+            self.fill[c] += 1;
+        }
+        // Each pair once: same cell (k < l), then the four forward neighbours.
+        const FORWARD: [(isize, isize); 4] = [(1, 0), (-1, 1), (0, 1), (1, 1)];
+        for cy in 0..gy {
+            for cx in 0..gx {
+                let c = cy * gx + cx;
+                let here = &self.sorted[self.cell_start[c] as usize..self.cell_start[c + 1] as usize];
+                for (k, &i) in here.iter().enumerate() {
+                    for &j in &here[k + 1..] {
+                        push(i, j);
+                    }
+                }
+                for (dx, dy) in FORWARD {
+                    let nx = cx as isize + dx;
+                    let ny = cy as isize + dy;
+                    if nx < 0 || ny < 0 || nx >= gx as isize || ny >= gy as isize {
+                        continue;
+                    }
+                    let n = ny as usize * gx + nx as usize;
+                    let there =
+                        &self.sorted[self.cell_start[n] as usize..self.cell_start[n + 1] as usize];
+                    for &i in here {
+                        for &j in there {
+                            push(i, j);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn grid_finds_the_same_pairs_as_brute_force() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let pos: Vec<Vec2> = (0..300)
+            .map(|_| Vec2::new(rng.random_range(0.0..500_000.0), rng.random_range(0.0..400_000.0)))
+            .collect();
+        let ids: Vec<u32> = (0..300).filter(|i| i % 7 != 3).collect();
+        let radius = 55_560.0;
+        let mut grid = NeighbourGrid::default();
+        let mut got = Vec::new();
+        grid.pairs_within(&pos, &ids, radius, &mut got);
+        let mut want = Vec::new();
+        for (k, &i) in ids.iter().enumerate() {
+            for &j in &ids[k + 1..] {
+                let d = (pos[i as usize] - pos[j as usize]).norm();
+                if d <= radius {
+                    want.push((i, j));
+                }
+            }
+        }
+        let mut got: Vec<(u32, u32)> = got.iter().map(|p| (p.i, p.j)).collect();
+        got.sort();
+        assert!(!want.is_empty());
+        assert_eq!(got, want);
+    }
+}

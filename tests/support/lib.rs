@@ -1,0 +1,1 @@
+//! Helpers for workspace-level integration tests.

@@ -1,6 +1,9 @@
 //! The actions (SPEC 5) and the policies that choose them (SPEC 8).
 
+pub mod mvp;
+pub mod dqn;
 pub mod none;
+pub mod roa;
 
 use crate::sim::Env;
 

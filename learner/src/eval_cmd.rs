@@ -1,0 +1,78 @@
+//! `airsep-learner eval`: paired evaluation of several policies on the same seeds.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use airsep::eval::{EvalReport, evaluate, format_table};
+use airsep::metrics::MetricsSummary;
+
+use crate::ConfigArgs;
+use crate::policies;
+use crate::progress::Progress;
+
+/// Flags of `eval`.
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Policies to compare, in columns: none, roa, mvp, dqn (repeat or comma-separate).
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub policy: Vec<String>,
+    /// Checkpoint file of the dqn policy.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Episodes per policy.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    /// First scenario seed; episode k flies seed S+k.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Flights per episode (the sector area scales with it).
+    #[arg(long)]
+    pub flights: Option<usize>,
+    /// Also write the results as JSON (an object, or an array for several policies).
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// Runs `eval`.
+pub fn run(a: EvalArgs) -> Result<()> {
+    if a.episodes == 0 {
+        bail!("--episodes: expected at least 1");
+    }
+    let extra: Vec<String> = a.flights.map(|n| format!("sim.flights={n}")).into_iter().collect();
+    let cfg = a.cfg.load(&extra)?;
+    let obs_dim = airsep::obs::ObsLayout::default().dim();
+    // Build every policy first so a bad name or checkpoint fails before any flying.
+    let mut pols = Vec::new();
+    for name in &a.policy {
+        pols.push(policies::make(name, a.checkpoint.as_deref(), obs_dim)?);
+    }
+    let mut reports = Vec::new();
+    for pol in pols.iter_mut() {
+        let name = pol.name().to_string();
+        let mut prog = Progress::new(&format!("eval {name}"), a.episodes as u64);
+        let mut ok = 0usize;
+        let eps = evaluate(&cfg.sim, pol.as_mut(), a.seed, a.episodes, |done, m| {
+            ok += m.success() as usize;
+            prog.set(done as u64, || format!("success {:.1}%", 100.0 * ok as f64 / done as f64));
+        })
+        .with_context(|| format!("evaluating {name}"))?;
+        prog.finish();
+        let s = MetricsSummary::from_episodes(&eps);
+        reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, &s));
+    }
+    print!("{}", format_table(&reports));
+    if let Some(path) = &a.json {
+        let v = if reports.len() == 1 {
+            serde_json::to_value(&reports[0])?
+        } else {
+            serde_json::to_value(&reports)?
+        };
+        std::fs::write(path, serde_json::to_string_pretty(&v)? + "\n")
+            .with_context(|| format!("--json {}", path.display()))?;
+    }
+    Ok(())
+}

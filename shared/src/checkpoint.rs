@@ -1,0 +1,402 @@
+//! Checkpoints and model files: the whole training state (or just a network), in one
+//! versioned, checksummed envelope, written atomically; the newest few are kept and an
+//! invalid one is skipped with a warning rather than trusted.
+//!
+//! Envelope: magic `AIRSEPCK`, format version (u32 LE), kind (u8), payload length
+//! (u64 LE), CRC-32 of the payload (u32 LE), then the bincode payload.
+
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::dqn::{Agent, ReplayBuffer};
+use crate::nn::Mlp;
+use crate::obs::ObsLayout;
+use crate::run_config::RunConfig;
+
+const MAGIC: &[u8; 8] = b"AIRSEPCK";
+/// Version of the envelope and payload layout; bump on any change to `TrainState`.
+pub const FORMAT_VERSION: u32 = 1;
+const HEADER_LEN: usize = 8 + 4 + 1 + 8 + 4;
+
+/// What an envelope holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum Kind {
+    /// A full training state (`TrainState`).
+    Train = 1,
+    /// A network for evaluation only (`ModelFile`).
+    Model = 2,
+}
+
+/// Why a checkpoint cannot be used.
+#[derive(Debug, Error)]
+pub enum CheckpointError {
+    /// The file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not an airsep checkpoint at all.
+    #[error("{0}: not an airsep checkpoint (bad magic bytes)")]
+    BadMagic(String),
+    /// Written by another format version.
+    #[error("{path}: checkpoint format version {found}, this build reads version {FORMAT_VERSION}")]
+    Version {
+        /// The file.
+        path: String,
+        /// The version found.
+        found: u32,
+    },
+    /// Shorter than its header says: an interrupted write or a cut copy.
+    #[error("{path}: truncated ({got} bytes, expected {expected})")]
+    Truncated {
+        /// The file.
+        path: String,
+        /// Bytes present.
+        got: usize,
+        /// Bytes the header announces.
+        expected: usize,
+    },
+    /// The payload does not match its checksum.
+    #[error("{0}: checksum mismatch (the file is corrupted)")]
+    Checksum(String),
+    /// A different kind of file than asked for.
+    #[error("{path}: holds a {found:?} file, expected {expected:?}")]
+    WrongKind {
+        /// The file.
+        path: String,
+        /// Kind found.
+        found: u8,
+        /// Kind wanted.
+        expected: Kind,
+    },
+    /// The payload does not decode.
+    #[error("{path}: cannot decode: {message}")]
+    Decode {
+        /// The file.
+        path: String,
+        /// The decoder's message.
+        message: String,
+    },
+}
+
+/// The episode the inline trainer was flying when the checkpoint was taken: its seed and
+/// the actions so far, replayed on resume to restore the simulator exactly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct EpisodeInFlight {
+    /// Scenario seed.
+    pub seed: u64,
+    /// Actions of every step so far, flights x steps, step-major.
+    pub actions: Vec<u8>,
+}
+
+/// Everything training needs to continue as if it had never stopped.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainState {
+    /// The run's resolved configuration.
+    pub config: RunConfig,
+    /// Observation layout name the network reads.
+    pub layout: String,
+    /// Online and target networks, Adam moments and step, learn-step count.
+    pub agent: Agent,
+    /// The replay buffer's whole contents.
+    pub replay: ReplayBuffer,
+    /// Environment steps taken (drives epsilon).
+    pub env_steps: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Transitions inserted into replay.
+    pub transitions: u64,
+    /// Rate limiter: learn steps owed but not yet taken (fractional).
+    pub learn_credit: f64,
+    /// Weight version last published.
+    pub weights_version: u64,
+    /// Exploration draws.
+    pub explore_rng: ChaCha8Rng,
+    /// Replay sampling draws.
+    pub sample_rng: ChaCha8Rng,
+    /// Inline mode: the episode in flight.
+    pub episode: Option<EpisodeInFlight>,
+    /// Training wall-clock seconds so far.
+    pub elapsed_s: f64,
+}
+
+/// A trained network for evaluation, small enough to ship.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModelFile {
+    /// Observation layout name.
+    pub layout: String,
+    /// The Q-network.
+    pub net: Mlp,
+    /// How it was made (free text: command, steps).
+    pub provenance: String,
+}
+
+fn bincode_cfg() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// The envelope bytes of `value`.
+pub fn encode<T: Serialize>(kind: Kind, value: &T) -> Vec<u8> {
+    let payload = bincode::serde::encode_to_vec(value, bincode_cfg()).expect("state serialises");
+    let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+    out.push(kind as u8);
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+    out.extend_from_slice(&payload);
+    out
+}
+
+/// Decodes envelope bytes; `origin` names the source in errors.
+pub fn decode<T: DeserializeOwned>(bytes: &[u8], kind: Kind, origin: &str) -> Result<T, CheckpointError> {
+    let p = || origin.to_string();
+    if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        return Err(CheckpointError::BadMagic(p()));
+    }
+    if bytes.len() < HEADER_LEN {
+        return Err(CheckpointError::Truncated { path: p(), got: bytes.len(), expected: HEADER_LEN });
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+    if version != FORMAT_VERSION {
+        return Err(CheckpointError::Version { path: p(), found: version });
+    }
+    if bytes[12] != kind as u8 {
+        return Err(CheckpointError::WrongKind { path: p(), found: bytes[12], expected: kind });
+    }
+    let len = u64::from_le_bytes(bytes[13..21].try_into().expect("8 bytes")) as usize;
+    let crc = u32::from_le_bytes(bytes[21..25].try_into().expect("4 bytes"));
+    let expected = HEADER_LEN.saturating_add(len);
+    if bytes.len() != expected {
+        return Err(CheckpointError::Truncated { path: p(), got: bytes.len(), expected });
+    }
+    let payload = &bytes[HEADER_LEN..];
+    if crc32fast::hash(payload) != crc {
+        return Err(CheckpointError::Checksum(p()));
+    }
+    let (v, used) = bincode::serde::decode_from_slice(payload, bincode_cfg())
+        .map_err(|e| CheckpointError::Decode { path: p(), message: e.to_string() })?;
+    if used != payload.len() {
+        return Err(CheckpointError::Decode { path: p(), message: "trailing bytes".into() });
+    }
+    Ok(v)
+}
+
+/// Writes `bytes` to `path` atomically: a temporary file beside it, fsync, rename, and an
+/// fsync of the directory, so a crash leaves the old file or the new one, never half.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
+    let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    fs::create_dir_all(dir).map_err(io)?;
+    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
+    {
+        let mut f = File::create(&tmp).map_err(io)?;
+        f.write_all(bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+    }
+    fs::rename(&tmp, path).map_err(io)?;
+    if let Ok(d) = File::open(dir) {
+        let _ = d.sync_all();
+    }
+    Ok(())
+}
+
+/// Reads and decodes a file.
+pub fn read<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T, CheckpointError> {
+    let bytes = fs::read(path)
+        .map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
+    decode(&bytes, kind, &path.display().to_string())
+}
+
+/// The network to evaluate from a checkpoint or a model file, whichever `path` is.
+pub fn load_policy_net(path: &Path) -> Result<Mlp, CheckpointError> {
+    let bytes = fs::read(path)
+        .map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
+    let origin = path.display().to_string();
+    let check_layout = |layout: &str| {
+        if ObsLayout::from_name(layout).is_none() {
+            return Err(CheckpointError::Decode {
+                path: origin.clone(),
+                message: format!("unknown observation layout `{layout}`"),
+            });
+        }
+        Ok(())
+    };
+    if bytes.len() > 12 && bytes[12] == Kind::Model as u8 {
+        let m: ModelFile = decode(&bytes, Kind::Model, &origin)?;
+        check_layout(&m.layout)?;
+        return Ok(m.net);
+    }
+    let s: TrainState = decode(&bytes, Kind::Train, &origin)?;
+    check_layout(&s.layout)?;
+    Ok(s.agent.online().clone())
+}
+
+/// The checkpoints of one run: `ckpt-<env steps>.bin`, newest few kept.
+#[derive(Debug, Clone)]
+pub struct CheckpointDir {
+    dir: PathBuf,
+    keep: usize,
+}
+
+impl CheckpointDir {
+    /// The directory `dir`, keeping the newest `keep` files.
+    pub fn new(dir: impl Into<PathBuf>, keep: usize) -> Self {
+        Self { dir: dir.into(), keep: keep.max(1) }
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Checkpoint files, oldest first (by the sequence number in the name).
+    pub fn list(&self) -> Vec<PathBuf> {
+        let mut v: Vec<(u64, PathBuf)> = fs::read_dir(&self.dir)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter_map(|e| {
+                let p = e.path();
+                let name = p.file_name()?.to_str()?;
+                let n = name.strip_prefix("ckpt-")?.strip_suffix(".bin")?.parse().ok()?;
+                Some((n, p))
+            })
+            .collect();
+        v.sort();
+        v.into_iter().map(|(_, p)| p).collect()
+    }
+
+    /// Writes `state` as checkpoint `seq` and prunes the oldest beyond `keep`.
+    pub fn save(&self, seq: u64, state: &TrainState) -> Result<PathBuf, CheckpointError> {
+        let path = self.dir.join(format!("ckpt-{seq:012}.bin"));
+        write_atomic(&path, &encode(Kind::Train, state))?;
+        let all = self.list();
+        if all.len() > self.keep {
+            for old in &all[..all.len() - self.keep] {
+                let _ = fs::remove_file(old);
+            }
+        }
+        Ok(path)
+    }
+
+    /// The newest checkpoint that reads back whole; every newer one that does not is
+    /// reported in the returned warnings and skipped.
+    pub fn newest_valid(&self) -> (Option<(PathBuf, TrainState)>, Vec<String>) {
+        let mut warnings = Vec::new();
+        for p in self.list().into_iter().rev() {
+            match read::<TrainState>(&p, Kind::Train) {
+                Ok(s) => return (Some((p, s)), warnings),
+                Err(e) => warnings.push(format!("skipping invalid checkpoint: {e}")),
+            }
+        }
+        (None, warnings)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::training::Learner;
+
+    fn state() -> TrainState {
+        let mut c = RunConfig::default();
+        c.dqn.replay_capacity = 100;
+        let mut l = Learner::new(c).unwrap();
+        let o = vec![0.5f32; 35];
+        for k in 0..30 {
+            l.insert(&o, (k % 10) as u8, -0.1 * k as f32, &o, k % 7 == 0).unwrap();
+        }
+        l.state
+    }
+
+    fn tmpdir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("airsep-ckpt-{tag}-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&d);
+        fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn round_trip_is_exact() {
+        let s = state();
+        let back: TrainState = decode(&encode(Kind::Train, &s), Kind::Train, "mem").unwrap();
+        assert_eq!(back.agent.online().params(), s.agent.online().params());
+        assert_eq!(back.replay, s.replay);
+        assert_eq!(back.explore_rng, s.explore_rng);
+        assert_eq!(back.config, s.config);
+    }
+
+    #[test]
+    fn damaged_files_are_refused_with_their_reason() {
+        let good = encode(Kind::Train, &state());
+        let check = |bytes: &[u8], want: &str| {
+            let e = decode::<TrainState>(bytes, Kind::Train, "f.bin").unwrap_err().to_string();
+            assert!(e.contains("f.bin") && e.contains(want), "{e}");
+        };
+        check(&good[..good.len() - 10], "truncated");
+        check(&good[..5], "not an airsep checkpoint");
+        let mut flip = good.clone();
+        let mid = flip.len() / 2;
+        flip[mid] ^= 0x40;
+        check(&flip, "checksum");
+        let mut ver = good.clone();
+        ver[8] = 99;
+        check(&ver, "version 99");
+        let mut magic = good.clone();
+        magic[0] = b'X';
+        check(&magic, "magic");
+        let model = encode(Kind::Model, &ModelFile {
+            layout: "thesis35".into(),
+            net: state().agent.online().clone(),
+            provenance: String::new(),
+        });
+        check(&model, "expected Train");
+        // A valid checksum over garbage still fails to decode, without a panic.
+        let mut junk = good[..HEADER_LEN].to_vec();
+        let payload = vec![0xFFu8; 64];
+        junk[13..21].copy_from_slice(&(payload.len() as u64).to_le_bytes());
+        junk[21..25].copy_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        junk.extend_from_slice(&payload);
+        check(&junk, "cannot decode");
+    }
+
+    #[test]
+    fn newest_valid_skips_damaged_and_prunes_old() {
+        let d = tmpdir("dir");
+        let cd = CheckpointDir::new(&d, 2);
+        let s = state();
+        cd.save(10, &s).unwrap();
+        cd.save(20, &s).unwrap();
+        let p30 = cd.save(30, &s).unwrap();
+        assert_eq!(cd.list().len(), 2, "oldest pruned");
+        let bytes = fs::read(&p30).unwrap();
+        fs::write(&p30, &bytes[..bytes.len() / 2]).unwrap();
+        let (got, warnings) = cd.newest_valid();
+        let (path, _) = got.unwrap();
+        assert!(path.ends_with("ckpt-000000000020.bin"), "{path:?}");
+        assert_eq!(warnings.len(), 1);
+        assert!(warnings[0].contains("truncated"));
+        // A model can be read from either a checkpoint or a model file.
+        assert_eq!(load_policy_net(&path).unwrap().params(), s.agent.online().params());
+        let mf = d.join("m.bin");
+        write_atomic(&mf, &encode(Kind::Model, &ModelFile {
+            layout: "thesis35".into(),
+            net: s.agent.online().clone(),
+            provenance: "test".into(),
+        }))
+        .unwrap();
+        assert_eq!(load_policy_net(&mf).unwrap().params(), s.agent.online().params());
+        fs::remove_dir_all(&d).ok();
+    }
+}

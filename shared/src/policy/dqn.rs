@@ -1,0 +1,103 @@
+//! The learned policy: each active flight's greedy (or epsilon-greedy) action from one
+//! batched forward pass of the shared Q-network over every flight's own observation.
+
+use rand::Rng;
+
+use super::{NUM_ACTIONS, Policy};
+use crate::nn::{Mlp, MlpWorkspace, NnError};
+use crate::sim::Env;
+
+/// A network that does not fit the simulator.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "the network maps {inputs} inputs to {outputs} outputs; this simulator needs \
+     {obs_dim} inputs (its observation layout) and {NUM_ACTIONS} outputs (its actions)"
+)]
+pub struct ShapeMismatch {
+    /// The network's input size.
+    pub inputs: usize,
+    /// The network's output size.
+    pub outputs: usize,
+    /// The observation size required.
+    pub obs_dim: usize,
+}
+
+/// Acts with a Q-network; `epsilon` 0 (evaluation) is purely greedy.
+#[derive(Debug, Clone)]
+pub struct DqnPolicy {
+    net: Mlp,
+    ws: MlpWorkspace,
+    batch: Vec<f32>,
+    ids: Vec<usize>,
+    /// Exploration rate used by `act_explore`.
+    pub epsilon: f64,
+}
+
+impl DqnPolicy {
+    /// A greedy policy from a network that maps `obs_dim` inputs to the 10 actions.
+    pub fn new(net: Mlp, obs_dim: usize) -> Result<Self, ShapeMismatch> {
+        if net.output_dim() != NUM_ACTIONS || net.input_dim() != obs_dim {
+            return Err(ShapeMismatch {
+                inputs: net.input_dim(),
+                outputs: net.output_dim(),
+                obs_dim,
+            });
+        }
+        Ok(Self { net, ws: MlpWorkspace::new(), batch: Vec::new(), ids: Vec::new(), epsilon: 0.0 })
+    }
+
+    /// The network.
+    pub fn net(&self) -> &Mlp {
+        &self.net
+    }
+
+    /// Replaces the weights (same shape), as published by the learner.
+    pub fn set_params(&mut self, p: &[f32]) -> Result<(), NnError> {
+        self.net.set_params(p)
+    }
+
+    /// Greedy actions, then each active flight independently explores with probability
+    /// `epsilon`.
+    pub fn act_explore(&mut self, env: &Env, epsilon: f64, rng: &mut impl Rng, actions: &mut [u8]) {
+        self.act(env, actions);
+        for &i in &self.ids {
+            if rng.random::<f64>() < epsilon {
+                actions[i] = rng.random_range(0..NUM_ACTIONS as u8);
+            }
+        }
+    }
+}
+
+impl Policy for DqnPolicy {
+    fn name(&self) -> &str {
+        "dqn"
+    }
+
+    fn act(&mut self, env: &Env, actions: &mut [u8]) {
+        self.ids.clear();
+        self.batch.clear();
+        for (i, f) in env.flights().iter().enumerate() {
+            if f.is_active() {
+                self.ids.push(i);
+                self.batch.extend_from_slice(env.obs(i));
+            }
+        }
+        if self.ids.is_empty() {
+            return;
+        }
+        let q = self
+            .net
+            .forward(&self.batch, self.ids.len(), &mut self.ws)
+            .expect("network input checked against the layout at load");
+        for (k, &i) in self.ids.iter().enumerate() {
+            let col = q.column(k);
+            let mut best = 0;
+            for a in 1..NUM_ACTIONS {
+                if col[a] > col[best] {
+                    best = a;
+                }
+            }
+            actions[i] = best as u8;
+        }
+    }
+}

@@ -1,0 +1,332 @@
+//! The learning loop's core, shared by the inline trainer and the learner process:
+//! transitions into replay, a rate limiter that holds the replay ratio, learn steps.
+//!
+//! Inline mode (`InlineTrainer`) is that core plus one simulator flown by the current
+//! network: the deterministic reference the multi-process system is compared with.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use thiserror::Error;
+
+use crate::checkpoint::TrainState;
+use crate::dqn::{Agent, Batch, DqnError, LearnStats, ReplayBuffer};
+use crate::metrics::EpisodeMetrics;
+use crate::obs::ObsLayout;
+use crate::policy::roa::RoaPolicy;
+use crate::policy::{NUM_ACTIONS, Policy};
+use crate::rollout::{Rollout, StepTransition};
+use crate::run_config::RunConfig;
+use crate::sim::ScenarioError;
+
+/// A failure inside training.
+#[derive(Debug, Error)]
+pub enum TrainError {
+    /// Learning maths or replay.
+    #[error(transparent)]
+    Dqn(#[from] DqnError),
+    /// The simulator could not start an episode.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// A checkpoint belongs to another configuration.
+    #[error("{0}")]
+    Mismatch(String),
+}
+
+/// Sub-seeds of the run seed, one per independent stream.
+fn sub_rng(run_seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(run_seed);
+    r.set_stream(stream);
+    r
+}
+
+/// Replay, agent and rate limiter: the learner's state and its one operation.
+#[derive(Debug)]
+pub struct Learner {
+    /// Everything that is checkpointed.
+    pub state: TrainState,
+    batch: Batch,
+}
+
+impl Learner {
+    /// A fresh learner for `config`; all randomness derives from `config.seed`.
+    pub fn new(config: RunConfig) -> Result<Self, TrainError> {
+        let layout = ObsLayout::default();
+        let mut init = sub_rng(config.seed, 1);
+        let agent = Agent::new(config.dqn.clone(), layout.dim(), NUM_ACTIONS, &mut init)?;
+        let replay = ReplayBuffer::new(layout.dim(), config.dqn.replay_capacity)?;
+        let state = TrainState {
+            layout: layout.name().to_string(),
+            agent,
+            replay,
+            env_steps: 0,
+            episodes: 0,
+            transitions: 0,
+            learn_credit: 0.0,
+            weights_version: 0,
+            explore_rng: sub_rng(config.seed, 2),
+            sample_rng: sub_rng(config.seed, 3),
+            episode: None,
+            elapsed_s: 0.0,
+            config,
+        };
+        Ok(Self { state, batch: Batch::default() })
+    }
+
+    /// A learner continuing from a checkpointed state.
+    pub fn from_state(state: TrainState) -> Result<Self, TrainError> {
+        if ObsLayout::from_name(&state.layout) != Some(ObsLayout::default()) {
+            return Err(TrainError::Mismatch(format!(
+                "checkpoint observation layout `{}`, this build flies `{}`",
+                state.layout,
+                ObsLayout::default().name()
+            )));
+        }
+        Ok(Self { state, batch: Batch::default() })
+    }
+
+    /// Stores a transition; once learning has started it earns `replay_ratio / batch`
+    /// learn steps.
+    pub fn insert(&mut self, obs: &[f32], action: u8, reward: f32, next: &[f32], done: bool) -> Result<(), TrainError> {
+        let s = &mut self.state;
+        s.replay.push(obs, action, reward, next, done)?;
+        s.transitions += 1;
+        if s.replay.len() >= s.config.dqn.learning_starts {
+            s.learn_credit += s.config.train.replay_ratio / s.config.dqn.batch_size as f64;
+        }
+        Ok(())
+    }
+
+    /// Whether a learn step is owed.
+    pub fn learn_due(&self) -> bool {
+        self.state.learn_credit >= 1.0 && self.state.replay.len() >= self.state.config.dqn.learning_starts.max(1)
+    }
+
+    /// Learn steps owed (whole).
+    pub fn credit(&self) -> f64 {
+        self.state.learn_credit
+    }
+
+    /// One learn step on a uniformly sampled minibatch.
+    pub fn learn_once(&mut self) -> Result<LearnStats, TrainError> {
+        let s = &mut self.state;
+        s.replay.sample(&mut s.sample_rng, s.config.dqn.batch_size, &mut self.batch)?;
+        let st = s.agent.learn(&self.batch)?;
+        s.learn_credit -= 1.0;
+        Ok(st)
+    }
+
+    /// Takes every learn step owed; returns the last step's statistics.
+    pub fn learn_owed(&mut self) -> Result<Option<LearnStats>, TrainError> {
+        let mut last = None;
+        while self.learn_due() {
+            last = Some(self.learn_once()?);
+        }
+        Ok(last)
+    }
+
+    /// Exploration rate now.
+    pub fn epsilon(&self) -> f64 {
+        self.state.agent.epsilon(self.state.env_steps)
+    }
+}
+
+/// What one inline step produced.
+#[derive(Debug, Clone, Default)]
+pub struct InlineStep {
+    /// Metrics of the episode that ended in this step, if any.
+    pub episode: Option<EpisodeMetrics>,
+    /// Statistics of the last learn step taken in this step, if any.
+    pub learn: Option<LearnStats>,
+    /// Whether the Rules-of-the-Air warm-up flew this step.
+    pub drlt: bool,
+}
+
+/// The simulator inside the learner: fly, store, learn, in one deterministic loop.
+#[derive(Debug)]
+pub struct InlineTrainer {
+    /// Replay, agent, counters.
+    pub learner: Learner,
+    rollout: Rollout,
+    roa: RoaPolicy,
+    obs_batch: Vec<f32>,
+    ids: Vec<usize>,
+    acts: Vec<u8>,
+    pending: Pending,
+}
+
+/// A step's transitions, held until the policy's borrow of the agent ends; reused so the
+/// loop does not allocate.
+#[derive(Debug, Default)]
+struct Pending {
+    obs: Vec<f32>,
+    next: Vec<f32>,
+    actions: Vec<u8>,
+    rewards: Vec<f32>,
+    dones: Vec<bool>,
+}
+
+impl InlineTrainer {
+    /// Starts (or, from a state with an episode in flight, continues) inline training.
+    pub fn new(learner: Learner) -> Result<Self, TrainError> {
+        let s = &learner.state;
+        let cfg = s.config.sim.clone();
+        let rollout = match &s.episode {
+            Some(ep) => Rollout::resume(cfg, s.config.seed, 0, s.episodes, ep)?,
+            None => Rollout::new(cfg, s.config.seed, 0, s.episodes)?,
+        };
+        Ok(Self {
+            learner,
+            rollout,
+            roa: RoaPolicy::new(),
+            obs_batch: Vec::new(),
+            ids: Vec::new(),
+            acts: Vec::new(),
+            pending: Pending::default(),
+        })
+    }
+
+    /// One environment step with the exploring policy (or roa during the DRLT warm-up),
+    /// its transitions stored, and the learn steps they earned taken.
+    pub fn step(&mut self) -> Result<InlineStep, TrainError> {
+        let drlt = self.learner.state.episodes < self.learner.state.config.train.drlt_episodes;
+        let eps = self.learner.epsilon();
+        let Self { learner, rollout, roa, obs_batch, ids, acts, pending } = self;
+        let s = &mut learner.state;
+        let mut act_err = None;
+        let choose = |env: &crate::sim::Env, actions: &mut [u8]| {
+            if drlt {
+                roa.act(env, actions);
+                return;
+            }
+            ids.clear();
+            obs_batch.clear();
+            for (i, f) in env.flights().iter().enumerate() {
+                if f.is_active() {
+                    ids.push(i);
+                    obs_batch.extend_from_slice(env.obs(i));
+                }
+            }
+            acts.resize(ids.len(), 0);
+            if let Err(e) = s.agent.epsilon_greedy_actions(obs_batch, ids.len(), eps, &mut s.explore_rng, acts) {
+                act_err = Some(e);
+            }
+            for (k, &i) in ids.iter().enumerate() {
+                actions[i] = acts[k];
+            }
+        };
+        pending.obs.clear();
+        pending.next.clear();
+        pending.actions.clear();
+        pending.rewards.clear();
+        pending.dones.clear();
+        let ended = rollout.step(choose, |t: StepTransition<'_>| {
+            pending.obs.extend_from_slice(t.obs);
+            pending.next.extend_from_slice(t.next_obs);
+            pending.actions.push(t.action);
+            pending.rewards.push(t.reward);
+            pending.dones.push(t.done);
+        })?;
+        if let Some(e) = act_err {
+            return Err(e.into());
+        }
+        let d = rollout.env().obs_dim();
+        for k in 0..pending.actions.len() {
+            let (o, n) = (&pending.obs[k * d..(k + 1) * d], &pending.next[k * d..(k + 1) * d]);
+            learner.insert(o, pending.actions[k], pending.rewards[k], n, pending.dones[k])?;
+        }
+        learner.state.env_steps += 1;
+        if ended.is_some() {
+            learner.state.episodes += 1;
+        }
+        let learn = learner.learn_owed()?;
+        Ok(InlineStep { episode: ended, learn, drlt })
+    }
+
+    /// The state (its episode in flight as of the last `checkpoint_state`).
+    pub fn state(&self) -> &TrainState {
+        &self.learner.state
+    }
+
+    /// The state to checkpoint, with the episode in flight recorded.
+    pub fn checkpoint_state(&mut self) -> &TrainState {
+        self.learner.state.episode = Some(self.rollout.in_flight().clone());
+        &self.learner.state
+    }
+
+    /// The state, mutable (for the clock).
+    pub fn state_mut(&mut self) -> &mut TrainState {
+        &mut self.learner.state
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small() -> RunConfig {
+        let mut c = RunConfig::default();
+        c.seed = 11;
+        c.dqn.learning_starts = 200;
+        c.dqn.replay_capacity = 2000;
+        c
+    }
+
+    fn train(c: RunConfig, steps: u64) -> TrainState {
+        let mut t = InlineTrainer::new(Learner::new(c).unwrap()).unwrap();
+        for _ in 0..steps {
+            t.step().unwrap();
+        }
+        t.checkpoint_state().clone()
+    }
+
+    #[test]
+    fn same_seed_gives_bit_identical_weights() {
+        let a = train(small(), 300);
+        let b = train(small(), 300);
+        assert!(a.agent.learn_steps() > 0);
+        let bits = |s: &TrainState| s.agent.online().params().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&a), bits(&b));
+        let mut other = small();
+        other.seed = 12;
+        assert_ne!(bits(&a), bits(&train(other, 300)));
+    }
+
+    #[test]
+    fn stop_and_resume_equals_one_go_through_a_checkpoint() {
+        let whole = train(small(), 400);
+        let first = train(small(), 250);
+        let bytes = crate::checkpoint::encode(crate::checkpoint::Kind::Train, &first);
+        let back: TrainState = crate::checkpoint::decode(&bytes, crate::checkpoint::Kind::Train, "mem").unwrap();
+        let mut t = InlineTrainer::new(Learner::from_state(back).unwrap()).unwrap();
+        for _ in 0..150 {
+            t.step().unwrap();
+        }
+        let resumed = t.state();
+        assert_eq!(resumed.env_steps, whole.env_steps);
+        assert_eq!(resumed.agent.learn_steps(), whole.agent.learn_steps());
+        assert_eq!(resumed.agent.online().params(), whole.agent.online().params());
+        assert_eq!(resumed.agent.target().params(), whole.agent.target().params());
+    }
+
+    #[test]
+    fn rate_limiter_holds_the_replay_ratio() {
+        let c = small();
+        let s = train(c.clone(), 300);
+        let after_start = s.transitions - c.dqn.learning_starts as u64;
+        let want = after_start as f64 * c.train.replay_ratio / c.dqn.batch_size as f64;
+        let got = s.agent.learn_steps() as f64;
+        assert!((got - want).abs() <= 1.5, "learn steps {got}, ratio wants {want}");
+    }
+
+    #[test]
+    fn drlt_warm_up_flies_roa() {
+        let mut c = small();
+        c.train.drlt_episodes = 1;
+        let mut t = InlineTrainer::new(Learner::new(c).unwrap()).unwrap();
+        assert!(t.step().unwrap().drlt);
+        while t.state().episodes < 1 {
+            t.step().unwrap();
+        }
+        assert!(!t.step().unwrap().drlt);
+    }
+}

@@ -1,0 +1,282 @@
+//! The Modified Voltage Potential policy (SPEC 8): BlueSky's state-based resolution,
+//! each conflict pushing the ownship's velocity away from the intruder along the CPA miss
+//! vector, mapped to the nearest of the ten discrete actions.
+
+use super::roa::{Neighbours, action_outcome, on_direct_track, predicts_conflict};
+use super::{Action, NUM_ACTIONS, Policy};
+use crate::geometry::{Vec2, bearing_rad, velocity};
+use crate::sim::Env;
+use crate::sim::env::Flight;
+
+/// Tuning of `MvpPolicy`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MvpConfig {
+    /// Look-ahead of the conflict detection, s.
+    pub look_ahead_s: f64,
+    /// Resolution distance at CPA as a multiple of d_alert (BlueSky's `resofach`).
+    pub resolution_factor: f64,
+    /// Share of each pair's resolution the ownship flies (BlueSky: 1, each does it all).
+    pub share: f64,
+}
+
+impl Default for MvpConfig {
+    fn default() -> Self {
+        Self {
+            look_ahead_s: 300.0,
+            resolution_factor: 1.05,
+            share: 1.0,
+        }
+    }
+}
+
+/// Below this miss distance (m) the miss vector has no usable direction (BlueSky's 10 m).
+const MIN_MISS_M: f64 = 10.0;
+
+/// Modified Voltage Potential: the summed resolution velocity of every predicted conflict,
+/// flown as the nearest action; back to target once the direct course is clear.
+#[derive(Debug, Default, Clone)]
+pub struct MvpPolicy {
+    cfg: MvpConfig,
+    nb: Neighbours,
+}
+
+impl MvpPolicy {
+    /// A policy with the default tuning.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A policy with the given tuning.
+    pub fn with_config(cfg: MvpConfig) -> Self {
+        Self {
+            cfg,
+            nb: Neighbours::default(),
+        }
+    }
+
+    /// The tuning in force.
+    pub fn config(&self) -> &MvpConfig {
+        &self.cfg
+    }
+
+    fn decide(&self, env: &Env, i: usize) -> u8 {
+        let flights = env.flights();
+        let si = env.si();
+        let f = &flights[i];
+        let intruders = self.nb.of(i);
+        let r_res = si.d_alert_m * self.cfg.resolution_factor;
+        let mut dv = Vec2::default();
+        let mut in_conflict = false;
+        for &j in intruders {
+            let g = &flights[j as usize];
+            let (r, w) = (g.pos - f.pos, g.vel - f.vel);
+            if !predicts_conflict(r, w, si.d_alert_m, self.cfg.look_ahead_s) {
+                continue;
+            }
+            in_conflict = true;
+            dv = dv + resolution(r, w, r_res) * self.cfg.share;
+        }
+        if in_conflict {
+            return nearest_action(f, f.vel + dv, env);
+        }
+        if on_direct_track(f) {
+            return Action::Keep.index();
+        }
+        let clear = |vel: Vec2| {
+            intruders.iter().all(|&j| {
+                let g = &flights[j as usize];
+                !predicts_conflict(
+                    g.pos - f.pos,
+                    g.vel - vel,
+                    si.d_alert_m,
+                    self.cfg.look_ahead_s,
+                )
+            })
+        };
+        // Turning back while the direct course is still in conflict would undo the
+        // resolution next step and make the flight oscillate.
+        if clear(velocity(f.speed_mps, bearing_rad(f.pos, f.target))) {
+            Action::Direct.index()
+        } else {
+            Action::Keep.index()
+        }
+    }
+}
+
+/// BlueSky's MVP push for one conflict: the ownship's velocity change, away from the
+/// intruder's position at CPA, that would put the intruder `r_res_m` away at CPA. `r` and
+/// `w` are the intruder's position and velocity relative to the ownship; the pair must be
+/// closing.
+pub fn resolution(r: Vec2, w: Vec2, r_res_m: f64) -> Vec2 {
+    let t = -r.dot(w) / w.norm2();
+    let dist = r.norm();
+    let mut miss = r + w * t;
+    let mut d_miss = miss.norm();
+    if d_miss <= MIN_MISS_M {
+        // Dead-on collision course: pretend the intruder passes on the left, so that the
+        // ownship is pushed right as the Rules of the Air have it (both do, symmetrically).
+        d_miss = MIN_MISS_M;
+        miss = Vec2::new(-r.y, r.x) * (d_miss / dist);
+    }
+    let gain = if r_res_m < dist && d_miss < dist {
+        // Aiming at the tangent of the resolution circle instead of the CPA point avoids
+        // grazing it: the CPA of the new course lies off the old miss line.
+        let erratum = ((r_res_m / dist).asin() - (d_miss / dist).asin()).cos();
+        r_res_m / erratum - d_miss
+    } else {
+        r_res_m - d_miss
+    };
+    miss * (-gain / (t * d_miss))
+}
+
+/// The action whose resulting velocity is nearest `want`.
+fn nearest_action(f: &Flight, want: Vec2, env: &Env) -> u8 {
+    let si = env.si();
+    (0..NUM_ACTIONS as u8)
+        .map(|a| {
+            let (t, v) = action_outcome(f, a, si);
+            (a, (velocity(v, t) - want).norm2())
+        })
+        .min_by(|x, y| x.1.total_cmp(&y.1))
+        .map_or(0, |(a, _)| a)
+}
+
+impl Policy for MvpPolicy {
+    fn name(&self) -> &str {
+        "mvp"
+    }
+    fn act(&mut self, env: &Env, actions: &mut [u8]) {
+        self.nb.build(env);
+        for (i, f) in env.flights().iter().enumerate() {
+            actions[i] = if f.is_active() {
+                self.decide(env, i)
+            } else {
+                0
+            };
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::none::NonePolicy;
+    use super::super::roa::RoaPolicy;
+    use super::super::roa::test_util::*;
+    use super::*;
+    use crate::geometry::cpa;
+
+    #[test]
+    fn head_on_both_deviate_to_the_right() {
+        let env = env_with(vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(0.0, 25.0, 180.0, 450.0),
+        ]);
+        let a = actions_of(&mut MvpPolicy::new(), &env);
+        assert!(a.iter().all(|a| (2..=4).contains(a)), "{a:?}");
+    }
+
+    #[test]
+    fn lone_flight_goes_direct_then_keeps() {
+        let mut env = env_with(vec![flight_off_course(0.0, 0.0, 90.0, 0.0, 450.0)]);
+        let mut p = MvpPolicy::new();
+        assert_eq!(actions_of(&mut p, &env), vec![1]);
+        env.step(&[1]);
+        assert_eq!(actions_of(&mut p, &env), vec![0]);
+    }
+
+    #[test]
+    fn resolution_pushes_away_along_the_miss_vector() {
+        // The intruder passes 5 km east of the ownship in 20 s; inside the 10 km circle the
+        // push is the plain intrusion over the time left: 5 km / 20 s, westwards.
+        let (r, w) = (Vec2::new(5_000.0, 8_000.0), Vec2::new(0.0, -400.0));
+        let dv_own = resolution(r, w, 10_000.0);
+        assert!(
+            (dv_own.x + 250.0).abs() < 1e-9 && dv_own.y.abs() < 1e-9,
+            "{dv_own:?}"
+        );
+        // Dead-on: the ownship goes right (east when heading north).
+        let dv_own = resolution(Vec2::new(0.0, 30_000.0), Vec2::new(0.0, -400.0), 10_000.0);
+        assert!(dv_own.x > 0.0 && dv_own.y.abs() < 1e-9, "{dv_own:?}");
+    }
+
+    #[test]
+    fn resolution_from_outside_reaches_the_resolution_distance() {
+        // Flown exactly, the change clears the circle: the erratum aims at its tangent.
+        let (r, w) = (Vec2::new(8_000.0, 40_000.0), Vec2::new(-60.0, -400.0));
+        let r_res = 20_000.0;
+        let before = cpa(r, w, f64::INFINITY);
+        assert!(before.d_m < r_res);
+        // The ownship's change enters the relative velocity with the opposite sign.
+        let after = cpa(r, w - resolution(r, w, r_res), f64::INFINITY);
+        assert!(
+            after.d_m >= r_res * 0.999,
+            "{} -> {}",
+            before.d_m,
+            after.d_m
+        );
+    }
+
+    #[test]
+    fn crafted_conflicts_are_flown_without_conflict() {
+        let encounters = [
+            vec![
+                flight(0.0, 0.0, 0.0, 450.0),
+                flight(0.0, 29.0, 180.0, 450.0),
+            ],
+            vec![
+                flight(0.0, 0.0, 0.0, 450.0),
+                flight(20.0, 20.0, 270.0, 450.0),
+            ],
+            vec![flight(0.0, 10.0, 0.0, 400.0), flight(0.0, 0.0, 0.0, 500.0)],
+            vec![
+                flight(0.0, -40.0, 0.0, 450.0),
+                flight(40.0, 0.0, 270.0, 440.0),
+                flight(0.0, 40.0, 180.0, 460.0),
+                flight(-40.0, 0.0, 90.0, 450.0),
+            ],
+        ];
+        for (k, flights) in encounters.into_iter().enumerate() {
+            let mut env = env_with(flights.clone());
+            assert!(
+                !fly(&mut env, &mut NonePolicy).success(),
+                "encounter {k} is no conflict"
+            );
+            let mut env = env_with(flights);
+            let m = fly(&mut env, &mut MvpPolicy::new());
+            assert!(m.success(), "encounter {k}: {m:?}");
+            assert_eq!(
+                m.arrived as usize,
+                env.flights().len(),
+                "encounter {k}: {m:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn far_better_than_no_manoeuvres_on_default_scenarios() {
+        let (none, _) = success_on_seeds(&mut NonePolicy, 1..=30);
+        let (mvp, conflicts) = success_on_seeds(&mut MvpPolicy::new(), 1..=30);
+        assert!(
+            mvp >= 80.0 && mvp >= none + 40.0,
+            "mvp {mvp}% vs none {none}%"
+        );
+        assert!(
+            conflicts < 0.5,
+            "{conflicts} conflict pair-steps per episode"
+        );
+    }
+
+    #[test]
+    #[ignore = "measurement: cargo test --release -p airsep --lib policy::mvp -- --ignored --nocapture"]
+    fn report_success_rates_on_100_seeds() {
+        let policies: [Box<dyn Policy>; 3] = [
+            Box::new(NonePolicy),
+            Box::new(RoaPolicy::new()),
+            Box::new(MvpPolicy::new()),
+        ];
+        for mut p in policies {
+            let (s, c) = success_on_seeds(p.as_mut(), 1..=100);
+            println!("{}: success {s:.0}%, conflict pair-steps {c:.2}", p.name());
+        }
+    }
+}

@@ -5,7 +5,10 @@
 mod eval_cmd;
 mod policies;
 mod progress;
+mod run_dir;
 mod simulate_cmd;
+mod train_cmd;
+mod train_ipc;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -22,6 +25,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Train the shared DQN until a budget (env steps or minutes) is spent.
+    Train(train_cmd::TrainArgs),
     /// Fly policies on identical scenarios (seeds S, S+1, ...) and print the metrics table.
     Eval(eval_cmd::EvalArgs),
     /// Fly one episode; write its scenario and a per-step trace.
@@ -51,6 +56,7 @@ impl ConfigArgs {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Train(a) => train_cmd::run(a),
         Command::Eval(a) => eval_cmd::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
     };

@@ -95,7 +95,16 @@ impl RunConfig {
     /// The configuration from an optional TOML file with `KEY=VALUE` overrides
     /// (dotted keys; values in TOML syntax, bare words taken as strings), validated.
     pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Self, RunConfigError> {
-        let mut value = toml::Value::try_from(RunConfig::default()).expect("defaults serialise");
+        Self::load_onto(&RunConfig::default(), file, overrides)
+    }
+
+    /// As `load`, with `base` in place of the defaults (a resumed run's own config).
+    pub fn load_onto(
+        base: &RunConfig,
+        file: Option<&Path>,
+        overrides: &[String],
+    ) -> Result<Self, RunConfigError> {
+        let mut value = toml::Value::try_from(base.clone()).expect("config serialises");
         let mut origin = "defaults".to_string();
         if let Some(path) = file {
             origin = path.display().to_string();

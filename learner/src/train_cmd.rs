@@ -1,0 +1,309 @@
+//! `airsep-learner train`: trains the shared DQN until a budget is spent, inline (the
+//! simulator in this process) or fed by actor processes over iceoryx2.
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use airsep::checkpoint::TrainState;
+use airsep::ipc::RunName;
+use airsep::run_config::RunConfig;
+use airsep::training::{InlineTrainer, Learner};
+
+use crate::ConfigArgs;
+use crate::progress::Progress;
+use crate::run_dir::{CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, Log, RunDir, episode_line, learner_line};
+
+/// Flags of `train`.
+#[derive(Args, Debug, Clone)]
+pub struct TrainArgs {
+    /// Run name: files go to RUNS_DIR/NAME, iceoryx2 services are named after it.
+    #[arg(long)]
+    pub run: String,
+    /// The run seed (every random draw of the run derives from it).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Continue the run from its newest valid checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Budget: environment steps to take in this invocation (0: none).
+    #[arg(long, value_name = "N")]
+    pub env_steps: Option<u64>,
+    /// Budget: wall-clock minutes for this invocation (0: none).
+    #[arg(long, value_name = "M")]
+    pub minutes: Option<f64>,
+    /// Fly the simulator inside the learner (no actors, no iceoryx2): deterministic.
+    #[arg(long)]
+    pub inline: bool,
+    /// Where runs live.
+    #[arg(long, default_value = "runs", value_name = "DIR")]
+    pub runs_dir: PathBuf,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// Set by Ctrl-C or SIGTERM: finish the step, checkpoint, exit 0.
+pub fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let flag = Arc::new(AtomicBool::new(false));
+    let f = flag.clone();
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst)).context("installing the signal handler")?;
+    Ok(flag)
+}
+
+/// Budgets of one invocation.
+#[derive(Debug, Clone, Copy)]
+pub struct Budget {
+    /// Environment steps (0: none).
+    pub env_steps: u64,
+    /// Seconds (0: none).
+    pub seconds: f64,
+}
+
+impl Budget {
+    /// Whether the budget is spent after `steps` steps and `secs` seconds.
+    pub fn spent(&self, steps: u64, secs: f64) -> bool {
+        (self.env_steps > 0 && steps >= self.env_steps) || (self.seconds > 0.0 && secs >= self.seconds)
+    }
+    /// Progress units: steps if budgeted, else seconds.
+    pub fn total(&self) -> u64 {
+        if self.env_steps > 0 { self.env_steps } else { self.seconds as u64 }
+    }
+}
+
+/// What `train` resolved before training starts.
+pub struct Setup {
+    /// Run name (validated).
+    pub run: RunName,
+    /// The run directory.
+    pub dir: RunDir,
+    /// Fresh or resumed learner.
+    pub learner: Learner,
+    /// This invocation's budget.
+    pub budget: Budget,
+    /// Log.
+    pub log: Log,
+}
+
+/// Resolves the run: configuration, resume, directory, budget.
+pub fn setup(a: &TrainArgs) -> Result<Setup> {
+    let run = RunName::new(&a.run).with_context(|| format!("--run `{}`", a.run))?;
+    let dir = RunDir::create(&a.runs_dir, run.as_str())?;
+    let mut log = Log::open(&dir.log());
+    let mut extra = Vec::new();
+    if let Some(s) = a.seed {
+        extra.push(format!("seed={s}"));
+    }
+    if let Some(n) = a.env_steps {
+        extra.push(format!("train.env_steps={n}"));
+    }
+    if let Some(m) = a.minutes {
+        extra.push(format!("train.minutes={m}"));
+    }
+    let probe = dir.checkpoints(usize::MAX);
+    let learner = if a.resume {
+        let (found, warnings) = probe.newest_valid();
+        for w in warnings {
+            log.line(&format!("warning: {w}"));
+        }
+        match found {
+            Some((path, state)) => {
+                let cfg = resumed_config(a, &state, &extra)?;
+                log.line(&format!(
+                    "resuming {} from {} (env steps {}, episodes {}, learn steps {})",
+                    run.as_str(),
+                    path.display(),
+                    state.env_steps,
+                    state.episodes,
+                    state.agent.learn_steps()
+                ));
+                let mut state = state;
+                state.config = cfg;
+                Learner::from_state(state)?
+            }
+            None => {
+                log.line(&format!("warning: run {} has no valid checkpoint; starting it afresh", run.as_str()));
+                let cfg = if a.cfg.config.is_none() && dir.config().exists() {
+                    RunConfig::load(Some(&dir.config()), &[a.cfg.set.clone(), extra].concat())?
+                } else {
+                    a.cfg.load(&extra)?
+                };
+                Learner::new(cfg)?
+            }
+        }
+    } else {
+        if !probe.list().is_empty() {
+            bail!(
+                "run `{}` already has checkpoints in {}: pass --resume to continue it, or choose another --run",
+                run.as_str(),
+                probe.path().display()
+            );
+        }
+        Learner::new(a.cfg.load(&extra)?)?
+    };
+    let t = &learner.state.config.train;
+    let budget = Budget { env_steps: t.env_steps, seconds: t.minutes * 60.0 };
+    if budget.env_steps == 0 && budget.seconds == 0.0 {
+        bail!("no budget: set --env-steps N or --minutes M (or train.env_steps / train.minutes)");
+    }
+    airsep::checkpoint::write_atomic(&dir.config(), learner.state.config.to_toml().as_bytes())?;
+    Ok(Setup { run, dir, learner, budget, log })
+}
+
+/// On resume the run keeps its configuration; only `train.*` (budgets, scheduling) may
+/// change, from `--config` or `--set`.
+fn resumed_config(a: &TrainArgs, state: &TrainState, extra: &[String]) -> Result<RunConfig> {
+    let mut sets = a.cfg.set.clone();
+    sets.extend_from_slice(extra);
+    let cfg = RunConfig::load_onto(&state.config, a.cfg.config.as_deref(), &sets)?;
+    if cfg.sim != state.config.sim || cfg.dqn != state.config.dqn || cfg.seed != state.config.seed {
+        bail!("a resumed run keeps its [sim], [dqn] and seed; only train.* values may change");
+    }
+    Ok(cfg)
+}
+
+/// Rolling success rate over the last 100 episodes.
+#[derive(Default)]
+pub struct Recent {
+    window: VecDeque<bool>,
+}
+
+impl Recent {
+    /// Records an episode's success.
+    pub fn push(&mut self, ok: bool) {
+        if self.window.len() == 100 {
+            self.window.pop_front();
+        }
+        self.window.push_back(ok);
+    }
+    /// Percent successful of the window.
+    pub fn pct(&self) -> f64 {
+        if self.window.is_empty() {
+            return 0.0;
+        }
+        100.0 * self.window.iter().filter(|&&b| b).count() as f64 / self.window.len() as f64
+    }
+}
+
+/// Runs `train`.
+pub fn run(a: TrainArgs) -> Result<()> {
+    let stop = stop_flag()?;
+    let s = setup(&a)?;
+    if a.inline {
+        run_inline(s, &stop)
+    } else {
+        crate::train_ipc::run(s, &stop)
+    }
+}
+
+fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
+    let Setup { run, dir, learner, budget, mut log } = s;
+    let cfg = learner.state.config.clone();
+    let resume_steps = learner.state.env_steps;
+    let resume_episodes = learner.state.episodes;
+    let mut episodes_csv = CsvLog::open(&dir.metrics(), EPISODE_HEADER, |l| {
+        l.split(',').next().and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e < resume_episodes)
+    })?;
+    let mut learner_csv = CsvLog::open(&dir.learner_metrics(), LEARNER_HEADER, |l| {
+        l.split(',').nth(1).and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e <= resume_steps)
+    })?;
+    let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
+    let mut t = InlineTrainer::new(learner)?;
+    log.line(&format!(
+        "training {} inline: seed {}, {} flights, budget {}",
+        run.as_str(),
+        cfg.seed,
+        cfg.sim.flights,
+        describe(&budget)
+    ));
+    let start = Instant::now();
+    let elapsed0 = t.state().elapsed_s;
+    let mut last_ckpt = Instant::now();
+    let mut last_row = Instant::now();
+    let mut row_steps = (t.state().env_steps, t.state().agent.learn_steps(), t.state().transitions);
+    let mut recent = Recent::default();
+    let mut prog = Progress::new(&format!("train {}", run.as_str()), budget.total());
+    let (mut loss, mut mean_q) = (0.0f64, 0.0f64);
+    let mut steps = 0u64;
+    while !budget.spent(steps, start.elapsed().as_secs_f64()) && !stop.load(Ordering::Relaxed) {
+        let out = t.step()?;
+        steps += 1;
+        if let Some(l) = out.learn {
+            loss = l.loss as f64;
+            mean_q = l.mean_q as f64;
+        }
+        let st = t.state();
+        if let Some(m) = &out.episode {
+            recent.push(m.success());
+            episodes_csv.row(&episode_line(&EpisodeRow {
+                episode: st.episodes - 1,
+                actor: 0,
+                policy_version: st.agent.learn_steps(),
+                env_steps: st.env_steps,
+                m,
+                epsilon: t.learner.epsilon(),
+            }))?;
+        }
+        if last_row.elapsed().as_secs_f64() >= 2.0 {
+            let dt = last_row.elapsed().as_secs_f64();
+            learner_csv.row(&learner_line(&LearnerRow {
+                time_s: elapsed0 + start.elapsed().as_secs_f64(),
+                env_steps: st.env_steps,
+                episodes: st.episodes,
+                learn_steps: st.agent.learn_steps(),
+                transitions: st.transitions,
+                loss,
+                mean_q,
+                epsilon: t.learner.epsilon(),
+                transitions_per_s: (st.transitions - row_steps.2) as f64 / dt,
+                learn_steps_per_s: (st.agent.learn_steps() - row_steps.1) as f64 / dt,
+                policy_lag: 0.0,
+                replay_size: st.replay.len(),
+                dropped: 0,
+            }))?;
+            row_steps = (st.env_steps, st.agent.learn_steps(), st.transitions);
+            last_row = Instant::now();
+            let pos = if budget.env_steps > 0 { steps } else { start.elapsed().as_secs() };
+            let eps = t.learner.epsilon();
+            let (ep, ls) = (st.episodes, st.agent.learn_steps());
+            prog.set(pos, || {
+                format!("ep {ep} learn {ls} eps {eps:.3} success(100) {:.0}% loss {loss:.4}", recent.pct())
+            });
+        }
+        if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
+            t.state_mut().elapsed_s = elapsed0 + start.elapsed().as_secs_f64();
+            let seq = t.state().env_steps;
+            ckpts.save(seq, t.checkpoint_state())?;
+            last_ckpt = Instant::now();
+        }
+    }
+    prog.finish();
+    t.state_mut().elapsed_s = elapsed0 + start.elapsed().as_secs_f64();
+    let seq = t.state().env_steps;
+    let path = ckpts.save(seq, t.checkpoint_state())?;
+    let st = t.state();
+    log.line(&format!(
+        "{}: {} env steps ({} this run), {} episodes, {} learn steps, success(last 100) {:.1}%, checkpoint {}",
+        if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
+        st.env_steps,
+        st.env_steps - resume_steps,
+        st.episodes,
+        st.agent.learn_steps(),
+        recent.pct(),
+        path.display()
+    ));
+    Ok(())
+}
+
+/// The budget in words.
+pub fn describe(b: &Budget) -> String {
+    match (b.env_steps, b.seconds) {
+        (0, s) => format!("{:.1} min", s / 60.0),
+        (n, s) if s == 0.0 => format!("{n} env steps"),
+        (n, s) => format!("{n} env steps or {:.1} min", s / 60.0),
+    }
+}

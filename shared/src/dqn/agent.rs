@@ -1,0 +1,709 @@
+//! The DQN agent: online and target Q-networks, their Adam state and the
+//! learn step (TD target, Huber loss, backpropagation, Adam, periodic target
+//! update), plus batched greedy and epsilon-greedy action selection.
+//!
+//! Every buffer the learn step touches is preallocated in a workspace that is
+//! reused from step to step, so after the first step with a given batch size
+//! the hot loop allocates nothing of its own.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::DqnError;
+use super::config::DqnConfig;
+use super::replay::Batch;
+use crate::nn::{Adam, Mlp, MlpWorkspace, huber_selected};
+
+/// Figures from one learn step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LearnStats {
+    /// Mean Huber loss over the batch, before the update.
+    pub loss: f32,
+    /// Mean online Q-value of the taken actions, before the update.
+    pub mean_q: f32,
+}
+
+/// Online network, target network, optimiser state and learn-step counter:
+/// everything a checkpoint needs to resume learning exactly.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(try_from = "AgentData")]
+pub struct Agent {
+    config: DqnConfig,
+    online: Mlp,
+    target: Mlp,
+    adam: Adam,
+    learn_steps: u64,
+    #[serde(skip)]
+    ws: Workspace,
+}
+
+/// Unchecked wire form of [`Agent`], validated on deserialisation.
+#[derive(Deserialize)]
+struct AgentData {
+    config: DqnConfig,
+    online: Mlp,
+    target: Mlp,
+    adam: Adam,
+    learn_steps: u64,
+}
+
+impl TryFrom<AgentData> for Agent {
+    type Error = DqnError;
+
+    fn try_from(d: AgentData) -> Result<Self, DqnError> {
+        d.config.validate()?;
+        let sizes = d
+            .config
+            .layer_sizes(d.online.input_dim(), d.online.output_dim());
+        if d.online.sizes() != sizes || d.target.sizes() != sizes {
+            return Err(DqnError::Corrupt(format!(
+                "networks {:?} / {:?} do not match the configured layers {sizes:?}",
+                d.online.sizes(),
+                d.target.sizes()
+            )));
+        }
+        if d.online.output_dim() > usize::from(u8::MAX) + 1 {
+            return Err(DqnError::Corrupt(format!(
+                "{} actions do not fit a u8 action index",
+                d.online.output_dim()
+            )));
+        }
+        if d.adam.num_params() != d.online.num_params() || *d.adam.config() != d.config.adam() {
+            return Err(DqnError::Corrupt(
+                "optimiser state does not match the network or config".into(),
+            ));
+        }
+        Ok(Self {
+            config: d.config,
+            online: d.online,
+            target: d.target,
+            adam: d.adam,
+            learn_steps: d.learn_steps,
+            ws: Workspace::default(),
+        })
+    }
+}
+
+/// Scratch buffers reused across calls; rebuilt lazily after deserialisation.
+#[derive(Clone, Debug, Default)]
+struct Workspace {
+    /// Online network on s (kept for backward), and on s' for Double DQN.
+    online: MlpWorkspace,
+    /// Target network on s'.
+    target: MlpWorkspace,
+    /// Online network for action selection, so acting never clobbers a learn step.
+    act: MlpWorkspace,
+    /// TD targets y, one per sample.
+    targets: Vec<f32>,
+}
+
+/// Index of the largest entry, the first one on ties.
+fn argmax(col: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &v) in col.iter().enumerate().skip(1) {
+        if v > col[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+impl Agent {
+    /// A fresh agent for `obs_dim`-float observations and `n_actions`
+    /// actions; the target network starts as an exact copy of the online one.
+    pub fn new<R: Rng + ?Sized>(
+        config: DqnConfig,
+        obs_dim: usize,
+        n_actions: usize,
+        rng: &mut R,
+    ) -> Result<Self, DqnError> {
+        config.validate()?;
+        if n_actions == 0 || n_actions > usize::from(u8::MAX) + 1 {
+            return Err(DqnError::Config(format!(
+                "{n_actions} actions do not fit a u8 action index"
+            )));
+        }
+        let online = Mlp::new(&config.layer_sizes(obs_dim, n_actions), rng)?;
+        let adam = Adam::new(online.num_params(), config.adam())?;
+        Ok(Self {
+            target: online.clone(),
+            online,
+            adam,
+            config,
+            learn_steps: 0,
+            ws: Workspace::default(),
+        })
+    }
+
+    /// The hyperparameters.
+    pub fn config(&self) -> &DqnConfig {
+        &self.config
+    }
+
+    /// The network being trained (and published to actors).
+    pub fn online(&self) -> &Mlp {
+        &self.online
+    }
+
+    /// The slowly updated network the TD targets bootstrap from.
+    pub fn target(&self) -> &Mlp {
+        &self.target
+    }
+
+    /// The optimiser state.
+    pub fn adam(&self) -> &Adam {
+        &self.adam
+    }
+
+    /// Learn steps taken so far.
+    pub fn learn_steps(&self) -> u64 {
+        self.learn_steps
+    }
+
+    /// Floats per observation.
+    pub fn obs_dim(&self) -> usize {
+        self.online.input_dim()
+    }
+
+    /// Number of actions.
+    pub fn n_actions(&self) -> usize {
+        self.online.output_dim()
+    }
+
+    /// Exploration rate after `env_steps` environment steps (thesis eq. 1.13).
+    pub fn epsilon(&self, env_steps: u64) -> f64 {
+        self.config.epsilon().value(env_steps)
+    }
+
+    fn check_batch(&self, batch: &Batch) -> Result<(), DqnError> {
+        if batch.is_empty() {
+            return Err(crate::nn::NnError::EmptyBatch.into());
+        }
+        if batch.obs_dim() != self.obs_dim() {
+            return Err(DqnError::Length {
+                what: "batch obs_dim",
+                expected: self.obs_dim(),
+                got: batch.obs_dim(),
+            });
+        }
+        Ok(())
+    }
+
+    /// TD targets `y = r + gamma (1 - done) Q_target(s', a*)` for the batch,
+    /// with `a* = argmax_a Q_target(s', a)`, or `argmax_a Q_online(s', a)`
+    /// under Double DQN.
+    pub fn td_targets(&mut self, batch: &Batch) -> Result<&[f32], DqnError> {
+        self.check_batch(batch)?;
+        self.compute_targets(batch)?;
+        Ok(&self.ws.targets)
+    }
+
+    fn compute_targets(&mut self, batch: &Batch) -> Result<(), DqnError> {
+        let n = batch.len();
+        let k = self.n_actions();
+        let gamma = self.config.gamma as f32;
+        let ws = &mut self.ws;
+        ws.targets.resize(n, 0.0);
+        self.target.forward(batch.next_obs(), n, &mut ws.target)?;
+        let qt = ws.target.output_slice();
+        let bootstrap = batch
+            .rewards()
+            .iter()
+            .zip(batch.dones())
+            .zip(&mut ws.targets);
+        if self.config.double_dqn {
+            self.online.forward(batch.next_obs(), n, &mut ws.online)?;
+            let cols = ws
+                .online
+                .output_slice()
+                .chunks_exact(k)
+                .zip(qt.chunks_exact(k));
+            for (((&r, &d), y), (co, ct)) in bootstrap.zip(cols) {
+                *y = r + gamma * (1.0 - d) * ct[argmax(co)];
+            }
+        } else {
+            for (((&r, &d), y), ct) in bootstrap.zip(qt.chunks_exact(k)) {
+                *y = r + gamma * (1.0 - d) * ct[argmax(ct)];
+            }
+        }
+        Ok(())
+    }
+
+    /// One learn step on `batch`: TD targets from the target network, Huber
+    /// loss on the taken actions' online Q-values, backpropagation, one Adam
+    /// step, and every `target_update_every` steps a target update with
+    /// coefficient `tau`. On error nothing is changed.
+    pub fn learn(&mut self, batch: &Batch) -> Result<LearnStats, DqnError> {
+        self.check_batch(batch)?;
+        let n = batch.len();
+        let k = self.n_actions();
+        if let Some((row, &action)) = batch
+            .actions()
+            .iter()
+            .enumerate()
+            .find(|&(_, &a)| usize::from(a) >= k)
+        {
+            return Err(crate::nn::NnError::ActionOutOfRange {
+                action,
+                row,
+                outputs: k,
+            }
+            .into());
+        }
+        self.compute_targets(batch)?;
+        let ws = &mut self.ws;
+        self.online.forward(batch.obs(), n, &mut ws.online)?;
+        let (q, grad) = ws.online.output_and_grad_mut();
+        let loss = huber_selected(
+            q,
+            k,
+            batch.actions(),
+            &ws.targets,
+            self.config.huber_beta as f32,
+            grad,
+        )?;
+        let q_taken: f64 = q
+            .chunks_exact(k)
+            .zip(batch.actions())
+            .map(|(c, &a)| f64::from(c[usize::from(a)]))
+            .sum();
+        self.online.backward(batch.obs(), &mut ws.online)?;
+        self.adam
+            .step(self.online.params_mut(), ws.online.grads())?;
+        self.learn_steps += 1;
+        // `%` rather than `is_multiple_of`, which is newer than the crate's MSRV (1.85).
+        #[allow(clippy::manual_is_multiple_of)]
+        if self.learn_steps % self.config.target_update_every == 0 {
+            self.update_target();
+        }
+        Ok(LearnStats {
+            loss,
+            mean_q: (q_taken / n as f64) as f32,
+        })
+    }
+
+    /// Moves the target network towards the online one:
+    /// `target = tau * online + (1 - tau) * target`, an exact copy when tau = 1.
+    pub fn update_target(&mut self) {
+        let tau = self.config.tau as f32;
+        if tau == 1.0 {
+            self.target
+                .params_mut()
+                .copy_from_slice(self.online.params_slice());
+        } else {
+            for (t, &o) in self
+                .target
+                .params_mut()
+                .iter_mut()
+                .zip(self.online.params_slice())
+            {
+                *t = tau * o + (1.0 - tau) * *t;
+            }
+        }
+    }
+
+    /// Online Q-values (`n_actions x n`) of `n` observations stored back to back.
+    pub fn q_values(
+        &mut self,
+        obs_flat: &[f32],
+        n: usize,
+    ) -> Result<nalgebra::DMatrixView<'_, f32>, DqnError> {
+        Ok(self.online.forward(obs_flat, n, &mut self.ws.act)?)
+    }
+
+    /// Greedy action of each of `n` observations stored back to back in
+    /// `obs_flat`, from one batched forward pass; `out` must be `n` long.
+    pub fn greedy_actions(
+        &mut self,
+        obs_flat: &[f32],
+        n: usize,
+        out: &mut [u8],
+    ) -> Result<(), DqnError> {
+        if out.len() != n {
+            return Err(DqnError::Length {
+                what: "action buffer",
+                expected: n,
+                got: out.len(),
+            });
+        }
+        let k = self.n_actions();
+        self.online.forward(obs_flat, n, &mut self.ws.act)?;
+        for (a, col) in out
+            .iter_mut()
+            .zip(self.ws.act.output_slice().chunks_exact(k))
+        {
+            // n_actions <= 256 is checked at construction.
+            *a = argmax(col) as u8;
+        }
+        Ok(())
+    }
+
+    /// Epsilon-greedy actions: each of the `n` observations independently
+    /// takes a uniformly random action with probability `epsilon`, else its
+    /// greedy one. Draws one uniform per observation, plus one action draw
+    /// per explored observation, in order.
+    pub fn epsilon_greedy_actions<R: Rng + ?Sized>(
+        &mut self,
+        obs_flat: &[f32],
+        n: usize,
+        epsilon: f64,
+        rng: &mut R,
+        out: &mut [u8],
+    ) -> Result<(), DqnError> {
+        if !(0.0..=1.0).contains(&epsilon) {
+            return Err(DqnError::Config(format!(
+                "epsilon {epsilon} must be in [0, 1]"
+            )));
+        }
+        self.greedy_actions(obs_flat, n, out)?;
+        let k = self.n_actions();
+        for a in out.iter_mut() {
+            if rng.random::<f64>() < epsilon {
+                *a = rng.random_range(0..k) as u8;
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dqn::ReplayBuffer;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    fn rng(seed: u64) -> ChaCha8Rng {
+        ChaCha8Rng::seed_from_u64(seed)
+    }
+
+    fn one_hot(i: usize, n: usize) -> Vec<f32> {
+        (0..n).map(|k| if k == i { 1.0 } else { 0.0 }).collect()
+    }
+
+    fn random_batch(r: &mut ChaCha8Rng, obs_dim: usize, n: usize, n_actions: usize) -> Batch {
+        let mut b = Batch::new(obs_dim, n);
+        for i in 0..n {
+            let o: Vec<f32> = (0..obs_dim).map(|_| r.random_range(-1.0..1.0)).collect();
+            let o2: Vec<f32> = (0..obs_dim).map(|_| r.random_range(-1.0..1.0)).collect();
+            let a = r.random_range(0..n_actions) as u8;
+            b.set(i, &o, a, r.random_range(-1.0..1.0), &o2, r.random_bool(0.1))
+                .unwrap();
+        }
+        b
+    }
+
+    /// Deterministic chain 0-1-2-3-(4): action 1 moves right, action 0 moves
+    /// left (staying at 0); stepping right from 3 ends the episode with reward 1.
+    #[test]
+    fn learns_closed_form_q_values_of_a_chain() {
+        const S: usize = 5;
+        let gamma = 0.9f64;
+        for double_dqn in [false, true] {
+            let config = DqnConfig {
+                hidden_sizes: vec![32, 32],
+                lr: 1e-3,
+                gamma,
+                batch_size: 32,
+                target_update_every: 10,
+                double_dqn,
+                ..DqnConfig::default()
+            };
+            let mut r = rng(42);
+            let mut agent = Agent::new(config, S, 2, &mut r).unwrap();
+            let mut replay = ReplayBuffer::new(S, 100).unwrap();
+            for s in 0..4usize {
+                let left = s.saturating_sub(1);
+                replay
+                    .push(&one_hot(s, S), 0, 0.0, &one_hot(left, S), false)
+                    .unwrap();
+                let done = s == 3;
+                replay
+                    .push(
+                        &one_hot(s, S),
+                        1,
+                        if done { 1.0 } else { 0.0 },
+                        &one_hot(s + 1, S),
+                        done,
+                    )
+                    .unwrap();
+            }
+            let mut batch = Batch::default();
+            for _ in 0..4000 {
+                replay.sample(&mut r, 32, &mut batch).unwrap();
+                agent.learn(&batch).unwrap();
+            }
+            // Q*(s, right) = gamma^(3 - s); Q*(s, left) = gamma * V*(max(s - 1, 0)).
+            let v = |s: usize| gamma.powi(3 - s as i32);
+            let obs: Vec<f32> = (0..4).flat_map(|s| one_hot(s, S)).collect();
+            let q = agent.q_values(&obs, 4).unwrap().clone_owned();
+            for s in 0..4usize {
+                let want = [gamma * v(s.saturating_sub(1)), v(s)];
+                for a in 0..2 {
+                    let got = f64::from(q[(a, s)]);
+                    assert!(
+                        (got - want[a]).abs() < 0.02,
+                        "double={double_dqn} Q({s},{a}) = {got}, want {}",
+                        want[a]
+                    );
+                }
+            }
+            let mut acts = [9u8; 4];
+            agent.greedy_actions(&obs, 4, &mut acts).unwrap();
+            assert_eq!(acts, [1, 1, 1, 1]);
+        }
+    }
+
+    #[test]
+    fn td_loss_falls_on_a_fixed_batch() {
+        let config = DqnConfig {
+            lr: 1e-3,
+            target_update_every: u64::MAX,
+            ..DqnConfig::default()
+        };
+        let mut r = rng(1);
+        let mut agent = Agent::new(config, 35, 10, &mut r).unwrap();
+        let batch = random_batch(&mut r, 35, 64, 10);
+        let first = agent.learn(&batch).unwrap();
+        let mut last = first;
+        for _ in 0..300 {
+            last = agent.learn(&batch).unwrap();
+        }
+        assert!(
+            last.loss < 0.2 * first.loss,
+            "loss {} -> {}",
+            first.loss,
+            last.loss
+        );
+        assert!(first.loss.is_finite() && first.mean_q.is_finite());
+        assert_eq!(agent.learn_steps(), 301);
+        assert_eq!(agent.adam().steps(), 301);
+    }
+
+    #[test]
+    fn double_dqn_target_differs_from_vanilla_in_a_crafted_case() {
+        // Linear 1 -> 2 networks, s' = [1]: Q = W + b.
+        let mut batch = Batch::new(1, 2);
+        batch.set(0, &[1.0], 0, 0.5, &[1.0], false).unwrap();
+        batch.set(1, &[1.0], 1, 2.0, &[1.0], true).unwrap();
+        let mut targets = Vec::new();
+        for double_dqn in [false, true] {
+            let config = DqnConfig {
+                hidden_sizes: vec![],
+                gamma: 0.5,
+                double_dqn,
+                ..DqnConfig::default()
+            };
+            let mut agent = Agent::new(config, 1, 2, &mut rng(0)).unwrap();
+            // Layout [W(2x1), b(2)]: online prefers action 0, target rates action 1 higher.
+            agent.online.set_params(&[2.0, 1.0, 0.0, 0.0]).unwrap();
+            agent.target.set_params(&[1.0, 3.0, 0.0, 0.0]).unwrap();
+            targets.push(agent.td_targets(&batch).unwrap().to_vec());
+        }
+        // Vanilla: 0.5 + 0.5 * max(1, 3); double: 0.5 + 0.5 * Q_target(s', argmax online = 0).
+        assert_eq!(targets[0], [2.0, 2.0]);
+        assert_eq!(targets[1], [1.0, 2.0]);
+    }
+
+    #[test]
+    fn terminal_transitions_do_not_bootstrap() {
+        let mut r = rng(3);
+        let mut agent = Agent::new(DqnConfig::default(), 4, 3, &mut r).unwrap();
+        let mut batch = random_batch(&mut r, 4, 8, 3);
+        for i in 0..8 {
+            let (o, o2) = (
+                batch.obs()[i * 4..i * 4 + 4].to_vec(),
+                batch.next_obs()[i * 4..i * 4 + 4].to_vec(),
+            );
+            batch.set(i, &o, 0, i as f32, &o2, true).unwrap();
+        }
+        let y = agent.td_targets(&batch).unwrap();
+        assert_eq!(y, (0..8).map(|i| i as f32).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn hard_target_update_copies_exactly_every_k_steps() {
+        let config = DqnConfig {
+            lr: 1e-3,
+            target_update_every: 4,
+            tau: 1.0,
+            ..DqnConfig::default()
+        };
+        let mut r = rng(5);
+        let mut agent = Agent::new(config, 6, 3, &mut r).unwrap();
+        assert_eq!(agent.online, agent.target);
+        let batch = random_batch(&mut r, 6, 16, 3);
+        let initial = agent.target.params();
+        for step in 1..=9 {
+            agent.learn(&batch).unwrap();
+            match step {
+                1..=3 => assert_eq!(agent.target.params(), initial, "step {step}"),
+                4 | 8 => assert_eq!(agent.target.params(), agent.online.params(), "step {step}"),
+                _ => assert_ne!(agent.target.params(), agent.online.params(), "step {step}"),
+            }
+        }
+    }
+
+    #[test]
+    fn soft_target_update_blends() {
+        let tau = 0.25f32;
+        let config = DqnConfig {
+            lr: 1e-2,
+            target_update_every: 2,
+            tau: f64::from(tau),
+            ..DqnConfig::default()
+        };
+        let mut r = rng(6);
+        let mut agent = Agent::new(config, 6, 3, &mut r).unwrap();
+        let batch = random_batch(&mut r, 6, 16, 3);
+        let before = agent.target.params();
+        agent.learn(&batch).unwrap();
+        assert_eq!(agent.target.params(), before);
+        agent.learn(&batch).unwrap();
+        let online = agent.online.params();
+        let want: Vec<f32> = online
+            .iter()
+            .zip(&before)
+            .map(|(&o, &t)| tau * o + (1.0 - tau) * t)
+            .collect();
+        assert_eq!(agent.target.params(), want);
+        assert_ne!(agent.target.params(), online);
+        assert_ne!(agent.target.params(), before);
+    }
+
+    #[test]
+    fn batched_greedy_actions_match_row_by_row() {
+        let mut r = rng(8);
+        let mut agent = Agent::new(DqnConfig::default(), 35, 10, &mut r).unwrap();
+        let n = 17;
+        // Wide inputs so the outputs are not dominated by the biases and actions vary.
+        let obs: Vec<f32> = (0..35 * n).map(|_| r.random_range(-20.0..20.0)).collect();
+        let mut batched = vec![0u8; n];
+        agent.greedy_actions(&obs, n, &mut batched).unwrap();
+        for j in 0..n {
+            let mut one = [0u8];
+            agent
+                .greedy_actions(&obs[j * 35..(j + 1) * 35], 1, &mut one)
+                .unwrap();
+            assert_eq!(one[0], batched[j]);
+            let q = agent.q_values(&obs[j * 35..(j + 1) * 35], 1).unwrap();
+            assert_eq!(q.column(0).argmax().0, usize::from(one[0]));
+        }
+        assert!(
+            batched.iter().any(|&a| a != batched[0]),
+            "random network should not pick one action for all"
+        );
+        assert!(matches!(
+            agent.greedy_actions(&obs, n, &mut [0; 3]),
+            Err(DqnError::Length { .. })
+        ));
+        assert!(agent.greedy_actions(&obs[1..], n, &mut batched).is_err());
+        agent.greedy_actions(&[], 0, &mut []).unwrap();
+    }
+
+    #[test]
+    fn epsilon_greedy_explores_with_probability_epsilon() {
+        let mut r = rng(9);
+        let mut agent = Agent::new(DqnConfig::default(), 5, 4, &mut r).unwrap();
+        let n = 2000;
+        let obs: Vec<f32> = (0..5 * n).map(|_| r.random_range(-1.0..1.0)).collect();
+        let mut greedy = vec![0u8; n];
+        agent.greedy_actions(&obs, n, &mut greedy).unwrap();
+        let mut out = vec![0u8; n];
+        agent
+            .epsilon_greedy_actions(&obs, n, 0.0, &mut rng(1), &mut out)
+            .unwrap();
+        assert_eq!(out, greedy);
+        agent
+            .epsilon_greedy_actions(&obs, n, 1.0, &mut rng(1), &mut out)
+            .unwrap();
+        let mut again = vec![0u8; n];
+        agent
+            .epsilon_greedy_actions(&obs, n, 1.0, &mut rng(1), &mut again)
+            .unwrap();
+        assert_eq!(out, again, "same seed, same actions");
+        for a in 0..4u8 {
+            let c = out.iter().filter(|&&x| x == a).count();
+            assert!((400..600).contains(&c), "action {a} drawn {c} times of {n}");
+        }
+        agent
+            .epsilon_greedy_actions(&obs, n, 0.3, &mut rng(2), &mut out)
+            .unwrap();
+        let differ = out.iter().zip(&greedy).filter(|(a, b)| a != b).count();
+        // Explored 30% of the time, and a random action misses the greedy one 3/4 of the time.
+        assert!((380..520).contains(&differ), "{differ}");
+        assert!(
+            agent
+                .epsilon_greedy_actions(&obs, n, 1.5, &mut rng(2), &mut out)
+                .is_err()
+        );
+        assert!((agent.epsilon(0) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn serde_round_trip_resumes_learning_bit_identically() {
+        let config = DqnConfig {
+            double_dqn: true,
+            tau: 0.5,
+            target_update_every: 3,
+            ..DqnConfig::default()
+        };
+        let mut r = rng(10);
+        let mut agent = Agent::new(config, 35, 10, &mut r).unwrap();
+        let batch = random_batch(&mut r, 35, 64, 10);
+        for _ in 0..5 {
+            agent.learn(&batch).unwrap();
+        }
+        let cfg = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(&agent, cfg).unwrap();
+        let (mut back, _): (Agent, _) = bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+        assert_eq!(bincode::serde::encode_to_vec(&back, cfg).unwrap(), bytes);
+        for _ in 0..4 {
+            let (a, b) = (agent.learn(&batch).unwrap(), back.learn(&batch).unwrap());
+            assert_eq!(a.loss.to_bits(), b.loss.to_bits());
+        }
+        let bits = |m: &Mlp| m.params().iter().map(|p| p.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&agent.online), bits(&back.online));
+        assert_eq!(bits(&agent.target), bits(&back.target));
+        assert_eq!(agent.adam, back.adam);
+        assert_eq!(agent.learn_steps(), back.learn_steps());
+    }
+
+    #[test]
+    fn bad_batches_are_rejected_without_changing_state() {
+        let mut r = rng(11);
+        let mut agent = Agent::new(DqnConfig::default(), 4, 3, &mut r).unwrap();
+        let before = agent.online.params();
+        let mut batch = random_batch(&mut r, 4, 8, 3);
+        let (o, o2) = (batch.obs()[..4].to_vec(), batch.next_obs()[..4].to_vec());
+        batch.set(0, &o, 3, 0.0, &o2, false).unwrap();
+        assert!(matches!(
+            agent.learn(&batch),
+            Err(DqnError::Nn(crate::nn::NnError::ActionOutOfRange {
+                action: 3,
+                row: 0,
+                outputs: 3
+            }))
+        ));
+        assert!(matches!(
+            agent.learn(&random_batch(&mut r, 5, 8, 3)),
+            Err(DqnError::Length { .. })
+        ));
+        assert!(agent.learn(&Batch::new(4, 0)).is_err());
+        assert_eq!(agent.online.params(), before);
+        assert_eq!((agent.learn_steps(), agent.adam().steps()), (0, 0));
+        assert!(Agent::new(DqnConfig::default(), 4, 300, &mut r).is_err());
+        assert!(
+            Agent::new(
+                DqnConfig {
+                    gamma: -1.0,
+                    ..DqnConfig::default()
+                },
+                4,
+                3,
+                &mut r
+            )
+            .is_err()
+        );
+    }
+}

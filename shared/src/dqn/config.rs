@@ -1,0 +1,233 @@
+//! Every DQN learning hyperparameter in one serde struct, each documented with
+//! its meaning and default, and the thesis preset (SPEC section 9, thesis
+//! Table 4.3).
+
+use serde::{Deserialize, Serialize};
+
+use super::DqnError;
+use super::epsilon::EpsilonSchedule;
+use crate::nn::AdamConfig;
+
+/// DQN hyperparameters. Missing fields in a config file take their defaults;
+/// unknown fields are rejected so a misspelt hyperparameter cannot be ignored.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DqnConfig {
+    /// Sizes of the hidden layers between the observation input and the
+    /// Q-value output, each followed by a ReLU. Default `[64, 64, 64]`
+    /// (network 35-64-64-64-10).
+    pub hidden_sizes: Vec<usize>,
+    /// Adam learning rate. Default 1e-4.
+    pub lr: f64,
+    /// Adam first-moment decay rate. Default 0.9.
+    pub adam_beta1: f64,
+    /// Adam second-moment decay rate. Default 0.999.
+    pub adam_beta2: f64,
+    /// Adam denominator epsilon. Default 1e-8.
+    pub adam_eps: f64,
+    /// Huber (smooth L1) loss threshold between its quadratic and linear
+    /// parts, in units of TD error. Default 1.
+    pub huber_beta: f64,
+    /// Discount factor gamma of the TD target. Default 0.98.
+    pub gamma: f64,
+    /// Transitions per learn step (minibatch size). Default 64.
+    pub batch_size: usize,
+    /// Replay buffer capacity in transitions; the oldest is overwritten when
+    /// full. Default 10,000.
+    pub replay_capacity: usize,
+    /// Learn steps between target-network updates. Default 10.
+    pub target_update_every: u64,
+    /// Target update coefficient: target = tau * online + (1 - tau) * target;
+    /// 1 is a hard copy. Default 1.
+    pub tau: f64,
+    /// Double DQN: the online network picks the next action and the target
+    /// network values it, which curbs max-operator overestimation. Default false.
+    pub double_dqn: bool,
+    /// Exploration floor, epsilon after infinitely many environment steps. Default 0.1.
+    pub eps_min: f64,
+    /// Exploration at the first environment step. Default 1.
+    pub eps_max: f64,
+    /// Exponential decay rate of epsilon per environment step (thesis eq. 1.13). Default 1e-4.
+    pub eps_decay: f64,
+    /// Replay transitions required before the first learn step, so early
+    /// minibatches are not drawn from a handful of correlated transitions.
+    /// Default 1,000.
+    pub learning_starts: usize,
+}
+
+impl Default for DqnConfig {
+    fn default() -> Self {
+        Self::thesis()
+    }
+}
+
+impl DqnConfig {
+    /// The thesis' own values (SPEC section 9).
+    pub fn thesis() -> Self {
+        let adam = AdamConfig::default();
+        Self {
+            hidden_sizes: vec![64, 64, 64],
+            lr: 1e-4,
+            adam_beta1: adam.beta1,
+            adam_beta2: adam.beta2,
+            adam_eps: adam.eps,
+            huber_beta: 1.0,
+            gamma: 0.98,
+            batch_size: 64,
+            replay_capacity: 10_000,
+            target_update_every: 10,
+            tau: 1.0,
+            double_dqn: false,
+            eps_min: 0.1,
+            eps_max: 1.0,
+            eps_decay: 1e-4,
+            learning_starts: 1_000,
+        }
+    }
+
+    /// Adam settings taken from this config.
+    pub fn adam(&self) -> AdamConfig {
+        AdamConfig {
+            lr: self.lr,
+            beta1: self.adam_beta1,
+            beta2: self.adam_beta2,
+            eps: self.adam_eps,
+        }
+    }
+
+    /// Exploration schedule taken from this config.
+    pub fn epsilon(&self) -> EpsilonSchedule {
+        EpsilonSchedule {
+            min: self.eps_min,
+            max: self.eps_max,
+            decay: self.eps_decay,
+        }
+    }
+
+    /// Layer sizes of the Q-network for this observation and action count.
+    pub fn layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
+        let mut s = Vec::with_capacity(self.hidden_sizes.len() + 2);
+        s.push(obs_dim);
+        s.extend_from_slice(&self.hidden_sizes);
+        s.push(n_actions);
+        s
+    }
+
+    /// Checks every value is in its valid range.
+    pub fn validate(&self) -> Result<(), DqnError> {
+        let bad = |msg: String| Err(DqnError::Config(msg));
+        if self.hidden_sizes.contains(&0) {
+            return bad(format!(
+                "hidden_sizes {:?} contains a zero",
+                self.hidden_sizes
+            ));
+        }
+        self.adam()
+            .validate()
+            .map_err(|e| DqnError::Config(e.to_string()))?;
+        if !(self.huber_beta >= 0.0 && self.huber_beta.is_finite()) {
+            return bad(format!(
+                "huber_beta {} must be finite and >= 0",
+                self.huber_beta
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return bad(format!("gamma {} must be in [0, 1]", self.gamma));
+        }
+        if self.batch_size == 0 {
+            return bad("batch_size must be positive".into());
+        }
+        if self.replay_capacity == 0 {
+            return bad("replay_capacity must be positive".into());
+        }
+        if self.target_update_every == 0 {
+            return bad("target_update_every must be at least 1".into());
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad(format!("tau {} must be in (0, 1]", self.tau));
+        }
+        self.epsilon().validate()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thesis_preset_matches_spec_section_9() {
+        let c = DqnConfig::thesis();
+        assert_eq!(c.layer_sizes(35, 10), vec![35, 64, 64, 64, 10]);
+        assert_eq!((c.lr, c.gamma, c.tau, c.huber_beta), (1e-4, 0.98, 1.0, 1.0));
+        assert_eq!(
+            (c.batch_size, c.replay_capacity, c.target_update_every),
+            (64, 10_000, 10)
+        );
+        assert_eq!((c.eps_min, c.eps_max, c.eps_decay), (0.1, 1.0, 1e-4));
+        assert!(!c.double_dqn);
+        c.validate().unwrap();
+        assert_eq!(DqnConfig::default(), c);
+    }
+
+    #[test]
+    fn invalid_values_are_rejected() {
+        for c in [
+            DqnConfig {
+                gamma: 1.5,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                tau: 0.0,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                batch_size: 0,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                target_update_every: 0,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                hidden_sizes: vec![64, 0],
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                lr: 0.0,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                eps_min: 0.5,
+                eps_max: 0.2,
+                ..DqnConfig::default()
+            },
+        ] {
+            assert!(matches!(c.validate(), Err(DqnError::Config(_))), "{c:?}");
+        }
+    }
+
+    #[test]
+    fn serde_round_trip_and_partial_files_take_defaults() {
+        let c = DqnConfig {
+            double_dqn: true,
+            tau: 0.005,
+            ..DqnConfig::default()
+        };
+        let cfg = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(&c, cfg).unwrap();
+        let (back, _): (DqnConfig, _) = bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+        assert_eq!(back, c);
+        let partial: DqnConfig =
+            serde_json::from_str(r#"{"gamma": 0.9, "double_dqn": true}"#).unwrap();
+        assert_eq!(
+            partial,
+            DqnConfig {
+                gamma: 0.9,
+                double_dqn: true,
+                ..DqnConfig::default()
+            }
+        );
+        assert!(serde_json::from_str::<DqnConfig>(r#"{"gama": 0.9}"#).is_err());
+    }
+}

@@ -1,0 +1,1038 @@
+//! A fully connected ReLU network with a linear output layer, evaluated on
+//! whole batches at once and trained by explicit backpropagation.
+//!
+//! All weights and biases live in one flat `Vec<f32>` so the network can be
+//! published to actors, checkpointed, soft-updated and stepped by Adam as a
+//! single slice.
+//!
+//! The matrix products run on a register-tiled AVX2/FMA kernel when the CPU
+//! has one (detected at run time) and on nalgebra's `gemm` (the
+//! `matrixmultiply` kernels) otherwise. The two agree to rounding, not to the
+//! bit: outputs are bit-reproducible on one machine, not across CPU families.
+//!
+//! Flat layout, layer by layer (`l = 0..sizes.len() - 1`, `in = sizes[l]`,
+//! `out = sizes[l + 1]`): the weight matrix `W_l` (out x in) in column-major
+//! order, then the bias `b_l` (out).
+
+use nalgebra::{DMatrixView, DMatrixViewMut, DVectorView, Dyn};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::NnError;
+
+/// Multilayer perceptron: `sizes[0]` inputs, ReLU after every hidden layer,
+/// `sizes[last]` linear outputs (Q-values may be negative).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "MlpData")]
+pub struct Mlp {
+    sizes: Vec<usize>,
+    params: Vec<f32>,
+}
+
+/// Unchecked wire form of [`Mlp`]; deserialisation goes through it so a
+/// corrupt checkpoint is rejected instead of producing a network that panics.
+#[derive(Deserialize)]
+struct MlpData {
+    sizes: Vec<usize>,
+    params: Vec<f32>,
+}
+
+impl TryFrom<MlpData> for Mlp {
+    type Error = NnError;
+
+    fn try_from(d: MlpData) -> Result<Self, NnError> {
+        Mlp::from_params(&d.sizes, d.params).map_err(|e| NnError::Corrupt(e.to_string()))
+    }
+}
+
+/// How the dense products are computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Backend {
+    /// nalgebra's `gemm` (the `matrixmultiply` kernels) and plain loops: any CPU.
+    Portable,
+    /// The register-tiled AVX2/FMA kernel in [`avx2`], chosen at run time.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+}
+
+impl Backend {
+    /// The fastest backend this CPU supports (the detection is cached by std).
+    fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            return Backend::Avx2;
+        }
+        Backend::Portable
+    }
+}
+
+/// What happens to each product entry before it is stored.
+#[derive(Clone, Copy, Debug)]
+enum Epilogue<'a> {
+    /// Stored as is.
+    Linear,
+    /// ReLU (a NaN stays NaN rather than being hidden as 0).
+    Relu,
+    /// ReLU derivative: zeroed wherever the activation (same layout as the
+    /// output) is not positive.
+    ReluGrad(&'a [f32]),
+}
+
+/// Strided read-only matrix view: a transpose is the same data with the strides swapped.
+type View<'a> = DMatrixView<'a, f32, Dyn, Dyn>;
+
+/// `c = a * b (+ bias[i] on row i)`, then `epi`; `c` (m x n) and `a` (m x k)
+/// are contiguous column-major, `b` (k x n) has entry (p, j) at
+/// `p * rsb + j * csb`, so a transposed operand costs nothing.
+///
+/// The slice checks here are what make the unchecked kernel sound; the
+/// shapes come from a validated network, so a failure is a bug, not bad input.
+#[allow(clippy::too_many_arguments)]
+fn gemm(
+    backend: Backend,
+    (m, n, k): (usize, usize, usize),
+    a: &[f32],
+    (b, rsb, csb): (&[f32], usize, usize),
+    c: &mut [f32],
+    bias: Option<&[f32]>,
+    epi: Epilogue<'_>,
+) {
+    assert!(a.len() == m * k && c.len() == m * n, "gemm operand sizes");
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(
+        k > 0 && (k - 1) * rsb + (n - 1) * csb < b.len(),
+        "gemm rhs bounds"
+    );
+    assert!(bias.is_none_or(|x| x.len() == m), "gemm bias length");
+    if let Epilogue::ReluGrad(act) = epi {
+        assert_eq!(act.len(), m * n, "gemm mask length");
+    }
+    match backend {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `Avx2` is only chosen when the CPU reports AVX2 and FMA, and
+        // the assertions above bound every address the kernel reads or writes.
+        Backend::Avx2 => unsafe { avx2::gemm((m, n, k), a, (b, rsb, csb), c, bias, epi) },
+        Backend::Portable => portable_gemm((m, n, k), a, (b, rsb, csb), c, bias, epi),
+    }
+}
+
+/// [`gemm`] through nalgebra, for CPUs without AVX2/FMA.
+fn portable_gemm(
+    (m, n, k): (usize, usize, usize),
+    a: &[f32],
+    (b, rsb, csb): (&[f32], usize, usize),
+    c: &mut [f32],
+    bias: Option<&[f32]>,
+    epi: Epilogue<'_>,
+) {
+    let av = View::from_slice_with_strides(a, m, k, 1, m);
+    let bv = View::from_slice_with_strides(b, k, n, rsb, csb);
+    let mut cv = DMatrixViewMut::from_slice(c, m, n);
+    // nalgebra 0.34's own fallback for products with a dimension of 5 or less
+    // indexes strided operands out of bounds, so those are done here.
+    const NALGEBRA_SMALL_DIM: usize = 5;
+    if m > NALGEBRA_SMALL_DIM && n > NALGEBRA_SMALL_DIM && k > NALGEBRA_SMALL_DIM {
+        cv.gemm(1.0, &av, &bv, 0.0);
+    } else {
+        for j in 0..n {
+            for i in 0..m {
+                cv[(i, j)] = (0..k).map(|p| av[(i, p)] * bv[(p, j)]).sum();
+            }
+        }
+    }
+    for (j, col) in c.chunks_exact_mut(m).enumerate() {
+        if let Some(bias) = bias {
+            col.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
+        }
+        match epi {
+            Epilogue::Linear => {}
+            // `<` rather than `max` so a NaN propagates instead of hiding.
+            Epilogue::Relu => col
+                .iter_mut()
+                .for_each(|v| *v = if *v < 0.0 { 0.0 } else { *v }),
+            // A select, not a branch: activity is data-dependent and mispredicts.
+            Epilogue::ReluGrad(act) => {
+                for (v, &a) in col.iter_mut().zip(&act[j * m..(j + 1) * m]) {
+                    *v = if a > 0.0 { *v } else { 0.0 };
+                }
+            }
+        }
+    }
+}
+
+/// AVX2/FMA product kernel for the small matrices of a DQN (tens of rows and
+/// columns, all resident in L1).
+///
+/// At these sizes a general-purpose GEMM spends as long packing its operands
+/// (scalar copies for every strided one) and allocating packing buffers as
+/// multiplying. Here `a` is already column-major, so each 16-row column slice
+/// is two vector loads, and `b` is only ever read by scalar broadcasts, which
+/// work for any stride: nothing is packed or allocated. Bias, ReLU and ReLU
+/// derivative are applied in registers before the single store.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+
+    use super::Epilogue;
+
+    /// Rows per register tile: two 8-lane vectors.
+    const MR: usize = 16;
+    /// Columns per register tile: 2 x 6 accumulators plus two `a` vectors and
+    /// one broadcast use 15 of the 16 ymm registers.
+    const NR: usize = 6;
+
+    /// One MR x NR (or smaller, at the edges) block of the output.
+    struct Tile {
+        k: usize,
+        a: *const f32,
+        lda: usize,
+        b: *const f32,
+        rsb: usize,
+        csb: usize,
+        c: *mut f32,
+        ldc: usize,
+        rows: usize,
+        bias: *const f32,
+        relu: bool,
+        mask: *const f32,
+    }
+
+    /// Kernel behind [`super::gemm`], same contract.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA, and the slices must satisfy the
+    /// bounds [`super::gemm`] asserts.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gemm(
+        (m, n, k): (usize, usize, usize),
+        a: &[f32],
+        (b, rsb, csb): (&[f32], usize, usize),
+        c: &mut [f32],
+        bias: Option<&[f32]>,
+        epi: Epilogue<'_>,
+    ) {
+        let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+        let bias = bias.map_or(std::ptr::null(), <[f32]>::as_ptr);
+        let (relu, mask) = match epi {
+            Epilogue::Linear => (false, std::ptr::null()),
+            Epilogue::Relu => (true, std::ptr::null()),
+            Epilogue::ReluGrad(act) => (false, act.as_ptr()),
+        };
+        let offset = |p: *const f32, by: usize| if p.is_null() { p } else { p.wrapping_add(by) };
+        for j in (0..n).step_by(NR) {
+            let cols = (n - j).min(NR);
+            for i in (0..m).step_by(MR) {
+                let t = Tile {
+                    k,
+                    a: a.wrapping_add(i),
+                    lda: m,
+                    b: b.wrapping_add(j * csb),
+                    rsb,
+                    csb,
+                    c: c.wrapping_add(i + j * m),
+                    ldc: m,
+                    rows: (m - i).min(MR),
+                    bias: offset(bias, i),
+                    relu,
+                    mask: offset(mask, i + j * m),
+                };
+                macro_rules! run {
+                    ($full:literal) => {
+                        match cols {
+                            6 => tile::<6, $full>(&t),
+                            5 => tile::<5, $full>(&t),
+                            4 => tile::<4, $full>(&t),
+                            3 => tile::<3, $full>(&t),
+                            2 => tile::<2, $full>(&t),
+                            _ => tile::<1, $full>(&t),
+                        }
+                    };
+                }
+                // SAFETY: the tile lies inside the operands checked by the caller.
+                unsafe {
+                    if t.rows == MR {
+                        run!(true)
+                    } else {
+                        run!(false)
+                    }
+                }
+            }
+        }
+    }
+
+    /// Computes one tile. `FULL` tiles have all MR rows; edge tiles mask the
+    /// missing rows, whose (possibly out-of-range) addresses are never accessed.
+    ///
+    /// # Safety
+    /// AVX2 and FMA must be available and every unmasked address valid.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn tile<const COLS: usize, const FULL: bool>(t: &Tile) {
+        // SAFETY: per the function contract.
+        unsafe {
+            let zero = _mm256_setzero_ps();
+            let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+            let m0 = _mm256_cmpgt_epi32(_mm256_set1_epi32(t.rows.min(8) as i32), lanes);
+            let m1 = _mm256_cmpgt_epi32(_mm256_set1_epi32(t.rows.saturating_sub(8) as i32), lanes);
+            macro_rules! load2 {
+                ($p:expr) => {{
+                    let p: *const f32 = $p;
+                    if FULL {
+                        (_mm256_loadu_ps(p), _mm256_loadu_ps(p.wrapping_add(8)))
+                    } else {
+                        (
+                            _mm256_maskload_ps(p, m0),
+                            _mm256_maskload_ps(p.wrapping_add(8), m1),
+                        )
+                    }
+                }};
+            }
+            let mut acc = [[zero; 2]; COLS];
+            if !t.bias.is_null() {
+                let (b0, b1) = load2!(t.bias);
+                acc = [[b0, b1]; COLS];
+            }
+            let (mut ap, mut bp) = (t.a, t.b);
+            for _ in 0..t.k {
+                let (a0, a1) = load2!(ap);
+                for (col, acc) in acc.iter_mut().enumerate() {
+                    let bv = _mm256_broadcast_ss(&*bp.wrapping_add(col * t.csb));
+                    acc[0] = _mm256_fmadd_ps(a0, bv, acc[0]);
+                    acc[1] = _mm256_fmadd_ps(a1, bv, acc[1]);
+                }
+                ap = ap.wrapping_add(t.lda);
+                bp = bp.wrapping_add(t.rsb);
+            }
+            for (col, acc) in acc.iter().enumerate() {
+                let (mut v0, mut v1) = (acc[0], acc[1]);
+                if t.relu {
+                    // max(0, v) returns v when v is NaN, as the portable path does.
+                    v0 = _mm256_max_ps(zero, v0);
+                    v1 = _mm256_max_ps(zero, v1);
+                }
+                if !t.mask.is_null() {
+                    let (k0, k1) = load2!(t.mask.wrapping_add(col * t.ldc));
+                    v0 = _mm256_and_ps(v0, _mm256_cmp_ps::<_CMP_GT_OQ>(k0, zero));
+                    v1 = _mm256_and_ps(v1, _mm256_cmp_ps::<_CMP_GT_OQ>(k1, zero));
+                }
+                let cp = t.c.wrapping_add(col * t.ldc);
+                if FULL {
+                    _mm256_storeu_ps(cp, v0);
+                    _mm256_storeu_ps(cp.wrapping_add(8), v1);
+                } else {
+                    _mm256_maskstore_ps(cp, m0, v0);
+                    _mm256_maskstore_ps(cp.wrapping_add(8), m1, v1);
+                }
+            }
+        }
+    }
+}
+
+/// Number of parameters of a network with these layer sizes, after checking them.
+fn count_params(sizes: &[usize]) -> Result<usize, NnError> {
+    if sizes.len() < 2 {
+        return Err(NnError::TooFewLayers(sizes.len()));
+    }
+    if sizes.contains(&0) {
+        return Err(NnError::ZeroSizedLayer(sizes.to_vec()));
+    }
+    Ok(sizes.windows(2).map(|w| w[1] * w[0] + w[1]).sum())
+}
+
+impl Mlp {
+    /// A network with every parameter zero (useful as a buffer to `set_params` into).
+    pub fn zeros(sizes: &[usize]) -> Result<Self, NnError> {
+        let n = count_params(sizes)?;
+        Ok(Self {
+            sizes: sizes.to_vec(),
+            params: vec![0.0; n],
+        })
+    }
+
+    /// A network initialised like PyTorch's `nn.Linear`: every weight and bias
+    /// drawn from U(-1/sqrt(in), 1/sqrt(in)).
+    pub fn new<R: Rng + ?Sized>(sizes: &[usize], rng: &mut R) -> Result<Self, NnError> {
+        let mut net = Self::zeros(sizes)?;
+        for l in 0..net.num_layers() {
+            let bound = 1.0 / (net.sizes[l] as f32).sqrt();
+            let (off, len) = (net.layer_offset(l), net.layer_len(l));
+            for p in &mut net.params[off..off + len] {
+                *p = rng.random_range(-bound..bound);
+            }
+        }
+        Ok(net)
+    }
+
+    /// A network with the given layer sizes and flat parameters (layout in the module doc).
+    pub fn from_params(sizes: &[usize], params: Vec<f32>) -> Result<Self, NnError> {
+        let n = count_params(sizes)?;
+        if params.len() != n {
+            return Err(NnError::ParamLength {
+                expected: n,
+                got: params.len(),
+            });
+        }
+        Ok(Self {
+            sizes: sizes.to_vec(),
+            params,
+        })
+    }
+
+    /// Layer sizes, input first, output last.
+    pub fn sizes(&self) -> &[usize] {
+        &self.sizes
+    }
+
+    /// Number of inputs (observation dimension).
+    pub fn input_dim(&self) -> usize {
+        self.sizes[0]
+    }
+
+    /// Number of outputs (actions).
+    pub fn output_dim(&self) -> usize {
+        self.sizes[self.sizes.len() - 1]
+    }
+
+    /// Number of weight layers (`sizes.len() - 1`).
+    pub fn num_layers(&self) -> usize {
+        self.sizes.len() - 1
+    }
+
+    /// Total number of weights and biases.
+    pub fn num_params(&self) -> usize {
+        self.params.len()
+    }
+
+    /// Copy of the flat parameter vector.
+    pub fn params(&self) -> Vec<f32> {
+        self.params.clone()
+    }
+
+    /// The flat parameter vector, borrowed.
+    pub fn params_slice(&self) -> &[f32] {
+        &self.params
+    }
+
+    /// The flat parameter vector, mutably (its length is fixed by the layer sizes).
+    pub fn params_mut(&mut self) -> &mut [f32] {
+        &mut self.params
+    }
+
+    /// Writes the flat parameters into `out`, which must be exactly `num_params` long.
+    pub fn write_params(&self, out: &mut [f32]) -> Result<(), NnError> {
+        if out.len() != self.params.len() {
+            return Err(NnError::ParamLength {
+                expected: self.params.len(),
+                got: out.len(),
+            });
+        }
+        out.copy_from_slice(&self.params);
+        Ok(())
+    }
+
+    /// Replaces every parameter from a flat vector exactly `num_params` long.
+    pub fn set_params(&mut self, p: &[f32]) -> Result<(), NnError> {
+        if p.len() != self.params.len() {
+            return Err(NnError::ParamLength {
+                expected: self.params.len(),
+                got: p.len(),
+            });
+        }
+        self.params.copy_from_slice(p);
+        Ok(())
+    }
+
+    /// Offset of layer `l`'s weights in the flat vector.
+    fn layer_offset(&self, l: usize) -> usize {
+        self.sizes[..=l]
+            .windows(2)
+            .map(|w| w[1] * w[0] + w[1])
+            .sum()
+    }
+
+    /// Number of weights plus biases of layer `l`.
+    fn layer_len(&self, l: usize) -> usize {
+        self.sizes[l + 1] * self.sizes[l] + self.sizes[l + 1]
+    }
+
+    /// Weight matrix (out x in) and bias of layer `l`, or `None` past the last layer.
+    pub fn layer(&self, l: usize) -> Option<(DMatrixView<'_, f32>, DVectorView<'_, f32>)> {
+        if l >= self.num_layers() {
+            return None;
+        }
+        let (rows, cols) = (self.sizes[l + 1], self.sizes[l]);
+        let off = self.layer_offset(l);
+        let (w, b) = self.params[off..off + rows * cols + rows].split_at(rows * cols);
+        Some((
+            DMatrixView::from_slice(w, rows, cols),
+            DVectorView::from_slice(b, rows),
+        ))
+    }
+
+    /// Checks that `input` holds `n` observations of `input_dim` floats.
+    fn check_input(&self, input: &[f32], n: usize) -> Result<(), NnError> {
+        let dim = self.input_dim();
+        if input.len() != dim * n {
+            return Err(NnError::InputLength {
+                expected: dim * n,
+                got: input.len(),
+                n,
+                dim,
+            });
+        }
+        Ok(())
+    }
+
+    /// Evaluates the network on `n` observations stored back to back in `input`
+    /// (one observation per column of an `input_dim x n` column-major matrix)
+    /// and returns the `output_dim x n` outputs, which live in `ws`.
+    ///
+    /// The workspace keeps every layer's activations for a following
+    /// [`backward`](Self::backward); it only allocates when `n` or the layer
+    /// sizes differ from its previous use.
+    pub fn forward<'w>(
+        &self,
+        input: &[f32],
+        n: usize,
+        ws: &'w mut MlpWorkspace,
+    ) -> Result<DMatrixView<'w, f32>, NnError> {
+        self.forward_with(Backend::detect(), input, n, ws)
+    }
+
+    fn forward_with<'w>(
+        &self,
+        backend: Backend,
+        input: &[f32],
+        n: usize,
+        ws: &'w mut MlpWorkspace,
+    ) -> Result<DMatrixView<'w, f32>, NnError> {
+        self.check_input(input, n)?;
+        ws.prepare(&self.sizes, n);
+        let last = self.num_layers() - 1;
+        let mut off = 0;
+        for l in 0..=last {
+            let (rows, cols) = (self.sizes[l + 1], self.sizes[l]);
+            let (w, b) = self.params[off..off + rows * cols + rows].split_at(rows * cols);
+            off += rows * cols + rows;
+            let (done, rest) = ws.acts.split_at_mut(l);
+            let x = if l == 0 { input } else { &done[l - 1] };
+            let epi = if l < last {
+                Epilogue::Relu
+            } else {
+                Epilogue::Linear
+            };
+            // Z = W X + b: X column j is sample j, so X is read with strides (1, cols).
+            gemm(
+                backend,
+                (rows, n, cols),
+                w,
+                (x, 1, cols),
+                &mut rest[0],
+                Some(b),
+                epi,
+            );
+        }
+        ws.forward_valid = true;
+        Ok(ws.output())
+    }
+
+    /// Backpropagates the output gradient held in
+    /// [`MlpWorkspace::output_grad_mut`] through the forward pass last run in
+    /// `ws` and leaves dLoss/dParams in [`MlpWorkspace::grads`] (same layout
+    /// as the parameters). `input` must be the input of that forward pass.
+    pub fn backward(&self, input: &[f32], ws: &mut MlpWorkspace) -> Result<(), NnError> {
+        self.backward_with(Backend::detect(), input, ws)
+    }
+
+    fn backward_with(
+        &self,
+        backend: Backend,
+        input: &[f32],
+        ws: &mut MlpWorkspace,
+    ) -> Result<(), NnError> {
+        let n = ws.batch;
+        if n == 0 {
+            return Err(NnError::EmptyBatch);
+        }
+        if !ws.forward_valid || ws.sizes != self.sizes {
+            return Err(NnError::NoForwardPass { batch: n });
+        }
+        self.check_input(input, n)?;
+        let MlpWorkspace {
+            acts,
+            deltas,
+            grads,
+            wt,
+            ..
+        } = ws;
+        grads.resize(self.params.len(), 0.0);
+        for l in (0..self.num_layers()).rev() {
+            let (rows, cols) = (self.sizes[l + 1], self.sizes[l]);
+            let off = self.layer_offset(l);
+            let (gw, gb) = grads[off..off + rows * cols + rows].split_at_mut(rows * cols);
+            let (lower, upper) = deltas.split_at_mut(l);
+            let delta = &upper[0][..];
+            let x = if l == 0 { input } else { &acts[l - 1][..] };
+            // dW = D X^T; X^T's entry (sample j, input i) sits at i + j * cols.
+            gemm(
+                backend,
+                (rows, cols, n),
+                delta,
+                (x, cols, 1),
+                gw,
+                None,
+                Epilogue::Linear,
+            );
+            gb.fill(0.0);
+            for col in delta.chunks_exact(rows) {
+                gb.iter_mut().zip(col).for_each(|(g, v)| *g += v);
+            }
+            if l > 0 {
+                // dX = (W^T D) masked by ReLU activity. The kernel wants its left
+                // operand column-major, so W^T is materialised once per layer
+                // (cheaper than reading W across its columns in the inner loop).
+                let w = &self.params[off..off + rows * cols];
+                wt.resize(rows * cols, 0.0);
+                for (o, wt_col) in wt.chunks_exact_mut(cols).enumerate() {
+                    for (i, v) in wt_col.iter_mut().enumerate() {
+                        *v = w[o + i * rows];
+                    }
+                }
+                let mask = Epilogue::ReluGrad(&acts[l - 1]);
+                gemm(
+                    backend,
+                    (cols, n, rows),
+                    wt,
+                    (delta, 1, rows),
+                    &mut lower[l - 1],
+                    None,
+                    mask,
+                );
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Reusable buffers for [`Mlp::forward`] and [`Mlp::backward`]: activations,
+/// per-layer error signals and the parameter gradient. Not serialised; it
+/// is rebuilt on first use.
+#[derive(Clone, Debug, Default)]
+pub struct MlpWorkspace {
+    sizes: Vec<usize>,
+    batch: usize,
+    /// `acts[l]`: output of layer `l` (`sizes[l + 1] x batch`), post-ReLU except the last.
+    acts: Vec<Vec<f32>>,
+    /// `deltas[l]`: dLoss/d(pre-activation of layer `l`), same shape as `acts[l]`.
+    deltas: Vec<Vec<f32>>,
+    grads: Vec<f32>,
+    /// Scratch for one layer's transposed weights during `backward`.
+    wt: Vec<f32>,
+    /// Whether `acts` hold a forward pass that `backward` may differentiate.
+    forward_valid: bool,
+}
+
+impl MlpWorkspace {
+    /// An empty workspace; buffers are sized on first use.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Sizes the buffers for `sizes` and `batch`, reusing capacity.
+    fn prepare(&mut self, sizes: &[usize], batch: usize) {
+        if self.sizes != sizes {
+            self.sizes = sizes.to_vec();
+            self.acts = vec![Vec::new(); sizes.len() - 1];
+            self.deltas = vec![Vec::new(); sizes.len() - 1];
+            self.grads.clear();
+            self.batch = usize::MAX;
+        }
+        if self.batch != batch {
+            for (l, (a, d)) in self.acts.iter_mut().zip(&mut self.deltas).enumerate() {
+                a.resize(sizes[l + 1] * batch, 0.0);
+                d.resize(sizes[l + 1] * batch, 0.0);
+            }
+            self.batch = batch;
+        }
+        self.forward_valid = false;
+    }
+
+    /// Batch size of the last forward pass.
+    pub fn batch(&self) -> usize {
+        if self.sizes.is_empty() { 0 } else { self.batch }
+    }
+
+    /// Outputs of the last forward pass (`output_dim x batch`).
+    pub fn output(&self) -> DMatrixView<'_, f32> {
+        match (self.sizes.last(), self.acts.last()) {
+            (Some(&rows), Some(a)) => DMatrixView::from_slice(a, rows, self.batch),
+            _ => DMatrixView::from_slice(&[], 0, 0),
+        }
+    }
+
+    /// Outputs of the last forward pass as a flat column-major slice
+    /// (`output_dim` consecutive values per sample).
+    pub fn output_slice(&self) -> &[f32] {
+        self.acts.last().map_or(&[], |a| &a[..])
+    }
+
+    /// Buffer for dLoss/dOutputs (`output_dim x batch`, column-major) that
+    /// [`Mlp::backward`] starts from.
+    pub fn output_grad_mut(&mut self) -> &mut [f32] {
+        self.deltas.last_mut().map_or(&mut [], |d| &mut d[..])
+    }
+
+    /// Outputs of the last forward pass and the output-gradient buffer at once,
+    /// so a loss can read one and write the other.
+    pub fn output_and_grad_mut(&mut self) -> (&[f32], &mut [f32]) {
+        match (self.acts.last(), self.deltas.last_mut()) {
+            (Some(a), Some(d)) => (&a[..], &mut d[..]),
+            _ => (&[], &mut []),
+        }
+    }
+
+    /// dLoss/dParams from the last [`Mlp::backward`] (empty before the first).
+    pub fn grads(&self) -> &[f32] {
+        &self.grads
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    /// Straightforward f64 forward pass, written independently of the batched one.
+    fn reference_forward(net: &Mlp, params: &[f64], x: &[f64]) -> Vec<f64> {
+        let mut a = x.to_vec();
+        let mut off = 0;
+        for l in 0..net.num_layers() {
+            let (rows, cols) = (net.sizes[l + 1], net.sizes[l]);
+            let mut z = vec![0.0; rows];
+            for (i, zi) in z.iter_mut().enumerate() {
+                *zi = params[off + rows * cols + i];
+                for (k, ak) in a.iter().enumerate() {
+                    *zi += params[off + k * rows + i] * ak;
+                }
+            }
+            off += rows * cols + rows;
+            if l + 1 < net.num_layers() {
+                z.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            a = z;
+        }
+        a
+    }
+
+    /// Every backend this machine can run, so both kernels are tested where possible.
+    fn backends() -> Vec<Backend> {
+        let mut b = vec![Backend::Portable];
+        if Backend::detect() != Backend::Portable {
+            b.push(Backend::detect());
+        }
+        b
+    }
+
+    fn random_input(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
+        (0..len).map(|_| rng.random_range(-2.0f32..2.0)).collect()
+    }
+
+    #[test]
+    fn default_shape_has_expected_parameter_count() {
+        let net = Mlp::zeros(&[35, 64, 64, 64, 10]).unwrap();
+        assert_eq!(
+            net.num_params(),
+            35 * 64 + 64 + 2 * (64 * 64 + 64) + 64 * 10 + 10
+        );
+        assert_eq!(
+            (net.input_dim(), net.output_dim(), net.num_layers()),
+            (35, 10, 4)
+        );
+        assert_eq!(Mlp::zeros(&[3]), Err(NnError::TooFewLayers(1)));
+        assert!(matches!(
+            Mlp::zeros(&[3, 0, 2]),
+            Err(NnError::ZeroSizedLayer(_))
+        ));
+    }
+
+    #[test]
+    fn forward_matches_reference_and_outputs_can_be_negative() {
+        for backend in backends() {
+            check_forward(backend);
+        }
+    }
+
+    fn check_forward(backend: Backend) {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let net = Mlp::new(&[7, 16, 9, 4], &mut rng).unwrap();
+        let p64: Vec<f64> = net.params.iter().map(|&p| f64::from(p)).collect();
+        let mut ws = MlpWorkspace::new();
+        let mut saw_negative = false;
+        for n in [1usize, 13, 3] {
+            let x = random_input(&mut rng, 7 * n);
+            let out = net
+                .forward_with(backend, &x, n, &mut ws)
+                .unwrap()
+                .clone_owned();
+            assert_eq!(out.shape(), (4, n));
+            for j in 0..n {
+                let xj: Vec<f64> = x[j * 7..(j + 1) * 7]
+                    .iter()
+                    .map(|&v| f64::from(v))
+                    .collect();
+                let r = reference_forward(&net, &p64, &xj);
+                for i in 0..4 {
+                    assert!(
+                        (f64::from(out[(i, j)]) - r[i]).abs() < 1e-5,
+                        "{} vs {}",
+                        out[(i, j)],
+                        r[i]
+                    );
+                    saw_negative |= out[(i, j)] < 0.0;
+                }
+            }
+        }
+        assert!(
+            saw_negative,
+            "a linear output layer should produce some negative values"
+        );
+    }
+
+    #[test]
+    fn gradients_agree_with_finite_differences() {
+        // The first shape is above nalgebra's small-matrix cut-off, so the strided
+        // matrixmultiply kernels are checked; the second runs the small-matrix path.
+        for backend in backends() {
+            check_gradients(backend, &[9, 12, 8, 6], 11);
+            check_gradients(backend, &[3, 4, 2], 3);
+            // Edge tiles of the AVX2 kernel: row counts around 8 and 16, column counts around 6.
+            check_gradients(backend, &[17, 23, 9, 8], 13);
+        }
+    }
+
+    fn check_gradients(backend: Backend, sizes: &[usize], n: usize) {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let net = Mlp::new(sizes, &mut rng).unwrap();
+        let (din, dout) = (sizes[0], sizes[sizes.len() - 1]);
+        let x = random_input(&mut rng, din * n);
+        let upstream: Vec<f32> = random_input(&mut rng, dout * n);
+        let mut ws = MlpWorkspace::new();
+        net.forward_with(backend, &x, n, &mut ws).unwrap();
+        ws.output_grad_mut().copy_from_slice(&upstream);
+        net.backward_with(backend, &x, &mut ws).unwrap();
+        let analytic = ws.grads().to_vec();
+
+        // Loss = sum(upstream .* output), differentiated in f64 where h can be tiny.
+        let x64: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        let loss = |p: &[f64]| -> f64 {
+            (0..n)
+                .map(|j| {
+                    let out = reference_forward(&net, p, &x64[j * din..(j + 1) * din]);
+                    out.iter()
+                        .zip(&upstream[j * dout..(j + 1) * dout])
+                        .map(|(o, u)| o * f64::from(*u))
+                        .sum::<f64>()
+                })
+                .sum()
+        };
+        let mut p: Vec<f64> = net.params.iter().map(|&v| f64::from(v)).collect();
+        let h = 1e-6;
+        let mut worst = 0.0f64;
+        for k in 0..p.len() {
+            let orig = p[k];
+            p[k] = orig + h;
+            let up = loss(&p);
+            p[k] = orig - h;
+            let down = loss(&p);
+            p[k] = orig;
+            let numeric = (up - down) / (2.0 * h);
+            let err = (f64::from(analytic[k]) - numeric).abs() / (1.0 + numeric.abs());
+            worst = worst.max(err);
+        }
+        assert!(
+            worst < 1e-4,
+            "{backend:?} {sizes:?}: worst relative gradient error {worst}"
+        );
+    }
+
+    #[test]
+    fn huber_gradient_through_network_agrees_with_finite_differences() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let net = Mlp::new(&[6, 10, 7], &mut rng).unwrap();
+        let n = 8;
+        let x = random_input(&mut rng, 6 * n);
+        let actions: Vec<u8> = (0..n).map(|j| (j * 3 % 7) as u8).collect();
+        // Targets spread so both Huber branches are exercised.
+        let targets: Vec<f32> = (0..n).map(|j| j as f32 * 0.6 - 2.0).collect();
+        let mut ws = MlpWorkspace::new();
+        net.forward(&x, n, &mut ws).unwrap();
+        let (q, g) = ws.output_and_grad_mut();
+        super::super::huber_selected(q, 7, &actions, &targets, 1.0, g).unwrap();
+        net.backward(&x, &mut ws).unwrap();
+        let analytic = ws.grads().to_vec();
+
+        let x64: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        let loss = |p: &[f64]| -> f64 {
+            (0..n)
+                .map(|j| {
+                    let out = reference_forward(&net, p, &x64[j * 6..(j + 1) * 6]);
+                    let d = out[actions[j] as usize] - f64::from(targets[j]);
+                    if d.abs() < 1.0 {
+                        0.5 * d * d
+                    } else {
+                        d.abs() - 0.5
+                    }
+                })
+                .sum::<f64>()
+                / n as f64
+        };
+        let mut p: Vec<f64> = net.params.iter().map(|&v| f64::from(v)).collect();
+        let h = 1e-6;
+        for k in 0..p.len() {
+            let orig = p[k];
+            p[k] = orig + h;
+            let up = loss(&p);
+            p[k] = orig - h;
+            let down = loss(&p);
+            p[k] = orig;
+            let numeric = (up - down) / (2.0 * h);
+            assert!(
+                (f64::from(analytic[k]) - numeric).abs() < 1e-4 * (1.0 + numeric.abs()),
+                "param {k}"
+            );
+        }
+    }
+
+    #[test]
+    fn backends_agree_on_the_default_network() {
+        let mut rng = ChaCha8Rng::seed_from_u64(21);
+        let net = Mlp::new(&[35, 64, 64, 64, 10], &mut rng).unwrap();
+        let n = 64;
+        let x = random_input(&mut rng, 35 * n);
+        let g = random_input(&mut rng, 10 * n);
+        let run = |backend| {
+            let mut ws = MlpWorkspace::new();
+            let out = net
+                .forward_with(backend, &x, n, &mut ws)
+                .unwrap()
+                .iter()
+                .copied()
+                .collect::<Vec<_>>();
+            ws.output_grad_mut().copy_from_slice(&g);
+            net.backward_with(backend, &x, &mut ws).unwrap();
+            (out, ws.grads().to_vec())
+        };
+        let (o1, g1) = run(Backend::Portable);
+        let (o2, g2) = run(Backend::detect());
+        let close = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + x.abs()))
+        };
+        assert!(close(&o1, &o2) && close(&g1, &g2));
+    }
+
+    #[test]
+    fn relu_keeps_nan_visible() {
+        // A NaN input must surface in the outputs rather than be silently clipped to 0.
+        for backend in backends() {
+            let mut rng = ChaCha8Rng::seed_from_u64(4);
+            let net = Mlp::new(&[8, 16, 7], &mut rng).unwrap();
+            let mut x = random_input(&mut rng, 8 * 7);
+            x[3] = f32::NAN;
+            let mut ws = MlpWorkspace::new();
+            let out = net.forward_with(backend, &x, 7, &mut ws).unwrap();
+            assert!(out.column(0).iter().all(|v| v.is_nan()), "{backend:?}");
+            assert!(out.column(1).iter().all(|v| v.is_finite()), "{backend:?}");
+        }
+    }
+
+    #[test]
+    fn flat_parameter_view_round_trips_and_checks_lengths() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let a = Mlp::new(&[5, 8, 3], &mut rng).unwrap();
+        let mut b = Mlp::zeros(&[5, 8, 3]).unwrap();
+        let mut buf = vec![0.0; a.num_params()];
+        a.write_params(&mut buf).unwrap();
+        assert_eq!(buf, a.params());
+        b.set_params(&buf).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(
+            b.set_params(&buf[1..]),
+            Err(NnError::ParamLength {
+                expected: buf.len(),
+                got: buf.len() - 1
+            })
+        );
+        assert!(a.write_params(&mut [0.0; 3]).is_err());
+        let (w, bias) = a.layer(1).unwrap();
+        assert_eq!((w.shape(), bias.len()), ((3, 8), 3));
+        // Past layer 0 (5 x 8 weights + 8 biases), column 1 of a 3-row matrix, row 2.
+        assert_eq!(w[(2, 1)], a.params[5 * 8 + 8 + 3 + 2]);
+        assert!(a.layer(2).is_none());
+    }
+
+    #[test]
+    fn serde_round_trip_gives_bit_identical_outputs() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let net = Mlp::new(&[35, 64, 64, 64, 10], &mut rng).unwrap();
+        let cfg = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(&net, cfg).unwrap();
+        let (back, used): (Mlp, usize) = bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+        assert_eq!(used, bytes.len());
+        let x = random_input(&mut rng, 35 * 20);
+        let (mut w1, mut w2) = (MlpWorkspace::new(), MlpWorkspace::new());
+        let o1 = net.forward(&x, 20, &mut w1).unwrap();
+        let o2 = back.forward(&x, 20, &mut w2).unwrap();
+        assert!(
+            o1.iter()
+                .zip(o2.iter())
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+        );
+    }
+
+    #[test]
+    fn corrupt_serialised_network_is_rejected() {
+        #[derive(Serialize)]
+        struct Fake {
+            sizes: Vec<usize>,
+            params: Vec<f32>,
+        }
+        let cfg = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(
+            Fake {
+                sizes: vec![2, 2],
+                params: vec![0.0; 5],
+            },
+            cfg,
+        )
+        .unwrap();
+        let r: Result<(Mlp, usize), _> = bincode::serde::decode_from_slice(&bytes, cfg);
+        assert!(r.is_err());
+    }
+
+    #[test]
+    fn bad_input_and_missing_forward_are_errors() {
+        let net = Mlp::zeros(&[4, 3, 2]).unwrap();
+        let mut ws = MlpWorkspace::new();
+        assert!(matches!(
+            net.forward(&[0.0; 7], 2, &mut ws),
+            Err(NnError::InputLength { expected: 8, .. })
+        ));
+        assert!(matches!(
+            net.backward(&[0.0; 8], &mut ws),
+            Err(NnError::EmptyBatch | NnError::NoForwardPass { .. })
+        ));
+        net.forward(&[0.0; 8], 2, &mut ws).unwrap();
+        assert!(net.backward(&[0.0; 4], &mut ws).is_err());
+        let other = Mlp::zeros(&[4, 5, 2]).unwrap();
+        assert_eq!(
+            other.backward(&[0.0; 8], &mut ws),
+            Err(NnError::NoForwardPass { batch: 2 })
+        );
+        assert_eq!(net.forward(&[], 0, &mut ws).unwrap().shape(), (2, 0));
+    }
+}

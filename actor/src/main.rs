@@ -1,1 +1,228 @@
-fn main() {}
+//! `airsep-actor`: flies K simulators with the newest published policy (epsilon-greedy)
+//! and streams every flight's transitions to the learner through iceoryx2.
+//!
+//! Life: read the run's config.toml, connect, handshake (a mismatched build is refused),
+//! take the newest weights, then fly; new weights are picked up between steps without
+//! waiting. Exits 0 on the learner's stop signal, and on its own (exit 3) when the learner
+//! has been gone for `train.learner_timeout_s`.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, ValueEnum};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcLimits, RunName, TransitionRecord};
+use airsep::metrics::EpisodeMetrics;
+use airsep::nn::Mlp;
+use airsep::policy::dqn::DqnPolicy;
+use airsep::rollout::Rollout;
+use airsep::run_config::RunConfig;
+
+/// How an actor explores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum EpsilonMode {
+    /// SPEC 9's decaying schedule on the run's environment steps (this actor's steps
+    /// times --num-actors).
+    Spec,
+    /// Ape-X: a fixed epsilon per actor, 0.4^(1 + 7 i / (N - 1)).
+    Apex,
+}
+
+/// Flies simulators for a training run and streams transitions to its learner.
+#[derive(Parser, Debug)]
+#[command(name = "airsep-actor", version, about)]
+struct Args {
+    /// Run name (as given to `airsep-learner train --run`).
+    #[arg(long)]
+    run: String,
+    /// This actor's id, unique within the run (0, 1, ...).
+    #[arg(long)]
+    id: u32,
+    /// Where runs live.
+    #[arg(long, default_value = "runs", value_name = "DIR")]
+    runs_dir: PathBuf,
+    /// Simulators in this process (default: train.envs_per_actor of the run).
+    #[arg(long)]
+    envs: Option<usize>,
+    /// Exploration schedule.
+    #[arg(long, value_enum, default_value = "spec")]
+    epsilon: EpsilonMode,
+    /// Actors in the run (scales the spec schedule; spreads Ape-X epsilons).
+    #[arg(long, default_value_t = 1)]
+    num_actors: u32,
+    /// Seconds to wait for the run's config.toml and the learner's answer.
+    #[arg(long, default_value_t = 120.0)]
+    connect_timeout_s: f64,
+}
+
+/// The learner went away: a distinct exit code so a supervisor can tell.
+const EXIT_LEARNER_GONE: u8 = 3;
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    match run(&args) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("actor {}: error: {e:#}", args.id);
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn wait_for_config(path: &Path, timeout: Duration) -> Result<RunConfig> {
+    let start = Instant::now();
+    loop {
+        if path.exists() {
+            return RunConfig::load(Some(path), &[]).with_context(|| format!("reading {}", path.display()));
+        }
+        if start.elapsed() > timeout {
+            bail!("{} did not appear within {:?}: is the learner of this run started?", path.display(), timeout);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// Counts this actor's starts, so a restarted actor flies new scenarios.
+fn next_incarnation(dir: &Path, id: u32) -> Result<u64> {
+    std::fs::create_dir_all(dir)?;
+    let f = dir.join(format!("actor-{id}.starts"));
+    let n = std::fs::read_to_string(&f).ok().and_then(|s| s.trim().parse::<u64>().ok()).unwrap_or(0);
+    airsep::checkpoint::write_atomic(&f, format!("{}\n", n + 1).as_bytes())?;
+    Ok(n)
+}
+
+fn report(actor: u32, episode: u64, env_steps: u64, version: u64, eps: f64, m: &EpisodeMetrics) -> EpisodeReport {
+    EpisodeReport {
+        episode,
+        env_steps,
+        policy_version: version,
+        reward: m.reward,
+        min_separation_nm: m.min_separation_nm,
+        distance_left_nm: m.distance_left_nm,
+        extra_distance_nm: m.extra_distance_nm,
+        actor_id: actor,
+        simultaneous_conflicts: m.simultaneous_conflicts,
+        aircraft_conflicts: m.aircraft_conflicts,
+        turns: m.turns,
+        arrived: m.arrived,
+        exited: m.exited,
+        unfinished: m.unfinished,
+        epsilon: eps as f32,
+    }
+}
+
+fn run(a: &Args) -> Result<ExitCode> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let s2 = stop.clone();
+    ctrlc::set_handler(move || s2.store(true, Ordering::SeqCst)).context("installing the signal handler")?;
+    let run = RunName::new(&a.run).with_context(|| format!("--run `{}`", a.run))?;
+    if !(a.connect_timeout_s.is_finite() && a.connect_timeout_s > 0.0) {
+        bail!("--connect-timeout-s: expected a number of seconds > 0");
+    }
+    if a.num_actors == 0 {
+        bail!("--num-actors: expected at least 1");
+    }
+    let timeout = Duration::from_secs_f64(a.connect_timeout_s);
+    let root = a.runs_dir.join(run.as_str());
+    let cfg = wait_for_config(&root.join("config.toml"), timeout)?;
+    let envs = a.envs.unwrap_or(cfg.train.envs_per_actor);
+    if envs == 0 || envs > 1024 {
+        bail!("--envs: expected between 1 and 1024, got {envs}");
+    }
+    let limits = IpcLimits { send_timeout: Duration::from_millis(200), ..IpcLimits::default() };
+    let mut ep = ActorEndpoint::connect(&run, a.id, limits).context("connecting to the run's services")?;
+    let hello = cfg.hello(a.id)?;
+    let answer = ep.handshake(&hello, timeout).context("handshake with the learner")?;
+    eprintln!("actor {}: accepted by the learner (weights v{})", a.id, answer.weights_version);
+
+    // The learner publishes its first weights right after accepting; wait for them.
+    let layers = cfg.layer_sizes();
+    let mut params = Vec::new();
+    let start = Instant::now();
+    let mut version = loop {
+        if let Some(v) = ep.latest_weights(&mut params)? {
+            break v;
+        }
+        if start.elapsed() > timeout || stop.load(Ordering::Relaxed) {
+            bail!("no weights from the learner within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let net = Mlp::from_params(&layers, params.clone()).context("the learner's weights do not fit the network")?;
+    let mut policy = DqnPolicy::new(net, cfg.obs_layout().dim())?;
+
+    let incarnation = next_incarnation(&root.join("actors"), a.id)?;
+    let mut rollouts = (0..envs)
+        .map(|k| Rollout::new(cfg.sim.clone(), cfg.seed, a.id * 1024 + k as u32, incarnation << 40))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (u64::from(a.id) << 32) ^ incarnation.rotate_left(17));
+    let schedule = cfg.dqn.epsilon();
+    let apex_eps = if a.num_actors > 1 {
+        0.4f64.powf(1.0 + 7.0 * f64::from(a.id) / f64::from(a.num_actors - 1))
+    } else {
+        0.4
+    };
+    let mut out: Vec<TransitionRecord> = Vec::with_capacity(limits.max_slice_len);
+    let mut env_steps = 0u64;
+    let mut episodes = 0u64;
+    let mut last_check = Instant::now();
+    let mut last_alive = Instant::now();
+    let gone_after = Duration::from_secs_f64(cfg.train.learner_timeout_s);
+    let t0 = Instant::now();
+    let mut ipc_time = Duration::ZERO;
+    loop {
+        let eps = match a.epsilon {
+            EpsilonMode::Spec => schedule.value(env_steps * u64::from(a.num_actors)),
+            EpsilonMode::Apex => apex_eps,
+        };
+        for r in rollouts.iter_mut() {
+            let ended = r.step(
+                |env, acts| policy.act_explore(env, eps, &mut rng, acts),
+                |t| out.push(TransitionRecord::new(t.obs, t.action, t.reward, t.next_obs, t.done, version as u32)),
+            )?;
+            env_steps += 1;
+            if let Some(m) = ended {
+                let t = Instant::now();
+                ep.send_episode(&report(a.id, episodes, env_steps, version, eps, &m))?;
+                ipc_time += t.elapsed();
+                episodes += 1;
+            }
+        }
+        if out.len() >= limits.max_slice_len {
+            let t = Instant::now();
+            ep.send_transitions(version, &out)?;
+            out.clear();
+            if let Some(v) = ep.latest_weights(&mut params)? {
+                policy.set_params(&params).context("new weights do not fit the network")?;
+                version = v;
+            }
+            ipc_time += t.elapsed();
+        }
+        if last_check.elapsed() >= Duration::from_millis(100) {
+            last_check = Instant::now();
+            if stop.load(Ordering::Relaxed) || ep.stop_requested()? {
+                let s = ep.stats();
+                eprintln!(
+                    "actor {}: stopping: {env_steps} env steps, {episodes} episodes, {} transitions sent, {} dropped, {:.1}% of time in IPC",
+                    a.id,
+                    s.sent_transitions,
+                    s.dropped_transitions,
+                    100.0 * ipc_time.as_secs_f64() / t0.elapsed().as_secs_f64()
+                );
+                return Ok(ExitCode::SUCCESS);
+            }
+            if ep.learner_alive()? {
+                last_alive = Instant::now();
+            } else if last_alive.elapsed() > gone_after {
+                eprintln!("actor {}: the learner has been gone for {gone_after:?}; exiting", a.id);
+                return Ok(ExitCode::from(EXIT_LEARNER_GONE));
+            }
+        }
+    }
+}

@@ -5,6 +5,7 @@
 mod eval_cmd;
 mod policies;
 mod progress;
+mod reporter;
 mod run_dir;
 mod simulate_cmd;
 mod train_cmd;

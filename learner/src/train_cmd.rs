@@ -1,7 +1,6 @@
 //! `airsep-learner train`: trains the shared DQN until a budget is spent, inline (the
 //! simulator in this process) or fed by actor processes over iceoryx2.
 
-use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -16,8 +15,8 @@ use airsep::run_config::RunConfig;
 use airsep::training::{InlineTrainer, Learner};
 
 use crate::ConfigArgs;
-use crate::progress::Progress;
-use crate::run_dir::{CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, Log, RunDir, episode_line, learner_line};
+use crate::reporter::Reporter;
+use crate::run_dir::{Log, RunDir};
 
 /// Flags of `train`.
 #[derive(Args, Debug, Clone)]
@@ -166,29 +165,6 @@ fn resumed_config(a: &TrainArgs, state: &TrainState, extra: &[String]) -> Result
     Ok(cfg)
 }
 
-/// Rolling success rate over the last 100 episodes.
-#[derive(Default)]
-pub struct Recent {
-    window: VecDeque<bool>,
-}
-
-impl Recent {
-    /// Records an episode's success.
-    pub fn push(&mut self, ok: bool) {
-        if self.window.len() == 100 {
-            self.window.pop_front();
-        }
-        self.window.push_back(ok);
-    }
-    /// Percent successful of the window.
-    pub fn pct(&self) -> f64 {
-        if self.window.is_empty() {
-            return 0.0;
-        }
-        100.0 * self.window.iter().filter(|&&b| b).count() as f64 / self.window.len() as f64
-    }
-}
-
 /// Runs `train`.
 pub fn run(a: TrainArgs) -> Result<()> {
     let stop = stop_flag()?;
@@ -204,14 +180,8 @@ fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
     let Setup { run, dir, learner, budget, mut log } = s;
     let cfg = learner.state.config.clone();
     let resume_steps = learner.state.env_steps;
-    let resume_episodes = learner.state.episodes;
-    let mut episodes_csv = CsvLog::open(&dir.metrics(), EPISODE_HEADER, |l| {
-        l.split(',').next().and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e < resume_episodes)
-    })?;
-    let mut learner_csv = CsvLog::open(&dir.learner_metrics(), LEARNER_HEADER, |l| {
-        l.split(',').nth(1).and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e <= resume_steps)
-    })?;
     let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
+    let mut rep = Reporter::open(&dir, &learner.state, budget, &format!("train {}", run.as_str()))?;
     let mut t = InlineTrainer::new(learner)?;
     log.line(&format!(
         "training {} inline: seed {}, {} flights, budget {}",
@@ -220,69 +190,30 @@ fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
         cfg.sim.flights,
         describe(&budget)
     ));
-    let start = Instant::now();
-    let elapsed0 = t.state().elapsed_s;
     let mut last_ckpt = Instant::now();
-    let mut last_row = Instant::now();
-    let mut row_steps = (t.state().env_steps, t.state().agent.learn_steps(), t.state().transitions);
-    let mut recent = Recent::default();
-    let mut prog = Progress::new(&format!("train {}", run.as_str()), budget.total());
-    let (mut loss, mut mean_q) = (0.0f64, 0.0f64);
     let mut steps = 0u64;
-    while !budget.spent(steps, start.elapsed().as_secs_f64()) && !stop.load(Ordering::Relaxed) {
+    while !budget.spent(steps, rep.secs()) && !stop.load(Ordering::Relaxed) {
         let out = t.step()?;
         steps += 1;
         if let Some(l) = out.learn {
-            loss = l.loss as f64;
-            mean_q = l.mean_q as f64;
+            rep.loss = l.loss as f64;
+            rep.mean_q = l.mean_q as f64;
         }
+        let eps = t.learner.epsilon();
         let st = t.state();
         if let Some(m) = &out.episode {
-            recent.push(m.success());
-            episodes_csv.row(&episode_line(&EpisodeRow {
-                episode: st.episodes - 1,
-                actor: 0,
-                policy_version: st.agent.learn_steps(),
-                env_steps: st.env_steps,
-                m,
-                epsilon: t.learner.epsilon(),
-            }))?;
+            rep.episode(st.episodes - 1, 0, st.agent.learn_steps(), st.env_steps, m, eps)?;
         }
-        if last_row.elapsed().as_secs_f64() >= 2.0 {
-            let dt = last_row.elapsed().as_secs_f64();
-            learner_csv.row(&learner_line(&LearnerRow {
-                time_s: elapsed0 + start.elapsed().as_secs_f64(),
-                env_steps: st.env_steps,
-                episodes: st.episodes,
-                learn_steps: st.agent.learn_steps(),
-                transitions: st.transitions,
-                loss,
-                mean_q,
-                epsilon: t.learner.epsilon(),
-                transitions_per_s: (st.transitions - row_steps.2) as f64 / dt,
-                learn_steps_per_s: (st.agent.learn_steps() - row_steps.1) as f64 / dt,
-                policy_lag: 0.0,
-                replay_size: st.replay.len(),
-                dropped: 0,
-            }))?;
-            row_steps = (st.env_steps, st.agent.learn_steps(), st.transitions);
-            last_row = Instant::now();
-            let pos = if budget.env_steps > 0 { steps } else { start.elapsed().as_secs() };
-            let eps = t.learner.epsilon();
-            let (ep, ls) = (st.episodes, st.agent.learn_steps());
-            prog.set(pos, || {
-                format!("ep {ep} learn {ls} eps {eps:.3} success(100) {:.0}% loss {loss:.4}", recent.pct())
-            });
-        }
+        rep.tick(st, eps, steps)?;
         if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
-            t.state_mut().elapsed_s = elapsed0 + start.elapsed().as_secs_f64();
+            t.state_mut().elapsed_s = rep.total_secs();
             let seq = t.state().env_steps;
             ckpts.save(seq, t.checkpoint_state())?;
             last_ckpt = Instant::now();
         }
     }
-    prog.finish();
-    t.state_mut().elapsed_s = elapsed0 + start.elapsed().as_secs_f64();
+    rep.finish();
+    t.state_mut().elapsed_s = rep.total_secs();
     let seq = t.state().env_steps;
     let path = ckpts.save(seq, t.checkpoint_state())?;
     let st = t.state();
@@ -293,7 +224,7 @@ fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
         st.env_steps - resume_steps,
         st.episodes,
         st.agent.learn_steps(),
-        recent.pct(),
+        rep.recent.pct(),
         path.display()
     ));
     Ok(())

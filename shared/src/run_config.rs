@@ -179,6 +179,25 @@ impl RunConfig {
         Ok(())
     }
 
+    /// The handshake description of a process flying or training this configuration:
+    /// actors and learner must agree on it before they talk.
+    pub fn hello(&self, actor_id: u32) -> Result<crate::ipc::Hello, crate::ipc::HelloError> {
+        let layout = self.obs_layout();
+        let n = crate::policy::NUM_ACTIONS;
+        let layers: Vec<u32> = self.layer_sizes().iter().map(|&x| x as u32).collect();
+        crate::ipc::Hello::new(actor_id, layout.name(), layout.dim() as u32, n as u32, &layers)
+    }
+
+    /// The observation layout this run's simulators produce and its network reads.
+    pub fn obs_layout(&self) -> crate::obs::ObsLayout {
+        crate::obs::ObsLayout::default()
+    }
+
+    /// The network's layer sizes, input first.
+    pub fn layer_sizes(&self) -> Vec<usize> {
+        self.dqn.layer_sizes(self.obs_layout().dim(), crate::policy::NUM_ACTIONS)
+    }
+
     /// The configuration as TOML text, as written to `config.toml`.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("RunConfig serialises")

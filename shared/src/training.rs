@@ -50,7 +50,7 @@ pub struct Learner {
 impl Learner {
     /// A fresh learner for `config`; all randomness derives from `config.seed`.
     pub fn new(config: RunConfig) -> Result<Self, TrainError> {
-        let layout = ObsLayout::default();
+        let layout = config.obs_layout();
         let mut init = sub_rng(config.seed, 1);
         let agent = Agent::new(config.dqn.clone(), layout.dim(), NUM_ACTIONS, &mut init)?;
         let replay = ReplayBuffer::new(layout.dim(), config.dqn.replay_capacity)?;
@@ -74,11 +74,12 @@ impl Learner {
 
     /// A learner continuing from a checkpointed state.
     pub fn from_state(state: TrainState) -> Result<Self, TrainError> {
-        if ObsLayout::from_name(&state.layout) != Some(ObsLayout::default()) {
+        let want = state.config.obs_layout();
+        if ObsLayout::from_name(&state.layout) != Some(want) {
             return Err(TrainError::Mismatch(format!(
-                "checkpoint observation layout `{}`, this build flies `{}`",
+                "checkpoint observation layout `{}`, its configuration flies `{}`",
                 state.layout,
-                ObsLayout::default().name()
+                want.name()
             )));
         }
         Ok(Self { state, batch: Batch::default() })

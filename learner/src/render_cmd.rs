@@ -1,0 +1,455 @@
+//! `airsep-learner render`: one episode drawn like the thesis' Fig. 3.2: the sector, each
+//! flight with its separation circle (radius d_min/2, so two circles touch exactly at a
+//! loss of separation) and alert circle (radius d_alert/2), coloured clear / alert /
+//! conflict, its target and its trail; one step as SVG, or the whole episode as a GIF.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use airsep::eval::fly_episode;
+use airsep::sim::{Env, FlightStatus, Scenario};
+use airsep::units::m_to_nm;
+
+use crate::ConfigArgs;
+use crate::plot_scene::{Align, Group, Rgb, Scene, Shape, paint, write_gif};
+use crate::policies;
+
+/// Flags of `render`.
+#[derive(Args, Debug)]
+pub struct RenderArgs {
+    /// Policy flying every flight: none, roa, mvp, dqn.
+    #[arg(long, default_value = "none")]
+    pub policy: String,
+    /// Checkpoint file of the dqn policy.
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Scenario seed.
+    #[arg(long, conflicts_with = "scenario", required_unless_present = "scenario")]
+    pub seed: Option<u64>,
+    /// Scenario file (JSON) to fly instead of a seed.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Flights (with --seed; the sector area scales with it).
+    #[arg(long)]
+    pub flights: Option<usize>,
+    /// Output: FILE.svg (one step) or FILE.gif (the whole episode, one frame per step).
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Step drawn in an SVG (0 = right after reset; default: the last step).
+    #[arg(long, value_name = "K")]
+    pub step: Option<u32>,
+    /// Width of the map in pixels.
+    #[arg(long, default_value_t = 720, value_name = "PX")]
+    pub size: u32,
+    /// GIF frame duration in milliseconds.
+    #[arg(long, default_value_t = 60, value_name = "MS")]
+    pub frame_ms: u32,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// A flight's separation state as drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum State {
+    Clear,
+    Alert,
+    Conflict,
+    Arrived,
+    Exited,
+}
+
+impl State {
+    fn class(self) -> &'static str {
+        match self {
+            State::Clear => "clear",
+            State::Alert => "alert",
+            State::Conflict => "conflict",
+            State::Arrived => "arrived",
+            State::Exited => "exited",
+        }
+    }
+    fn colour(self) -> Rgb {
+        match self {
+            State::Clear => GREEN,
+            State::Alert => ORANGE,
+            State::Conflict => RED,
+            State::Arrived | State::Exited => GREY,
+        }
+    }
+}
+
+const GREEN: Rgb = Rgb(0, 153, 51);
+const ORANGE: Rgb = Rgb(240, 140, 0);
+const RED: Rgb = Rgb(210, 20, 20);
+const GREY: Rgb = Rgb(150, 150, 150);
+const INK: Rgb = Rgb(40, 40, 40);
+const SECTOR_FILL: Rgb = Rgb(236, 241, 248);
+const SECTOR_EDGE: Rgb = Rgb(60, 70, 110);
+const WHITE: Rgb = Rgb(255, 255, 255);
+
+/// One flight at one step, in NM.
+#[derive(Debug, Clone, Copy)]
+struct FlightSnap {
+    pos: (f64, f64),
+    track_rad: f64,
+    target: (f64, f64),
+    state: State,
+}
+
+/// The episode at one step.
+#[derive(Debug, Clone)]
+struct Snap {
+    step: u32,
+    flights: Vec<FlightSnap>,
+    pairs_now: usize,
+    pair_steps_so_far: u32,
+}
+
+fn snapshot(env: &Env) -> Snap {
+    let si = env.si();
+    let n = env.flights().len();
+    let mut in_conflict = vec![false; n];
+    for &(i, j) in env.conflict_pairs() {
+        in_conflict[i as usize] = true;
+        in_conflict[j as usize] = true;
+    }
+    let flights = env
+        .flights()
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let state = match f.status {
+                FlightStatus::Arrived => State::Arrived,
+                FlightStatus::Exited => State::Exited,
+                FlightStatus::Active if in_conflict[i] => State::Conflict,
+                FlightStatus::Active if env.d_closest_m(i) < si.d_alert_m => State::Alert,
+                FlightStatus::Active => State::Clear,
+            };
+            FlightSnap {
+                pos: (m_to_nm(f.pos.x), m_to_nm(f.pos.y)),
+                track_rad: f.track_rad,
+                target: (m_to_nm(f.target.x), m_to_nm(f.target.y)),
+                state,
+            }
+        })
+        .collect();
+    Snap {
+        step: env.step_count(),
+        flights,
+        pairs_now: env.conflict_pairs().len(),
+        pair_steps_so_far: env.metrics().simultaneous_conflicts,
+    }
+}
+
+/// NM to pixels: north up, the sector and its circles fitted into the map area.
+struct View {
+    x0: f64,
+    y1: f64,
+    scale: f64,
+    left: f64,
+    top: f64,
+}
+
+impl View {
+    fn px(&self, p: (f64, f64)) -> (f64, f64) {
+        (self.left + (p.0 - self.x0) * self.scale, self.top + (self.y1 - p.1) * self.scale)
+    }
+}
+
+/// Everything fixed across the episode's pictures.
+struct Layout {
+    view: View,
+    width: u32,
+    height: u32,
+    sector: Vec<(f64, f64)>,
+    r_min_px: f64,
+    r_alert_px: f64,
+    title: String,
+    last_step: u32,
+}
+
+const HEADER_PX: f64 = 58.0;
+const FOOTER_PX: f64 = 34.0;
+
+fn layout(env: &Env, size: u32, title: String, last_step: u32) -> Layout {
+    let si = env.si();
+    let r_alert_nm = m_to_nm(si.d_alert_m) / 2.0;
+    let sector: Vec<(f64, f64)> =
+        env.airspace().vertices().iter().map(|v| (m_to_nm(v.x), m_to_nm(v.y))).collect();
+    let margin = r_alert_nm + 2.0;
+    let x0 = sector.iter().map(|p| p.0).fold(f64::INFINITY, f64::min) - margin;
+    let x1 = sector.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max) + margin;
+    let y0 = sector.iter().map(|p| p.1).fold(f64::INFINITY, f64::min) - margin;
+    let y1 = sector.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max) + margin;
+    let scale = size as f64 / (x1 - x0);
+    let map_h = ((y1 - y0) * scale).ceil();
+    let view = View { x0, y1, scale, left: 0.0, top: HEADER_PX };
+    Layout {
+        view,
+        width: size,
+        height: (HEADER_PX + map_h + FOOTER_PX) as u32,
+        sector,
+        r_min_px: m_to_nm(si.d_min_m) / 2.0 * scale,
+        r_alert_px: r_alert_nm * scale,
+        title,
+        last_step,
+    }
+}
+
+/// The picture of step `k` (trails from `snaps[..=k]`).
+fn scene(l: &Layout, snaps: &[Snap], k: usize) -> Scene {
+    let v = &l.view;
+    let now = &snaps[k];
+    let mut groups = Vec::new();
+    groups.push(Group {
+        class: "sector".into(),
+        id: "sector".into(),
+        shapes: vec![Shape::Polygon {
+            class: "sector",
+            points: l.sector.iter().map(|&p| v.px(p)).collect(),
+            fill: Some(paint(SECTOR_FILL, 1.0)),
+            stroke: Some((paint(SECTOR_EDGE, 1.0), 2.0)),
+        }],
+    });
+    for (i, f) in now.flights.iter().enumerate() {
+        let colour = f.state.colour();
+        let mut shapes = Vec::new();
+        let trail: Vec<(f64, f64)> = snaps[..=k].iter().map(|s| v.px(s.flights[i].pos)).collect();
+        if trail.len() > 1 {
+            shapes.push(Shape::Line {
+                class: "trail",
+                points: trail,
+                stroke: (paint(Rgb(90, 90, 90), 0.55), 1.5),
+                dashed: false,
+            });
+        }
+        let p = v.px(f.pos);
+        let t = v.px(f.target);
+        let active = matches!(f.state, State::Clear | State::Alert | State::Conflict);
+        if active {
+            shapes.push(Shape::Line {
+                class: "to-target",
+                points: vec![p, t],
+                stroke: (paint(colour, 0.45), 1.0),
+                dashed: true,
+            });
+            shapes.push(Shape::Circle {
+                class: "alert-zone",
+                centre: p,
+                r: l.r_alert_px,
+                fill: Some(paint(colour, 0.10)),
+                stroke: Some((paint(colour, 0.75), 1.0)),
+                dashed: true,
+            });
+            shapes.push(Shape::Circle {
+                class: "separation",
+                centre: p,
+                r: l.r_min_px,
+                fill: Some(paint(colour, 0.35)),
+                stroke: Some((paint(colour, 1.0), 1.5)),
+                dashed: false,
+            });
+            shapes.push(aircraft(p, f.track_rad, colour));
+        } else {
+            shapes.push(Shape::Circle {
+                class: "done",
+                centre: p,
+                r: 3.0,
+                fill: Some(paint(GREY, 1.0)),
+                stroke: None,
+                dashed: false,
+            });
+        }
+        // The target: a small square in the flight's colour while it still flies there.
+        let h = 4.0;
+        shapes.push(Shape::Polygon {
+            class: "target",
+            points: vec![(t.0 - h, t.1 - h), (t.0 + h, t.1 - h), (t.0 + h, t.1 + h), (t.0 - h, t.1 + h)],
+            fill: Some(paint(if active { colour } else { GREY }, if active { 0.9 } else { 0.5 })),
+            stroke: Some((paint(INK, 0.8), 1.0)),
+        });
+        shapes.push(Shape::Text {
+            at: (t.0 + 7.0, t.1),
+            text: format!("{i}"),
+            size: 11.0,
+            colour: GREY,
+            align: Align::Left,
+        });
+        shapes.push(Shape::Text {
+            at: (p.0 + 8.0, p.1 - 10.0),
+            text: format!("{i}"),
+            size: 13.0,
+            colour: INK,
+            align: Align::Left,
+        });
+        groups.push(Group { class: format!("flight {}", f.state.class()), id: format!("flight-{i}"), shapes });
+    }
+    groups.push(header(l, now));
+    groups.push(footer(l));
+    Scene { width: l.width, height: l.height, background: WHITE, groups }
+}
+
+/// A small arrowhead pointing along the track (compass angle, y up in NM = up on screen).
+fn aircraft(p: (f64, f64), track_rad: f64, colour: Rgb) -> Shape {
+    let (s, c) = track_rad.sin_cos();
+    let fwd = (s, -c);
+    let side = (c, s);
+    let at = |f: f64, w: f64| (p.0 + fwd.0 * f + side.0 * w, p.1 + fwd.1 * f + side.1 * w);
+    Shape::Polygon {
+        class: "aircraft",
+        points: vec![at(9.0, 0.0), at(-5.0, 5.0), at(-2.0, 0.0), at(-5.0, -5.0)],
+        fill: Some(paint(colour, 1.0)),
+        stroke: Some((paint(INK, 1.0), 1.0)),
+    }
+}
+
+fn header(l: &Layout, now: &Snap) -> Group {
+    let active = now.flights.iter().filter(|f| matches!(f.state, State::Clear | State::Alert | State::Conflict)).count();
+    let text = |x: f64, y: f64, s: String, size: f64, colour: Rgb| Shape::Text {
+        at: (x, y),
+        text: s,
+        size,
+        colour,
+        align: Align::Left,
+    };
+    let shapes = vec![
+        text(10.0, 16.0, l.title.clone(), 15.0, INK),
+        text(
+            10.0,
+            40.0,
+            format!(
+                "step {}/{}   active {}   pairs in conflict now {}   conflict pair-steps so far {}",
+                now.step, l.last_step, active, now.pairs_now, now.pair_steps_so_far
+            ),
+            13.0,
+            INK,
+        ),
+    ];
+    Group { class: "header".into(), id: "header".into(), shapes }
+}
+
+fn footer(l: &Layout) -> Group {
+    let y = l.height as f64 - FOOTER_PX / 2.0;
+    let mut shapes = Vec::new();
+    let mut x = 10.0;
+    for (state, label) in [
+        (State::Clear, "clear"),
+        (State::Alert, "alert (< d_alert)"),
+        (State::Conflict, "loss of separation (< d_min)"),
+        (State::Arrived, "done"),
+    ] {
+        shapes.push(Shape::Circle {
+            class: "key",
+            centre: (x + 6.0, y),
+            r: 6.0,
+            fill: Some(paint(state.colour(), 0.6)),
+            stroke: Some((paint(state.colour(), 1.0), 1.5)),
+            dashed: false,
+        });
+        shapes.push(Shape::Text { at: (x + 17.0, y), text: label.into(), size: 12.0, colour: INK, align: Align::Left });
+        x += 30.0 + 7.0 * label.len() as f64;
+    }
+    // A scale bar of a round NM length about a sixth of the map wide.
+    let want_nm = l.width as f64 / 6.0 / l.view.scale;
+    let bar_nm = [5.0, 10.0, 20.0, 25.0, 50.0, 100.0, 200.0].into_iter().rfind(|&b| b <= want_nm).unwrap_or(5.0);
+    let bar_px = bar_nm * l.view.scale;
+    let x1 = l.width as f64 - 14.0;
+    let x0 = x1 - bar_px;
+    shapes.push(Shape::Line {
+        class: "scale",
+        points: vec![(x0, y - 4.0), (x0, y + 4.0), (x0, y), (x1, y), (x1, y - 4.0), (x1, y + 4.0)],
+        stroke: (paint(INK, 1.0), 1.5),
+        dashed: false,
+    });
+    shapes.push(Shape::Text {
+        at: ((x0 + x1) / 2.0, y - 10.0),
+        text: format!("{bar_nm} NM"),
+        size: 11.0,
+        colour: INK,
+        align: Align::Centre,
+    });
+    Group { class: "legend".into(), id: "legend".into(), shapes }
+}
+
+/// Output kind, from the file extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Svg,
+    Gif,
+}
+
+fn kind_of(path: &Path) -> Result<Kind> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("svg") => Ok(Kind::Svg),
+        Some("gif") => Ok(Kind::Gif),
+        _ => bail!("--out {}: expected a .svg or .gif file name", path.display()),
+    }
+}
+
+/// Runs `render`.
+pub fn run(a: RenderArgs) -> Result<()> {
+    let kind = kind_of(&a.out)?;
+    if kind == Kind::Gif && a.step.is_some() {
+        bail!("--step selects the one step of an SVG; a GIF shows every step");
+    }
+    if !(200..=4000).contains(&a.size) {
+        bail!("--size {}: expected 200 to 4000 pixels", a.size);
+    }
+    let extra: Vec<String> = a.flights.map(|n| format!("sim.flights={n}")).into_iter().collect();
+    let run_cfg = a.cfg.load(&extra)?;
+    let (scenario, sim_cfg, origin) = match (&a.scenario, a.seed) {
+        (Some(path), _) => {
+            let (s, c) = Scenario::load(path, &run_cfg.sim)?;
+            (s, c, format!("scenario {}", path.display()))
+        }
+        (None, Some(seed)) => (Scenario::generate(&run_cfg.sim, seed)?, run_cfg.sim.clone(), format!("seed {seed}")),
+        (None, None) => unreachable!("clap requires --seed or --scenario"),
+    };
+    let mut policy = policies::make(&a.policy, a.checkpoint.as_deref(), airsep::obs::THESIS35_DIM)?;
+    let mut env = Env::new(sim_cfg)?;
+    env.reset_to(&scenario);
+    let mut snaps = vec![snapshot(&env)];
+    fly_episode(&mut env, policy.as_mut(), |e, _| snaps.push(snapshot(e)));
+    let m = env.metrics();
+    let last = env.step_count();
+    let title = format!(
+        "{origin} · policy {} · {} flights · {} conflict pair-steps, min separation {:.1} NM",
+        a.policy,
+        env.flights().len(),
+        m.simultaneous_conflicts,
+        m.min_separation_nm
+    );
+    let l = layout(&env, a.size, title, last);
+    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("--out {}", a.out.display()))?;
+    }
+    match kind {
+        Kind::Svg => {
+            let k = a.step.unwrap_or(last);
+            if k > last {
+                bail!("--step {k}: the episode has steps 0 to {last}");
+            }
+            let svg = scene(&l, &snaps, k as usize).to_svg();
+            std::fs::write(&a.out, svg).with_context(|| format!("--out {}", a.out.display()))?;
+        }
+        Kind::Gif => {
+            let mut frames = Vec::with_capacity(snaps.len());
+            for k in 0..snaps.len() {
+                frames.push(scene(&l, &snaps, k).rasterise()?);
+            }
+            let delay_cs = (a.frame_ms / 10).clamp(2, u16::MAX as u32) as u16;
+            write_gif(&a.out, &frames, l.width, l.height, delay_cs)?;
+        }
+    }
+    println!(
+        "{}: {} steps, {} flights, conflicts {} pair-steps / {} pairs",
+        a.out.display(),
+        last,
+        env.flights().len(),
+        m.simultaneous_conflicts,
+        m.aircraft_conflicts
+    );
+    Ok(())
+}

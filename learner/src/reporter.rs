@@ -1,0 +1,155 @@
+//! What training reports while it runs: episode and learner rows in the run's CSV files,
+//! the progress display, and the rolling success rate. Shared by inline and actor mode.
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use anyhow::Result;
+
+use airsep::checkpoint::TrainState;
+use airsep::metrics::EpisodeMetrics;
+
+use crate::progress::Progress;
+use crate::run_dir::{CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, RunDir, episode_line, learner_line};
+use crate::train_cmd::Budget;
+
+/// Seconds between learner rows and progress updates.
+const ROW_EVERY_S: f64 = 2.0;
+
+/// Rolling success rate over the last 100 episodes.
+#[derive(Default)]
+pub struct Recent {
+    window: VecDeque<bool>,
+}
+
+impl Recent {
+    /// Records an episode's success.
+    pub fn push(&mut self, ok: bool) {
+        if self.window.len() == 100 {
+            self.window.pop_front();
+        }
+        self.window.push_back(ok);
+    }
+    /// Percent successful of the window.
+    pub fn pct(&self) -> f64 {
+        if self.window.is_empty() {
+            return 0.0;
+        }
+        100.0 * self.window.iter().filter(|&&b| b).count() as f64 / self.window.len() as f64
+    }
+}
+
+/// Training's reporting state.
+pub struct Reporter {
+    episodes_csv: CsvLog,
+    learner_csv: CsvLog,
+    prog: Progress,
+    /// Rolling success rate.
+    pub recent: Recent,
+    budget: Budget,
+    start: Instant,
+    elapsed0: f64,
+    last_row: Instant,
+    row_base: (u64, u64),
+    /// Last learn step's loss.
+    pub loss: f64,
+    /// Last learn step's mean Q.
+    pub mean_q: f64,
+    lag_sum: f64,
+    lag_n: u64,
+    /// Transitions dropped on the way so far (IPC).
+    pub dropped: u64,
+}
+
+impl Reporter {
+    /// Opens the run's files; rows after the resumed state are dropped (they will be
+    /// produced again).
+    pub fn open(dir: &RunDir, st: &TrainState, budget: Budget, label: &str) -> Result<Self> {
+        let (steps, episodes) = (st.env_steps, st.episodes);
+        let episodes_csv = CsvLog::open(&dir.metrics(), EPISODE_HEADER, |l| {
+            l.split(',').nth(3).and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e <= steps)
+                && l.split(',').next().and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e < episodes)
+        })?;
+        let learner_csv = CsvLog::open(&dir.learner_metrics(), LEARNER_HEADER, |l| {
+            l.split(',').nth(1).and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e <= steps)
+        })?;
+        Ok(Self {
+            episodes_csv,
+            learner_csv,
+            prog: Progress::new(label, budget.total()),
+            recent: Recent::default(),
+            budget,
+            start: Instant::now(),
+            elapsed0: st.elapsed_s,
+            last_row: Instant::now(),
+            row_base: (st.agent.learn_steps(), st.transitions),
+            loss: 0.0,
+            mean_q: 0.0,
+            lag_sum: 0.0,
+            lag_n: 0,
+            dropped: 0,
+        })
+    }
+
+    /// Seconds of training in this invocation.
+    pub fn secs(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Training seconds of the run, earlier invocations included.
+    pub fn total_secs(&self) -> f64 {
+        self.elapsed0 + self.secs()
+    }
+
+    /// Records the policy lag of `n` transitions.
+    pub fn lag(&mut self, lag_versions: f64, n: u64) {
+        self.lag_sum += lag_versions * n as f64;
+        self.lag_n += n;
+    }
+
+    /// Writes an episode row.
+    pub fn episode(&mut self, episode: u64, actor: u32, version: u64, env_steps: u64, m: &EpisodeMetrics, eps: f64) -> Result<()> {
+        self.recent.push(m.success());
+        self.episodes_csv.row(&episode_line(&EpisodeRow { episode, actor, policy_version: version, env_steps, m, epsilon: eps }))
+    }
+
+    /// Every couple of seconds: a learner row and a progress update.
+    pub fn tick(&mut self, st: &TrainState, eps: f64, steps_this_run: u64) -> Result<()> {
+        let dt = self.last_row.elapsed().as_secs_f64();
+        if dt < ROW_EVERY_S {
+            return Ok(());
+        }
+        let ls = st.agent.learn_steps();
+        self.learner_csv.row(&learner_line(&LearnerRow {
+            time_s: self.total_secs(),
+            env_steps: st.env_steps,
+            episodes: st.episodes,
+            learn_steps: ls,
+            transitions: st.transitions,
+            loss: self.loss,
+            mean_q: self.mean_q,
+            epsilon: eps,
+            transitions_per_s: (st.transitions - self.row_base.1) as f64 / dt,
+            learn_steps_per_s: (ls - self.row_base.0) as f64 / dt,
+            policy_lag: if self.lag_n > 0 { self.lag_sum / self.lag_n as f64 } else { 0.0 },
+            replay_size: st.replay.len(),
+            dropped: self.dropped,
+        }))?;
+        let lps = (ls - self.row_base.0) as f64 / dt;
+        self.row_base = (ls, st.transitions);
+        self.lag_sum = 0.0;
+        self.lag_n = 0;
+        self.last_row = Instant::now();
+        let pos = if self.budget.env_steps > 0 { steps_this_run } else { self.secs() as u64 };
+        let (ep, loss, pct) = (st.episodes, self.loss, self.recent.pct());
+        self.prog.set(pos, || {
+            format!("ep {ep} learn {ls} ({lps:.0}/s) eps {eps:.3} success(100) {pct:.0}% loss {loss:.4}")
+        });
+        Ok(())
+    }
+
+    /// Removes the progress bar.
+    pub fn finish(&self) {
+        self.prog.finish();
+    }
+}

@@ -79,10 +79,15 @@ fn wait_for_config(path: &Path, timeout: Duration) -> Result<RunConfig> {
     let start = Instant::now();
     loop {
         if path.exists() {
-            return RunConfig::load(Some(path), &[]).with_context(|| format!("reading {}", path.display()));
+            return RunConfig::load(Some(path), &[])
+                .with_context(|| format!("reading {}", path.display()));
         }
         if start.elapsed() > timeout {
-            bail!("{} did not appear within {:?}: is the learner of this run started?", path.display(), timeout);
+            bail!(
+                "{} did not appear within {:?}: is the learner of this run started?",
+                path.display(),
+                timeout
+            );
         }
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -92,12 +97,22 @@ fn wait_for_config(path: &Path, timeout: Duration) -> Result<RunConfig> {
 fn next_incarnation(dir: &Path, id: u32) -> Result<u64> {
     std::fs::create_dir_all(dir)?;
     let f = dir.join(format!("actor-{id}.starts"));
-    let n = std::fs::read_to_string(&f).ok().and_then(|s| s.trim().parse::<u64>().ok()).unwrap_or(0);
+    let n = std::fs::read_to_string(&f)
+        .ok()
+        .and_then(|s| s.trim().parse::<u64>().ok())
+        .unwrap_or(0);
     airsep::checkpoint::write_atomic(&f, format!("{}\n", n + 1).as_bytes())?;
     Ok(n)
 }
 
-fn report(actor: u32, episode: u64, env_steps: u64, version: u64, eps: f64, m: &EpisodeMetrics) -> EpisodeReport {
+fn report(
+    actor: u32,
+    episode: u64,
+    env_steps: u64,
+    version: u64,
+    eps: f64,
+    m: &EpisodeMetrics,
+) -> EpisodeReport {
     EpisodeReport {
         episode,
         env_steps,
@@ -120,7 +135,8 @@ fn report(actor: u32, episode: u64, env_steps: u64, version: u64, eps: f64, m: &
 fn run(a: &Args) -> Result<ExitCode> {
     let stop = Arc::new(AtomicBool::new(false));
     let s2 = stop.clone();
-    ctrlc::set_handler(move || s2.store(true, Ordering::SeqCst)).context("installing the signal handler")?;
+    ctrlc::set_handler(move || s2.store(true, Ordering::SeqCst))
+        .context("installing the signal handler")?;
     let run = RunName::new(&a.run).with_context(|| format!("--run `{}`", a.run))?;
     if !(a.connect_timeout_s.is_finite() && a.connect_timeout_s > 0.0) {
         bail!("--connect-timeout-s: expected a number of seconds > 0");
@@ -135,11 +151,22 @@ fn run(a: &Args) -> Result<ExitCode> {
     if envs == 0 || envs > 1024 {
         bail!("--envs: expected between 1 and 1024, got {envs}");
     }
-    let limits = IpcLimits { send_timeout: Duration::from_millis(200), ..IpcLimits::default() };
-    let mut ep = ActorEndpoint::connect(&run, a.id, limits).context("connecting to the run's services")?;
+    // Must match the learner's (learner/src/train_ipc.rs): an actor may not exceed them.
+    let limits = IpcLimits {
+        send_timeout: Duration::from_millis(200),
+        ..IpcLimits::default()
+    };
+    airsep::ipc::quiet_iceoryx2_logs();
+    let mut ep =
+        ActorEndpoint::connect(&run, a.id, limits).context("connecting to the run's services")?;
     let hello = cfg.hello(a.id)?;
-    let answer = ep.handshake(&hello, timeout).context("handshake with the learner")?;
-    eprintln!("actor {}: accepted by the learner (weights v{})", a.id, answer.weights_version);
+    let answer = ep
+        .handshake(&hello, timeout)
+        .context("handshake with the learner")?;
+    eprintln!(
+        "actor {}: accepted by the learner (weights v{})",
+        a.id, answer.weights_version
+    );
 
     // The learner publishes its first weights right after accepting; wait for them.
     let layers = cfg.layer_sizes();
@@ -154,14 +181,23 @@ fn run(a: &Args) -> Result<ExitCode> {
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let net = Mlp::from_params(&layers, params.clone()).context("the learner's weights do not fit the network")?;
+    let net = Mlp::from_params(&layers, params.clone())
+        .context("the learner's weights do not fit the network")?;
     let mut policy = DqnPolicy::new(net, cfg.obs_layout().dim())?;
 
     let incarnation = next_incarnation(&root.join("actors"), a.id)?;
     let mut rollouts = (0..envs)
-        .map(|k| Rollout::new(cfg.sim.clone(), cfg.seed, a.id * 1024 + k as u32, incarnation << 40))
+        .map(|k| {
+            Rollout::new(
+                cfg.sim.clone(),
+                cfg.seed,
+                a.id * 1024 + k as u32,
+                incarnation << 40,
+            )
+        })
         .collect::<Result<Vec<_>, _>>()?;
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (u64::from(a.id) << 32) ^ incarnation.rotate_left(17));
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(cfg.seed ^ (u64::from(a.id) << 32) ^ incarnation.rotate_left(17));
     let schedule = cfg.dqn.epsilon();
     let apex_eps = if a.num_actors > 1 {
         0.4f64.powf(1.0 + 7.0 * f64::from(a.id) / f64::from(a.num_actors - 1))
@@ -184,7 +220,16 @@ fn run(a: &Args) -> Result<ExitCode> {
         for r in rollouts.iter_mut() {
             let ended = r.step(
                 |env, acts| policy.act_explore(env, eps, &mut rng, acts),
-                |t| out.push(TransitionRecord::new(t.obs, t.action, t.reward, t.next_obs, t.done, version as u32)),
+                |t| {
+                    out.push(TransitionRecord::new(
+                        t.obs,
+                        t.action,
+                        t.reward,
+                        t.next_obs,
+                        t.done,
+                        version as u32,
+                    ))
+                },
             )?;
             env_steps += 1;
             if let Some(m) = ended {
@@ -199,7 +244,9 @@ fn run(a: &Args) -> Result<ExitCode> {
             ep.send_transitions(version, &out)?;
             out.clear();
             if let Some(v) = ep.latest_weights(&mut params)? {
-                policy.set_params(&params).context("new weights do not fit the network")?;
+                policy
+                    .set_params(&params)
+                    .context("new weights do not fit the network")?;
                 version = v;
             }
             ipc_time += t.elapsed();
@@ -220,7 +267,10 @@ fn run(a: &Args) -> Result<ExitCode> {
             if ep.learner_alive()? {
                 last_alive = Instant::now();
             } else if last_alive.elapsed() > gone_after {
-                eprintln!("actor {}: the learner has been gone for {gone_after:?}; exiting", a.id);
+                eprintln!(
+                    "actor {}: the learner has been gone for {gone_after:?}; exiting",
+                    a.id
+                );
                 return Ok(ExitCode::from(EXIT_LEARNER_GONE));
             }
         }

@@ -42,7 +42,11 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes: expected at least 1");
     }
-    let extra: Vec<String> = a.flights.map(|n| format!("sim.flights={n}")).into_iter().collect();
+    let extra: Vec<String> = a
+        .flights
+        .map(|n| format!("sim.flights={n}"))
+        .into_iter()
+        .collect();
     let cfg = a.cfg.load(&extra)?;
     let obs_dim = airsep::obs::ObsLayout::default().dim();
     // Build every policy first so a bad name or checkpoint fails before any flying.
@@ -57,7 +61,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let mut ok = 0usize;
         let eps = evaluate(&cfg.sim, pol.as_mut(), a.seed, a.episodes, |done, m| {
             ok += m.success() as usize;
-            prog.set(done as u64, || format!("success {:.1}%", 100.0 * ok as f64 / done as f64));
+            prog.set(done as u64, || {
+                format!("success {:.1}%", 100.0 * ok as f64 / done as f64)
+            });
         })
         .with_context(|| format!("evaluating {name}"))?;
         prog.finish();

@@ -3,11 +3,18 @@
 //! scenario and trace files).
 
 mod eval_cmd;
+mod plot_cmd;
+mod plot_common;
+mod plot_parallel;
+mod plot_scene;
 mod policies;
 mod progress;
+mod render_cmd;
 mod reporter;
 mod run_dir;
 mod simulate_cmd;
+mod sweep_cmd;
+mod tensorboard;
 mod train_cmd;
 mod train_ipc;
 
@@ -32,6 +39,15 @@ enum Command {
     Eval(eval_cmd::EvalArgs),
     /// Fly one episode; write its scenario and a per-step trace.
     Simulate(simulate_cmd::SimulateArgs),
+    /// Draw learning curves of one or more runs as PNG charts.
+    Plot(plot_cmd::PlotArgs),
+    /// Draw one episode: an SVG of one step or an animated GIF of all of them.
+    Render(render_cmd::RenderArgs),
+    /// Train and evaluate a grid of settings; write a results table and a parallel-coordinates plot.
+    Sweep(sweep_cmd::SweepArgs),
+    /// Write a TensorBoard event file from a run's metrics.csv and learner.csv.
+    #[command(hide = true)]
+    TbExport(tensorboard::TbExportArgs),
 }
 
 /// Configuration flags shared by the commands.
@@ -50,7 +66,10 @@ impl ConfigArgs {
     pub fn load(&self, extra: &[String]) -> anyhow::Result<airsep::run_config::RunConfig> {
         let mut sets = self.set.clone();
         sets.extend_from_slice(extra);
-        Ok(airsep::run_config::RunConfig::load(self.config.as_deref(), &sets)?)
+        Ok(airsep::run_config::RunConfig::load(
+            self.config.as_deref(),
+            &sets,
+        )?)
     }
 }
 
@@ -60,6 +79,10 @@ fn main() -> ExitCode {
         Command::Train(a) => train_cmd::run(a),
         Command::Eval(a) => eval_cmd::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
+        Command::Plot(a) => plot_cmd::run(a),
+        Command::Render(a) => render_cmd::run(a),
+        Command::Sweep(a) => sweep_cmd::run(a),
+        Command::TbExport(a) => tensorboard::run_export(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

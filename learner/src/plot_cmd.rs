@@ -51,23 +51,37 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file whose every field is a number.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         Self::parse(&text).with_context(|| path.display().to_string())
     }
 
     /// Parses CSV text whose first line is the header.
     pub fn parse(text: &str) -> Result<Self> {
         let mut lines = text.lines();
-        let names: Vec<String> =
-            lines.next().context("empty file: no header")?.split(',').map(|s| s.trim().to_string()).collect();
+        let names: Vec<String> = lines
+            .next()
+            .context("empty file: no header")?
+            .split(',')
+            .map(|s| s.trim().to_string())
+            .collect();
         let mut cols = vec![Vec::new(); names.len()];
         for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
             let fields: Vec<&str> = line.split(',').collect();
             if fields.len() != names.len() {
-                bail!("line {}: {} fields, the header has {}", k + 2, fields.len(), names.len());
+                bail!(
+                    "line {}: {} fields, the header has {}",
+                    k + 2,
+                    fields.len(),
+                    names.len()
+                );
             }
             for ((c, f), name) in cols.iter_mut().zip(&fields).zip(&names) {
-                c.push(f.trim().parse().with_context(|| format!("line {}, column {name}: `{f}`", k + 2))?);
+                c.push(
+                    f.trim()
+                        .parse()
+                        .with_context(|| format!("line {}, column {name}: `{f}`", k + 2))?,
+                );
             }
         }
         Ok(Self { names, cols })
@@ -75,7 +89,10 @@ impl Table {
 
     /// The column `name`, if present.
     pub fn col(&self, name: &str) -> Option<&[f64]> {
-        self.names.iter().position(|n| n == name).map(|i| self.cols[i].as_slice())
+        self.names
+            .iter()
+            .position(|n| n == name)
+            .map(|i| self.cols[i].as_slice())
     }
 
     /// Data rows.
@@ -99,40 +116,86 @@ enum Source {
     Learner(&'static str),
 }
 
-/// One chart: file name, title, vertical-axis label, values.
+/// One chart: file name, title, vertical-axis label, values, whether to smooth them.
 struct ChartSpec {
     file: &'static str,
     title: &'static str,
     y: &'static str,
     source: Source,
+    smooth: bool,
 }
 
 const CHARTS: [ChartSpec; 10] = [
-    ChartSpec { file: "reward", title: "Episode reward", y: "reward", source: Source::Episode("reward") },
-    ChartSpec { file: "success_rate", title: "Success rate", y: "conflict-free episodes (%)", source: Source::SuccessPct },
+    ChartSpec {
+        file: "reward",
+        title: "Episode reward",
+        y: "reward",
+        source: Source::Episode("reward"),
+        smooth: true,
+    },
+    ChartSpec {
+        file: "success_rate",
+        title: "Success rate",
+        y: "conflict-free episodes (%)",
+        source: Source::SuccessPct,
+        smooth: true,
+    },
     ChartSpec {
         file: "simultaneous_conflicts",
         title: "Simultaneous conflicts",
         y: "pair-steps in conflict",
         source: Source::Episode("simultaneous_conflicts"),
+        smooth: true,
     },
     ChartSpec {
         file: "aircraft_conflicts",
         title: "Aircraft conflicts",
         y: "pairs ever in conflict",
         source: Source::Episode("aircraft_conflicts"),
+        smooth: true,
     },
     ChartSpec {
         file: "min_separation",
         title: "Minimum separation",
         y: "NM",
         source: Source::Episode("min_separation_nm"),
+        smooth: true,
     },
-    ChartSpec { file: "distance_left", title: "Distance left", y: "NM", source: Source::Episode("distance_left_nm") },
-    ChartSpec { file: "extra_distance", title: "Extra distance", y: "NM", source: Source::Episode("extra_distance_nm") },
-    ChartSpec { file: "turns", title: "Turns", y: "flight-steps turning", source: Source::Episode("turns") },
-    ChartSpec { file: "epsilon", title: "Exploration rate ε", y: "ε", source: Source::Episode("epsilon") },
-    ChartSpec { file: "loss", title: "TD loss", y: "loss", source: Source::Learner("loss") },
+    ChartSpec {
+        file: "distance_left",
+        title: "Distance left",
+        y: "NM",
+        source: Source::Episode("distance_left_nm"),
+        smooth: true,
+    },
+    ChartSpec {
+        file: "extra_distance",
+        title: "Extra distance",
+        y: "NM",
+        source: Source::Episode("extra_distance_nm"),
+        smooth: true,
+    },
+    ChartSpec {
+        file: "turns",
+        title: "Turns",
+        y: "flight-steps turning",
+        source: Source::Episode("turns"),
+        smooth: true,
+    },
+    ChartSpec {
+        file: "epsilon",
+        title: "Exploration rate ε",
+        y: "ε",
+        source: Source::Episode("epsilon"),
+        smooth: false,
+    },
+    ChartSpec {
+        file: "loss",
+        title: "TD loss",
+        y: "loss",
+        source: Source::Learner("loss"),
+        smooth: true,
+    },
 ];
 
 /// The charts the overview grid holds (the loss is left out: it has its own scale of
@@ -161,13 +224,27 @@ pub fn run(a: PlotArgs) -> Result<()> {
         }
         let episodes = Table::read(&metrics)?;
         let learner_path = root.join("learner.csv");
-        let learner = if learner_path.exists() { Some(Table::read(&learner_path)?) } else { None };
-        runs.push(RunData { name: name.clone(), episodes, learner });
+        let learner = if learner_path.exists() {
+            Some(Table::read(&learner_path)?)
+        } else {
+            None
+        };
+        runs.push(RunData {
+            name: name.clone(),
+            episodes,
+            learner,
+        });
     }
     if runs.iter().all(|r| r.episodes.rows() == 0) {
-        bail!("--run {}: no finished episode to plot yet", a.run.join(", "));
+        bail!(
+            "--run {}: no finished episode to plot yet",
+            a.run.join(", ")
+        );
     }
-    let out = a.out.clone().unwrap_or_else(|| a.runs_dir.join(&a.run[0]).join("plots"));
+    let out = a
+        .out
+        .clone()
+        .unwrap_or_else(|| a.runs_dir.join(&a.run[0]).join("plots"));
     fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
     init_font();
 
@@ -226,17 +303,43 @@ fn chart_series(runs: &[RunData], source: Source, x: XAxis) -> Result<Vec<Series
     for (k, r) in runs.iter().enumerate() {
         let (table, x_col, y): (Option<&Table>, &str, Option<Vec<f64>>) = match source {
             Source::Episode(c) => {
-                let xc = if x == XAxis::Episode { "episode" } else { "env_steps" };
-                (Some(&r.episodes), xc, r.episodes.col(c).map(<[f64]>::to_vec))
+                let xc = if x == XAxis::Episode {
+                    "episode"
+                } else {
+                    "env_steps"
+                };
+                (
+                    Some(&r.episodes),
+                    xc,
+                    r.episodes.col(c).map(<[f64]>::to_vec),
+                )
             }
             Source::SuccessPct => {
-                let xc = if x == XAxis::Episode { "episode" } else { "env_steps" };
-                let y = r.episodes.col("success").map(|v| v.iter().map(|s| 100.0 * s).collect());
+                let xc = if x == XAxis::Episode {
+                    "episode"
+                } else {
+                    "env_steps"
+                };
+                let y = r
+                    .episodes
+                    .col("success")
+                    .map(|v| v.iter().map(|s| 100.0 * s).collect());
                 (Some(&r.episodes), xc, y)
             }
             Source::Learner(c) => {
-                let xc = if x == XAxis::Episode { "episodes" } else { "env_steps" };
-                (r.learner.as_ref(), xc, r.learner.as_ref().and_then(|t| t.col(c)).map(<[f64]>::to_vec))
+                let xc = if x == XAxis::Episode {
+                    "episodes"
+                } else {
+                    "env_steps"
+                };
+                (
+                    r.learner.as_ref(),
+                    xc,
+                    r.learner
+                        .as_ref()
+                        .and_then(|t| t.col(c))
+                        .map(<[f64]>::to_vec),
+                )
             }
         };
         let xs = table.and_then(|t| t.col(x_col)).map(<[f64]>::to_vec);
@@ -244,9 +347,44 @@ fn chart_series(runs: &[RunData], source: Source, x: XAxis) -> Result<Vec<Series
             (Some(xs), Some(ys)) => (xs, ys),
             _ => (Vec::new(), Vec::new()),
         };
-        out.push(Series { name: r.name.clone(), colour: run_colour(k), xs, ys });
+        out.push(Series {
+            name: r.name.clone(),
+            colour: run_colour(k),
+            xs,
+            ys,
+        });
     }
     Ok(out)
+}
+
+/// A tick label with as many decimals as the axis span needs; thousands as `k`.
+fn tick(v: f64, span: f64) -> String {
+    if v.abs() >= 10_000.0 && span >= 10_000.0 {
+        let k = v / 1000.0;
+        return if (k - k.round()).abs() < 1e-9 {
+            format!("{k:.0}k")
+        } else {
+            format!("{k:.1}k")
+        };
+    }
+    let decimals = if span >= 20.0 {
+        0
+    } else if span >= 2.0 {
+        1
+    } else if span >= 0.2 {
+        2
+    } else {
+        3
+    };
+    let s = format!("{v:.decimals$}");
+    if s.trim_start_matches('-')
+        .chars()
+        .all(|c| c == '0' || c == '.')
+    {
+        "0".to_string()
+    } else {
+        s
+    }
 }
 
 /// Bounds with a margin, never empty.
@@ -273,10 +411,20 @@ fn draw_chart<DB: DrawingBackend>(
 ) -> Result<()> {
     let px = |s: f64| (s * scale).round() as u32;
     let fold = |f: fn(&Series) -> &Vec<f64>, pick: fn(f64, f64) -> f64, init: f64| {
-        series.iter().flat_map(|s| f(s).iter().copied()).filter(|v| v.is_finite()).fold(init, pick)
+        series
+            .iter()
+            .flat_map(|s| f(s).iter().copied())
+            .filter(|v| v.is_finite())
+            .fold(init, pick)
     };
-    let (x0, x1) = padded(fold(|s| &s.xs, f64::min, f64::INFINITY), fold(|s| &s.xs, f64::max, f64::NEG_INFINITY));
-    let (y0, y1) = padded(fold(|s| &s.ys, f64::min, f64::INFINITY), fold(|s| &s.ys, f64::max, f64::NEG_INFINITY));
+    let (x0, x1) = padded(
+        fold(|s| &s.xs, f64::min, f64::INFINITY),
+        fold(|s| &s.xs, f64::max, f64::NEG_INFINITY),
+    );
+    let (y0, y1) = padded(
+        fold(|s| &s.ys, f64::min, f64::INFINITY),
+        fold(|s| &s.ys, f64::max, f64::NEG_INFINITY),
+    );
     let mut chart = ChartBuilder::on(area)
         .caption(spec.title, (FONT, px(26.0)))
         .margin(px(14.0))
@@ -291,23 +439,36 @@ fn draw_chart<DB: DrawingBackend>(
         .label_style((FONT, px(15.0)))
         .axis_desc_style((FONT, px(17.0)))
         .bold_line_style(BLACK.mix(0.12))
-        .light_line_style(BLACK.mix(0.04))
+        .light_line_style(TRANSPARENT)
         .x_labels(8)
         .y_labels(8)
+        .x_label_formatter(&|v| tick(*v, x1 - x0))
+        .y_label_formatter(&|v| tick(*v, y1 - y0))
         .draw()
         .map_err(draw_err(spec.file))?;
-    for s in series {
-        let raw = s.xs.iter().copied().zip(s.ys.iter().copied());
-        chart.draw_series(LineSeries::new(raw, s.colour.mix(0.25).stroke_width(1))).map_err(draw_err(spec.file))?;
+    // A schedule such as epsilon is smooth already: averaging it would only make it lag.
+    let smoothing = if spec.smooth { smoothing } else { 0.0 };
+    if smoothing > 0.0 {
+        for s in series {
+            let raw = s.xs.iter().copied().zip(s.ys.iter().copied());
+            chart
+                .draw_series(LineSeries::new(raw, s.colour.mix(0.3).stroke_width(1)))
+                .map_err(draw_err(spec.file))?;
+        }
     }
     for s in series {
         let smooth = ema(&s.ys, smoothing);
         let colour = s.colour;
         chart
-            .draw_series(LineSeries::new(s.xs.iter().copied().zip(smooth), colour.stroke_width(px(3.0).max(2))))
+            .draw_series(LineSeries::new(
+                s.xs.iter().copied().zip(smooth),
+                colour.stroke_width(px(3.0).max(2)),
+            ))
             .map_err(draw_err(spec.file))?
             .label(s.name.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(3)));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 22, y)], colour.stroke_width(3))
+            });
     }
     chart
         .configure_series_labels()

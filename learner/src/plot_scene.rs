@@ -9,6 +9,7 @@ use std::io::BufWriter;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -130,7 +131,10 @@ pub struct Scene {
 }
 
 fn xml_escape(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
 }
 
 fn pts(points: &[(f64, f64)]) -> String {
@@ -143,7 +147,11 @@ fn pts(points: &[(f64, f64)]) -> String {
 
 fn fill_attr(f: Option<Paint>) -> String {
     match f {
-        Some(p) => format!("fill=\"{}\" fill-opacity=\"{:.2}\"", p.colour.hex(), p.alpha),
+        Some(p) => format!(
+            "fill=\"{}\" fill-opacity=\"{:.2}\"",
+            p.colour.hex(),
+            p.alpha
+        ),
         None => "fill=\"none\"".to_string(),
     }
 }
@@ -154,7 +162,11 @@ fn stroke_attr(s: Option<(Paint, f64)>, dashed: bool) -> String {
             "stroke=\"{}\" stroke-opacity=\"{:.2}\" stroke-width=\"{w:.1}\"{}",
             p.colour.hex(),
             p.alpha,
-            if dashed { " stroke-dasharray=\"5 4\"" } else { "" }
+            if dashed {
+                " stroke-dasharray=\"5 4\""
+            } else {
+                ""
+            }
         ),
         None => String::new(),
     }
@@ -170,12 +182,26 @@ impl Scene {
             "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"{w}\" height=\"{h}\" viewBox=\"0 0 {w} {h}\" \
              font-family=\"DejaVu Sans, Verdana, sans-serif\">"
         );
-        let _ = writeln!(s, "<rect width=\"{w}\" height=\"{h}\" fill=\"{}\"/>", self.background.hex());
+        let _ = writeln!(
+            s,
+            "<rect width=\"{w}\" height=\"{h}\" fill=\"{}\"/>",
+            self.background.hex()
+        );
         for g in &self.groups {
-            let _ = writeln!(s, "<g class=\"{}\" id=\"{}\">", xml_escape(&g.class), xml_escape(&g.id));
+            let _ = writeln!(
+                s,
+                "<g class=\"{}\" id=\"{}\">",
+                xml_escape(&g.class),
+                xml_escape(&g.id)
+            );
             for shape in &g.shapes {
                 match shape {
-                    Shape::Polygon { class, points, fill, stroke } => {
+                    Shape::Polygon {
+                        class,
+                        points,
+                        fill,
+                        stroke,
+                    } => {
                         let _ = writeln!(
                             s,
                             "  <polygon class=\"{class}\" points=\"{}\" {} {}/>",
@@ -184,7 +210,14 @@ impl Scene {
                             stroke_attr(*stroke, false)
                         );
                     }
-                    Shape::Circle { class, centre, r, fill, stroke, dashed } => {
+                    Shape::Circle {
+                        class,
+                        centre,
+                        r,
+                        fill,
+                        stroke,
+                        dashed,
+                    } => {
                         let _ = writeln!(
                             s,
                             "  <circle class=\"{class}\" cx=\"{:.1}\" cy=\"{:.1}\" r=\"{r:.1}\" {} {}/>",
@@ -194,7 +227,12 @@ impl Scene {
                             stroke_attr(*stroke, *dashed)
                         );
                     }
-                    Shape::Line { class, points, stroke, dashed } => {
+                    Shape::Line {
+                        class,
+                        points,
+                        stroke,
+                        dashed,
+                    } => {
                         let _ = writeln!(
                             s,
                             "  <polyline class=\"{class}\" points=\"{}\" fill=\"none\" {} stroke-linejoin=\"round\"/>",
@@ -202,7 +240,13 @@ impl Scene {
                             stroke_attr(Some(*stroke), *dashed)
                         );
                     }
-                    Shape::Text { at, text, size, colour, align } => {
+                    Shape::Text {
+                        at,
+                        text,
+                        size,
+                        colour,
+                        align,
+                    } => {
                         let anchor = match align {
                             Align::Left => "start",
                             Align::Centre => "middle",
@@ -233,25 +277,45 @@ impl Scene {
         {
             let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
             let bg = self.background;
-            root.fill(&RGBColor(bg.0, bg.1, bg.2)).map_err(draw_err("the scene"))?;
+            root.fill(&RGBColor(bg.0, bg.1, bg.2))
+                .map_err(draw_err("the scene"))?;
             let ip = |p: &(f64, f64)| (p.0.round() as i32, p.1.round() as i32);
             for g in &self.groups {
                 for shape in &g.shapes {
                     match shape {
-                        Shape::Polygon { points, fill, stroke, .. } => {
+                        Shape::Polygon {
+                            points,
+                            fill,
+                            stroke,
+                            ..
+                        } => {
                             let v: Vec<(i32, i32)> = points.iter().map(ip).collect();
                             if let Some(f) = fill {
-                                root.draw(&Polygon::new(v.clone(), f.colour.plotters(f.alpha).filled()))
-                                    .map_err(draw_err("a polygon"))?;
+                                root.draw(&Polygon::new(
+                                    v.clone(),
+                                    f.colour.plotters(f.alpha).filled(),
+                                ))
+                                .map_err(draw_err("a polygon"))?;
                             }
                             if let Some((p, width)) = stroke {
                                 let mut closed = v.clone();
                                 closed.extend(v.first().copied());
-                                let style = p.colour.plotters(p.alpha).stroke_width(width.round().max(1.0) as u32);
-                                root.draw(&PathElement::new(closed, style)).map_err(draw_err("a polygon"))?;
+                                let style = p
+                                    .colour
+                                    .plotters(p.alpha)
+                                    .stroke_width(width.round().max(1.0) as u32);
+                                root.draw(&PathElement::new(closed, style))
+                                    .map_err(draw_err("a polygon"))?;
                             }
                         }
-                        Shape::Circle { centre, r, fill, stroke, dashed } => {
+                        Shape::Circle {
+                            centre,
+                            r,
+                            fill,
+                            stroke,
+                            dashed,
+                            ..
+                        } => {
                             let c = ip(centre);
                             let r = r.round().max(1.0) as i32;
                             if let Some(f) = fill {
@@ -259,27 +323,51 @@ impl Scene {
                                     .map_err(draw_err("a circle"))?;
                             }
                             if let Some((p, width)) = stroke {
-                                let style = p.colour.plotters(p.alpha).stroke_width(width.round().max(1.0) as u32);
+                                let style = p
+                                    .colour
+                                    .plotters(p.alpha)
+                                    .stroke_width(width.round().max(1.0) as u32);
                                 if *dashed {
                                     let ring = ring_points(c, r as f64);
-                                    root.draw(&DashedPathElement::new(ring.into_iter(), 5, 4, style))
-                                        .map_err(draw_err("a circle"))?;
+                                    root.draw(&DashedPathElement::new(
+                                        ring.into_iter(),
+                                        5,
+                                        4,
+                                        style,
+                                    ))
+                                    .map_err(draw_err("a circle"))?;
                                 } else {
-                                    root.draw(&Circle::new(c, r, style)).map_err(draw_err("a circle"))?;
+                                    root.draw(&Circle::new(c, r, style))
+                                        .map_err(draw_err("a circle"))?;
                                 }
                             }
                         }
-                        Shape::Line { points, stroke: (p, width), dashed, .. } => {
+                        Shape::Line {
+                            points,
+                            stroke: (p, width),
+                            dashed,
+                            ..
+                        } => {
                             let v: Vec<(i32, i32)> = points.iter().map(ip).collect();
-                            let style = p.colour.plotters(p.alpha).stroke_width(width.round().max(1.0) as u32);
+                            let style = p
+                                .colour
+                                .plotters(p.alpha)
+                                .stroke_width(width.round().max(1.0) as u32);
                             if *dashed {
                                 root.draw(&DashedPathElement::new(v.into_iter(), 4, 4, style))
                                     .map_err(draw_err("a line"))?;
                             } else {
-                                root.draw(&PathElement::new(v, style)).map_err(draw_err("a line"))?;
+                                root.draw(&PathElement::new(v, style))
+                                    .map_err(draw_err("a line"))?;
                             }
                         }
-                        Shape::Text { at, text, size, colour, align } => {
+                        Shape::Text {
+                            at,
+                            text,
+                            size,
+                            colour,
+                            align,
+                        } => {
                             let h = match align {
                                 Align::Left => HPos::Left,
                                 Align::Centre => HPos::Center,
@@ -288,7 +376,8 @@ impl Scene {
                                 .into_font()
                                 .color(&RGBColor(colour.0, colour.1, colour.2))
                                 .pos(Pos::new(h, VPos::Center));
-                            root.draw(&Text::new(text.clone(), ip(at), style)).map_err(draw_err("text"))?;
+                            root.draw(&Text::new(text.clone(), ip(at), style))
+                                .map_err(draw_err("text"))?;
                         }
                     }
                 }
@@ -304,7 +393,10 @@ fn ring_points(c: (i32, i32), r: f64) -> Vec<(i32, i32)> {
     (0..=n)
         .map(|k| {
             let a = k as f64 / n as f64 * std::f64::consts::TAU;
-            ((c.0 as f64 + r * a.cos()).round() as i32, (c.1 as f64 + r * a.sin()).round() as i32)
+            (
+                (c.0 as f64 + r * a.cos()).round() as i32,
+                (c.1 as f64 + r * a.sin()).round() as i32,
+            )
         })
         .collect()
 }
@@ -312,13 +404,20 @@ fn ring_points(c: (i32, i32), r: f64) -> Vec<(i32, i32)> {
 /// Writes RGB8 frames as a looping GIF, `delay_cs` hundredths of a second each. One
 /// global palette of the colours the frames use most keeps the scene's flat colours
 /// exact; anti-aliased edges map to their nearest entry.
-pub fn write_gif(path: &Path, frames: &[Vec<u8>], width: u32, height: u32, delay_cs: u16) -> Result<()> {
+pub fn write_gif(
+    path: &Path,
+    frames: &[Vec<u8>],
+    width: u32,
+    height: u32,
+    delay_cs: u16,
+) -> Result<()> {
     let palette = build_palette(frames);
     let flat: Vec<u8> = palette.iter().flat_map(|c| [c.0, c.1, c.2]).collect();
     let f = File::create(path).with_context(|| format!("creating {}", path.display()))?;
     let mut enc = gif::Encoder::new(BufWriter::new(f), width as u16, height as u16, &flat)
         .with_context(|| format!("writing {}", path.display()))?;
-    enc.set_repeat(gif::Repeat::Infinite).with_context(|| format!("writing {}", path.display()))?;
+    enc.set_repeat(gif::Repeat::Infinite)
+        .with_context(|| format!("writing {}", path.display()))?;
     let mut cache: HashMap<[u8; 3], u8> = HashMap::new();
     let mut indices = vec![0u8; (width * height) as usize];
     for rgb in frames {
@@ -341,7 +440,8 @@ pub fn write_gif(path: &Path, frames: &[Vec<u8>], width: u32, height: u32, delay
             buffer: std::borrow::Cow::Borrowed(&indices),
             ..Default::default()
         };
-        enc.write_frame(&frame).with_context(|| format!("writing {}", path.display()))?;
+        enc.write_frame(&frame)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
 }
@@ -361,7 +461,11 @@ fn build_palette(frames: &[Vec<u8>]) -> Vec<Rgb> {
     }
     let mut v: Vec<([u8; 3], u64)> = counts.into_iter().collect();
     v.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
-    let mut pal: Vec<Rgb> = v.iter().take(200).map(|(c, _)| Rgb(c[0], c[1], c[2])).collect();
+    let mut pal: Vec<Rgb> = v
+        .iter()
+        .take(200)
+        .map(|(c, _)| Rgb(c[0], c[1], c[2]))
+        .collect();
     // A coarse grey ramp covers the anti-aliased text and outlines the top colours miss.
     for k in 0..(256 - pal.len()).min(56) {
         let g = (k * 255 / 55) as u8;
@@ -378,7 +482,10 @@ fn nearest(pal: &[Rgb], c: [u8; 3]) -> u8 {
         let db = p.2 as i32 - c[2] as i32;
         2 * dr * dr + 4 * dg * dg + 3 * db * db
     };
-    pal.iter().enumerate().min_by_key(|(_, p)| d(p)).map_or(0, |(i, _)| i as u8)
+    pal.iter()
+        .enumerate()
+        .min_by_key(|(_, p)| d(p))
+        .map_or(0, |(i, _)| i as u8)
 }
 
 #[cfg(test)]

@@ -2,8 +2,8 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result, bail};
 use airsep::policy::{Policy, dqn::DqnPolicy, mvp::MvpPolicy, none::NonePolicy, roa::RoaPolicy};
+use anyhow::{Context, Result, bail};
 
 /// The names `--policy` accepts.
 pub const POLICY_NAMES: [&str; 4] = ["none", "roa", "mvp", "dqn"];
@@ -22,6 +22,9 @@ pub fn make(name: &str, checkpoint: Option<&Path>, obs_dim: usize) -> Result<Box
                 .with_context(|| format!("loading the dqn policy from {}", path.display()))?;
             Box::new(DqnPolicy::new(net, obs_dim).with_context(|| path.display().to_string())?)
         }
-        other => bail!("--policy `{other}`: expected one of {}", POLICY_NAMES.join(", ")),
+        other => bail!(
+            "--policy `{other}`: expected one of {}",
+            POLICY_NAMES.join(", ")
+        ),
     })
 }

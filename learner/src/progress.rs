@@ -28,7 +28,12 @@ impl Progress {
             b.set_prefix(label.to_string());
             b
         });
-        Self { bar, label: label.to_string(), total, last_log: Instant::now() }
+        Self {
+            bar,
+            label: label.to_string(),
+            total,
+            last_log: Instant::now(),
+        }
     }
 
     /// Sets the position and a short status message.

@@ -26,7 +26,11 @@ pub struct RenderArgs {
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
     /// Scenario seed.
-    #[arg(long, conflicts_with = "scenario", required_unless_present = "scenario")]
+    #[arg(
+        long,
+        conflicts_with = "scenario",
+        required_unless_present = "scenario"
+    )]
     pub seed: Option<u64>,
     /// Scenario file (JSON) to fly instead of a seed.
     #[arg(long, value_name = "FILE")]
@@ -154,7 +158,10 @@ struct View {
 
 impl View {
     fn px(&self, p: (f64, f64)) -> (f64, f64) {
-        (self.left + (p.0 - self.x0) * self.scale, self.top + (self.y1 - p.1) * self.scale)
+        (
+            self.left + (p.0 - self.x0) * self.scale,
+            self.top + (self.y1 - p.1) * self.scale,
+        )
     }
 }
 
@@ -176,8 +183,12 @@ const FOOTER_PX: f64 = 34.0;
 fn layout(env: &Env, size: u32, title: String, last_step: u32) -> Layout {
     let si = env.si();
     let r_alert_nm = m_to_nm(si.d_alert_m) / 2.0;
-    let sector: Vec<(f64, f64)> =
-        env.airspace().vertices().iter().map(|v| (m_to_nm(v.x), m_to_nm(v.y))).collect();
+    let sector: Vec<(f64, f64)> = env
+        .airspace()
+        .vertices()
+        .iter()
+        .map(|v| (m_to_nm(v.x), m_to_nm(v.y)))
+        .collect();
     let margin = r_alert_nm + 2.0;
     let x0 = sector.iter().map(|p| p.0).fold(f64::INFINITY, f64::min) - margin;
     let x1 = sector.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max) + margin;
@@ -185,7 +196,13 @@ fn layout(env: &Env, size: u32, title: String, last_step: u32) -> Layout {
     let y1 = sector.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max) + margin;
     let scale = size as f64 / (x1 - x0);
     let map_h = ((y1 - y0) * scale).ceil();
-    let view = View { x0, y1, scale, left: 0.0, top: HEADER_PX };
+    let view = View {
+        x0,
+        y1,
+        scale,
+        left: 0.0,
+        top: HEADER_PX,
+    };
     Layout {
         view,
         width: size,
@@ -251,7 +268,12 @@ fn scene(l: &Layout, snaps: &[Snap], k: usize) -> Scene {
                 stroke: Some((paint(colour, 1.0), 1.5)),
                 dashed: false,
             });
-            shapes.push(aircraft(p, f.track_rad, colour));
+            shapes.push(aircraft(
+                p,
+                f.track_rad,
+                (l.r_min_px * 0.8).clamp(8.0, 24.0),
+                colour,
+            ));
         } else {
             shapes.push(Shape::Circle {
                 class: "done",
@@ -266,17 +288,27 @@ fn scene(l: &Layout, snaps: &[Snap], k: usize) -> Scene {
         let h = 4.0;
         shapes.push(Shape::Polygon {
             class: "target",
-            points: vec![(t.0 - h, t.1 - h), (t.0 + h, t.1 - h), (t.0 + h, t.1 + h), (t.0 - h, t.1 + h)],
-            fill: Some(paint(if active { colour } else { GREY }, if active { 0.9 } else { 0.5 })),
+            points: vec![
+                (t.0 - h, t.1 - h),
+                (t.0 + h, t.1 - h),
+                (t.0 + h, t.1 + h),
+                (t.0 - h, t.1 + h),
+            ],
+            fill: Some(paint(
+                if active { colour } else { GREY },
+                if active { 0.9 } else { 0.5 },
+            )),
             stroke: Some((paint(INK, 0.8), 1.0)),
         });
-        shapes.push(Shape::Text {
-            at: (t.0 + 7.0, t.1),
-            text: format!("{i}"),
-            size: 11.0,
-            colour: GREY,
-            align: Align::Left,
-        });
+        if active {
+            shapes.push(Shape::Text {
+                at: (t.0 + 7.0, t.1),
+                text: format!("{i}"),
+                size: 11.0,
+                colour: GREY,
+                align: Align::Left,
+            });
+        }
         shapes.push(Shape::Text {
             at: (p.0 + 8.0, p.1 - 10.0),
             text: format!("{i}"),
@@ -284,19 +316,34 @@ fn scene(l: &Layout, snaps: &[Snap], k: usize) -> Scene {
             colour: INK,
             align: Align::Left,
         });
-        groups.push(Group { class: format!("flight {}", f.state.class()), id: format!("flight-{i}"), shapes });
+        groups.push(Group {
+            class: format!("flight {}", f.state.class()),
+            id: format!("flight-{i}"),
+            shapes,
+        });
     }
     groups.push(header(l, now));
     groups.push(footer(l));
-    Scene { width: l.width, height: l.height, background: WHITE, groups }
+    Scene {
+        width: l.width,
+        height: l.height,
+        background: WHITE,
+        groups,
+    }
 }
 
 /// A small arrowhead pointing along the track (compass angle, y up in NM = up on screen).
-fn aircraft(p: (f64, f64), track_rad: f64, colour: Rgb) -> Shape {
+fn aircraft(p: (f64, f64), track_rad: f64, len: f64, colour: Rgb) -> Shape {
     let (s, c) = track_rad.sin_cos();
     let fwd = (s, -c);
     let side = (c, s);
-    let at = |f: f64, w: f64| (p.0 + fwd.0 * f + side.0 * w, p.1 + fwd.1 * f + side.1 * w);
+    let k = len / 14.0;
+    let at = |f: f64, w: f64| {
+        (
+            p.0 + (fwd.0 * f + side.0 * w) * k,
+            p.1 + (fwd.1 * f + side.1 * w) * k,
+        )
+    };
     Shape::Polygon {
         class: "aircraft",
         points: vec![at(9.0, 0.0), at(-5.0, 5.0), at(-2.0, 0.0), at(-5.0, -5.0)],
@@ -306,7 +353,11 @@ fn aircraft(p: (f64, f64), track_rad: f64, colour: Rgb) -> Shape {
 }
 
 fn header(l: &Layout, now: &Snap) -> Group {
-    let active = now.flights.iter().filter(|f| matches!(f.state, State::Clear | State::Alert | State::Conflict)).count();
+    let active = now
+        .flights
+        .iter()
+        .filter(|f| matches!(f.state, State::Clear | State::Alert | State::Conflict))
+        .count();
     let text = |x: f64, y: f64, s: String, size: f64, colour: Rgb| Shape::Text {
         at: (x, y),
         text: s,
@@ -320,14 +371,18 @@ fn header(l: &Layout, now: &Snap) -> Group {
             10.0,
             40.0,
             format!(
-                "step {}/{}   active {}   pairs in conflict now {}   conflict pair-steps so far {}",
+                "step {}/{} · {} active · {} pairs in conflict now · {} conflict pair-steps so far",
                 now.step, l.last_step, active, now.pairs_now, now.pair_steps_so_far
             ),
             13.0,
             INK,
         ),
     ];
-    Group { class: "header".into(), id: "header".into(), shapes }
+    Group {
+        class: "header".into(),
+        id: "header".into(),
+        shapes,
+    }
 }
 
 fn footer(l: &Layout) -> Group {
@@ -348,18 +403,34 @@ fn footer(l: &Layout) -> Group {
             stroke: Some((paint(state.colour(), 1.0), 1.5)),
             dashed: false,
         });
-        shapes.push(Shape::Text { at: (x + 17.0, y), text: label.into(), size: 12.0, colour: INK, align: Align::Left });
+        shapes.push(Shape::Text {
+            at: (x + 17.0, y),
+            text: label.into(),
+            size: 12.0,
+            colour: INK,
+            align: Align::Left,
+        });
         x += 30.0 + 7.0 * label.len() as f64;
     }
     // A scale bar of a round NM length about a sixth of the map wide.
     let want_nm = l.width as f64 / 6.0 / l.view.scale;
-    let bar_nm = [5.0, 10.0, 20.0, 25.0, 50.0, 100.0, 200.0].into_iter().rfind(|&b| b <= want_nm).unwrap_or(5.0);
+    let bar_nm = [5.0, 10.0, 20.0, 25.0, 50.0, 100.0, 200.0]
+        .into_iter()
+        .rfind(|&b| b <= want_nm)
+        .unwrap_or(5.0);
     let bar_px = bar_nm * l.view.scale;
     let x1 = l.width as f64 - 14.0;
     let x0 = x1 - bar_px;
     shapes.push(Shape::Line {
         class: "scale",
-        points: vec![(x0, y - 4.0), (x0, y + 4.0), (x0, y), (x1, y), (x1, y - 4.0), (x1, y + 4.0)],
+        points: vec![
+            (x0, y - 4.0),
+            (x0, y + 4.0),
+            (x0, y),
+            (x1, y),
+            (x1, y - 4.0),
+            (x1, y + 4.0),
+        ],
         stroke: (paint(INK, 1.0), 1.5),
         dashed: false,
     });
@@ -370,7 +441,11 @@ fn footer(l: &Layout) -> Group {
         colour: INK,
         align: Align::Centre,
     });
-    Group { class: "legend".into(), id: "legend".into(), shapes }
+    Group {
+        class: "legend".into(),
+        id: "legend".into(),
+        shapes,
+    }
 }
 
 /// Output kind, from the file extension.
@@ -381,10 +456,18 @@ enum Kind {
 }
 
 fn kind_of(path: &Path) -> Result<Kind> {
-    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+    match path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .as_deref()
+    {
         Some("svg") => Ok(Kind::Svg),
         Some("gif") => Ok(Kind::Gif),
-        _ => bail!("--out {}: expected a .svg or .gif file name", path.display()),
+        _ => bail!(
+            "--out {}: expected a .svg or .gif file name",
+            path.display()
+        ),
     }
 }
 
@@ -397,17 +480,29 @@ pub fn run(a: RenderArgs) -> Result<()> {
     if !(200..=4000).contains(&a.size) {
         bail!("--size {}: expected 200 to 4000 pixels", a.size);
     }
-    let extra: Vec<String> = a.flights.map(|n| format!("sim.flights={n}")).into_iter().collect();
+    let extra: Vec<String> = a
+        .flights
+        .map(|n| format!("sim.flights={n}"))
+        .into_iter()
+        .collect();
     let run_cfg = a.cfg.load(&extra)?;
     let (scenario, sim_cfg, origin) = match (&a.scenario, a.seed) {
         (Some(path), _) => {
             let (s, c) = Scenario::load(path, &run_cfg.sim)?;
             (s, c, format!("scenario {}", path.display()))
         }
-        (None, Some(seed)) => (Scenario::generate(&run_cfg.sim, seed)?, run_cfg.sim.clone(), format!("seed {seed}")),
+        (None, Some(seed)) => (
+            Scenario::generate(&run_cfg.sim, seed)?,
+            run_cfg.sim.clone(),
+            format!("seed {seed}"),
+        ),
         (None, None) => unreachable!("clap requires --seed or --scenario"),
     };
-    let mut policy = policies::make(&a.policy, a.checkpoint.as_deref(), airsep::obs::THESIS35_DIM)?;
+    let mut policy = policies::make(
+        &a.policy,
+        a.checkpoint.as_deref(),
+        airsep::obs::THESIS35_DIM,
+    )?;
     let mut env = Env::new(sim_cfg)?;
     env.reset_to(&scenario);
     let mut snaps = vec![snapshot(&env)];

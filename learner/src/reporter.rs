@@ -10,7 +10,10 @@ use airsep::checkpoint::TrainState;
 use airsep::metrics::EpisodeMetrics;
 
 use crate::progress::Progress;
-use crate::run_dir::{CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, RunDir, episode_line, learner_line};
+use crate::run_dir::{
+    CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, RunDir, episode_line,
+    learner_line,
+};
 use crate::train_cmd::Budget;
 
 /// Seconds between learner rows and progress updates.
@@ -67,11 +70,20 @@ impl Reporter {
     pub fn open(dir: &RunDir, st: &TrainState, budget: Budget, label: &str) -> Result<Self> {
         let (steps, episodes) = (st.env_steps, st.episodes);
         let episodes_csv = CsvLog::open(&dir.metrics(), EPISODE_HEADER, |l| {
-            l.split(',').nth(3).and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e <= steps)
-                && l.split(',').next().and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e < episodes)
+            l.split(',')
+                .nth(3)
+                .and_then(|e| e.parse::<u64>().ok())
+                .is_some_and(|e| e <= steps)
+                && l.split(',')
+                    .next()
+                    .and_then(|e| e.parse::<u64>().ok())
+                    .is_some_and(|e| e < episodes)
         })?;
         let learner_csv = CsvLog::open(&dir.learner_metrics(), LEARNER_HEADER, |l| {
-            l.split(',').nth(1).and_then(|e| e.parse::<u64>().ok()).is_some_and(|e| e <= steps)
+            l.split(',')
+                .nth(1)
+                .and_then(|e| e.parse::<u64>().ok())
+                .is_some_and(|e| e <= steps)
         })?;
         Ok(Self {
             episodes_csv,
@@ -108,9 +120,24 @@ impl Reporter {
     }
 
     /// Writes an episode row.
-    pub fn episode(&mut self, episode: u64, actor: u32, version: u64, env_steps: u64, m: &EpisodeMetrics, eps: f64) -> Result<()> {
+    pub fn episode(
+        &mut self,
+        episode: u64,
+        actor: u32,
+        version: u64,
+        env_steps: u64,
+        m: &EpisodeMetrics,
+        eps: f64,
+    ) -> Result<()> {
         self.recent.push(m.success());
-        self.episodes_csv.row(&episode_line(&EpisodeRow { episode, actor, policy_version: version, env_steps, m, epsilon: eps }))
+        self.episodes_csv.row(&episode_line(&EpisodeRow {
+            episode,
+            actor,
+            policy_version: version,
+            env_steps,
+            m,
+            epsilon: eps,
+        }))
     }
 
     /// Every couple of seconds: a learner row and a progress update.
@@ -131,7 +158,11 @@ impl Reporter {
             epsilon: eps,
             transitions_per_s: (st.transitions - self.row_base.1) as f64 / dt,
             learn_steps_per_s: (ls - self.row_base.0) as f64 / dt,
-            policy_lag: if self.lag_n > 0 { self.lag_sum / self.lag_n as f64 } else { 0.0 },
+            policy_lag: if self.lag_n > 0 {
+                self.lag_sum / self.lag_n as f64
+            } else {
+                0.0
+            },
             replay_size: st.replay.len(),
             dropped: self.dropped,
         }))?;
@@ -140,10 +171,16 @@ impl Reporter {
         self.lag_sum = 0.0;
         self.lag_n = 0;
         self.last_row = Instant::now();
-        let pos = if self.budget.env_steps > 0 { steps_this_run } else { self.secs() as u64 };
+        let pos = if self.budget.env_steps > 0 {
+            steps_this_run
+        } else {
+            self.secs() as u64
+        };
         let (ep, loss, pct) = (st.episodes, self.loss, self.recent.pct());
         self.prog.set(pos, || {
-            format!("ep {ep} learn {ls} ({lps:.0}/s) eps {eps:.3} success(100) {pct:.0}% loss {loss:.4}")
+            format!(
+                "ep {ep} learn {ls} ({lps:.0}/s) eps {eps:.3} success(100) {pct:.0}% loss {loss:.4}"
+            )
         });
         Ok(())
     }

@@ -127,8 +127,13 @@ impl CsvLog {
             text.push('\n');
         }
         airsep::checkpoint::write_atomic(path, text.as_bytes())?;
-        let f = OpenOptions::new().append(true).open(path).with_context(|| path.display().to_string())?;
-        Ok(Self { out: BufWriter::new(f) })
+        let f = OpenOptions::new()
+            .append(true)
+            .open(path)
+            .with_context(|| path.display().to_string())?;
+        Ok(Self {
+            out: BufWriter::new(f),
+        })
     }
 
     /// Appends one row.
@@ -192,7 +197,9 @@ pub struct Log {
 impl Log {
     /// Logs into `path` (appending) as well as stderr.
     pub fn open(path: &Path) -> Self {
-        Self { file: OpenOptions::new().create(true).append(true).open(path).ok() }
+        Self {
+            file: OpenOptions::new().create(true).append(true).open(path).ok(),
+        }
     }
     /// Writes a line.
     pub fn line(&mut self, msg: &str) {

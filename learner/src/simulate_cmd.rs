@@ -19,7 +19,11 @@ use crate::policies;
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
     /// Scenario seed.
-    #[arg(long, conflicts_with = "scenario", required_unless_present = "scenario")]
+    #[arg(
+        long,
+        conflicts_with = "scenario",
+        required_unless_present = "scenario"
+    )]
     pub seed: Option<u64>,
     /// Scenario file (JSON) to fly instead of a seed.
     #[arg(long, value_name = "FILE")]
@@ -45,14 +49,22 @@ pub struct SimulateArgs {
 
 /// Runs `simulate`.
 pub fn run(a: SimulateArgs) -> Result<()> {
-    let extra: Vec<String> = a.flights.map(|n| format!("sim.flights={n}")).into_iter().collect();
+    let extra: Vec<String> = a
+        .flights
+        .map(|n| format!("sim.flights={n}"))
+        .into_iter()
+        .collect();
     let run_cfg = a.cfg.load(&extra)?;
     let (scenario, sim_cfg) = match (&a.scenario, a.seed) {
         (Some(path), _) => Scenario::load(path, &run_cfg.sim)?,
         (None, Some(seed)) => (Scenario::generate(&run_cfg.sim, seed)?, run_cfg.sim.clone()),
         (None, None) => unreachable!("clap requires --seed or --scenario"),
     };
-    let mut policy = policies::make(&a.policy, a.checkpoint.as_deref(), airsep::obs::THESIS35_DIM)?;
+    let mut policy = policies::make(
+        &a.policy,
+        a.checkpoint.as_deref(),
+        airsep::obs::THESIS35_DIM,
+    )?;
     if let Some(path) = &a.export_scenario {
         let text = serde_json::to_string_pretty(&scenario.to_json(&sim_cfg))?;
         std::fs::write(path, text + "\n")

@@ -28,7 +28,10 @@ impl EventWriter {
     /// A new event file in `dir` (created if missing), starting with the file-version event.
     pub fn create(dir: &Path) -> Result<Self> {
         fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let secs = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+        let secs = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0);
         let host = hostname();
         // A second writer in the same second (an export beside a live file) must not
         // truncate the first one's file.
@@ -46,7 +49,10 @@ impl EventWriter {
                 Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
             }
         };
-        let mut w = Self { out: BufWriter::new(file), path };
+        let mut w = Self {
+            out: BufWriter::new(file),
+            path,
+        };
         let ev = encode_event(wall_time(), 0, EventBody::FileVersion("brain.Event:2"));
         w.record(&ev)?;
         w.flush()?;
@@ -59,6 +65,7 @@ impl EventWriter {
     }
 
     /// Writes one scalar `tag` at `step`.
+    #[allow(dead_code)] // API for live logging; the training loop is wired separately.
     pub fn scalar(&mut self, tag: &str, step: u64, value: f64) -> Result<()> {
         self.scalars(step, &[(tag.to_string(), value)])
     }
@@ -70,12 +77,14 @@ impl EventWriter {
     }
 
     /// Writes the scalars of one `metrics.csv` row, at step = its episode number.
+    #[allow(dead_code)] // Called by the training loop for live logging.
     pub fn episode(&mut self, r: &EpisodeRow<'_>) -> Result<()> {
         let (step, v) = episode_scalars(r);
         self.scalars(step, &v)
     }
 
     /// Writes the scalars of one `learner.csv` row, at step = its environment steps.
+    #[allow(dead_code)] // Called by the training loop for live logging.
     pub fn learner(&mut self, r: &LearnerRow) -> Result<()> {
         let (step, v) = learner_scalars(r);
         self.scalars(step, &v)
@@ -83,12 +92,16 @@ impl EventWriter {
 
     /// Pushes buffered events to the file, so a running TensorBoard sees them.
     pub fn flush(&mut self) -> Result<()> {
-        self.out.flush().with_context(|| format!("writing {}", self.path.display()))
+        self.out
+            .flush()
+            .with_context(|| format!("writing {}", self.path.display()))
     }
 
     fn record(&mut self, data: &[u8]) -> Result<()> {
         let framed = tfrecord(data);
-        self.out.write_all(&framed).with_context(|| format!("writing {}", self.path.display()))
+        self.out
+            .write_all(&framed)
+            .with_context(|| format!("writing {}", self.path.display()))
     }
 }
 
@@ -119,7 +132,12 @@ pub fn episode_scalars(r: &EpisodeRow<'_>) -> (u64, Vec<(String, f64)>) {
         ("success", f64::from(u8::from(m.success()))),
         ("epsilon", r.epsilon),
     ];
-    (r.episode, v.iter().map(|(c, x)| (format!("{EPISODE_PREFIX}/{c}"), *x)).collect())
+    (
+        r.episode,
+        v.iter()
+            .map(|(c, x)| (format!("{EPISODE_PREFIX}/{c}"), *x))
+            .collect(),
+    )
 }
 
 /// The scalars of a learner row: step = environment steps, one tag `learner/<column>` for
@@ -139,12 +157,22 @@ pub fn learner_scalars(r: &LearnerRow) -> (u64, Vec<(String, f64)>) {
         ("replay_size", r.replay_size as f64),
         ("dropped", r.dropped as f64),
     ];
-    (r.env_steps, v.iter().map(|(c, x)| (format!("{LEARNER_PREFIX}/{c}"), *x)).collect())
+    (
+        r.env_steps,
+        v.iter()
+            .map(|(c, x)| (format!("{LEARNER_PREFIX}/{c}"), *x))
+            .collect(),
+    )
 }
 
 /// The scalars of one CSV line: step from column `step_col`, tag `<prefix>/<column>` for
 /// every other column, the same tags the live writer uses.
-pub fn csv_scalars(prefix: &str, step_col: &str, header: &str, line: &str) -> Result<(u64, Vec<(String, f64)>)> {
+pub fn csv_scalars(
+    prefix: &str,
+    step_col: &str,
+    header: &str,
+    line: &str,
+) -> Result<(u64, Vec<(String, f64)>)> {
     let names: Vec<&str> = header.split(',').collect();
     let fields: Vec<&str> = line.split(',').collect();
     if fields.len() != names.len() {
@@ -154,9 +182,14 @@ pub fn csv_scalars(prefix: &str, step_col: &str, header: &str, line: &str) -> Re
     let mut out = Vec::with_capacity(names.len());
     for (name, f) in names.iter().zip(&fields) {
         if *name == step_col {
-            step = Some(f.parse::<u64>().with_context(|| format!("column {name}: `{f}`"))?);
+            step = Some(
+                f.parse::<u64>()
+                    .with_context(|| format!("column {name}: `{f}`"))?,
+            );
         } else {
-            let x = f.parse::<f64>().with_context(|| format!("column {name}: `{f}`"))?;
+            let x = f
+                .parse::<f64>()
+                .with_context(|| format!("column {name}: `{f}`"))?;
             out.push((format!("{prefix}/{name}"), x));
         }
     }
@@ -198,7 +231,13 @@ pub fn run_export(a: TbExportArgs) -> Result<()> {
     let mut n = export_csv(&mut w, &metrics, EPISODE_HEADER, EPISODE_PREFIX, "episode")?;
     let learner = root.join("learner.csv");
     if learner.exists() {
-        n += export_csv(&mut w, &learner, LEARNER_HEADER, LEARNER_PREFIX, "env_steps")?;
+        n += export_csv(
+            &mut w,
+            &learner,
+            LEARNER_HEADER,
+            LEARNER_PREFIX,
+            "env_steps",
+        )?;
     }
     w.flush()?;
     eprintln!("wrote {} ({n} rows)", w.path().display());
@@ -212,24 +251,37 @@ pub fn event_files(dir: &Path) -> Vec<PathBuf> {
         .flatten()
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("events.out.tfevents.")))
+        .filter(|p| {
+            p.file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with("events.out.tfevents."))
+        })
         .collect();
     v.sort();
     v
 }
 
-fn export_csv(w: &mut EventWriter, path: &Path, header: &str, prefix: &str, step_col: &str) -> Result<usize> {
+fn export_csv(
+    w: &mut EventWriter,
+    path: &Path,
+    header: &str,
+    prefix: &str,
+    step_col: &str,
+) -> Result<usize> {
     let text = fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut lines = text.lines();
     let found = lines.next().unwrap_or_default();
     // Older runs may lack newer columns; the file's own header names what it holds.
     if !found.split(',').any(|c| c == step_col) {
-        bail!("{}: header `{found}` has no column {step_col} (expected `{header}`)", path.display());
+        bail!(
+            "{}: header `{found}` has no column {step_col} (expected `{header}`)",
+            path.display()
+        );
     }
     let mut n = 0;
     for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-        let (step, v) =
-            csv_scalars(prefix, step_col, found, line).with_context(|| format!("{} line {}", path.display(), k + 2))?;
+        let (step, v) = csv_scalars(prefix, step_col, found, line)
+            .with_context(|| format!("{} line {}", path.display(), k + 2))?;
         w.scalars(step, &v)?;
         n += 1;
     }
@@ -242,13 +294,23 @@ fn hostname() -> String {
         .ok()
         .or_else(|| std::env::var("HOSTNAME").ok())
         .unwrap_or_default();
-    let clean: String =
-        raw.trim().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_').collect();
-    if clean.is_empty() { "localhost".to_string() } else { clean }
+    let clean: String = raw
+        .trim()
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+        .collect();
+    if clean.is_empty() {
+        "localhost".to_string()
+    } else {
+        clean
+    }
 }
 
 fn wall_time() -> f64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 enum EventBody<'a> {
@@ -322,7 +384,11 @@ const CRC32C_TABLE: [u32; 256] = {
         let mut c = i as u32;
         let mut k = 0;
         while k < 8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0x82f6_3b78 } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0x82f6_3b78
+            } else {
+                c >> 1
+            };
             k += 1;
         }
         t[i] = c;
@@ -380,14 +446,40 @@ mod tests {
             unfinished: 1,
             ..Default::default()
         };
-        let row = EpisodeRow { episode: 42, actor: 2, policy_version: 9, env_steps: 1234, m: &m, epsilon: 0.5 };
+        let row = EpisodeRow {
+            episode: 42,
+            actor: 2,
+            policy_version: 9,
+            env_steps: 1234,
+            m: &m,
+            epsilon: 0.5,
+        };
         let live = episode_scalars(&row);
-        let csv = csv_scalars(EPISODE_PREFIX, "episode", EPISODE_HEADER, &episode_line(&row)).unwrap();
+        let csv = csv_scalars(
+            EPISODE_PREFIX,
+            "episode",
+            EPISODE_HEADER,
+            &episode_line(&row),
+        )
+        .unwrap();
         assert_eq!(live, csv);
 
-        let lr = LearnerRow { time_s: 2.5, env_steps: 99, episodes: 3, loss: 0.125, replay_size: 7, ..Default::default() };
+        let lr = LearnerRow {
+            time_s: 2.5,
+            env_steps: 99,
+            episodes: 3,
+            loss: 0.125,
+            replay_size: 7,
+            ..Default::default()
+        };
         let live = learner_scalars(&lr);
-        let csv = csv_scalars(LEARNER_PREFIX, "env_steps", LEARNER_HEADER, &learner_line(&lr)).unwrap();
+        let csv = csv_scalars(
+            LEARNER_PREFIX,
+            "env_steps",
+            LEARNER_HEADER,
+            &learner_line(&lr),
+        )
+        .unwrap();
         assert_eq!(live, csv);
     }
 
@@ -404,7 +496,10 @@ mod tests {
         let len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
         let first = &bytes[12..12 + len];
         assert!(first.windows(13).any(|w| w == b"brain.Event:2"));
-        assert_eq!(u32::from_le_bytes(bytes[8..12].try_into().unwrap()), masked_crc(&bytes[..8]));
+        assert_eq!(
+            u32::from_le_bytes(bytes[8..12].try_into().unwrap()),
+            masked_crc(&bytes[..8])
+        );
         assert_eq!(event_files(&dir), vec![path]);
         let _ = fs::remove_dir_all(&dir);
     }

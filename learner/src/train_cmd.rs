@@ -50,7 +50,8 @@ pub struct TrainArgs {
 pub fn stop_flag() -> Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
     let f = flag.clone();
-    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst)).context("installing the signal handler")?;
+    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
+        .context("installing the signal handler")?;
     Ok(flag)
 }
 
@@ -66,11 +67,16 @@ pub struct Budget {
 impl Budget {
     /// Whether the budget is spent after `steps` steps and `secs` seconds.
     pub fn spent(&self, steps: u64, secs: f64) -> bool {
-        (self.env_steps > 0 && steps >= self.env_steps) || (self.seconds > 0.0 && secs >= self.seconds)
+        (self.env_steps > 0 && steps >= self.env_steps)
+            || (self.seconds > 0.0 && secs >= self.seconds)
     }
     /// Progress units: steps if budgeted, else seconds.
     pub fn total(&self) -> u64 {
-        if self.env_steps > 0 { self.env_steps } else { self.seconds as u64 }
+        if self.env_steps > 0 {
+            self.env_steps
+        } else {
+            self.seconds as u64
+        }
     }
 }
 
@@ -125,7 +131,10 @@ pub fn setup(a: &TrainArgs) -> Result<Setup> {
                 Learner::from_state(state)?
             }
             None => {
-                log.line(&format!("warning: run {} has no valid checkpoint; starting it afresh", run.as_str()));
+                log.line(&format!(
+                    "warning: run {} has no valid checkpoint; starting it afresh",
+                    run.as_str()
+                ));
                 let cfg = if a.cfg.config.is_none() && dir.config().exists() {
                     RunConfig::load(Some(&dir.config()), &[a.cfg.set.clone(), extra].concat())?
                 } else {
@@ -145,12 +154,21 @@ pub fn setup(a: &TrainArgs) -> Result<Setup> {
         Learner::new(a.cfg.load(&extra)?)?
     };
     let t = &learner.state.config.train;
-    let budget = Budget { env_steps: t.env_steps, seconds: t.minutes * 60.0 };
+    let budget = Budget {
+        env_steps: t.env_steps,
+        seconds: t.minutes * 60.0,
+    };
     if budget.env_steps == 0 && budget.seconds == 0.0 {
         bail!("no budget: set --env-steps N or --minutes M (or train.env_steps / train.minutes)");
     }
     airsep::checkpoint::write_atomic(&dir.config(), learner.state.config.to_toml().as_bytes())?;
-    Ok(Setup { run, dir, learner, budget, log })
+    Ok(Setup {
+        run,
+        dir,
+        learner,
+        budget,
+        log,
+    })
 }
 
 /// On resume the run keeps its configuration; only `train.*` (budgets, scheduling) may
@@ -177,11 +195,22 @@ pub fn run(a: TrainArgs) -> Result<()> {
 }
 
 fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
-    let Setup { run, dir, learner, budget, mut log } = s;
+    let Setup {
+        run,
+        dir,
+        learner,
+        budget,
+        mut log,
+    } = s;
     let cfg = learner.state.config.clone();
     let resume_steps = learner.state.env_steps;
     let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
-    let mut rep = Reporter::open(&dir, &learner.state, budget, &format!("train {}", run.as_str()))?;
+    let mut rep = Reporter::open(
+        &dir,
+        &learner.state,
+        budget,
+        &format!("train {}", run.as_str()),
+    )?;
     let mut t = InlineTrainer::new(learner)?;
     log.line(&format!(
         "training {} inline: seed {}, {} flights, budget {}",
@@ -202,7 +231,14 @@ fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
         let eps = t.learner.epsilon();
         let st = t.state();
         if let Some(m) = &out.episode {
-            rep.episode(st.episodes - 1, 0, st.agent.learn_steps(), st.env_steps, m, eps)?;
+            rep.episode(
+                st.episodes - 1,
+                0,
+                st.agent.learn_steps(),
+                st.env_steps,
+                m,
+                eps,
+            )?;
         }
         rep.tick(st, eps, steps)?;
         if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {

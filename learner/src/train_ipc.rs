@@ -1,12 +1,212 @@
-//! The learner process fed by actors over iceoryx2.
+//! The learner process fed by actors over iceoryx2: handshakes, transitions into replay
+//! at the configured replay ratio, weights back every `train.publish_every` learn steps,
+//! episode reports into metrics.csv, dead actors reaped, checkpoints, stop.
+//!
+//! The replay ratio is held by reading transitions only while no learn step is owed:
+//! actors that run ahead find the learner's queue full, wait (up to the send timeout)
+//! and, if it stays full, drop and count the slice, as Reverb's rate limiter blocks
+//! inserts when samples per insert fall behind.
 
-use std::sync::atomic::AtomicBool;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
-use anyhow::{Result, bail};
+use anyhow::{Context, Result};
 
-use crate::train_cmd::Setup;
+use airsep::ipc::{EpisodeReport, IpcLimits, LearnerEndpoint};
+use airsep::metrics::EpisodeMetrics;
+
+use crate::reporter::Reporter;
+use crate::train_cmd::{Setup, describe};
+
+/// Transition slices read per pass between learn steps (at most two per actor).
+const SLICES_PER_READ: usize = 16;
+
+/// The iceoryx2 limits of a run; actors use the same.
+pub fn limits() -> IpcLimits {
+    IpcLimits {
+        send_timeout: Duration::from_millis(200),
+        ..IpcLimits::default()
+    }
+}
+
+fn metrics_of(r: &EpisodeReport) -> EpisodeMetrics {
+    EpisodeMetrics {
+        reward: r.reward,
+        simultaneous_conflicts: r.simultaneous_conflicts,
+        aircraft_conflicts: r.aircraft_conflicts,
+        min_separation_nm: r.min_separation_nm,
+        turns: r.turns,
+        distance_left_nm: r.distance_left_nm,
+        extra_distance_nm: r.extra_distance_nm,
+        arrived: r.arrived,
+        exited: r.exited,
+        unfinished: r.unfinished,
+        ..Default::default()
+    }
+}
 
 /// Trains from actors until the budget is spent or a stop is asked for.
-pub fn run(_s: Setup, _stop: &AtomicBool) -> Result<()> {
-    bail!("training with actors is not wired yet; use --inline")
+pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
+    let Setup {
+        run,
+        dir,
+        mut learner,
+        budget,
+        mut log,
+    } = s;
+    let cfg = learner.state.config.clone();
+    let d = cfg.obs_layout().dim();
+    let own = cfg.hello(0)?;
+    airsep::ipc::quiet_iceoryx2_logs();
+    let mut ep =
+        LearnerEndpoint::create(&run, limits()).context("opening the run's iceoryx2 services")?;
+    let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
+    let mut rep = Reporter::open(
+        &dir,
+        &learner.state,
+        budget,
+        &format!("train {}", run.as_str()),
+    )?;
+    let resume_steps = learner.state.env_steps;
+    let mut version = learner.state.weights_version + 1;
+    ep.publish_weights(version, learner.state.agent.online().params_slice())?;
+    learner.state.weights_version = version;
+    log.line(&format!(
+        "training {} with actors: seed {}, {} flights, budget {}; waiting for actors (airsep-actor --run {} --id K)",
+        run.as_str(),
+        cfg.seed,
+        cfg.sim.flights,
+        describe(&budget),
+        run.as_str()
+    ));
+    // Each actor reports its own cumulative steps; a restarted actor counts from 0.
+    let mut actor_steps: HashMap<u32, u64> = HashMap::new();
+    let mut steps_this_run = 0u64;
+    let mut rejected = 0u64;
+    let (mut last_hello, mut last_beat, mut last_reap, mut last_ckpt) = (
+        Instant::now() - Duration::from_secs(1),
+        Instant::now(),
+        Instant::now(),
+        Instant::now(),
+    );
+    while !budget.spent(steps_this_run, rep.secs()) && !stop.load(Ordering::Relaxed) {
+        if last_hello.elapsed() >= Duration::from_millis(50) {
+            last_hello = Instant::now();
+            for o in ep.answer_hellos(&own)? {
+                if o.accepted {
+                    log.line(&format!("actor {} joined", o.hello.actor_id));
+                } else {
+                    log.line(&format!("refused actor {}: {}", o.hello.actor_id, o.reason));
+                }
+            }
+        }
+        let mut worked = false;
+        if learner.learn_due() {
+            let st = learner.learn_once()?;
+            rep.loss = st.loss as f64;
+            rep.mean_q = st.mean_q as f64;
+            worked = true;
+            if learner.state.agent.learn_steps() % cfg.train.publish_every == 0 {
+                version += 1;
+                ep.publish_weights(version, learner.state.agent.online().params_slice())?;
+                learner.state.weights_version = version;
+            }
+        } else {
+            let mut lag = (0.0f64, 0u64);
+            let n = ep.recv_transitions(SLICES_PER_READ, |h, recs| {
+                lag.0 += version.saturating_sub(h.policy_version) as f64 * recs.len() as f64;
+                lag.1 += recs.len() as u64;
+                for r in recs {
+                    // A bad record (non-finite values) is refused by replay; count it
+                    // rather than let one actor stop the run.
+                    if learner
+                        .insert(
+                            &r.obs[..d],
+                            r.action,
+                            r.reward,
+                            &r.next_obs[..d],
+                            r.is_done(),
+                        )
+                        .is_err()
+                    {
+                        rejected += 1;
+                    }
+                }
+            })?;
+            if lag.1 > 0 {
+                rep.lag(lag.0 / lag.1 as f64, lag.1);
+            }
+            worked |= n > 0;
+        }
+        let eps = learner.epsilon();
+        let mut reports = Vec::new();
+        ep.recv_episodes(|r| reports.push(*r))?;
+        for r in reports {
+            let prev = actor_steps.insert(r.actor_id, r.env_steps).unwrap_or(0);
+            let delta = if r.env_steps >= prev {
+                r.env_steps - prev
+            } else {
+                r.env_steps
+            };
+            steps_this_run += delta;
+            learner.state.env_steps += delta;
+            learner.state.episodes += 1;
+            rep.episode(
+                learner.state.episodes - 1,
+                r.actor_id,
+                r.policy_version,
+                learner.state.env_steps,
+                &metrics_of(&r),
+                f64::from(r.epsilon),
+            )?;
+        }
+        if last_beat.elapsed() >= Duration::from_millis(100) {
+            last_beat = Instant::now();
+            ep.heartbeat()?;
+            let st = ep.stats();
+            rep.dropped = st.missed_batches * limits().max_slice_len as u64 + rejected;
+            rep.tick(&learner.state, eps, steps_this_run)?;
+        }
+        if last_reap.elapsed() >= Duration::from_secs(1) {
+            last_reap = Instant::now();
+            for id in ep.reap_dead_actors()? {
+                log.line(&format!("actor {id} died; its shared memory was reclaimed"));
+                actor_steps.remove(&id);
+            }
+        }
+        if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
+            learner.state.elapsed_s = rep.total_secs();
+            ckpts.save(learner.state.env_steps, &learner.state)?;
+            last_ckpt = Instant::now();
+        }
+        if !worked {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+    }
+    ep.send_stop()?;
+    rep.finish();
+    learner.state.elapsed_s = rep.total_secs();
+    learner.state.episode = None;
+    let path = ckpts.save(learner.state.env_steps, &learner.state)?;
+    let s = ep.stats();
+    log.line(&format!(
+        "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received, {} slices missed, success(last 100) {:.1}%, checkpoint {}",
+        if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
+        learner.state.env_steps,
+        learner.state.env_steps - resume_steps,
+        learner.state.episodes,
+        learner.state.agent.learn_steps(),
+        s.transitions,
+        s.missed_batches,
+        rep.recent.pct(),
+        path.display()
+    ));
+    // Let the stop reach every actor before the services go away with this process.
+    let until = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < until {
+        ep.heartbeat()?;
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(())
 }

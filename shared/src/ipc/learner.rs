@@ -165,22 +165,30 @@ impl LearnerEndpoint {
     }
 
     /// Hands up to `max_batches` queued transition slices to `f`, each with its header,
-    /// straight from shared memory (the slice is released when `f` returns). Returns the
-    /// number of records handed over; never waits.
+    /// straight from shared memory (the slices are released when this returns). Returns
+    /// the number of records handed over; never waits.
+    ///
+    /// iceoryx2 always serves the first publisher with data first, which would starve
+    /// every other actor while the first keeps the queue full. Holding the received
+    /// slices until the pass ends makes a publisher that reached its borrow limit be
+    /// skipped, so one pass takes at most that many slices from each actor: round robin.
     pub fn recv_transitions(
         &mut self,
         max_batches: usize,
         mut f: impl FnMut(&TransitionHeader, &[TransitionRecord]),
     ) -> Result<usize, IpcError> {
+        let mut held = Vec::with_capacity(max_batches);
+        while held.len() < max_batches {
+            match self.transitions_sub.receive() {
+                Ok(Some(sample)) => held.push(sample),
+                Ok(None) => break,
+                // Every publisher with data is at its borrow limit: this pass is full.
+                Err(iceoryx2::port::ReceiveError::ExceedsMaxBorrows) => break,
+                Err(e) => return Err(IpcError::service(&self.names.transitions, "receiving", e)),
+            }
+        }
         let mut records = 0;
-        for _ in 0..max_batches {
-            let Some(sample) = self
-                .transitions_sub
-                .receive()
-                .map_err(|e| IpcError::service(&self.names.transitions, "receiving", e))?
-            else {
-                break;
-            };
+        for sample in &held {
             let header = *sample.user_header();
             let payload = sample.payload();
             self.account(&header);

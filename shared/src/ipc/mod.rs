@@ -43,6 +43,12 @@ pub use cleanup::{
     list_run_nodes,
 };
 pub use error::IpcError;
+
+/// Quiets iceoryx2's own logging to errors (it otherwise warns on every start that no
+/// config file was loaded); `IOX2_LOG_LEVEL` still overrides it.
+pub fn quiet_iceoryx2_logs() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
 pub use learner::{HelloOutcome, LearnerEndpoint, LearnerStats};
 pub use messages::{
     Difference, EpisodeReport, Hello, HelloAnswer, HelloError, IPC_FORMAT_VERSION, LearnerStatus,

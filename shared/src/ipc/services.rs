@@ -37,9 +37,9 @@ pub const SPARE_PORTS: usize = 2;
 
 /// Transitions have exactly one reader: a second learner for the same run is refused.
 const TRANSITION_SUBSCRIBERS: usize = 1;
-/// The learner reads each slice inside the receive callback and releases it before
-/// the next, so one borrowed sample would do; one more leaves room for a caller that
-/// keeps a sample across calls in a later version.
+/// The learner holds the slices of one read pass until the pass ends; the borrow limit
+/// per publisher is what makes a pass take turns between actors (see
+/// `LearnerEndpoint::recv_transitions`).
 const SUBSCRIBER_BORROWED: usize = 2;
 /// Weights and status are copied out and released at once: every borrowed slot costs
 /// a preallocated sample per reader, and there are `max_actors` readers.

@@ -8,18 +8,42 @@ fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
     let d = scratch("eval");
     let json = d.join("e.json");
     let out = ok(bin("airsep-learner")
-        .args(["eval", "--policy", "none,roa,mvp", "--episodes", "20", "--seed", "1", "--json"])
+        .args([
+            "eval",
+            "--policy",
+            "none,roa,mvp",
+            "--episodes",
+            "20",
+            "--seed",
+            "1",
+            "--json",
+        ])
         .arg(&json));
-    assert!(out.contains("success rate (%)") && out.contains("d(none)"), "{out}");
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert!(
+        out.contains("success rate (%)") && out.contains("d(none)"),
+        "{out}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let arr = v.as_array().expect("several policies give an array");
     assert_eq!(arr.len(), 3);
     for (k, name) in ["none", "roa", "mvp"].iter().enumerate() {
         assert_eq!(arr[k]["policy"], *name);
         assert_eq!(arr[k]["episodes"], 20);
         assert_eq!(arr[k]["actions_pct"].as_array().unwrap().len(), 10);
-        for key in ["success_rate_pct", "reward", "simultaneous_conflicts", "aircraft_conflicts",
-            "min_separation_nm", "turns", "distance_left_nm", "extra_distance_nm", "arrived", "exited", "unfinished"] {
+        for key in [
+            "success_rate_pct",
+            "reward",
+            "simultaneous_conflicts",
+            "aircraft_conflicts",
+            "min_separation_nm",
+            "turns",
+            "distance_left_nm",
+            "extra_distance_nm",
+            "arrived",
+            "exited",
+            "unfinished",
+        ] {
             assert!(arr[k]["metrics"][key].is_number(), "{name}: {key}");
         }
     }
@@ -28,8 +52,20 @@ fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
     assert!(s(1) > s(0) && s(2) > s(0));
     // One policy gives one object; the same seeds give the same numbers.
     let one = d.join("one.json");
-    ok(bin("airsep-learner").args(["eval", "--policy", "none", "--episodes", "20", "--seed", "1", "--json"]).arg(&one));
-    let v1: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&one).unwrap()).unwrap();
+    ok(bin("airsep-learner")
+        .args([
+            "eval",
+            "--policy",
+            "none",
+            "--episodes",
+            "20",
+            "--seed",
+            "1",
+            "--json",
+        ])
+        .arg(&one));
+    let v1: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&one).unwrap()).unwrap();
     assert_eq!(v1["metrics"], arr[0]["metrics"]);
 }
 
@@ -46,8 +82,15 @@ fn eval_refuses_bad_flags_by_name() {
     let d = scratch("badckpt");
     let f = d.join("x.bin");
     std::fs::write(&f, b"not a checkpoint").unwrap();
-    let e = fails(bin("airsep-learner").args(["eval", "--policy", "dqn", "--checkpoint"]).arg(&f));
-    assert!(e.contains("x.bin") && e.contains("not an airsep checkpoint"), "{e}");
+    let e = fails(
+        bin("airsep-learner")
+            .args(["eval", "--policy", "dqn", "--checkpoint"])
+            .arg(&f),
+    );
+    assert!(
+        e.contains("x.bin") && e.contains("not an airsep checkpoint"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -55,19 +98,31 @@ fn simulate_round_trips_scenarios_and_writes_a_trace() {
     let d = scratch("sim");
     let (sc, tr) = (d.join("s.json"), d.join("t.jsonl"));
     let first = ok(bin("airsep-learner")
-        .args(["simulate", "--seed", "4", "--policy", "mvp", "--export-scenario"])
+        .args([
+            "simulate",
+            "--seed",
+            "4",
+            "--policy",
+            "mvp",
+            "--export-scenario",
+        ])
         .arg(&sc)
         .arg("--trace")
         .arg(&tr));
-    let lines: Vec<serde_json::Value> =
-        std::fs::read_to_string(&tr).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&tr)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     assert!(lines.len() > 10);
     assert_eq!(lines[0]["step"], 0);
     assert!(lines[0]["flights"][0]["action"].is_null());
     assert_eq!(lines[0]["flights"].as_array().unwrap().len(), 10);
     assert_eq!(lines[0]["flights"][0]["obs"].as_array().unwrap().len(), 35);
     // Flying the exported scenario again gives the same episode.
-    let again = ok(bin("airsep-learner").args(["simulate", "--policy", "mvp", "--scenario"]).arg(&sc));
+    let again = ok(bin("airsep-learner")
+        .args(["simulate", "--policy", "mvp", "--scenario"])
+        .arg(&sc));
     assert_eq!(first, again);
 }
 
@@ -76,9 +131,7 @@ fn malformed_scenarios_are_refused_naming_the_field() {
     use serde_json::json;
     let d = scratch("badsc");
     let square = json!([[-50, -50], [50, -50], [50, 50], [-50, 50]]);
-    let flight = |pos: serde_json::Value, kt: f64| {
-        json!({"position": pos, "target": [50, 0], "speed_kt": kt, "track_deg": 90})
-    };
+    let flight = |pos: serde_json::Value, kt: f64| json!({"position": pos, "target": [50, 0], "speed_kt": kt, "track_deg": 90});
     let ok_flight = flight(json!([0, 0]), 450.0);
     let cases: Vec<(&str, String, &str)> = vec![
         ("json", "{\"airspace\": [".to_string(), "EOF"),
@@ -122,9 +175,16 @@ fn malformed_scenarios_are_refused_naming_the_field() {
     for (tag, body, want) in cases {
         let f = d.join(format!("{tag}.json"));
         std::fs::write(&f, body).unwrap();
-        let e = fails(bin("airsep-learner").args(["simulate", "--scenario"]).arg(&f));
+        let e = fails(
+            bin("airsep-learner")
+                .args(["simulate", "--scenario"])
+                .arg(&f),
+        );
         assert!(e.contains(want), "{tag}: expected `{want}` in: {e}");
-        assert!(e.contains(&format!("{tag}.json")), "{tag}: the message names the file: {e}");
+        assert!(
+            e.contains(&format!("{tag}.json")),
+            "{tag}: the message names the file: {e}"
+        );
     }
     let e = fails(bin("airsep-learner").args(["simulate", "--scenario", "/nonexistent/s.json"]));
     assert!(e.contains("/nonexistent/s.json"), "{e}");

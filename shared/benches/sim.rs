@@ -50,5 +50,8 @@ fn main() {
         per_flight.push(ns);
         println!("aircraft_step_cost_n{n}: {ns:.1} ns");
     }
-    println!("aircraft_step_cost_ratio_200_vs_10: {:.2} x", per_flight[2] / per_flight[0]);
+    println!(
+        "aircraft_step_cost_ratio_200_vs_10: {:.2} x",
+        per_flight[2] / per_flight[0]
+    );
 }

@@ -159,35 +159,61 @@ pub fn encode<T: Serialize>(kind: Kind, value: &T) -> Vec<u8> {
 }
 
 /// Decodes envelope bytes; `origin` names the source in errors.
-pub fn decode<T: DeserializeOwned>(bytes: &[u8], kind: Kind, origin: &str) -> Result<T, CheckpointError> {
+pub fn decode<T: DeserializeOwned>(
+    bytes: &[u8],
+    kind: Kind,
+    origin: &str,
+) -> Result<T, CheckpointError> {
     let p = || origin.to_string();
     if bytes.len() < 8 || &bytes[..8] != MAGIC {
         return Err(CheckpointError::BadMagic(p()));
     }
     if bytes.len() < HEADER_LEN {
-        return Err(CheckpointError::Truncated { path: p(), got: bytes.len(), expected: HEADER_LEN });
+        return Err(CheckpointError::Truncated {
+            path: p(),
+            got: bytes.len(),
+            expected: HEADER_LEN,
+        });
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
     if version != FORMAT_VERSION {
-        return Err(CheckpointError::Version { path: p(), found: version });
+        return Err(CheckpointError::Version {
+            path: p(),
+            found: version,
+        });
     }
     if bytes[12] != kind as u8 {
-        return Err(CheckpointError::WrongKind { path: p(), found: bytes[12], expected: kind });
+        return Err(CheckpointError::WrongKind {
+            path: p(),
+            found: bytes[12],
+            expected: kind,
+        });
     }
     let len = u64::from_le_bytes(bytes[13..21].try_into().expect("8 bytes")) as usize;
     let crc = u32::from_le_bytes(bytes[21..25].try_into().expect("4 bytes"));
     let expected = HEADER_LEN.saturating_add(len);
     if bytes.len() != expected {
-        return Err(CheckpointError::Truncated { path: p(), got: bytes.len(), expected });
+        return Err(CheckpointError::Truncated {
+            path: p(),
+            got: bytes.len(),
+            expected,
+        });
     }
     let payload = &bytes[HEADER_LEN..];
     if crc32fast::hash(payload) != crc {
         return Err(CheckpointError::Checksum(p()));
     }
-    let (v, used) = bincode::serde::decode_from_slice(payload, bincode_cfg())
-        .map_err(|e| CheckpointError::Decode { path: p(), message: e.to_string() })?;
+    let (v, used) = bincode::serde::decode_from_slice(payload, bincode_cfg()).map_err(|e| {
+        CheckpointError::Decode {
+            path: p(),
+            message: e.to_string(),
+        }
+    })?;
     if used != payload.len() {
-        return Err(CheckpointError::Decode { path: p(), message: "trailing bytes".into() });
+        return Err(CheckpointError::Decode {
+            path: p(),
+            message: "trailing bytes".into(),
+        });
     }
     Ok(v)
 }
@@ -195,8 +221,14 @@ pub fn decode<T: DeserializeOwned>(bytes: &[u8], kind: Kind, origin: &str) -> Re
 /// Writes `bytes` to `path` atomically: a temporary file beside it, fsync, rename, and an
 /// fsync of the directory, so a crash leaves the old file or the new one, never half.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io { path: path.display().to_string(), source };
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let io = |source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    };
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(io)?;
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
     {
@@ -213,15 +245,19 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
 
 /// Reads and decodes a file.
 pub fn read<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T, CheckpointError> {
-    let bytes = fs::read(path)
-        .map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
+    let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
     decode(&bytes, kind, &path.display().to_string())
 }
 
 /// The network to evaluate from a checkpoint or a model file, whichever `path` is.
 pub fn load_policy_net(path: &Path) -> Result<Mlp, CheckpointError> {
-    let bytes = fs::read(path)
-        .map_err(|source| CheckpointError::Io { path: path.display().to_string(), source })?;
+    let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
     let origin = path.display().to_string();
     let check_layout = |layout: &str| {
         if ObsLayout::from_name(layout).is_none() {
@@ -252,7 +288,10 @@ pub struct CheckpointDir {
 impl CheckpointDir {
     /// The directory `dir`, keeping the newest `keep` files.
     pub fn new(dir: impl Into<PathBuf>, keep: usize) -> Self {
-        Self { dir: dir.into(), keep: keep.max(1) }
+        Self {
+            dir: dir.into(),
+            keep: keep.max(1),
+        }
     }
 
     /// The directory.
@@ -269,7 +308,11 @@ impl CheckpointDir {
             .filter_map(|e| {
                 let p = e.path();
                 let name = p.file_name()?.to_str()?;
-                let n = name.strip_prefix("ckpt-")?.strip_suffix(".bin")?.parse().ok()?;
+                let n = name
+                    .strip_prefix("ckpt-")?
+                    .strip_suffix(".bin")?
+                    .parse()
+                    .ok()?;
                 Some((n, p))
             })
             .collect();
@@ -315,7 +358,8 @@ mod tests {
         let mut l = Learner::new(c).unwrap();
         let o = vec![0.5f32; 35];
         for k in 0..30 {
-            l.insert(&o, (k % 10) as u8, -0.1 * k as f32, &o, k % 7 == 0).unwrap();
+            l.insert(&o, (k % 10) as u8, -0.1 * k as f32, &o, k % 7 == 0)
+                .unwrap();
         }
         l.state
     }
@@ -341,7 +385,9 @@ mod tests {
     fn damaged_files_are_refused_with_their_reason() {
         let good = encode(Kind::Train, &state());
         let check = |bytes: &[u8], want: &str| {
-            let e = decode::<TrainState>(bytes, Kind::Train, "f.bin").unwrap_err().to_string();
+            let e = decode::<TrainState>(bytes, Kind::Train, "f.bin")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("f.bin") && e.contains(want), "{e}");
         };
         check(&good[..good.len() - 10], "truncated");
@@ -356,11 +402,14 @@ mod tests {
         let mut magic = good.clone();
         magic[0] = b'X';
         check(&magic, "magic");
-        let model = encode(Kind::Model, &ModelFile {
-            layout: "thesis35".into(),
-            net: state().agent.online().clone(),
-            provenance: String::new(),
-        });
+        let model = encode(
+            Kind::Model,
+            &ModelFile {
+                layout: "thesis35".into(),
+                net: state().agent.online().clone(),
+                provenance: String::new(),
+            },
+        );
         check(&model, "expected Train");
         // A valid checksum over garbage still fails to decode, without a panic.
         let mut junk = good[..HEADER_LEN].to_vec();
@@ -388,15 +437,27 @@ mod tests {
         assert_eq!(warnings.len(), 1);
         assert!(warnings[0].contains("truncated"));
         // A model can be read from either a checkpoint or a model file.
-        assert_eq!(load_policy_net(&path).unwrap().params(), s.agent.online().params());
+        assert_eq!(
+            load_policy_net(&path).unwrap().params(),
+            s.agent.online().params()
+        );
         let mf = d.join("m.bin");
-        write_atomic(&mf, &encode(Kind::Model, &ModelFile {
-            layout: "thesis35".into(),
-            net: s.agent.online().clone(),
-            provenance: "test".into(),
-        }))
+        write_atomic(
+            &mf,
+            &encode(
+                Kind::Model,
+                &ModelFile {
+                    layout: "thesis35".into(),
+                    net: s.agent.online().clone(),
+                    provenance: "test".into(),
+                },
+            ),
+        )
         .unwrap();
-        assert_eq!(load_policy_net(&mf).unwrap().params(), s.agent.online().params());
+        assert_eq!(
+            load_policy_net(&mf).unwrap().params(),
+            s.agent.online().params()
+        );
         fs::remove_dir_all(&d).ok();
     }
 }

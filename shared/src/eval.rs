@@ -130,7 +130,9 @@ impl EvalReport {
 pub fn format_table(reports: &[EvalReport]) -> String {
     use std::fmt::Write;
     let mut s = String::new();
-    let Some(first) = reports.first() else { return s };
+    let Some(first) = reports.first() else {
+        return s;
+    };
     let _ = writeln!(
         s,
         "{} episodes, seeds {}..{}, {} flights",
@@ -157,8 +159,10 @@ pub fn format_table(reports: &[EvalReport]) -> String {
         s.push('\n');
     }
     let _ = writeln!(s, "actions (% of flight-steps)");
-    const NAMES: [&str; 10] =
-        ["keep", "direct", "right 15", "right 30", "right 45", "left 15", "left 30", "left 45", "faster", "slower"];
+    const NAMES: [&str; 10] = [
+        "keep", "direct", "right 15", "right 30", "right 45", "left 15", "left 30", "left 45",
+        "faster", "slower",
+    ];
     for (a, name) in NAMES.iter().enumerate() {
         let _ = write!(s, "  {:<22}", format!("{a} {name}"));
         for (k, r) in reports.iter().enumerate() {

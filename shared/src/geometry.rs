@@ -101,9 +101,16 @@ pub struct Cpa {
 pub fn cpa(r: Vec2, w: Vec2, t_cap_s: f64) -> Cpa {
     let w2 = w.norm2();
     // Below 1e-6 m^2/s^2 (1 mm/s) the pair is effectively in formation.
-    let t = if w2 < 1e-6 { 0.0 } else { (-(r.dot(w)) / w2).max(0.0) };
+    let t = if w2 < 1e-6 {
+        0.0
+    } else {
+        (-(r.dot(w)) / w2).max(0.0)
+    };
     let t = t.min(t_cap_s);
-    Cpa { t_s: t, d_m: (r + w * t).norm() }
+    Cpa {
+        t_s: t,
+        d_m: (r + w * t).norm(),
+    }
 }
 
 /// Convex hull (Andrew's monotone chain), counter-clockwise, no collinear points.
@@ -142,7 +149,10 @@ pub fn convex_hull(points: &[Vec2]) -> Vec<Vec2> {
 /// Signed area of a polygon (positive when counter-clockwise), square metres.
 pub fn signed_area(poly: &[Vec2]) -> f64 {
     let n = poly.len();
-    (0..n).map(|i| poly[i].cross(poly[(i + 1) % n])).sum::<f64>() / 2.0
+    (0..n)
+        .map(|i| poly[i].cross(poly[(i + 1) % n]))
+        .sum::<f64>()
+        / 2.0
 }
 
 #[cfg(test)]

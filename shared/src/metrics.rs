@@ -116,8 +116,19 @@ mod tests {
 
     #[test]
     fn summary_means_and_success_rate() {
-        let a = EpisodeMetrics { reward: 2.0, simultaneous_conflicts: 0, action_counts: [3, 1, 0, 0, 0, 0, 0, 0, 0, 0], ..Default::default() };
-        let b = EpisodeMetrics { reward: 4.0, simultaneous_conflicts: 6, aircraft_conflicts: 2, action_counts: [0, 0, 4, 0, 0, 0, 0, 0, 0, 0], ..Default::default() };
+        let a = EpisodeMetrics {
+            reward: 2.0,
+            simultaneous_conflicts: 0,
+            action_counts: [3, 1, 0, 0, 0, 0, 0, 0, 0, 0],
+            ..Default::default()
+        };
+        let b = EpisodeMetrics {
+            reward: 4.0,
+            simultaneous_conflicts: 6,
+            aircraft_conflicts: 2,
+            action_counts: [0, 0, 4, 0, 0, 0, 0, 0, 0, 0],
+            ..Default::default()
+        };
         let s = MetricsSummary::from_episodes(&[a, b]);
         assert_eq!(s.success_rate_pct, 50.0);
         assert_eq!(s.reward, 3.0);

@@ -49,7 +49,11 @@ pub fn write_line(out: &mut impl Write, env: &Env, actions: Option<&[u8]>) -> st
             }
         })
         .collect();
-    let line = Line { step: env.step_count(), conflict_pairs: env.conflict_pairs(), flights };
+    let line = Line {
+        step: env.step_count(),
+        conflict_pairs: env.conflict_pairs(),
+        flights,
+    };
     serde_json::to_writer(&mut *out, &line).map_err(std::io::Error::other)?;
     out.write_all(b"\n")
 }
@@ -67,16 +71,24 @@ mod tests {
         env.reset(3).unwrap();
         let mut buf = Vec::new();
         write_line(&mut buf, &env, None).unwrap();
-        fly_episode(&mut env, &mut NonePolicy, |e, a| write_line(&mut buf, e, Some(a)).unwrap());
+        fly_episode(&mut env, &mut NonePolicy, |e, a| {
+            write_line(&mut buf, e, Some(a)).unwrap()
+        });
         let text = String::from_utf8(buf).unwrap();
-        let lines: Vec<serde_json::Value> =
-            text.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
         assert_eq!(lines.len() as u32, env.step_count() + 1);
         assert!(lines[0]["flights"][0]["action"].is_null());
         assert_eq!(lines[0]["flights"][0]["obs"].as_array().unwrap().len(), 35);
         assert_eq!(lines[1]["flights"][0]["action"], 0);
         let last = lines.last().unwrap();
-        let done = last["flights"].as_array().unwrap().iter().find(|f| f["status"] != "active");
+        let done = last["flights"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|f| f["status"] != "active");
         assert!(done.unwrap()["obs"].is_null());
     }
 }

@@ -16,7 +16,11 @@ pub fn bin_dir() -> PathBuf {
 /// A command for binary `name`, panicking with a hint when it was not built.
 pub fn bin(name: &str) -> Command {
     let p = bin_dir().join(name);
-    assert!(p.exists(), "{} not found: run `cargo build --release --workspace --bins` first", p.display());
+    assert!(
+        p.exists(),
+        "{} not found: run `cargo build --release --workspace --bins` first",
+        p.display()
+    );
     Command::new(p)
 }
 
@@ -30,7 +34,8 @@ pub fn scratch(tag: &str) -> PathBuf {
 
 /// Runs a command to completion and returns its output (never panics on exit status).
 pub fn output(cmd: &mut Command) -> Output {
-    cmd.output().unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}"))
+    cmd.output()
+        .unwrap_or_else(|e| panic!("cannot start {cmd:?}: {e}"))
 }
 
 /// Stdout and stderr of an output, for failure messages.
@@ -54,8 +59,17 @@ pub fn ok(cmd: &mut Command) -> String {
 pub fn fails(cmd: &mut Command) -> String {
     let o = output(cmd);
     let err = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert!(!o.status.success(), "{cmd:?} should have failed: {}", text(&o));
+    assert!(
+        !o.status.success(),
+        "{cmd:?} should have failed: {}",
+        text(&o)
+    );
     assert!(!err.contains("panicked"), "{cmd:?} panicked: {}", text(&o));
-    assert_ne!(o.status.code(), Some(101), "exit code 101 is a panic: {}", text(&o));
+    assert_ne!(
+        o.status.code(),
+        Some(101),
+        "exit code 101 is a panic: {}",
+        text(&o)
+    );
     err
 }

@@ -43,7 +43,13 @@ impl DqnPolicy {
                 obs_dim,
             });
         }
-        Ok(Self { net, ws: MlpWorkspace::new(), batch: Vec::new(), ids: Vec::new(), epsilon: 0.0 })
+        Ok(Self {
+            net,
+            ws: MlpWorkspace::new(),
+            batch: Vec::new(),
+            ids: Vec::new(),
+            epsilon: 0.0,
+        })
     }
 
     /// The network.

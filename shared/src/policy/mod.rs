@@ -1,7 +1,7 @@
 //! The actions (SPEC 5) and the policies that choose them (SPEC 8).
 
-pub mod mvp;
 pub mod dqn;
+pub mod mvp;
 pub mod none;
 pub mod roa;
 

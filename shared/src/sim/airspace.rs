@@ -67,7 +67,11 @@ impl Airspace {
             acc += (v[(i + 1) % n] - v[i]).norm();
             cum_len.push(acc);
         }
-        Ok(Self { vertices: v, cum_len, area_m2: area.abs() })
+        Ok(Self {
+            vertices: v,
+            cum_len,
+            area_m2: area.abs(),
+        })
     }
 
     /// SPEC 2: the hull of points uniform in the disk of area `max_area`, grown one point
@@ -154,7 +158,11 @@ impl Airspace {
         let a = self.vertices[i];
         let b = self.vertices[(i + 1) % self.vertices.len()];
         let len = self.cum_len[i + 1] - self.cum_len[i];
-        let t = if len > 0.0 { (s - self.cum_len[i]) / len } else { 0.0 };
+        let t = if len > 0.0 {
+            (s - self.cum_len[i]) / len
+        } else {
+            0.0
+        };
         a + (b - a) * t
     }
 
@@ -224,9 +232,19 @@ mod tests {
             Vec2::new(10_000.0, 10_000.0),
             Vec2::new(0.0, 10_000.0),
         ];
-        assert!(matches!(Airspace::from_vertices(dent), Err(AirspaceError::NotConvex(_))));
-        let line = vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 1.0), Vec2::new(2.0, 2.0)];
-        assert_eq!(Airspace::from_vertices(line), Err(AirspaceError::Degenerate));
+        assert!(matches!(
+            Airspace::from_vertices(dent),
+            Err(AirspaceError::NotConvex(_))
+        ));
+        let line = vec![
+            Vec2::new(0.0, 0.0),
+            Vec2::new(1.0, 1.0),
+            Vec2::new(2.0, 2.0),
+        ];
+        assert_eq!(
+            Airspace::from_vertices(line),
+            Err(AirspaceError::Degenerate)
+        );
         assert_eq!(
             Airspace::from_vertices(vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 1.0)]),
             Err(AirspaceError::Degenerate)
@@ -243,7 +261,9 @@ mod tests {
         assert!((a.perimeter_m() - 40_000.0).abs() < 1e-9);
         let p = a.point_at_arc(15_000.0);
         assert!(a.contains(p));
-        let on_edge = [p.x, p.y].iter().any(|c| c.abs() < 1e-9 || (c - 10_000.0).abs() < 1e-9);
+        let on_edge = [p.x, p.y]
+            .iter()
+            .any(|c| c.abs() < 1e-9 || (c - 10_000.0).abs() < 1e-9);
         assert!(on_edge);
     }
 }

@@ -108,7 +108,10 @@ impl Scenario {
                 }
                 tries += 1;
                 let p = airspace.sample_inside(&mut rng);
-                if flights.iter().all(|o| (o.position - p).norm2() >= sep * sep) {
+                if flights
+                    .iter()
+                    .all(|o| (o.position - p).norm2() >= sep * sep)
+                {
                     break p;
                 }
             };
@@ -138,8 +141,10 @@ impl Scenario {
     /// overlaid with the file's `"config"` and its flight count).
     pub fn load(path: &Path, base: &SimConfig) -> Result<(Self, SimConfig), ScenarioError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ScenarioError::Io { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+            path: p.clone(),
+            source,
+        })?;
         Self::parse(&text, &p, base)
     }
 
@@ -157,7 +162,10 @@ impl Scenario {
         let de = &mut serde_json::Deserializer::from_str(text);
         let file: ScenarioFile = serde_path_to_error::deserialize(de).map_err(|e| {
             let field = e.path().to_string();
-            invalid(if field == "." { "(root)" } else { &field }, e.into_inner().to_string())
+            invalid(
+                if field == "." { "(root)" } else { &field },
+                e.into_inner().to_string(),
+            )
         })?;
         let mut cfg = match &file.config {
             None => base.clone(),
@@ -173,9 +181,13 @@ impl Scenario {
         if cfg.flights == 0 {
             return Err(invalid("flights", "expected at least one flight".into()));
         }
-        cfg.validate().map_err(|e| invalid(&format!("config.{}", e.field), e.to_string()))?;
-        let verts: Vec<Vec2> =
-            file.airspace.iter().map(|p| Vec2::new(nm_to_m(p[0]), nm_to_m(p[1]))).collect();
+        cfg.validate()
+            .map_err(|e| invalid(&format!("config.{}", e.field), e.to_string()))?;
+        let verts: Vec<Vec2> = file
+            .airspace
+            .iter()
+            .map(|p| Vec2::new(nm_to_m(p[0]), nm_to_m(p[1])))
+            .collect();
         let airspace =
             Airspace::from_vertices(verts).map_err(|e| invalid("airspace", e.to_string()))?;
         let mut flights = Vec::with_capacity(file.flights.len());
@@ -189,7 +201,10 @@ impl Scenario {
                 ));
             }
             if !(tgt.x.is_finite() && tgt.y.is_finite()) {
-                return Err(invalid(&format!("flights[{i}].target"), "not finite".into()));
+                return Err(invalid(
+                    &format!("flights[{i}].target"),
+                    "not finite".into(),
+                ));
             }
             if !(f.speed_kt >= cfg.min_speed_kt && f.speed_kt <= cfg.max_speed_kt) {
                 return Err(invalid(
@@ -201,7 +216,10 @@ impl Scenario {
                 ));
             }
             if !f.track_deg.is_finite() {
-                return Err(invalid(&format!("flights[{i}].track_deg"), "not finite".into()));
+                return Err(invalid(
+                    &format!("flights[{i}].track_deg"),
+                    "not finite".into(),
+                ));
             }
             flights.push(FlightInit {
                 position: pos,
@@ -305,7 +323,11 @@ mod tests {
 
     #[test]
     fn impossible_spawn_is_a_clear_error() {
-        let cfg = SimConfig { spawn_separation_nm: 200.0, spawn_max_tries: 100, ..Default::default() };
+        let cfg = SimConfig {
+            spawn_separation_nm: 200.0,
+            spawn_max_tries: 100,
+            ..Default::default()
+        };
         let e = Scenario::generate(&cfg, 3).unwrap_err();
         assert!(matches!(e, ScenarioError::Spawn { .. }), "{e}");
         assert!(e.to_string().contains("spawn_separation_nm"));

@@ -38,7 +38,11 @@ impl NeighbourGrid {
             let (a, b) = if i < j { (i, j) } else { (j, i) };
             let d2 = (pos[a as usize] - pos[b as usize]).norm2();
             if d2 <= r2 {
-                out.push(Pair { i: a, j: b, d_m: d2.sqrt() });
+                out.push(Pair {
+                    i: a,
+                    j: b,
+                    d_m: d2.sqrt(),
+                });
             }
         };
         if ids.len() <= BRUTE_FORCE_MAX {
@@ -92,7 +96,8 @@ impl NeighbourGrid {
         for cy in 0..gy {
             for cx in 0..gx {
                 let c = cy * gx + cx;
-                let here = &self.sorted[self.cell_start[c] as usize..self.cell_start[c + 1] as usize];
+                let here =
+                    &self.sorted[self.cell_start[c] as usize..self.cell_start[c + 1] as usize];
                 for (k, &i) in here.iter().enumerate() {
                     for &j in &here[k + 1..] {
                         push(i, j);
@@ -128,7 +133,12 @@ mod tests {
     fn grid_finds_the_same_pairs_as_brute_force() {
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let pos: Vec<Vec2> = (0..300)
-            .map(|_| Vec2::new(rng.random_range(0.0..500_000.0), rng.random_range(0.0..400_000.0)))
+            .map(|_| {
+                Vec2::new(
+                    rng.random_range(0.0..500_000.0),
+                    rng.random_range(0.0..400_000.0),
+                )
+            })
             .collect();
         let ids: Vec<u32> = (0..300).filter(|i| i % 7 != 3).collect();
         let radius = 55_560.0;

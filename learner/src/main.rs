@@ -3,6 +3,7 @@
 //! scenario and trace files).
 
 mod eval_cmd;
+mod export_cmd;
 mod plot_cmd;
 mod plot_common;
 mod plot_parallel;
@@ -37,6 +38,8 @@ enum Command {
     Train(train_cmd::TrainArgs),
     /// Fly policies on identical scenarios (seeds S, S+1, ...) and print the metrics table.
     Eval(eval_cmd::EvalArgs),
+    /// Write a checkpoint's network as a small model file (the form shipped in models/).
+    Export(export_cmd::ExportArgs),
     /// Fly one episode; write its scenario and a per-step trace.
     Simulate(simulate_cmd::SimulateArgs),
     /// Draw learning curves of one or more runs as PNG charts.
@@ -78,6 +81,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Train(a) => train_cmd::run(a),
         Command::Eval(a) => eval_cmd::run(a),
+        Command::Export(a) => export_cmd::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
         Command::Plot(a) => plot_cmd::run(a),
         Command::Render(a) => render_cmd::run(a),

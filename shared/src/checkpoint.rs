@@ -21,7 +21,7 @@ use crate::run_config::RunConfig;
 
 const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version of the envelope and payload layout; bump on any change to `TrainState`.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 const HEADER_LEN: usize = 8 + 4 + 1 + 8 + 4;
 
 /// What an envelope holds.

@@ -21,7 +21,11 @@ pub struct ConfigError {
 impl ConfigError {
     /// An error for `field` that expected `expected` but got `got`.
     pub fn new(field: &str, expected: &str, got: impl ToString) -> Self {
-        Self { field: field.into(), expected: expected.into(), got: got.to_string() }
+        Self {
+            field: field.into(),
+            expected: expected.into(),
+            got: got.to_string(),
+        }
     }
 }
 
@@ -37,11 +41,36 @@ pub struct RewardConfig {
     pub k_conflict: f64,
     /// Half-width of the track bonus window, degrees.
     pub track_tolerance_deg: f64,
+    /// Progress shaping (not in the thesis; 0 = off): bonus per step of
+    /// `k_progress x (reduction of the distance to target) / (v_max x dt)`, so flying
+    /// straight at the target at full speed earns `k_progress` a step and flying away
+    /// costs as much. It makes reaching the target worth more than loitering on track.
+    pub k_progress: f64,
+    /// Terminal bonus when a flight arrives at its target (not in the thesis; 0 = off).
+    pub k_arrive: f64,
+    /// Terminal penalty when a flight leaves the sector away from its target (not in
+    /// the thesis; 0 = off): stops a policy from resolving conflicts by pushing flights out.
+    pub k_exit: f64,
 }
 
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self { k_track: 0.1, k_alert: 1.0, k_conflict: 10.0, track_tolerance_deg: 1.0 }
+        Self::thesis()
+    }
+}
+
+impl RewardConfig {
+    /// The thesis' eq. 3.10 (SPEC 6): no progress, arrival or exit terms.
+    pub fn thesis() -> Self {
+        Self {
+            k_track: 0.1,
+            k_alert: 1.0,
+            k_conflict: 10.0,
+            track_tolerance_deg: 1.0,
+            k_progress: 0.0,
+            k_arrive: 0.0,
+            k_exit: 0.0,
+        }
     }
 }
 
@@ -112,7 +141,10 @@ impl Default for SimConfig {
 impl SimConfig {
     /// The default configuration with `n` flights (areas scale with it).
     pub fn with_flights(n: usize) -> Self {
-        Self { flights: n, ..Self::default() }
+        Self {
+            flights: n,
+            ..Self::default()
+        }
     }
 
     /// The sector area range for this flight count, NM^2 (density held constant).
@@ -143,7 +175,11 @@ impl SimConfig {
             }
         }
         if self.flights == 0 || self.flights > 10_000 {
-            return Err(ConfigError::new("flights", "between 1 and 10000", self.flights));
+            return Err(ConfigError::new(
+                "flights",
+                "between 1 and 10000",
+                self.flights,
+            ));
         }
         pos("dt_s", self.dt_s)?;
         pos("min_area_nm2", self.min_area_nm2)?;
@@ -158,7 +194,11 @@ impl SimConfig {
         pos("min_speed_kt", self.min_speed_kt)?;
         pos("max_speed_kt", self.max_speed_kt)?;
         if self.min_speed_kt >= self.max_speed_kt {
-            return Err(ConfigError::new("min_speed_kt", "below max_speed_kt", self.min_speed_kt));
+            return Err(ConfigError::new(
+                "min_speed_kt",
+                "below max_speed_kt",
+                self.min_speed_kt,
+            ));
         }
         if self.max_steps == 0 {
             return Err(ConfigError::new("max_steps", "at least 1", self.max_steps));
@@ -181,7 +221,11 @@ impl SimConfig {
             ));
         }
         if !(self.turn_step_deg > 0.0 && self.turn_step_deg <= 60.0) {
-            return Err(ConfigError::new("turn_step_deg", "in (0, 60]", self.turn_step_deg));
+            return Err(ConfigError::new(
+                "turn_step_deg",
+                "in (0, 60]",
+                self.turn_step_deg,
+            ));
         }
         pos("speed_step_kt", self.speed_step_kt)?;
         nonneg("spawn_separation_nm", self.spawn_separation_nm)?;
@@ -193,7 +237,13 @@ impl SimConfig {
         nonneg("reward.k_track", self.reward.k_track)?;
         nonneg("reward.k_alert", self.reward.k_alert)?;
         nonneg("reward.k_conflict", self.reward.k_conflict)?;
-        pos("reward.track_tolerance_deg", self.reward.track_tolerance_deg)?;
+        pos(
+            "reward.track_tolerance_deg",
+            self.reward.track_tolerance_deg,
+        )?;
+        nonneg("reward.k_progress", self.reward.k_progress)?;
+        nonneg("reward.k_arrive", self.reward.k_arrive)?;
+        nonneg("reward.k_exit", self.reward.k_exit)?;
         Ok(())
     }
 }
@@ -208,17 +258,29 @@ mod tests {
         c.validate().unwrap();
         assert_eq!(c.area_range_nm2(), (15_625.0, 40_000.0));
         assert!((c.arrival_tolerance_nm() - 0.729_166).abs() < 1e-5);
-        assert_eq!(SimConfig::with_flights(20).area_range_nm2(), (31_250.0, 80_000.0));
+        assert_eq!(
+            SimConfig::with_flights(20).area_range_nm2(),
+            (31_250.0, 80_000.0)
+        );
     }
 
     #[test]
     fn bad_values_name_their_field() {
-        let c = SimConfig { min_speed_kt: 600.0, ..SimConfig::default() };
+        let c = SimConfig {
+            min_speed_kt: 600.0,
+            ..SimConfig::default()
+        };
         let e = c.validate().unwrap_err();
         assert_eq!(e.field, "min_speed_kt");
-        let c = SimConfig { dt_s: f64::NAN, ..SimConfig::default() };
+        let c = SimConfig {
+            dt_s: f64::NAN,
+            ..SimConfig::default()
+        };
         assert_eq!(c.validate().unwrap_err().field, "dt_s");
-        let c = SimConfig { flights: 0, ..SimConfig::default() };
+        let c = SimConfig {
+            flights: 0,
+            ..SimConfig::default()
+        };
         assert!(c.validate().unwrap_err().to_string().contains("flights"));
     }
 }

@@ -111,6 +111,7 @@ impl ObsScales {
 /// Writes one intruder row: d_cpa/d_min, t_cpa in minutes, theta, d/d_min, v_r.
 /// `r` and `w` are the intruder's position and velocity relative to the ownship.
 #[inline]
+#[allow(clippy::too_many_arguments)]
 pub fn write_sector_row(
     out: &mut [f32],
     sc: &ObsScales,

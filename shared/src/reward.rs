@@ -5,13 +5,21 @@ use crate::config::RewardConfig;
 /// Alert penalty shape: (d_alert - d) / d_alert inside the alert distance, else 0.
 #[inline]
 pub fn g_alert(d_closest: f64, d_alert: f64) -> f64 {
-    if d_closest <= d_alert { (d_alert - d_closest) / d_alert } else { 0.0 }
+    if d_closest <= d_alert {
+        (d_alert - d_closest) / d_alert
+    } else {
+        0.0
+    }
 }
 
 /// Conflict penalty shape: (d_min - d) / d_min inside the minimum separation, else 0.
 #[inline]
 pub fn g_conflict(d_closest: f64, d_min: f64) -> f64 {
-    if d_closest <= d_min { (d_min - d_closest) / d_min } else { 0.0 }
+    if d_closest <= d_min {
+        (d_min - d_closest) / d_min
+    } else {
+        0.0
+    }
 }
 
 /// Reward of one flight for one step. `track_error_rad` is |track - bearing to target|
@@ -34,6 +42,22 @@ pub fn step_reward(
     bonus - k.k_alert * g_alert(d_closest, d_alert) - k.k_conflict * g_conflict(d_closest, d_min)
 }
 
+/// The shaping terms of a flight's step beyond eq. 3.10 (all 0 under the thesis
+/// reward): progress towards the target, and the arrival bonus or exit penalty of the
+/// step it became done in. `progress` is the distance-to-target reduction of the step
+/// over `v_max x dt` (in [-1, 1]).
+#[inline]
+pub fn shaping_reward(k: &RewardConfig, progress: f64, arrived: bool, exited: bool) -> f64 {
+    let mut r = k.k_progress * progress;
+    if arrived {
+        r += k.k_arrive;
+    }
+    if exited {
+        r -= k.k_exit;
+    }
+    r
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -50,10 +74,34 @@ mod tests {
         assert!((r(2.5) - (0.1 - 12.5 / 15.0 - 5.0)).abs() < 1e-12);
         // Off track by 1 degree or more: no bonus; the window is open, not closed.
         let k = RewardConfig::default();
-        assert_eq!(step_reward(&k, 1.0f64.to_radians(), 30.0, 5.0, 15.0, false), 0.0);
-        assert_eq!(step_reward(&k, 0.99f64.to_radians(), 30.0, 5.0, 15.0, false), 0.1);
+        assert_eq!(
+            step_reward(&k, 1.0f64.to_radians(), 30.0, 5.0, 15.0, false),
+            0.0
+        );
+        assert_eq!(
+            step_reward(&k, 0.99f64.to_radians(), 30.0, 5.0, 15.0, false),
+            0.1
+        );
         // A flight that left the traffic keeps only its bonus.
         assert_eq!(step_reward(&k, 0.0, 1.0, 5.0, 15.0, true), 0.1);
+    }
+
+    #[test]
+    fn shaping_terms_are_off_in_the_thesis_reward_and_add_up_when_on() {
+        let t = RewardConfig::thesis();
+        assert_eq!(t, RewardConfig::default());
+        assert_eq!(shaping_reward(&t, 1.0, true, false), 0.0);
+        assert_eq!(shaping_reward(&t, -1.0, false, true), 0.0);
+        let k = RewardConfig {
+            k_progress: 0.2,
+            k_arrive: 3.0,
+            k_exit: 5.0,
+            ..t
+        };
+        assert!((shaping_reward(&k, 1.0, false, false) - 0.2).abs() < 1e-12);
+        assert!((shaping_reward(&k, -0.5, false, false) + 0.1).abs() < 1e-12);
+        assert!((shaping_reward(&k, 0.5, true, false) - 3.1).abs() < 1e-12);
+        assert!((shaping_reward(&k, 0.0, false, true) + 5.0).abs() < 1e-12);
     }
 
     #[test]

@@ -50,7 +50,12 @@ pub struct Rollout {
 
 impl Rollout {
     /// Starts episode `episode` of actor `actor`.
-    pub fn new(cfg: SimConfig, run_seed: u64, actor: u32, episode: u64) -> Result<Self, ScenarioError> {
+    pub fn new(
+        cfg: SimConfig,
+        run_seed: u64,
+        actor: u32,
+        episode: u64,
+    ) -> Result<Self, ScenarioError> {
         let env = Env::new(cfg)?;
         let mut r = Self {
             env,
@@ -76,6 +81,8 @@ impl Rollout {
     ) -> Result<Self, ScenarioError> {
         let mut r = Self::new(cfg, run_seed, actor, episode)?;
         let n = r.env.flights().len();
+        // `%` rather than `is_multiple_of`, which is newer than the crate's MSRV (1.85).
+        #[allow(clippy::manual_is_multiple_of)]
         if in_flight.seed != r.record.seed || n == 0 || in_flight.actions.len() % n != 0 {
             return Err(ScenarioError::Invalid {
                 path: "checkpoint".into(),
@@ -98,7 +105,10 @@ impl Rollout {
     fn start_episode(&mut self) -> Result<(), ScenarioError> {
         let seed = scenario_seed(self.run_seed, self.actor, self.episode);
         self.env.reset(seed)?;
-        self.record = EpisodeInFlight { seed, actions: Vec::new() };
+        self.record = EpisodeInFlight {
+            seed,
+            actions: Vec::new(),
+        };
         self.prev_obs.clear();
         self.prev_obs.extend_from_slice(self.env.obs_all());
         self.actions.clear();
@@ -187,7 +197,10 @@ mod tests {
                 },
                 |t| {
                     if !last_next[t.flight].is_empty() {
-                        assert_eq!(last_next[t.flight], t.obs, "s' of one step is s of the next");
+                        assert_eq!(
+                            last_next[t.flight], t.obs,
+                            "s' of one step is s of the next"
+                        );
                     }
                     last_next[t.flight] = t.next_obs.to_vec();
                     n += 1;

@@ -69,7 +69,10 @@ impl Learner {
             elapsed_s: 0.0,
             config,
         };
-        Ok(Self { state, batch: Batch::default() })
+        Ok(Self {
+            state,
+            batch: Batch::default(),
+        })
     }
 
     /// A learner continuing from a checkpointed state.
@@ -82,12 +85,22 @@ impl Learner {
                 want.name()
             )));
         }
-        Ok(Self { state, batch: Batch::default() })
+        Ok(Self {
+            state,
+            batch: Batch::default(),
+        })
     }
 
     /// Stores a transition; once learning has started it earns `replay_ratio / batch`
     /// learn steps.
-    pub fn insert(&mut self, obs: &[f32], action: u8, reward: f32, next: &[f32], done: bool) -> Result<(), TrainError> {
+    pub fn insert(
+        &mut self,
+        obs: &[f32],
+        action: u8,
+        reward: f32,
+        next: &[f32],
+        done: bool,
+    ) -> Result<(), TrainError> {
         let s = &mut self.state;
         s.replay.push(obs, action, reward, next, done)?;
         s.transitions += 1;
@@ -99,7 +112,8 @@ impl Learner {
 
     /// Whether a learn step is owed.
     pub fn learn_due(&self) -> bool {
-        self.state.learn_credit >= 1.0 && self.state.replay.len() >= self.state.config.dqn.learning_starts.max(1)
+        self.state.learn_credit >= 1.0
+            && self.state.replay.len() >= self.state.config.dqn.learning_starts.max(1)
     }
 
     /// Learn steps owed (whole).
@@ -110,7 +124,8 @@ impl Learner {
     /// One learn step on a uniformly sampled minibatch.
     pub fn learn_once(&mut self) -> Result<LearnStats, TrainError> {
         let s = &mut self.state;
-        s.replay.sample(&mut s.sample_rng, s.config.dqn.batch_size, &mut self.batch)?;
+        s.replay
+            .sample(&mut s.sample_rng, s.config.dqn.batch_size, &mut self.batch)?;
         let st = s.agent.learn(&self.batch)?;
         s.learn_credit -= 1.0;
         Ok(st)
@@ -191,7 +206,15 @@ impl InlineTrainer {
     pub fn step(&mut self) -> Result<InlineStep, TrainError> {
         let drlt = self.learner.state.episodes < self.learner.state.config.train.drlt_episodes;
         let eps = self.learner.epsilon();
-        let Self { learner, rollout, roa, obs_batch, ids, acts, pending } = self;
+        let Self {
+            learner,
+            rollout,
+            roa,
+            obs_batch,
+            ids,
+            acts,
+            pending,
+        } = self;
         let s = &mut learner.state;
         let mut act_err = None;
         let choose = |env: &crate::sim::Env, actions: &mut [u8]| {
@@ -208,7 +231,10 @@ impl InlineTrainer {
                 }
             }
             acts.resize(ids.len(), 0);
-            if let Err(e) = s.agent.epsilon_greedy_actions(obs_batch, ids.len(), eps, &mut s.explore_rng, acts) {
+            if let Err(e) =
+                s.agent
+                    .epsilon_greedy_actions(obs_batch, ids.len(), eps, &mut s.explore_rng, acts)
+            {
                 act_err = Some(e);
             }
             for (k, &i) in ids.iter().enumerate() {
@@ -232,15 +258,28 @@ impl InlineTrainer {
         }
         let d = rollout.env().obs_dim();
         for k in 0..pending.actions.len() {
-            let (o, n) = (&pending.obs[k * d..(k + 1) * d], &pending.next[k * d..(k + 1) * d]);
-            learner.insert(o, pending.actions[k], pending.rewards[k], n, pending.dones[k])?;
+            let (o, n) = (
+                &pending.obs[k * d..(k + 1) * d],
+                &pending.next[k * d..(k + 1) * d],
+            );
+            learner.insert(
+                o,
+                pending.actions[k],
+                pending.rewards[k],
+                n,
+                pending.dones[k],
+            )?;
         }
         learner.state.env_steps += 1;
         if ended.is_some() {
             learner.state.episodes += 1;
         }
         let learn = learner.learn_owed()?;
-        Ok(InlineStep { episode: ended, learn, drlt })
+        Ok(InlineStep {
+            episode: ended,
+            learn,
+            drlt,
+        })
     }
 
     /// The state (its episode in flight as of the last `checkpoint_state`).
@@ -265,8 +304,10 @@ mod tests {
     use super::*;
 
     fn small() -> RunConfig {
-        let mut c = RunConfig::default();
-        c.seed = 11;
+        let mut c = RunConfig {
+            seed: 11,
+            ..RunConfig::default()
+        };
         c.dqn.learning_starts = 200;
         c.dqn.replay_capacity = 2000;
         c
@@ -285,7 +326,14 @@ mod tests {
         let a = train(small(), 300);
         let b = train(small(), 300);
         assert!(a.agent.learn_steps() > 0);
-        let bits = |s: &TrainState| s.agent.online().params().iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let bits = |s: &TrainState| {
+            s.agent
+                .online()
+                .params()
+                .iter()
+                .map(|x| x.to_bits())
+                .collect::<Vec<_>>()
+        };
         assert_eq!(bits(&a), bits(&b));
         let mut other = small();
         other.seed = 12;
@@ -297,7 +345,8 @@ mod tests {
         let whole = train(small(), 400);
         let first = train(small(), 250);
         let bytes = crate::checkpoint::encode(crate::checkpoint::Kind::Train, &first);
-        let back: TrainState = crate::checkpoint::decode(&bytes, crate::checkpoint::Kind::Train, "mem").unwrap();
+        let back: TrainState =
+            crate::checkpoint::decode(&bytes, crate::checkpoint::Kind::Train, "mem").unwrap();
         let mut t = InlineTrainer::new(Learner::from_state(back).unwrap()).unwrap();
         for _ in 0..150 {
             t.step().unwrap();
@@ -305,8 +354,14 @@ mod tests {
         let resumed = t.state();
         assert_eq!(resumed.env_steps, whole.env_steps);
         assert_eq!(resumed.agent.learn_steps(), whole.agent.learn_steps());
-        assert_eq!(resumed.agent.online().params(), whole.agent.online().params());
-        assert_eq!(resumed.agent.target().params(), whole.agent.target().params());
+        assert_eq!(
+            resumed.agent.online().params(),
+            whole.agent.online().params()
+        );
+        assert_eq!(
+            resumed.agent.target().params(),
+            whole.agent.target().params()
+        );
     }
 
     #[test]
@@ -316,7 +371,10 @@ mod tests {
         let after_start = s.transitions - c.dqn.learning_starts as u64;
         let want = after_start as f64 * c.train.replay_ratio / c.dqn.batch_size as f64;
         let got = s.agent.learn_steps() as f64;
-        assert!((got - want).abs() <= 1.5, "learn steps {got}, ratio wants {want}");
+        assert!(
+            (got - want).abs() <= 1.5,
+            "learn steps {got}, ratio wants {want}"
+        );
     }
 
     #[test]

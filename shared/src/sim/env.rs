@@ -7,11 +7,11 @@ use crate::config::{ConfigError, SimConfig};
 use crate::geometry::{Vec2, bearing_rad, velocity};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::{
-    NUM_SECTORS, ObsLayout, ObsScales, SECTOR_FEATURES, sector_of, write_empty_row,
-    write_own_row, write_sector_row,
+    NUM_SECTORS, ObsLayout, ObsScales, SECTOR_FEATURES, sector_of, write_empty_row, write_own_row,
+    write_sector_row,
 };
 use crate::policy::{Action, NUM_ACTIONS};
-use crate::reward::step_reward;
+use crate::reward::{shaping_reward, step_reward};
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi, wrap_pi};
 
 /// Where a flight is in its life.
@@ -129,6 +129,8 @@ pub struct Env {
     rewards: Vec<f32>,
     acted: Vec<bool>,
     terminal: Vec<bool>,
+    /// Each flight's distance-to-target reduction in the last step, m.
+    progress_m: Vec<f64>,
     conflict_pairs: Vec<(u32, u32)>,
     ever_in_conflict: Vec<u64>,
     metrics: EpisodeMetrics,
@@ -157,6 +159,7 @@ impl Env {
             rewards: Vec::new(),
             acted: Vec::new(),
             terminal: Vec::new(),
+            progress_m: Vec::new(),
             conflict_pairs: Vec::new(),
             ever_in_conflict: Vec::new(),
             metrics: EpisodeMetrics::default(),
@@ -199,6 +202,8 @@ impl Env {
         self.acted.resize(n, false);
         self.terminal.clear();
         self.terminal.resize(n, false);
+        self.progress_m.clear();
+        self.progress_m.resize(n, 0.0);
         self.ever_in_conflict.clear();
         self.ever_in_conflict.resize((n * n).div_ceil(64), 0);
         self.metrics = EpisodeMetrics {
@@ -238,8 +243,12 @@ impl Env {
             match Action::from_index(a) {
                 Action::Keep => {}
                 Action::Direct => f.track_rad = bearing_rad(f.pos, f.target),
-                Action::Right(k) => f.track_rad = wrap_2pi(f.track_rad + k as f64 * si.turn_step_rad),
-                Action::Left(k) => f.track_rad = wrap_2pi(f.track_rad - k as f64 * si.turn_step_rad),
+                Action::Right(k) => {
+                    f.track_rad = wrap_2pi(f.track_rad + k as f64 * si.turn_step_rad)
+                }
+                Action::Left(k) => {
+                    f.track_rad = wrap_2pi(f.track_rad - k as f64 * si.turn_step_rad)
+                }
                 Action::Faster => f.speed_mps = (f.speed_mps + si.speed_step_mps).min(si.v_max_mps),
                 Action::Slower => f.speed_mps = (f.speed_mps - si.speed_step_mps).max(si.v_min_mps),
             }
@@ -249,7 +258,9 @@ impl Env {
             if f.track_rad != old_track || f.speed_mps != old_speed {
                 f.vel = velocity(f.speed_mps, f.track_rad);
             }
+            let before = (f.target - f.pos).norm();
             f.pos = f.pos + f.vel * si.dt_s;
+            self.progress_m[i] = before - (f.target - f.pos).norm();
             f.flown_m += f.speed_mps * si.dt_s;
         }
         let airspace = self.airspace.as_ref().expect("reset before step");
@@ -290,7 +301,12 @@ impl Env {
                 self.active_ids.push(i as u32);
             }
         }
-        self.grid.pairs_within(&self.positions, &self.active_ids, si.d_det_m, &mut self.pairs);
+        self.grid.pairs_within(
+            &self.positions,
+            &self.active_ids,
+            si.d_det_m,
+            &mut self.pairs,
+        );
         self.conflict_pairs.clear();
         const EMPTY: (f64, u32, f64) = (f64::INFINITY, u32::MAX, 0.0);
         for &i in &self.active_ids {
@@ -336,6 +352,11 @@ impl Env {
                     si.d_min_m,
                     si.d_alert_m,
                     self.terminal[i],
+                ) + shaping_reward(
+                    &k,
+                    self.progress_m[i] / (si.v_max_mps * si.dt_s),
+                    f.status == FlightStatus::Arrived,
+                    f.status == FlightStatus::Exited,
                 );
                 self.rewards[i] = r as f32;
             }

@@ -11,20 +11,33 @@ fn nm(x: f64, y: f64) -> Vec2 {
 
 /// A 400 NM square centred on the origin.
 fn big_square() -> Airspace {
-    Airspace::from_vertices(vec![nm(-200.0, -200.0), nm(200.0, -200.0), nm(200.0, 200.0), nm(-200.0, 200.0)])
-        .unwrap()
+    Airspace::from_vertices(vec![
+        nm(-200.0, -200.0),
+        nm(200.0, -200.0),
+        nm(200.0, 200.0),
+        nm(-200.0, 200.0),
+    ])
+    .unwrap()
 }
 
 fn flight(x: f64, y: f64, track_deg: f64, kt: f64) -> FlightInit {
     let t = track_deg.to_radians();
     let pos = nm(x, y);
     // Target 150 NM ahead on the track, so the flight starts on course.
-    FlightInit { position: pos, target: pos + Vec2::from_compass(t) * (150.0 * M_PER_NM), speed_mps: kt_to_mps(kt), track_rad: t }
+    FlightInit {
+        position: pos,
+        target: pos + Vec2::from_compass(t) * (150.0 * M_PER_NM),
+        speed_mps: kt_to_mps(kt),
+        track_rad: t,
+    }
 }
 
 fn env_with(flights: Vec<FlightInit>) -> Env {
     let mut env = Env::new(SimConfig::with_flights(flights.len())).unwrap();
-    env.reset_to(&Scenario { airspace: big_square(), flights });
+    env.reset_to(&Scenario {
+        airspace: big_square(),
+        flights,
+    });
     env
 }
 
@@ -58,8 +71,15 @@ fn actions_change_track_and_speed_with_clamp() {
         let mut env = env_with(vec![flight(0.0, 0.0, 90.0, 450.0)]);
         env.step(&[a]);
         let f = env.flights()[0];
-        assert!((f.track_rad.to_degrees() - track).abs() < 1e-9, "action {a}: track {}", f.track_rad.to_degrees());
-        assert!((crate::units::mps_to_kt(f.speed_mps) - kt).abs() < 1e-9, "action {a}");
+        assert!(
+            (f.track_rad.to_degrees() - track).abs() < 1e-9,
+            "action {a}: track {}",
+            f.track_rad.to_degrees()
+        );
+        assert!(
+            (crate::units::mps_to_kt(f.speed_mps) - kt).abs() < 1e-9,
+            "action {a}"
+        );
         let v = velocity(f.speed_mps, f.track_rad);
         assert!((f.vel - v).norm() < 1e-9);
     }
@@ -98,7 +118,10 @@ fn arrival_and_exit_end_flights_with_terminal_transitions() {
     env.step(&[0, 0]);
     assert_eq!(env.flights()[1].status, FlightStatus::Exited);
     assert!(env.terminal(1) && !env.terminal(0));
-    assert!(env.obs(1).iter().all(|&x| x == 0.0), "done flights observe nothing");
+    assert!(
+        env.obs(1).iter().all(|&x| x == 0.0),
+        "done flights observe nothing"
+    );
     env.step(&[0, 0]);
     assert_eq!(env.flights()[0].status, FlightStatus::Arrived);
     assert!(env.terminal(0) && !env.acted(1));
@@ -114,7 +137,14 @@ fn observation_sectors_closest_and_fillers() {
     // right 25 NM (farther, same sector), behind 12 NM, left 8 NM, outside d_det 40 NM.
     let own = flight(0.0, 0.0, 0.0, 450.0);
     let mut fl = vec![own];
-    for (x, y) in [(0.0, 20.0), (10.0, 0.0), (25.0, 0.0), (0.0, -12.0), (-8.0, 0.0), (40.0, 0.0)] {
+    for (x, y) in [
+        (0.0, 20.0),
+        (10.0, 0.0),
+        (25.0, 0.0),
+        (0.0, -12.0),
+        (-8.0, 0.0),
+        (40.0, 0.0),
+    ] {
         fl.push(flight(x, y, 180.0, 450.0));
     }
     let env = env_with(fl);
@@ -123,7 +153,11 @@ fn observation_sectors_closest_and_fillers() {
     // Sector 0 (dead ahead): d = 4 d_min, theta = 0.
     assert!((row(0)[3] - 4.0).abs() < 1e-5 && row(0)[2].abs() < 1e-6);
     // Head-on closing at 900 kt from 20 NM: t_cpa = 20/900 h = 1.333 min, d_cpa = 0.
-    assert!((row(0)[1] - 20.0 / 900.0 * 60.0).abs() < 1e-4, "{}", row(0)[1]);
+    assert!(
+        (row(0)[1] - 20.0 / 900.0 * 60.0).abs() < 1e-4,
+        "{}",
+        row(0)[1]
+    );
     assert!(row(0)[0].abs() < 1e-4);
     // Equal speeds: v_r = v_max / (v_max - v_min) = 5.
     assert!((row(0)[4] - 5.0).abs() < 1e-5);
@@ -132,7 +166,10 @@ fn observation_sectors_closest_and_fillers() {
     // Sector 2: behind at 12 NM, theta = pi.
     assert!((row(2)[3] - 2.4).abs() < 1e-5 && (row(2)[2] - PI as f32).abs() < 1e-6);
     // Sector 3 is empty: filler.
-    assert_eq!(row(3), &[6.0, 10.0, (-145f64).to_radians() as f32, 6.0, 5.0]);
+    assert_eq!(
+        row(3),
+        &[6.0, 10.0, (-145f64).to_radians() as f32, 6.0, 5.0]
+    );
     // Sector 4: left at 8 NM.
     assert!((row(4)[3] - 1.6).abs() < 1e-5 && (row(4)[2] + PI as f32 / 2.0).abs() < 1e-6);
     // Sector 5 empty.
@@ -148,17 +185,30 @@ fn observation_sectors_closest_and_fillers() {
 #[test]
 fn observation_sector_boundaries_through_positions() {
     // Intruders placed exactly on each boundary, one at a time.
-    for (deg, want) in [(15.0, 0), (110.0, 1), (180.0, 2), (-110.0, 4), (-15.0, 5), (0.0, 0)] {
+    for (deg, want) in [
+        (15.0, 0),
+        (110.0, 1),
+        (180.0, 2),
+        (-110.0, 4),
+        (-15.0, 5),
+        (0.0, 0),
+    ] {
         let d: f64 = deg;
         let p = Vec2::from_compass(d.to_radians()) * 10.0;
-        let env = env_with(vec![flight(0.0, 0.0, 0.0, 450.0), flight(p.x, p.y, 0.0, 450.0)]);
+        let env = env_with(vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(p.x, p.y, 0.0, 450.0),
+        ]);
         let o = env.obs(0);
         let filled: Vec<usize> = (0..6).filter(|&k| o[k * 5 + 3] < 5.9).collect();
         assert_eq!(filled, vec![want], "intruder at {deg} deg");
     }
     // Sectors rotate with the ownship's track: own heading east, intruder to the south
     // is on its right.
-    let env = env_with(vec![flight(0.0, 0.0, 90.0, 450.0), flight(0.0, -10.0, 90.0, 450.0)]);
+    let env = env_with(vec![
+        flight(0.0, 0.0, 90.0, 450.0),
+        flight(0.0, -10.0, 90.0, 450.0),
+    ]);
     assert!(env.obs(0)[5 + 3] < 5.9, "sector 1 holds the intruder");
 }
 
@@ -202,10 +252,18 @@ fn pair_steps_versus_distinct_pairs() {
     }
     // Reset state and 4 steps, 2 pairs each.
     assert_eq!(env.metrics().simultaneous_conflicts, 10);
-    assert_eq!(env.metrics().aircraft_conflicts, 0, "final on episode end only");
+    assert_eq!(
+        env.metrics().aircraft_conflicts,
+        0,
+        "final on episode end only"
+    );
     // Conflict reward: d_closest 3 NM: 0.1 - 12/15 - 10 * 2/5.
     let want = 0.1 - 12.0 / 15.0 - 4.0;
-    assert!((env.rewards()[0] as f64 - want).abs() < 1e-6, "{}", env.rewards()[0]);
+    assert!(
+        (env.rewards()[0] as f64 - want).abs() < 1e-6,
+        "{}",
+        env.rewards()[0]
+    );
     while !env.is_over() {
         env.step(&[0; 5]);
     }
@@ -245,4 +303,61 @@ fn large_traffic_uses_the_grid_and_agrees_with_small() {
     }
     let m = env.metrics();
     assert!(m.min_separation_nm <= 30.0);
+}
+
+#[test]
+fn shaped_reward_pays_progress_arrival_and_charges_exit() {
+    let shaped = |flights: Vec<FlightInit>| {
+        let mut cfg = SimConfig::with_flights(flights.len());
+        cfg.reward.k_progress = 0.5;
+        cfg.reward.k_arrive = 2.0;
+        cfg.reward.k_exit = 4.0;
+        let mut env = Env::new(cfg).unwrap();
+        env.reset_to(&Scenario {
+            airspace: big_square(),
+            flights,
+        });
+        env
+    };
+    // Straight at the target at 500 kt: full progress, plus the on-track bonus.
+    let mut env = shaped(vec![flight(0.0, 0.0, 90.0, 500.0)]);
+    env.step(&[0]);
+    assert!(
+        (env.rewards()[0] as f64 - (0.1 + 0.5)).abs() < 1e-5,
+        "{}",
+        env.rewards()[0]
+    );
+    // Turned 180 deg away at 500 kt: the progress term is -k_progress.
+    let mut env = shaped(vec![flight(0.0, 0.0, 90.0, 500.0)]);
+    env.step(&[4]);
+    env.step(&[4]);
+    env.step(&[4]);
+    env.step(&[4]);
+    let r = env.rewards()[0] as f64;
+    assert!(r < -0.45 && r > -0.5, "{r}");
+    // Arrival: the step that reaches the target earns the bonus.
+    let mut fi = flight(0.0, 0.0, 90.0, 500.0);
+    fi.target = fi.position + Vec2::from_compass(PI / 2.0) * (kt_to_mps(500.0) * 5.0);
+    let mut env = shaped(vec![fi]);
+    env.step(&[0]);
+    assert_eq!(env.flights()[0].status, FlightStatus::Arrived);
+    // (On the target the bearing is undefined, so the track bonus may be missing.)
+    let r = env.rewards()[0] as f64;
+    assert!((r - 2.5).abs() < 1e-5 || (r - 2.6).abs() < 1e-5, "{r}");
+    // Exit: leaving the square away from the target costs k_exit.
+    let mut fi = flight(199.5, 0.0, 0.0, 500.0);
+    fi.target = nm(-150.0, 0.0);
+    fi.track_rad = PI / 2.0;
+    let mut env = shaped(vec![fi]);
+    env.step(&[0]);
+    assert_eq!(env.flights()[0].status, FlightStatus::Exited);
+    assert!(
+        (env.rewards()[0] as f64 - (-0.5 - 4.0)).abs() < 1e-4,
+        "{}",
+        env.rewards()[0]
+    );
+    // The thesis reward ignores all three.
+    let mut env = env_with(vec![flight(0.0, 0.0, 90.0, 500.0)]);
+    env.step(&[0]);
+    assert!((env.rewards()[0] as f64 - 0.1).abs() < 1e-6);
 }

@@ -183,11 +183,24 @@ pub fn write_parallel_png(
                 stroke: (paint(ink, 1.0), 1.0),
                 dashed: false,
             });
+            // A white backing keeps the label legible where lines run along the axis ends.
+            let tw = 0.6 * 12.0 * label.chars().count() as f64;
+            axes_g.shapes.push(Shape::Polygon {
+                class: "label-bg",
+                points: vec![
+                    (x + 3.0, y - 8.0),
+                    (x + 7.0 + tw, y - 8.0),
+                    (x + 7.0 + tw, y + 8.0),
+                    (x + 3.0, y + 8.0),
+                ],
+                fill: Some(paint(Rgb(255, 255, 255), 0.85)),
+                stroke: None,
+            });
             axes_g.shapes.push(Shape::Text {
                 at: (x + 5.0, y),
                 text: label,
-                size: 11.0,
-                colour: Rgb(70, 70, 70),
+                size: 12.0,
+                colour: Rgb(50, 50, 50),
                 align: Align::Left,
             });
         }
@@ -201,7 +214,7 @@ pub fn write_parallel_png(
     });
 
     // Colour key: a vertical ramp beside the last axis.
-    let kx = w as f64 - 50.0;
+    let kx = w as f64 - 75.0;
     let steps = 40;
     for k in 0..steps {
         let p0 = k as f64 / steps as f64;
@@ -222,11 +235,11 @@ pub fn write_parallel_png(
     let kt = scales[colour_by].ticks();
     for (p, label) in [kt.first(), kt.last()].into_iter().flatten() {
         axes_g.shapes.push(Shape::Text {
-            at: (kx + 8.0, y_of(*p) + if *p > 0.5 { -10.0 } else { 10.0 }),
+            at: (kx + 22.0, y_of(*p)),
             text: label.clone(),
-            size: 10.0,
+            size: 12.0,
             colour: ink,
-            align: Align::Centre,
+            align: Align::Left,
         });
     }
 

@@ -330,7 +330,7 @@ impl Scene {
                                 if *dashed {
                                     let ring = ring_points(c, r as f64);
                                     root.draw(&DashedPathElement::new(
-                                        ring.into_iter(),
+                                        ring,
                                         5,
                                         4,
                                         style,
@@ -354,7 +354,7 @@ impl Scene {
                                 .plotters(p.alpha)
                                 .stroke_width(width.round().max(1.0) as u32);
                             if *dashed {
-                                root.draw(&DashedPathElement::new(v.into_iter(), 4, 4, style))
+                                root.draw(&DashedPathElement::new(v, 4, 4, style))
                                     .map_err(draw_err("a line"))?;
                             } else {
                                 root.draw(&PathElement::new(v, style))
@@ -403,7 +403,9 @@ fn ring_points(c: (i32, i32), r: f64) -> Vec<(i32, i32)> {
 
 /// Writes RGB8 frames as a looping GIF, `delay_cs` hundredths of a second each. One
 /// global palette of the colours the frames use most keeps the scene's flat colours
-/// exact; anti-aliased edges map to their nearest entry.
+/// exact; anti-aliased edges map to their nearest entry. Each frame after the first
+/// stores only the rectangle that changed, unchanged pixels in it transparent, which
+/// keeps a 350-step episode to a fraction of the size of full frames.
 pub fn write_gif(
     path: &Path,
     frames: &[Vec<u8>],
@@ -420,6 +422,7 @@ pub fn write_gif(
         .with_context(|| format!("writing {}", path.display()))?;
     let mut cache: HashMap<[u8; 3], u8> = HashMap::new();
     let mut indices = vec![0u8; (width * height) as usize];
+    let mut prev: Option<Vec<u8>> = None;
     for rgb in frames {
         let mut last = ([0u8; 3], u8::MAX);
         for (px, out) in rgb.chunks_exact(3).zip(indices.iter_mut()) {
@@ -433,17 +436,67 @@ pub fn write_gif(
             last = (key, idx);
             *out = idx;
         }
-        let frame = gif::Frame {
-            width: width as u16,
-            height: height as u16,
-            delay: delay_cs,
-            buffer: std::borrow::Cow::Borrowed(&indices),
-            ..Default::default()
+        let frame = match &prev {
+            None => gif::Frame {
+                width: width as u16,
+                height: height as u16,
+                delay: delay_cs,
+                dispose: gif::DisposalMethod::Keep,
+                buffer: std::borrow::Cow::Borrowed(&indices),
+                ..Default::default()
+            },
+            Some(p) => delta_frame(p, &indices, width as usize, height as usize, delay_cs),
         };
         enc.write_frame(&frame)
             .with_context(|| format!("writing {}", path.display()))?;
+        prev = Some(indices.clone());
     }
     Ok(())
+}
+
+/// The palette index left free for the unchanged pixels of delta frames.
+const TRANSPARENT: u8 = 255;
+
+fn delta_frame(prev: &[u8], cur: &[u8], w: usize, h: usize, delay_cs: u16) -> gif::Frame<'static> {
+    let (mut x0, mut y0, mut x1, mut y1) = (w, h, 0usize, 0usize);
+    for y in 0..h {
+        let row = y * w;
+        for x in 0..w {
+            if prev[row + x] != cur[row + x] {
+                x0 = x0.min(x);
+                x1 = x1.max(x);
+                y0 = y0.min(y);
+                y1 = y1.max(y);
+            }
+        }
+    }
+    // A frame identical to the last still needs its time on screen: one transparent pixel.
+    if x0 > x1 {
+        (x0, y0, x1, y1) = (0, 0, 0, 0);
+    }
+    let (fw, fh) = (x1 - x0 + 1, y1 - y0 + 1);
+    let mut buf = Vec::with_capacity(fw * fh);
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let i = y * w + x;
+            buf.push(if prev[i] == cur[i] {
+                TRANSPARENT
+            } else {
+                cur[i]
+            });
+        }
+    }
+    gif::Frame {
+        left: x0 as u16,
+        top: y0 as u16,
+        width: fw as u16,
+        height: fh as u16,
+        delay: delay_cs,
+        dispose: gif::DisposalMethod::Keep,
+        transparent: Some(TRANSPARENT),
+        buffer: std::borrow::Cow::Owned(buf),
+        ..Default::default()
+    }
 }
 
 fn build_palette(frames: &[Vec<u8>]) -> Vec<Rgb> {
@@ -467,11 +520,12 @@ fn build_palette(frames: &[Vec<u8>]) -> Vec<Rgb> {
         .map(|(c, _)| Rgb(c[0], c[1], c[2]))
         .collect();
     // A coarse grey ramp covers the anti-aliased text and outlines the top colours miss.
-    for k in 0..(256 - pal.len()).min(56) {
-        let g = (k * 255 / 55) as u8;
+    for k in 0..(255 - pal.len()).min(55) {
+        let g = (k * 255 / 54) as u8;
         pal.push(Rgb(g, g, g));
     }
-    pal.truncate(256);
+    // The last index stays free for the delta frames' transparency.
+    pal.truncate(255);
     pal
 }
 

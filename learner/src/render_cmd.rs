@@ -371,7 +371,7 @@ fn header(l: &Layout, now: &Snap) -> Group {
             10.0,
             40.0,
             format!(
-                "step {}/{} · {} active · {} pairs in conflict now · {} conflict pair-steps so far",
+                "step {}/{} · active flights {} · conflict pairs now {} · conflict pair-steps so far {}",
                 now.step, l.last_step, active, now.pairs_now, now.pair_steps_so_far
             ),
             13.0,

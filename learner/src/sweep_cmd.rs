@@ -500,8 +500,14 @@ fn write_parallel(path: &Path, names: &[&str], rows: &[Outcome]) -> Result<()> {
         r.metrics.min_separation_nm
     }));
     axes.push(metric("success rate (%)", |r| r.metrics.success_rate_pct));
-    let colour_by = axes.len() - 1;
-    let title = format!("Sweep of {} settings, coloured by success rate", rows.len());
+    // Colour by success rate, unless every setting ties on it: then reward tells them apart.
+    let success = &axes[axes.len() - 1].values;
+    let (colour_by, by) = if success.iter().all(|v| *v == success[0]) {
+        (names.len(), "reward")
+    } else {
+        (axes.len() - 1, "success rate")
+    };
+    let title = format!("Sweep of {} settings, coloured by {by}", rows.len());
     write_parallel_png(path, &title, &axes, colour_by)
 }
 

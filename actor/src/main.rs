@@ -17,7 +17,7 @@ use clap::{Parser, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcLimits, RunName, TransitionRecord};
+use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcError, IpcLimits, RunName, TransitionRecord};
 use airsep::metrics::EpisodeMetrics;
 use airsep::nn::Mlp;
 use airsep::policy::dqn::DqnPolicy;
@@ -56,6 +56,10 @@ struct Args {
     /// Actors in the run (scales the spec schedule; spreads Ape-X epsilons).
     #[arg(long, default_value_t = 1)]
     num_actors: u32,
+    /// Override a value of the run's configuration (KEY=VALUE, repeatable); a change the
+    /// learner does not share (network shape, layout) gets this actor refused.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
     /// Seconds to wait for the run's config.toml and the learner's answer.
     #[arg(long, default_value_t = 120.0)]
     connect_timeout_s: f64,
@@ -75,12 +79,20 @@ fn main() -> ExitCode {
     }
 }
 
-fn wait_for_config(path: &Path, timeout: Duration) -> Result<RunConfig> {
+fn wait_for_config(
+    path: &Path,
+    sets: &[String],
+    timeout: Duration,
+    stop: &AtomicBool,
+) -> Result<RunConfig> {
     let start = Instant::now();
     loop {
         if path.exists() {
-            return RunConfig::load(Some(path), &[])
+            return RunConfig::load(Some(path), sets)
                 .with_context(|| format!("reading {}", path.display()));
+        }
+        if stop.load(Ordering::Relaxed) {
+            bail!("stopped before {} appeared", path.display());
         }
         if start.elapsed() > timeout {
             bail!(
@@ -146,7 +158,7 @@ fn run(a: &Args) -> Result<ExitCode> {
     }
     let timeout = Duration::from_secs_f64(a.connect_timeout_s);
     let root = a.runs_dir.join(run.as_str());
-    let cfg = wait_for_config(&root.join("config.toml"), timeout)?;
+    let cfg = wait_for_config(&root.join("config.toml"), &a.set, timeout, &stop)?;
     let envs = a.envs.unwrap_or(cfg.train.envs_per_actor);
     if envs == 0 || envs > 1024 {
         bail!("--envs: expected between 1 and 1024, got {envs}");
@@ -160,9 +172,19 @@ fn run(a: &Args) -> Result<ExitCode> {
     let mut ep =
         ActorEndpoint::connect(&run, a.id, limits).context("connecting to the run's services")?;
     let hello = cfg.hello(a.id)?;
-    let answer = ep
-        .handshake(&hello, timeout)
-        .context("handshake with the learner")?;
+    // Short tries so that a stop (Ctrl-C, SIGTERM) during start-up is honoured at once.
+    let t_hello = Instant::now();
+    let answer = loop {
+        match ep.handshake(&hello, Duration::from_millis(500)) {
+            Ok(a) => break a,
+            Err(IpcError::Timeout { .. }) if t_hello.elapsed() < timeout => {
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(ExitCode::SUCCESS);
+                }
+            }
+            Err(e) => return Err(e).context("handshake with the learner"),
+        }
+    };
     eprintln!(
         "actor {}: accepted by the learner (weights v{})",
         a.id, answer.weights_version

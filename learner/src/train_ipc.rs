@@ -143,11 +143,14 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         let mut reports = Vec::new();
         ep.recv_episodes(|r| reports.push(*r))?;
         for r in reports {
-            let prev = actor_steps.insert(r.actor_id, r.env_steps).unwrap_or(0);
-            let delta = if r.env_steps >= prev {
-                r.env_steps - prev
-            } else {
-                r.env_steps
+            // Reports carry each actor's cumulative steps. An actor first seen with
+            // episodes behind it outlived a learner restart: its steps before this
+            // learner are already in the checkpoint, so count one episode's worth.
+            let delta = match actor_steps.insert(r.actor_id, r.env_steps) {
+                Some(prev) if r.env_steps >= prev => r.env_steps - prev,
+                Some(_) => r.env_steps,
+                None if r.episode == 0 => r.env_steps,
+                None => r.env_steps / (r.episode + 1),
             };
             steps_this_run += delta;
             learner.state.env_steps += delta;

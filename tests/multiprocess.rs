@@ -1,0 +1,382 @@
+//! The actor/learner system with real processes and real iceoryx2 services: a learner
+//! and two actors learn together, stop, resume; a killed actor is restarted; a killed
+//! learner resumes; a mismatched actor is refused; killed processes leave no shared
+//! memory behind.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use airsep_tests::{bin, scratch};
+
+fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+/// Waits until `cond` holds, up to `secs`; panics with `what` and `dump` otherwise.
+fn wait_for(secs: f64, what: &str, dump: impl Fn() -> String, mut cond: impl FnMut() -> bool) {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    while Instant::now() < end {
+        if cond() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    panic!("timed out waiting for {what}\n{}", dump());
+}
+
+/// Kills the process when the test ends, passed or not, so a failure leaves nothing
+/// running.
+struct Guard(Child);
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl std::ops::Deref for Guard {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for Guard {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+fn sigterm(pid: u32) {
+    Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .unwrap();
+}
+
+fn sigkill(pid: u32) {
+    Command::new("kill")
+        .args(["-KILL", &pid.to_string()])
+        .status()
+        .unwrap();
+}
+
+fn wait_exit(child: &mut Child, secs: u64) -> i32 {
+    let end = Instant::now() + Duration::from_secs(secs);
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st.code().unwrap_or(-1);
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            panic!("process {} did not exit within {secs} s", child.id());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// (actor id, policy version, env_steps) of every episode row.
+fn episode_rows(run: &Path) -> Vec<(u32, u64, u64)> {
+    read(&run.join("metrics.csv"))
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((
+                f.get(1)?.parse().ok()?,
+                f.get(2)?.parse().ok()?,
+                f.get(3)?.parse().ok()?,
+            ))
+        })
+        .collect()
+}
+
+fn learner(runs: &Path, run: &str, extra: &[&str]) -> Guard {
+    Guard(
+        bin("airsep-learner")
+            .args(["train", "--run", run, "--runs-dir"])
+            .arg(runs)
+            .args([
+                "--set",
+                "train.checkpoint_every_s=2",
+                "--set",
+                "dqn.replay_capacity=20000",
+            ])
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    )
+}
+
+fn actor_cmd(runs: &Path, run: &str, id: u32, extra: &[&str]) -> Command {
+    let mut c = bin("airsep-actor");
+    c.args([
+        "--run",
+        run,
+        "--id",
+        &id.to_string(),
+        "--num-actors",
+        "2",
+        "--runs-dir",
+    ])
+    .arg(runs)
+    .args(extra)
+    .stdout(Stdio::null())
+    .stderr(Stdio::null());
+    c
+}
+
+fn actor(runs: &Path, run: &str, id: u32, extra: &[&str]) -> Guard {
+    Guard(actor_cmd(runs, run, id, extra).spawn().unwrap())
+}
+
+#[test]
+fn learner_and_two_actors_learn_stop_and_resume() {
+    let runs = scratch("mp-basic");
+    let run = format!("basic{}", std::process::id());
+    let dir = runs.join(&run);
+    let mut l = learner(&runs, &run, &["--minutes", "5"]);
+    let mut a0 = actor(&runs, &run, 0, &[]);
+    let mut a1 = actor(&runs, &run, 1, &[]);
+    let dump = || format!("learner.log:\n{}", read(&dir.join("learner.log")));
+    // Transitions from both actors: both report episodes, and the policy that flies
+    // them gets newer as the learner publishes.
+    wait_for(
+        60.0,
+        "episodes from both actors with advancing weights",
+        dump,
+        || {
+            let rows = episode_rows(&dir);
+            let from = |k| rows.iter().filter(|r| r.0 == k).count();
+            let newest = rows.iter().map(|r| r.1).max().unwrap_or(0);
+            from(0) >= 3 && from(1) >= 3 && newest >= 3
+        },
+    );
+    wait_for(30.0, "a checkpoint", dump, || {
+        dir.join("checkpoints")
+            .read_dir()
+            .is_ok_and(|mut d| d.next().is_some())
+    });
+    let log = read(&dir.join("learner.log"));
+    assert!(
+        log.contains("actor 0 joined") && log.contains("actor 1 joined"),
+        "{log}"
+    );
+    // Stop: SIGTERM to the learner gives a final checkpoint and stops the actors.
+    sigterm(l.id());
+    assert_eq!(wait_exit(&mut l, 30), 0, "{}", dump());
+    assert_eq!(wait_exit(&mut a0, 30), 0);
+    assert_eq!(wait_exit(&mut a1, 30), 0);
+    let log = read(&dir.join("learner.log"));
+    let last = log
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("stopped:"))
+        .unwrap_or_else(|| panic!("{log}"))
+        .to_string();
+    let steps_at_stop: u64 = last.split_whitespace().nth(1).unwrap().parse().unwrap();
+    assert!(steps_at_stop > 0);
+    // Resume continues the counters.
+    let mut l = learner(&runs, &run, &["--resume", "--minutes", "5"]);
+    let mut a0 = actor(&runs, &run, 0, &[]);
+    let before = episode_rows(&dir).len();
+    wait_for(60.0, "episodes after the resume", dump, || {
+        episode_rows(&dir).len() >= before + 3
+    });
+    sigterm(l.id());
+    assert_eq!(wait_exit(&mut l, 30), 0);
+    assert_eq!(wait_exit(&mut a0, 30), 0);
+    let log = read(&dir.join("learner.log"));
+    assert!(
+        log.contains(&format!("(env steps {steps_at_stop},")),
+        "resumed from the final checkpoint: {log}"
+    );
+    let rows = episode_rows(&dir);
+    let tail = rows.last().unwrap();
+    assert!(
+        tail.2 > steps_at_stop,
+        "env steps continue past {steps_at_stop}: {tail:?}"
+    );
+}
+
+#[test]
+fn a_mismatched_actor_is_refused_in_both_logs() {
+    let runs = scratch("mp-mismatch");
+    let run = format!("mism{}", std::process::id());
+    let dir = runs.join(&run);
+    let mut l = learner(&runs, &run, &["--minutes", "5"]);
+    let out = actor_cmd(
+        &runs,
+        &run,
+        0,
+        &[
+            "--set",
+            "dqn.hidden_sizes=[32, 32]",
+            "--connect-timeout-s",
+            "30",
+        ],
+    )
+    .stderr(Stdio::piped())
+    .output()
+    .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("refused") && err.contains("layers"),
+        "actor log: {err}"
+    );
+    wait_for(
+        10.0,
+        "the refusal in the learner log",
+        || read(&dir.join("learner.log")),
+        || read(&dir.join("learner.log")).contains("refused actor 0"),
+    );
+    sigterm(l.id());
+    assert_eq!(wait_exit(&mut l, 30), 0);
+}
+
+fn shm_entries() -> usize {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| d.count())
+        .unwrap_or(0)
+}
+
+#[test]
+fn supervision_restarts_killed_actors_resumes_a_killed_learner_and_leaks_no_shm() {
+    let runs = scratch("mp-super");
+    let run = format!("sup{}", std::process::id());
+    let dir = runs.join(&run);
+    let shm_before = shm_entries();
+    let mut train = Guard(
+        Command::new("bash")
+            .arg(workspace().join("scripts/train.sh"))
+            .args(["--run", &run, "--actors", "2", "--runs-dir"])
+            .arg(&runs)
+            .args([
+                "--",
+                "--minutes",
+                "5",
+                "--set",
+                "train.checkpoint_every_s=1",
+            ])
+            .env("AIRSEP_NO_BUILD", "1")
+            .current_dir(workspace())
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let dump = || {
+        format!(
+            "train.log:\n{}\nlearner.log:\n{}",
+            read(&dir.join("train.log")),
+            read(&dir.join("learner.log"))
+        )
+    };
+    wait_for(60.0, "both actors joined", dump, || {
+        let l = read(&dir.join("learner.log"));
+        l.contains("actor 0 joined") && l.contains("actor 1 joined")
+    });
+    // Twenty SIGKILLs of actors: each is restarted and rejoins; the learner keeps
+    // learning; the dead nodes' shared memory is reclaimed.
+    for cycle in 0..20 {
+        let k = cycle % 2;
+        let pid = actor_pid(&dir, k);
+        sigkill(pid);
+        wait_for(
+            30.0,
+            &format!("actor {k} restarted after kill {cycle}"),
+            dump,
+            || actor_pid_opt(&dir, k).is_some_and(|p| p != pid),
+        );
+    }
+    wait_for(30.0, "restarts in the supervisor log", dump, || {
+        read(&dir.join("train.log"))
+            .matches("restarting it")
+            .count()
+            >= 20
+    });
+    let rows = episode_rows(&dir).len();
+    wait_for(60.0, "learning goes on after the kills", dump, || {
+        episode_rows(&dir).len() > rows + 3
+    });
+    // SIGKILL the learner: the supervisor resumes it from its newest checkpoint.
+    wait_for(30.0, "a checkpoint", dump, || {
+        dir.join("checkpoints")
+            .read_dir()
+            .is_ok_and(|mut d| d.next().is_some())
+    });
+    let lpid: u32 = read(&dir.join("learner.pid")).trim().parse().unwrap();
+    sigkill(lpid);
+    wait_for(60.0, "the learner resumed", dump, || {
+        read(&dir.join("learner.log")).contains("resuming")
+    });
+    let rows = episode_rows(&dir).len();
+    wait_for(
+        60.0,
+        "learning goes on after the learner restart",
+        dump,
+        || episode_rows(&dir).len() > rows + 3,
+    );
+    // Graceful stop through stop.sh.
+    let st = Command::new("bash")
+        .arg(workspace().join("scripts/stop.sh"))
+        .args(["--run", &run, "--runs-dir"])
+        .arg(&runs)
+        .current_dir(workspace())
+        .status()
+        .unwrap();
+    assert!(st.success(), "{}", dump());
+    assert_eq!(wait_exit(&mut train, 60), 0, "{}", dump());
+    assert!(
+        read(&dir.join("learner.log"))
+            .lines()
+            .any(|l| l.starts_with("stopped:")),
+        "{}",
+        dump()
+    );
+    // Nothing left behind by 21 killed processes (a small allowance for other tests
+    // running at the same time on this machine).
+    let shm_after = shm_entries();
+    assert!(
+        shm_after <= shm_before + 4,
+        "/dev/shm grew from {shm_before} to {shm_after} entries"
+    );
+}
+
+fn actor_pid_opt(dir: &Path, k: u32) -> Option<u32> {
+    // The actor's node is listed by pgrep with its arguments.
+    let out = Command::new("pgrep")
+        .args([
+            "-f",
+            &format!(
+                "airsep-actor --run {} --id {k} ",
+                dir.file_name()?.to_str()?
+            ),
+        ])
+        .output()
+        .ok()?;
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .next()?
+        .trim()
+        .parse()
+        .ok()
+}
+
+fn actor_pid(dir: &Path, k: u32) -> u32 {
+    let mut pid = None;
+    wait_for(30.0, &format!("actor {k} running"), String::new, || {
+        pid = actor_pid_opt(dir, k);
+        pid.is_some()
+    });
+    pid.unwrap()
+}

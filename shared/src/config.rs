@@ -53,13 +53,28 @@ pub struct RewardConfig {
     pub k_exit: f64,
 }
 
+/// The default is the thesis' eq. 3.10 plus an arrival bonus and an exit penalty of 10
+/// each (`RewardConfig::shaped`): measured better (docs/results.md). Under the thesis
+/// reward alone a flight earns 0.1 a step on track for as long as it flies, so arriving
+/// ends a stream worth up to 0.1 / (1 - gamma) = 5 and exiting costs nothing more: the
+/// trained DQN kept 100% conflict-free episodes but delayed arrivals and pushed about
+/// 2 flights in 10 out of the sector. `RewardConfig::thesis()` stays available.
 impl Default for RewardConfig {
     fn default() -> Self {
-        Self::thesis()
+        Self::shaped()
     }
 }
 
 impl RewardConfig {
+    /// The default: eq. 3.10 with `k_arrive = 10` and `k_exit = 10` (no progress term).
+    pub fn shaped() -> Self {
+        Self {
+            k_arrive: 10.0,
+            k_exit: 10.0,
+            ..Self::thesis()
+        }
+    }
+
     /// The thesis' eq. 3.10 (SPEC 6): no progress, arrival or exit terms.
     pub fn thesis() -> Self {
         Self {

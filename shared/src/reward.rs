@@ -63,7 +63,7 @@ mod tests {
     use super::*;
 
     fn r(d: f64) -> f64 {
-        step_reward(&RewardConfig::default(), 0.0, d, 5.0, 15.0, false)
+        step_reward(&RewardConfig::thesis(), 0.0, d, 5.0, 15.0, false)
     }
 
     #[test]
@@ -73,7 +73,7 @@ mod tests {
         // Inside d_min both penalties apply: at 2.5 NM, alert 12.5/15 and conflict 0.5.
         assert!((r(2.5) - (0.1 - 12.5 / 15.0 - 5.0)).abs() < 1e-12);
         // Off track by 1 degree or more: no bonus; the window is open, not closed.
-        let k = RewardConfig::default();
+        let k = RewardConfig::thesis();
         assert_eq!(
             step_reward(&k, 1.0f64.to_radians(), 30.0, 5.0, 15.0, false),
             0.0
@@ -89,7 +89,14 @@ mod tests {
     #[test]
     fn shaping_terms_are_off_in_the_thesis_reward_and_add_up_when_on() {
         let t = RewardConfig::thesis();
-        assert_eq!(t, RewardConfig::default());
+        assert_eq!(t.k_progress + t.k_arrive + t.k_exit, 0.0);
+        let d = RewardConfig::default();
+        assert_eq!(d, RewardConfig::shaped());
+        assert_eq!((d.k_arrive, d.k_exit, d.k_progress), (10.0, 10.0, 0.0));
+        assert_eq!(
+            (d.k_track, d.k_alert, d.k_conflict),
+            (t.k_track, t.k_alert, t.k_conflict)
+        );
         assert_eq!(shaping_reward(&t, 1.0, true, false), 0.0);
         assert_eq!(shaping_reward(&t, -1.0, false, true), 0.0);
         let k = RewardConfig {

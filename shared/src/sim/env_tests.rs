@@ -229,7 +229,9 @@ fn observations_are_finite_and_bounded_on_random_episodes() {
                 assert!(x.is_finite() && x.abs() < 100.0, "seed {seed}: {x}");
             }
             for &r in env.rewards() {
-                assert!(r.is_finite() && (-12.0..=0.1).contains(&r));
+                // Separation penalties down to -11 (-11 - k_exit on an exit), bonus
+                // 0.1 (+ k_arrive on an arrival) under the default reward.
+                assert!(r.is_finite() && (-22.0..=10.1).contains(&r), "{r}");
             }
         }
     }
@@ -357,7 +359,13 @@ fn shaped_reward_pays_progress_arrival_and_charges_exit() {
         env.rewards()[0]
     );
     // The thesis reward ignores all three.
-    let mut env = env_with(vec![flight(0.0, 0.0, 90.0, 500.0)]);
+    let mut cfg = SimConfig::with_flights(1);
+    cfg.reward = crate::config::RewardConfig::thesis();
+    let mut env = Env::new(cfg).unwrap();
+    env.reset_to(&Scenario {
+        airspace: big_square(),
+        flights: vec![flight(0.0, 0.0, 90.0, 500.0)],
+    });
     env.step(&[0]);
     assert!((env.rewards()[0] as f64 - 0.1).abs() < 1e-6);
 }

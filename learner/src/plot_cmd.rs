@@ -27,7 +27,8 @@ pub struct PlotArgs {
     /// Horizontal axis.
     #[arg(long, value_enum, default_value_t = XAxis::Episode)]
     pub x: XAxis,
-    /// Moving-average weight in [0, 1): 0 draws the raw values only, 0.99 is very smooth.
+    /// Moving-average weight in [0, 1): 0 draws the raw values only, 0.99 is very smooth
+    /// (lowered for a short series, so the average spans at most a fifth of its points).
     #[arg(long, default_value_t = 0.9, value_name = "W")]
     pub smoothing: f64,
 }
@@ -387,6 +388,17 @@ fn tick(v: f64, span: f64) -> String {
     }
 }
 
+/// The EMA weight for a series of `n` points: `w`, but no more than an averaging window
+/// (1 / (1 - w) points) of a fifth of the series, so a dozen learner rows are not
+/// flattened into their first value.
+fn weight_for(w: f64, n: usize) -> f64 {
+    if n == 0 {
+        w
+    } else {
+        w.min(1.0 - 5.0 / n as f64).max(0.0)
+    }
+}
+
 /// Bounds with a margin, never empty.
 fn padded(lo: f64, hi: f64) -> (f64, f64) {
     if !lo.is_finite() || !hi.is_finite() {
@@ -457,7 +469,7 @@ fn draw_chart<DB: DrawingBackend>(
         }
     }
     for s in series {
-        let smooth = ema(&s.ys, smoothing);
+        let smooth = ema(&s.ys, weight_for(smoothing, s.ys.len()));
         let colour = s.colour;
         chart
             .draw_series(LineSeries::new(
@@ -492,6 +504,13 @@ mod tests {
         assert_eq!(t.rows(), 2);
         let e = Table::parse("a,b\n1,x\n").unwrap_err();
         assert!(format!("{e:#}").contains("column b"), "{e:#}");
+    }
+
+    #[test]
+    fn short_series_get_a_shorter_average() {
+        assert_eq!(weight_for(0.9, 1000), 0.9);
+        assert!((weight_for(0.95, 20) - 0.75).abs() < 1e-12);
+        assert_eq!(weight_for(0.9, 3), 0.0);
     }
 
     #[test]

@@ -329,13 +329,8 @@ impl Scene {
                                     .stroke_width(width.round().max(1.0) as u32);
                                 if *dashed {
                                     let ring = ring_points(c, r as f64);
-                                    root.draw(&DashedPathElement::new(
-                                        ring,
-                                        5,
-                                        4,
-                                        style,
-                                    ))
-                                    .map_err(draw_err("a circle"))?;
+                                    root.draw(&DashedPathElement::new(ring, 5, 4, style))
+                                        .map_err(draw_err("a circle"))?;
                                 } else {
                                     root.draw(&Circle::new(c, r, style))
                                         .map_err(draw_err("a circle"))?;

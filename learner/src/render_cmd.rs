@@ -175,10 +175,26 @@ struct Layout {
     r_alert_px: f64,
     title: String,
     last_step: u32,
+    /// Text and header sizes relative to a 720-pixel map.
+    ts: f64,
+    /// The key and the scale bar need two footer rows on a narrow picture.
+    footer_rows: u32,
+    bar_nm: f64,
 }
 
 const HEADER_PX: f64 = 58.0;
 const FOOTER_PX: f64 = 34.0;
+const KEY: [(State, &str); 4] = [
+    (State::Clear, "clear"),
+    (State::Alert, "alert (< d_alert)"),
+    (State::Conflict, "loss of separation (< d_min)"),
+    (State::Arrived, "done"),
+];
+
+/// Estimated width of the key's entry for `label` (DejaVu Sans averages 0.55 em).
+fn key_width(label: &str, ts: f64) -> f64 {
+    (30.0 + 7.0 * label.len() as f64) * ts
+}
 
 fn layout(env: &Env, size: u32, title: String, last_step: u32) -> Layout {
     let si = env.si();
@@ -196,22 +212,38 @@ fn layout(env: &Env, size: u32, title: String, last_step: u32) -> Layout {
     let y1 = sector.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max) + margin;
     let scale = size as f64 / (x1 - x0);
     let map_h = ((y1 - y0) * scale).ceil();
+    let ts = (size as f64 / 720.0).clamp(0.72, 1.6);
+    // A scale bar of a round NM length about a sixth of the map wide.
+    let want_nm = size as f64 / 6.0 / scale;
+    let bar_nm = [5.0, 10.0, 20.0, 25.0, 50.0, 100.0, 200.0]
+        .into_iter()
+        .rfind(|&b| b <= want_nm)
+        .unwrap_or(5.0);
+    let key_w: f64 = 10.0 + KEY.iter().map(|(_, l)| key_width(l, ts)).sum::<f64>();
+    let footer_rows = if key_w + bar_nm * scale + 30.0 > size as f64 {
+        2
+    } else {
+        1
+    };
     let view = View {
         x0,
         y1,
         scale,
         left: 0.0,
-        top: HEADER_PX,
+        top: HEADER_PX * ts,
     };
     Layout {
         view,
         width: size,
-        height: (HEADER_PX + map_h + FOOTER_PX) as u32,
+        height: ((HEADER_PX + FOOTER_PX * footer_rows as f64) * ts + map_h) as u32,
         sector,
         r_min_px: m_to_nm(si.d_min_m) / 2.0 * scale,
         r_alert_px: r_alert_nm * scale,
         title,
         last_step,
+        ts,
+        footer_rows,
+        bar_nm,
     }
 }
 
@@ -365,16 +397,17 @@ fn header(l: &Layout, now: &Snap) -> Group {
         colour,
         align: Align::Left,
     };
+    let ts = l.ts;
     let shapes = vec![
-        text(10.0, 16.0, l.title.clone(), 15.0, INK),
+        text(10.0, 16.0 * ts, l.title.clone(), 15.0 * ts, INK),
         text(
             10.0,
-            40.0,
+            40.0 * ts,
             format!(
                 "step {}/{} · active flights {} · conflict pairs now {} · conflict pair-steps so far {}",
                 now.step, l.last_step, active, now.pairs_now, now.pair_steps_so_far
             ),
-            13.0,
+            13.0 * ts,
             INK,
         ),
     ];
@@ -386,39 +419,32 @@ fn header(l: &Layout, now: &Snap) -> Group {
 }
 
 fn footer(l: &Layout) -> Group {
-    let y = l.height as f64 - FOOTER_PX / 2.0;
+    let ts = l.ts;
+    let row = FOOTER_PX * ts;
+    let y = l.height as f64 - row * l.footer_rows as f64 + row / 2.0;
     let mut shapes = Vec::new();
     let mut x = 10.0;
-    for (state, label) in [
-        (State::Clear, "clear"),
-        (State::Alert, "alert (< d_alert)"),
-        (State::Conflict, "loss of separation (< d_min)"),
-        (State::Arrived, "done"),
-    ] {
+    for (state, label) in KEY {
         shapes.push(Shape::Circle {
             class: "key",
-            centre: (x + 6.0, y),
-            r: 6.0,
+            centre: (x + 6.0 * ts, y),
+            r: 6.0 * ts,
             fill: Some(paint(state.colour(), 0.6)),
             stroke: Some((paint(state.colour(), 1.0), 1.5)),
             dashed: false,
         });
         shapes.push(Shape::Text {
-            at: (x + 17.0, y),
+            at: (x + 17.0 * ts, y),
             text: label.into(),
-            size: 12.0,
+            size: 12.0 * ts,
             colour: INK,
             align: Align::Left,
         });
-        x += 30.0 + 7.0 * label.len() as f64;
+        x += key_width(label, ts);
     }
-    // A scale bar of a round NM length about a sixth of the map wide.
-    let want_nm = l.width as f64 / 6.0 / l.view.scale;
-    let bar_nm = [5.0, 10.0, 20.0, 25.0, 50.0, 100.0, 200.0]
-        .into_iter()
-        .rfind(|&b| b <= want_nm)
-        .unwrap_or(5.0);
+    let bar_nm = l.bar_nm;
     let bar_px = bar_nm * l.view.scale;
+    let y = y + row * (l.footer_rows - 1) as f64;
     let x1 = l.width as f64 - 14.0;
     let x0 = x1 - bar_px;
     shapes.push(Shape::Line {
@@ -435,9 +461,9 @@ fn footer(l: &Layout) -> Group {
         dashed: false,
     });
     shapes.push(Shape::Text {
-        at: ((x0 + x1) / 2.0, y - 10.0),
+        at: ((x0 + x1) / 2.0, y - 10.0 * ts),
         text: format!("{bar_nm} NM"),
-        size: 11.0,
+        size: 11.0 * ts,
         colour: INK,
         align: Align::Centre,
     });

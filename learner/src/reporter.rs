@@ -14,6 +14,7 @@ use crate::run_dir::{
     CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, RunDir, episode_line,
     learner_line,
 };
+use crate::tensorboard::EventWriter;
 use crate::train_cmd::Budget;
 
 /// Seconds between learner rows and progress updates.
@@ -46,6 +47,7 @@ impl Recent {
 pub struct Reporter {
     episodes_csv: CsvLog,
     learner_csv: CsvLog,
+    tb: EventWriter,
     prog: Progress,
     /// Rolling success rate.
     pub recent: Recent,
@@ -88,6 +90,7 @@ impl Reporter {
         Ok(Self {
             episodes_csv,
             learner_csv,
+            tb: EventWriter::create(&dir.root)?,
             prog: Progress::new(label, budget.total()),
             recent: Recent::default(),
             budget,
@@ -130,14 +133,16 @@ impl Reporter {
         eps: f64,
     ) -> Result<()> {
         self.recent.push(m.success());
-        self.episodes_csv.row(&episode_line(&EpisodeRow {
+        let row = EpisodeRow {
             episode,
             actor,
             policy_version: version,
             env_steps,
             m,
             epsilon: eps,
-        }))
+        };
+        self.episodes_csv.row(&episode_line(&row))?;
+        self.tb.episode(&row)
     }
 
     /// Every couple of seconds: a learner row and a progress update.
@@ -147,7 +152,7 @@ impl Reporter {
             return Ok(());
         }
         let ls = st.agent.learn_steps();
-        self.learner_csv.row(&learner_line(&LearnerRow {
+        let row = LearnerRow {
             time_s: self.total_secs(),
             env_steps: st.env_steps,
             episodes: st.episodes,
@@ -165,7 +170,10 @@ impl Reporter {
             },
             replay_size: st.replay.len(),
             dropped: self.dropped,
-        }))?;
+        };
+        self.learner_csv.row(&learner_line(&row))?;
+        self.tb.learner(&row)?;
+        self.tb.flush()?;
         let lps = (ls - self.row_base.0) as f64 / dt;
         self.row_base = (ls, st.transitions);
         self.lag_sum = 0.0;
@@ -185,8 +193,9 @@ impl Reporter {
         Ok(())
     }
 
-    /// Removes the progress bar.
-    pub fn finish(&self) {
+    /// Removes the progress bar and flushes the event file.
+    pub fn finish(&mut self) -> Result<()> {
         self.prog.finish();
+        self.tb.flush()
     }
 }

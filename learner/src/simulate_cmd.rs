@@ -83,10 +83,10 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         write_line(w, &env, None)?;
     }
     fly_episode(&mut env, policy.as_mut(), |e, acts| {
-        if let (Some(w), None) = (trace.as_mut(), &io_err) {
-            if let Err(err) = write_line(w, e, Some(acts)) {
-                io_err = Some(err);
-            }
+        if let (Some(w), None) = (trace.as_mut(), &io_err)
+            && let Err(err) = write_line(w, e, Some(acts))
+        {
+            io_err = Some(err);
         }
     });
     if let Some(e) = io_err {

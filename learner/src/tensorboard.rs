@@ -77,14 +77,12 @@ impl EventWriter {
     }
 
     /// Writes the scalars of one `metrics.csv` row, at step = its episode number.
-    #[allow(dead_code)] // Called by the training loop for live logging.
     pub fn episode(&mut self, r: &EpisodeRow<'_>) -> Result<()> {
         let (step, v) = episode_scalars(r);
         self.scalars(step, &v)
     }
 
     /// Writes the scalars of one `learner.csv` row, at step = its environment steps.
-    #[allow(dead_code)] // Called by the training loop for live logging.
     pub fn learner(&mut self, r: &LearnerRow) -> Result<()> {
         let (step, v) = learner_scalars(r);
         self.scalars(step, &v)

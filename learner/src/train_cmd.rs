@@ -248,7 +248,7 @@ fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
             last_ckpt = Instant::now();
         }
     }
-    rep.finish();
+    rep.finish()?;
     t.state_mut().elapsed_s = rep.total_secs();
     let seq = t.state().env_steps;
     let path = ckpts.save(seq, t.checkpoint_state())?;
@@ -270,7 +270,7 @@ fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
 pub fn describe(b: &Budget) -> String {
     match (b.env_steps, b.seconds) {
         (0, s) => format!("{:.1} min", s / 60.0),
-        (n, s) if s == 0.0 => format!("{n} env steps"),
+        (n, 0.0) => format!("{n} env steps"),
         (n, s) => format!("{n} env steps or {:.1} min", s / 60.0),
     }
 }

@@ -188,7 +188,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         }
     }
     ep.send_stop()?;
-    rep.finish();
+    rep.finish()?;
     learner.state.elapsed_s = rep.total_secs();
     learner.state.episode = None;
     let path = ckpts.save(learner.state.env_steps, &learner.state)?;

@@ -108,8 +108,10 @@ impl RunConfig {
         let mut origin = "defaults".to_string();
         if let Some(path) = file {
             origin = path.display().to_string();
-            let text = std::fs::read_to_string(path)
-                .map_err(|source| RunConfigError::Io { path: origin.clone(), source })?;
+            let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
+                path: origin.clone(),
+                source,
+            })?;
             let over: toml::Value = toml::from_str(&text).map_err(|e| RunConfigError::Invalid {
                 origin: origin.clone(),
                 field: "(syntax)".into(),
@@ -118,7 +120,9 @@ impl RunConfig {
             merge(&mut value, over);
         }
         for o in overrides {
-            let (key, raw) = o.split_once('=').ok_or_else(|| RunConfigError::BadOverride(o.clone()))?;
+            let (key, raw) = o
+                .split_once('=')
+                .ok_or_else(|| RunConfigError::BadOverride(o.clone()))?;
             let key = key.trim();
             if key.is_empty() {
                 return Err(RunConfigError::BadOverride(o.clone()));
@@ -138,21 +142,29 @@ impl RunConfig {
                 origin = "--set".into();
             }
         }
-        let cfg: RunConfig = serde_path_to_error::deserialize(value).map_err(|e| {
-            RunConfigError::Invalid {
+        let cfg: RunConfig =
+            serde_path_to_error::deserialize(value).map_err(|e| RunConfigError::Invalid {
                 origin: origin.clone(),
                 field: e.path().to_string(),
                 message: e.into_inner().to_string(),
-            }
-        })?;
-        cfg.validate().map_err(|(field, message)| RunConfigError::Invalid { origin, field, message })?;
+            })?;
+        cfg.validate()
+            .map_err(|(field, message)| RunConfigError::Invalid {
+                origin,
+                field,
+                message,
+            })?;
         Ok(cfg)
     }
 
     /// Checks every section; returns the bad field and what was expected.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        self.sim.validate().map_err(|e| (format!("sim.{}", e.field), e.to_string()))?;
-        self.dqn.validate().map_err(|e| ("dqn".to_string(), e.to_string()))?;
+        self.sim
+            .validate()
+            .map_err(|e| (format!("sim.{}", e.field), e.to_string()))?;
+        self.dqn
+            .validate()
+            .map_err(|e| ("dqn".to_string(), e.to_string()))?;
         let t = &self.train;
         let bad = |f: &str, m: &str| Err((format!("train.{f}"), m.to_string()));
         if !(t.minutes.is_finite() && t.minutes >= 0.0) {
@@ -185,7 +197,13 @@ impl RunConfig {
         let layout = self.obs_layout();
         let n = crate::policy::NUM_ACTIONS;
         let layers: Vec<u32> = self.layer_sizes().iter().map(|&x| x as u32).collect();
-        crate::ipc::Hello::new(actor_id, layout.name(), layout.dim() as u32, n as u32, &layers)
+        crate::ipc::Hello::new(
+            actor_id,
+            layout.name(),
+            layout.dim() as u32,
+            n as u32,
+            &layers,
+        )
     }
 
     /// The observation layout this run's simulators produce and its network reads.
@@ -195,7 +213,8 @@ impl RunConfig {
 
     /// The network's layer sizes, input first.
     pub fn layer_sizes(&self) -> Vec<usize> {
-        self.dqn.layer_sizes(self.obs_layout().dim(), crate::policy::NUM_ACTIONS)
+        self.dqn
+            .layer_sizes(self.obs_layout().dim(), crate::policy::NUM_ACTIONS)
     }
 
     /// The configuration as TOML text, as written to `config.toml`.
@@ -226,7 +245,15 @@ mod tests {
 
     #[test]
     fn overrides_and_round_trip() {
-        let c = RunConfig::load(None, &["sim.flights=20".into(), "dqn.double_dqn=true".into(), "seed=7".into()]).unwrap();
+        let c = RunConfig::load(
+            None,
+            &[
+                "sim.flights=20".into(),
+                "dqn.double_dqn=true".into(),
+                "seed=7".into(),
+            ],
+        )
+        .unwrap();
         assert_eq!(c.sim.flights, 20);
         assert!(c.dqn.double_dqn);
         assert_eq!(c.seed, 7);
@@ -236,18 +263,29 @@ mod tests {
 
     #[test]
     fn errors_name_the_field() {
-        let e = RunConfig::load(None, &["sim.flightz=3".into()]).unwrap_err().to_string();
+        let e = RunConfig::load(None, &["sim.flightz=3".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("flightz"), "{e}");
-        let e = RunConfig::load(None, &["sim.flights=\"many\"".into()]).unwrap_err().to_string();
+        let e = RunConfig::load(None, &["sim.flights=\"many\"".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("sim.flights"), "{e}");
-        let e = RunConfig::load(None, &["sim.min_speed_kt=900".into()]).unwrap_err().to_string();
+        let e = RunConfig::load(None, &["sim.min_speed_kt=900".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("sim.min_speed_kt"), "{e}");
-        let e = RunConfig::load(None, &["nonsense".into()]).unwrap_err().to_string();
+        let e = RunConfig::load(None, &["nonsense".into()])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("KEY=VALUE"), "{e}");
         let dir = std::env::temp_dir().join(format!("airsep-cfg-{}", std::process::id()));
         std::fs::write(&dir, "[train]\nkeep_checkpoints = 0\n").unwrap();
         let e = RunConfig::load(Some(&dir), &[]).unwrap_err().to_string();
-        assert!(e.contains("train.keep_checkpoints") && e.contains(&dir.display().to_string()), "{e}");
+        assert!(
+            e.contains("train.keep_checkpoints") && e.contains(&dir.display().to_string()),
+            "{e}"
+        );
         std::fs::remove_file(&dir).ok();
     }
 }

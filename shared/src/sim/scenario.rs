@@ -194,7 +194,7 @@ impl Scenario {
         for (i, f) in file.flights.iter().enumerate() {
             let pos = Vec2::new(nm_to_m(f.position[0]), nm_to_m(f.position[1]));
             let tgt = Vec2::new(nm_to_m(f.target[0]), nm_to_m(f.target[1]));
-            if !(pos.x.is_finite() && pos.y.is_finite()) || !airspace.contains(pos) {
+            if !(pos.x.is_finite() && pos.y.is_finite() && airspace.contains(pos)) {
                 return Err(invalid(
                     &format!("flights[{i}].position"),
                     format!("{:?} NM is outside the airspace", f.position),

@@ -73,8 +73,16 @@ fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
 fn eval_refuses_bad_flags_by_name() {
     let e = fails(bin("airsep-learner").args(["eval", "--policy", "magic", "--episodes", "2"]));
     assert!(e.contains("--policy") && e.contains("magic"), "{e}");
-    let e = fails(bin("airsep-learner").args(["eval", "--policy", "dqn", "--episodes", "2"]));
-    assert!(e.contains("--checkpoint"), "{e}");
+    let e = fails(bin("airsep-learner").args([
+        "eval",
+        "--policy",
+        "dqn",
+        "--episodes",
+        "2",
+        "--checkpoint",
+        "/nonexistent/c.bin",
+    ]));
+    assert!(e.contains("/nonexistent/c.bin"), "{e}");
     let e = fails(bin("airsep-learner").args(["eval", "--policy", "none", "--episodes", "0"]));
     assert!(e.contains("--episodes"), "{e}");
     let e = fails(bin("airsep-learner").args(["eval", "--policy", "none", "--flights", "0"]));

@@ -243,6 +243,35 @@ fn a_mismatched_actor_is_refused_in_both_logs() {
     assert_eq!(wait_exit(&mut l, 30), 0);
 }
 
+#[test]
+fn an_actor_exits_on_its_own_when_the_learner_is_gone() {
+    let runs = scratch("mp-orphan");
+    let run = format!("orph{}", std::process::id());
+    let dir = runs.join(&run);
+    let mut l = learner(
+        &runs,
+        &run,
+        &["--minutes", "5", "--set", "train.learner_timeout_s=2"],
+    );
+    let mut a = actor(&runs, &run, 0, &[]);
+    wait_for(
+        60.0,
+        "the actor joined",
+        || read(&dir.join("learner.log")),
+        || read(&dir.join("learner.log")).contains("actor 0 joined"),
+    );
+    sigkill(l.id());
+    let _ = l.wait();
+    let t = Instant::now();
+    // Exit code 3: the learner is gone (not a crash, not a stop).
+    assert_eq!(wait_exit(&mut a, 30), 3);
+    // Liveness is last confirmed up to a send timeout before the kill.
+    assert!(
+        t.elapsed() >= Duration::from_secs(1),
+        "it waited about the configured 2 s"
+    );
+}
+
 fn shm_entries() -> usize {
     std::fs::read_dir("/dev/shm")
         .map(|d| d.count())

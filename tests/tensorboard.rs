@@ -57,7 +57,8 @@ fn tb_python() -> PathBuf {
     python
 }
 
-/// Rows of a CSV file as maps from column name to value.
+/// Rows of a CSV file as maps from column name to value; `COLUMN#tol` holds half a unit
+/// of the last decimal the CSV printed, the rounding the comparison must allow.
 fn csv_rows(path: &Path) -> Vec<HashMap<String, f64>> {
     let t = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = t.lines();
@@ -65,11 +66,13 @@ fn csv_rows(path: &Path) -> Vec<HashMap<String, f64>> {
     lines
         .filter(|l| !l.trim().is_empty())
         .map(|l| {
-            header
-                .iter()
-                .map(|h| h.to_string())
-                .zip(l.split(',').map(|f| f.parse::<f64>().unwrap()))
-                .collect()
+            let mut row = HashMap::new();
+            for (h, f) in header.iter().zip(l.split(',')) {
+                let decimals = f.split_once('.').map_or(0, |(_, d)| d.len()) as i32;
+                row.insert(h.to_string(), f.parse::<f64>().unwrap());
+                row.insert(format!("{h}#tol"), 0.5 * 10f64.powi(-decimals));
+            }
+            row
         })
         .collect()
 }
@@ -81,7 +84,10 @@ fn assert_rows_match(
     prefix: &str,
     step_col: &str,
 ) {
-    let mut columns: Vec<&String> = rows[0].keys().filter(|c| *c != step_col).collect();
+    let mut columns: Vec<&String> = rows[0]
+        .keys()
+        .filter(|c| *c != step_col && !c.ends_with("#tol"))
+        .collect();
     columns.sort();
     for col in columns {
         let tag = format!("{prefix}/{col}");
@@ -107,7 +113,7 @@ fn assert_rows_match(
             assert_eq!(step, row[step_col], "{tag}: step");
             let want = row[col.as_str()];
             // The CSV rounds to a few decimals and the event stores an f32.
-            let tol = 1e-3 + 1e-6 * want.abs();
+            let tol = row[&format!("{col}#tol")] + 1e-6 * want.abs();
             assert!(
                 (value - want).abs() <= tol,
                 "{tag} at step {step}: TensorBoard {value}, CSV {want}"

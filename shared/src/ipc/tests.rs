@@ -75,9 +75,17 @@ fn transitions_arrive_with_their_headers() {
     );
 
     let mut got = Vec::new();
-    let n = learner
-        .recv_transitions(16, |h, recs| got.push((*h, recs.to_vec())))
-        .expect("recv");
+    let mut n = 0;
+    // One pass takes at most the borrow limit (2 slices) from one actor.
+    loop {
+        let k = learner
+            .recv_transitions(16, |h, recs| got.push((*h, recs.to_vec())))
+            .expect("recv");
+        if k == 0 {
+            break;
+        }
+        n += k;
+    }
     assert_eq!(n, 110);
     let headers: Vec<_> = got.iter().map(|(h, _)| *h).collect();
     assert_eq!(
@@ -579,4 +587,29 @@ fn killed_learner_reads_as_not_alive_and_cleanup_reports_it() {
     );
     // A new learner can take the run over.
     let _learner = LearnerEndpoint::create(&run, limits).expect("new learner");
+}
+
+#[test]
+fn a_read_pass_takes_turns_between_actors() {
+    let run = run("fair");
+    let limits = small_limits();
+    let mut learner = LearnerEndpoint::create(&run, limits).expect("learner");
+    let mut a = ActorEndpoint::connect(&run, 1, limits).expect("actor 1");
+    let mut b = ActorEndpoint::connect(&run, 2, limits).expect("actor 2");
+    // Actor 1 fills its queue first; without turns it would be served alone.
+    for k in 0..4 {
+        assert_eq!(a.send_transitions(1, &[record(k)]).expect("send a"), 1);
+    }
+    for k in 0..4 {
+        assert_eq!(
+            b.send_transitions(1, &[record(100 + k)]).expect("send b"),
+            1
+        );
+    }
+    let mut from = Vec::new();
+    learner
+        .recv_transitions(4, |h, _| from.push(h.actor_id))
+        .expect("recv");
+    from.sort();
+    assert_eq!(from, [1, 1, 2, 2], "one pass serves both actors");
 }

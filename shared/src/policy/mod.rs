@@ -59,6 +59,14 @@ impl Action {
     }
 }
 
+/// Writes `decide(i)` for every active flight i and action 0 for done ones: the loop
+/// of a policy that decides one flight at a time.
+pub fn act_each_active(env: &Env, actions: &mut [u8], mut decide: impl FnMut(usize) -> u8) {
+    for (i, f) in env.flights().iter().enumerate() {
+        actions[i] = if f.is_active() { decide(i) } else { 0 };
+    }
+}
+
 /// Chooses every active flight's action from the simulator's current state.
 pub trait Policy {
     /// The policy's name as `eval` prints it.

@@ -147,13 +147,7 @@ impl Policy for MvpPolicy {
     }
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.nb.build(env);
-        for (i, f) in env.flights().iter().enumerate() {
-            actions[i] = if f.is_active() {
-                self.decide(env, i)
-            } else {
-                0
-            };
-        }
+        super::act_each_active(env, actions, |i| self.decide(env, i));
     }
 }
 

@@ -213,13 +213,7 @@ impl Policy for RoaPolicy {
     }
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.nb.build(env);
-        for (i, f) in env.flights().iter().enumerate() {
-            actions[i] = if f.is_active() {
-                self.decide(env, i)
-            } else {
-                0
-            };
-        }
+        super::act_each_active(env, actions, |i| self.decide(env, i));
     }
 }
 

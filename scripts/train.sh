@@ -86,10 +86,11 @@ start_learner() {
   LPID=$!
   echo "$LPID" > "$DIR/learner.pid"
 }
-declare -a APID
+declare -a APID ASTART AFAILS
 start_actor() {
   local k=$1 extra=()
   [ -n "$ENVS" ] && extra+=(--envs "$ENVS")
+  ASTART[$k]=$SECONDS
   "$BIN/airsep-actor" --run "$RUN" --id "$k" --runs-dir "$RUNS_DIR" --num-actors "$N" "${extra[@]}" \
     >> "$DIR/actor-$k.log" 2>&1 &
   APID[$k]=$!
@@ -117,6 +118,14 @@ while true; do
       RC=$rc
       break
     fi
+    # 1 and 2 are the learner's own refusals (bad flag, config, run state): retrying
+    # cannot help. A panic (101) or a signal (>128) is a crash worth resuming from.
+    if [ "$rc" -lt 101 ]; then
+      log "the learner refused to run (exit $rc): see its message above"
+      RC=$rc
+      STOPPING=1
+      break
+    fi
     LEARNER_RESTARTS=$((LEARNER_RESTARTS + 1))
     if [ "$LEARNER_RESTARTS" -gt 5 ]; then
       log "the learner failed $LEARNER_RESTARTS times (last exit $rc); giving up, see $DIR/learner.log"
@@ -129,8 +138,20 @@ while true; do
   fi
   if [ "$STOPPING" = 0 ]; then
     for ((k = 0; k < N; k++)); do
-      if ! kill -0 "${APID[$k]}" 2>/dev/null; then
+      if [ -n "${APID[$k]}" ] && ! kill -0 "${APID[$k]}" 2>/dev/null; then
         wait "${APID[$k]}"; rc=$?
+        # An actor that keeps failing at once (refused by the learner, bad flag) is
+        # given up on rather than restarted forever.
+        if [ $((SECONDS - ASTART[$k])) -lt 5 ] && [ "$rc" -ne 137 ]; then
+          AFAILS[$k]=$(( ${AFAILS[$k]:-0} + 1 ))
+        else
+          AFAILS[$k]=0
+        fi
+        if [ "${AFAILS[$k]}" -ge 5 ]; then
+          log "actor $k failed $((AFAILS[$k])) times in a row right after starting (last exit $rc); not restarting it, see $DIR/actor-$k.log"
+          APID[$k]=""
+          continue
+        fi
         log "actor $k exited with $rc; restarting it"
         start_actor "$k"
       fi
@@ -141,13 +162,13 @@ done
 # The learner told the actors to stop; give them a moment, then make sure.
 actors_alive() {
   local k
-  for ((k = 0; k < N; k++)); do kill -0 "${APID[$k]}" 2>/dev/null && return 0; done
+  for ((k = 0; k < N; k++)); do [ -n "${APID[$k]}" ] && kill -0 "${APID[$k]}" 2>/dev/null && return 0; done
   return 1
 }
 for _ in $(seq 1 40); do actors_alive || break; sleep 0.25; done
-for ((k = 0; k < N; k++)); do kill -TERM "${APID[$k]}" 2>/dev/null; done
+for ((k = 0; k < N; k++)); do [ -n "${APID[$k]}" ] && kill -TERM "${APID[$k]}" 2>/dev/null; done
 for _ in $(seq 1 20); do actors_alive || break; sleep 0.25; done
-for ((k = 0; k < N; k++)); do kill -KILL "${APID[$k]}" 2>/dev/null; done
+for ((k = 0; k < N; k++)); do [ -n "${APID[$k]}" ] && kill -KILL "${APID[$k]}" 2>/dev/null; done
 wait 2>/dev/null
 rm -f "$DIR/train.pid" "$DIR/learner.pid"
 log "done (exit $RC)"

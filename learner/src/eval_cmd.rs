@@ -47,13 +47,18 @@ pub fn run(a: EvalArgs) -> Result<()> {
         .map(|n| format!("sim.flights={n}"))
         .into_iter()
         .collect();
-    let cfg = a.cfg.load(&extra)?;
-    let obs_dim = airsep::obs::ObsLayout::default().dim();
+    let mut cfg = a.cfg.load(&extra)?;
     // Build every policy first so a bad name or checkpoint fails before any flying.
     let mut pols = Vec::new();
+    let mut layouts = Vec::new();
     for name in &a.policy {
-        pols.push(policies::make(name, a.checkpoint.as_deref(), obs_dim)?);
+        let (p, l) = policies::make_for_model(name, a.checkpoint.as_deref())?;
+        pols.push(p);
+        layouts.push(l);
     }
+    // The simulator writes the observation the model reads (the other policies do not
+    // read it, so their flights are the same whatever the layout).
+    cfg.sim.obs_layout = policies::layout_for(cfg.sim.obs_layout, layouts)?;
     let mut reports = Vec::new();
     for pol in pols.iter_mut() {
         let name = pol.name().to_string();

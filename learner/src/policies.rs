@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use airsep::obs::ObsLayout;
 use airsep::policy::{Policy, dqn::DqnPolicy, mvp::MvpPolicy, none::NonePolicy, roa::RoaPolicy};
 use anyhow::{Context, Result, bail};
 
@@ -34,9 +35,32 @@ pub fn shipped_model() -> Option<PathBuf> {
 }
 
 /// The policy called `name`; `dqn` loads its network from `checkpoint`, or from the
-/// shipped model when there is none.
+/// shipped model when there is none. The network must read `obs_dim` floats (the
+/// simulator's layout); see `make_for_model` to fly a model in its own layout.
 pub fn make(name: &str, checkpoint: Option<&Path>, obs_dim: usize) -> Result<Box<dyn Policy>> {
-    Ok(match name {
+    let (p, layout) = make_for_model(name, checkpoint)?;
+    if let Some(l) = layout
+        && l.dim() != obs_dim
+    {
+        bail!(
+            "--policy dqn: the model reads the `{}` observation ({} floats), this simulator \
+             writes {obs_dim}; set sim.obs_layout=\"{}\"",
+            l.name(),
+            l.dim(),
+            l.name()
+        );
+    }
+    Ok(p)
+}
+
+/// The policy called `name` and, for `dqn`, the observation layout its network reads:
+/// the simulator that flies it must write that layout (`SimConfig::obs_layout`).
+pub fn make_for_model(
+    name: &str,
+    checkpoint: Option<&Path>,
+) -> Result<(Box<dyn Policy>, Option<ObsLayout>)> {
+    let mut layout = None;
+    let p: Box<dyn Policy> = match name {
         "none" => Box::new(NonePolicy),
         "roa" => Box::new(RoaPolicy::new()),
         "mvp" => Box::new(MvpPolicy::new()),
@@ -46,15 +70,38 @@ pub fn make(name: &str, checkpoint: Option<&Path>, obs_dim: usize) -> Result<Box
                 "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner train` or a \
                  model file), or the shipped models/airsep-dqn.bin (or $AIRSEP_MODEL)",
             )?;
-            let net = airsep::checkpoint::load_policy_net(path)
+            let (net, l) = airsep::checkpoint::load_policy(path)
                 .with_context(|| format!("loading the dqn policy from {}", path.display()))?;
-            Box::new(DqnPolicy::new(net, obs_dim).with_context(|| path.display().to_string())?)
+            layout = Some(l);
+            Box::new(DqnPolicy::new(net, l.dim()).with_context(|| path.display().to_string())?)
         }
         other => bail!(
             "--policy `{other}`: expected one of {}",
             POLICY_NAMES.join(", ")
         ),
-    })
+    };
+    Ok((p, layout))
+}
+
+/// The layout `sim` must write to fly every policy of `layouts` (the `make_for_model`
+/// answers): the models' own layout, or `sim`'s when no model is flown; two models of
+/// different layouts cannot share one simulator.
+pub fn layout_for(
+    configured: ObsLayout,
+    layouts: impl IntoIterator<Item = Option<ObsLayout>>,
+) -> Result<ObsLayout> {
+    let mut want: Option<ObsLayout> = None;
+    for l in layouts.into_iter().flatten() {
+        match want {
+            Some(w) if w != l => bail!(
+                "the models read different observation layouts (`{}` and `{}`)",
+                w.name(),
+                l.name()
+            ),
+            _ => want = Some(l),
+        }
+    }
+    Ok(want.unwrap_or(configured))
 }
 
 #[cfg(test)]
@@ -72,5 +119,17 @@ mod tests {
             "{e:#}"
         );
         unsafe { std::env::remove_var("AIRSEP_MODEL") };
+    }
+
+    #[test]
+    fn a_model_sets_the_layout_the_simulator_writes() {
+        use ObsLayout::*;
+        assert_eq!(layout_for(Thesis35, [None, None]).unwrap(), Thesis35);
+        assert_eq!(
+            layout_for(Thesis35, [None, Some(Boundary40)]).unwrap(),
+            Boundary40
+        );
+        assert_eq!(layout_for(Boundary40, [Some(Thesis35)]).unwrap(), Thesis35);
+        assert!(layout_for(Thesis35, [Some(Thesis35), Some(Boundary40)]).is_err());
     }
 }

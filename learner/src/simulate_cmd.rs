@@ -55,16 +55,13 @@ pub fn run(a: SimulateArgs) -> Result<()> {
         .into_iter()
         .collect();
     let run_cfg = a.cfg.load(&extra)?;
-    let (scenario, sim_cfg) = match (&a.scenario, a.seed) {
+    let (scenario, mut sim_cfg) = match (&a.scenario, a.seed) {
         (Some(path), _) => Scenario::load(path, &run_cfg.sim)?,
         (None, Some(seed)) => (Scenario::generate(&run_cfg.sim, seed)?, run_cfg.sim.clone()),
         (None, None) => unreachable!("clap requires --seed or --scenario"),
     };
-    let mut policy = policies::make(
-        &a.policy,
-        a.checkpoint.as_deref(),
-        airsep::obs::THESIS35_DIM,
-    )?;
+    let (mut policy, layout) = policies::make_for_model(&a.policy, a.checkpoint.as_deref())?;
+    sim_cfg.obs_layout = policies::layout_for(sim_cfg.obs_layout, [layout])?;
     if let Some(path) = &a.export_scenario {
         let text = serde_json::to_string_pretty(&scenario.to_json(&sim_cfg))?;
         std::fs::write(path, text + "\n")

@@ -21,7 +21,11 @@ use crate::run_config::RunConfig;
 
 const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version of the envelope and payload layout; bump on any change to `TrainState`.
-pub const FORMAT_VERSION: u32 = 2;
+/// Version 3: `SimConfig` gained `obs_layout` and `reward.k_workload` (in `TrainState`).
+pub const FORMAT_VERSION: u32 = 3;
+/// The oldest version whose `ModelFile` payload this build still reads: `ModelFile` has
+/// not changed since version 2, so shipped models of version 2 stay usable.
+pub const OLDEST_MODEL_VERSION: u32 = 2;
 const HEADER_LEN: usize = 8 + 4 + 1 + 8 + 4;
 
 /// What an envelope holds.
@@ -176,7 +180,11 @@ pub fn decode<T: DeserializeOwned>(
         });
     }
     let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-    if version != FORMAT_VERSION {
+    let readable = version == FORMAT_VERSION
+        || (kind == Kind::Model
+            && bytes[12] == Kind::Model as u8
+            && (OLDEST_MODEL_VERSION..FORMAT_VERSION).contains(&version));
+    if !readable {
         return Err(CheckpointError::Version {
             path: p(),
             found: version,
@@ -254,28 +262,45 @@ pub fn read<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T, Checkpoin
 
 /// The network to evaluate from a checkpoint or a model file, whichever `path` is.
 pub fn load_policy_net(path: &Path) -> Result<Mlp, CheckpointError> {
+    load_policy(path).map(|(net, _)| net)
+}
+
+/// The network to evaluate and the observation layout it reads, from a checkpoint or a
+/// model file: a simulator flying it must write that layout (`SimConfig::obs_layout`).
+pub fn load_policy(path: &Path) -> Result<(Mlp, ObsLayout), CheckpointError> {
     let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
         path: path.display().to_string(),
         source,
     })?;
     let origin = path.display().to_string();
-    let check_layout = |layout: &str| {
-        if ObsLayout::from_name(layout).is_none() {
+    let check_layout = |layout: &str, net: &Mlp| {
+        let Some(l) = ObsLayout::from_name(layout) else {
             return Err(CheckpointError::Decode {
                 path: origin.clone(),
                 message: format!("unknown observation layout `{layout}`"),
             });
+        };
+        if net.input_dim() != l.dim() {
+            return Err(CheckpointError::Decode {
+                path: origin.clone(),
+                message: format!(
+                    "the network reads {} inputs, its layout `{layout}` has {}",
+                    net.input_dim(),
+                    l.dim()
+                ),
+            });
         }
-        Ok(())
+        Ok(l)
     };
     if bytes.len() > 12 && bytes[12] == Kind::Model as u8 {
         let m: ModelFile = decode(&bytes, Kind::Model, &origin)?;
-        check_layout(&m.layout)?;
-        return Ok(m.net);
+        let l = check_layout(&m.layout, &m.net)?;
+        return Ok((m.net, l));
     }
     let s: TrainState = decode(&bytes, Kind::Train, &origin)?;
-    check_layout(&s.layout)?;
-    Ok(s.agent.online().clone())
+    let net = s.agent.online().clone();
+    let l = check_layout(&s.layout, &net)?;
+    Ok((net, l))
 }
 
 /// The checkpoints of one run: `ckpt-<env steps>.bin`, newest few kept.
@@ -411,6 +436,14 @@ mod tests {
             },
         );
         check(&model, "expected Train");
+        // A model file of version 2 is still read (ModelFile is unchanged); a training
+        // state of version 2 is not (TrainState changed).
+        let mut v2 = model.clone();
+        v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+        decode::<ModelFile>(&v2, Kind::Model, "m.bin").unwrap();
+        let mut t2 = good.clone();
+        t2[8..12].copy_from_slice(&2u32.to_le_bytes());
+        check(&t2, "version 2");
         // A valid checksum over garbage still fails to decode, without a panic.
         let mut junk = good[..HEADER_LEN].to_vec();
         let payload = vec![0xFFu8; 64];
@@ -458,6 +491,36 @@ mod tests {
             load_policy_net(&mf).unwrap().params(),
             s.agent.online().params()
         );
+        fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn load_policy_reports_the_model_layout_and_refuses_a_wrong_width() {
+        use rand::SeedableRng;
+        let d = tmpdir("layout");
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let net40 = Mlp::new(&[40, 8, 10], &mut rng).unwrap();
+        let write = |name: &str, layout: &str, net: &Mlp| {
+            let p = d.join(name);
+            let m = ModelFile {
+                layout: layout.into(),
+                net: net.clone(),
+                provenance: String::new(),
+            };
+            write_atomic(&p, &encode(Kind::Model, &m)).unwrap();
+            p
+        };
+        let p = write("b40.bin", "boundary40", &net40);
+        let (net, l) = load_policy(&p).unwrap();
+        assert_eq!(l, ObsLayout::Boundary40);
+        assert_eq!(net.input_dim(), 40);
+        let p = write("bad.bin", "thesis35", &net40);
+        let e = load_policy(&p).unwrap_err().to_string();
+        assert!(e.contains("40 inputs") && e.contains("thesis35"), "{e}");
+        let s = state();
+        let p = d.join("ckpt.bin");
+        write_atomic(&p, &encode(Kind::Train, &s)).unwrap();
+        assert_eq!(load_policy(&p).unwrap().1, ObsLayout::Thesis35);
         fs::remove_dir_all(&d).ok();
     }
 }

@@ -51,6 +51,10 @@ pub struct RewardConfig {
     /// Terminal penalty when a flight leaves the sector away from its target (not in
     /// the thesis; 0 = off): stops a policy from resolving conflicts by pushing flights out.
     pub k_exit: f64,
+    /// Workload penalty (not in the thesis; 0 = off): charged on every step whose
+    /// action changed the flight's track or speed, so that needless turns and speed
+    /// changes cost something (the thesis' controller-workload concern).
+    pub k_workload: f64,
 }
 
 /// The default is the thesis' eq. 3.10 plus an arrival bonus and an exit penalty of 10
@@ -85,6 +89,7 @@ impl RewardConfig {
             k_progress: 0.0,
             k_arrive: 0.0,
             k_exit: 0.0,
+            k_workload: 0.0,
         }
     }
 }
@@ -127,6 +132,8 @@ pub struct SimConfig {
     pub spawn_max_tries: u32,
     /// Reward constants.
     pub reward: RewardConfig,
+    /// Observation layout the simulator writes (`"thesis35"` or `"boundary40"`, SPEC 4).
+    pub obs_layout: crate::obs::ObsLayout,
 }
 
 impl Default for SimConfig {
@@ -149,6 +156,7 @@ impl Default for SimConfig {
             tcpa_cap_min: 10.0,
             spawn_max_tries: 10_000,
             reward: RewardConfig::default(),
+            obs_layout: crate::obs::ObsLayout::default(),
         }
     }
 }
@@ -259,6 +267,7 @@ impl SimConfig {
         nonneg("reward.k_progress", self.reward.k_progress)?;
         nonneg("reward.k_arrive", self.reward.k_arrive)?;
         nonneg("reward.k_exit", self.reward.k_exit)?;
+        nonneg("reward.k_workload", self.reward.k_workload)?;
         Ok(())
     }
 }
@@ -277,6 +286,26 @@ mod tests {
             SimConfig::with_flights(20).area_range_nm2(),
             (31_250.0, 80_000.0)
         );
+    }
+
+    #[test]
+    fn obs_layout_and_workload_from_toml() {
+        let c: SimConfig =
+            toml::from_str("obs_layout = \"boundary40\"\n[reward]\nk_workload = 0.05\n").unwrap();
+        assert_eq!(c.obs_layout, crate::obs::ObsLayout::Boundary40);
+        assert_eq!(c.reward.k_workload, 0.05);
+        let d: SimConfig = toml::from_str("").unwrap();
+        assert_eq!(d.obs_layout, crate::obs::ObsLayout::Thesis35);
+        assert_eq!(d.reward.k_workload, 0.0);
+        assert!(toml::from_str::<SimConfig>("obs_layout = \"wide99\"").is_err());
+        let bad = SimConfig {
+            reward: RewardConfig {
+                k_workload: -1.0,
+                ..RewardConfig::default()
+            },
+            ..SimConfig::default()
+        };
+        assert_eq!(bad.validate().unwrap_err().field, "reward.k_workload");
     }
 
     #[test]

@@ -16,6 +16,10 @@ pub const SECTOR_FEATURES: usize = 5;
 pub const OWN_FEATURES: usize = 5;
 /// Length of the "thesis35" observation.
 pub const THESIS35_DIM: usize = NUM_SECTORS * SECTOR_FEATURES + OWN_FEATURES;
+/// Features of the "boundary40" extra row (after the thesis35 floats).
+pub const BOUNDARY_FEATURES: usize = 5;
+/// Length of the "boundary40" observation.
+pub const BOUNDARY40_DIM: usize = THESIS35_DIM + BOUNDARY_FEATURES;
 
 /// A named, versioned observation layout.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -24,6 +28,12 @@ pub enum ObsLayout {
     /// The thesis' 35 floats (SPEC 4).
     #[default]
     Thesis35,
+    /// thesis35, then 5 floats of where the ownship stands against the sector boundary
+    /// and its target (not in the thesis; `write_boundary_row`): sin and cos of the
+    /// signed track error, the along-track distance to the boundary on the current
+    /// track, how much sooner (or later) than the target that exit comes, and the
+    /// distance to the nearest boundary edge.
+    Boundary40,
 }
 
 impl ObsLayout {
@@ -31,18 +41,26 @@ impl ObsLayout {
     pub fn name(self) -> &'static str {
         match self {
             ObsLayout::Thesis35 => "thesis35",
+            ObsLayout::Boundary40 => "boundary40",
         }
     }
     /// Floats per flight.
     pub fn dim(self) -> usize {
         match self {
             ObsLayout::Thesis35 => THESIS35_DIM,
+            ObsLayout::Boundary40 => BOUNDARY40_DIM,
         }
     }
     /// The layout with this name, if any.
     pub fn from_name(s: &str) -> Option<Self> {
-        (s == "thesis35").then_some(ObsLayout::Thesis35)
+        match s {
+            "thesis35" => Some(ObsLayout::Thesis35),
+            "boundary40" => Some(ObsLayout::Boundary40),
+            _ => None,
+        }
     }
+    /// Every layout, oldest first.
+    pub const ALL: [ObsLayout; 2] = [ObsLayout::Thesis35, ObsLayout::Boundary40];
 }
 
 /// Sector boundaries in degrees: angles within this of a boundary count as on it, so that
@@ -159,6 +177,66 @@ pub fn write_own_row(
     out[4] = ((sc.v_max_mps - v_mps) / (sc.v_max_mps - sc.v_min_mps)) as f32;
 }
 
+/// Where a ray from `p` (inside the convex polygon `vertices`, either orientation) along
+/// the unit vector `u` leaves it, and how far `p` is from the nearest edge, both m:
+/// `(along-ray distance to the boundary, perpendicular distance to the nearest edge)`.
+/// A point outside or on the boundary gives 0 for both.
+pub fn boundary_distances(vertices: &[Vec2], p: Vec2, u: Vec2) -> (f64, f64) {
+    let n = vertices.len();
+    if n < 3 {
+        return (0.0, 0.0);
+    }
+    let area2: f64 = (0..n)
+        .map(|i| vertices[i].cross(vertices[(i + 1) % n]))
+        .sum();
+    let orient = if area2 >= 0.0 { 1.0 } else { -1.0 };
+    let mut t_exit = f64::INFINITY;
+    let mut d_edge = f64::INFINITY;
+    for i in 0..n {
+        let a = vertices[i];
+        let e = vertices[(i + 1) % n] - a;
+        let len = e.norm();
+        if len <= 0.0 {
+            continue;
+        }
+        // Outward unit normal (counter-clockwise: (dy, -dx)).
+        let nrm = Vec2::new(e.y, -e.x) * (orient / len);
+        let inside = -nrm.dot(p - a); // > 0 inside this edge's half-plane
+        if inside <= 0.0 {
+            return (0.0, 0.0);
+        }
+        d_edge = d_edge.min(inside);
+        let closing = nrm.dot(u);
+        if closing > 0.0 {
+            t_exit = t_exit.min(inside / closing);
+        }
+    }
+    (t_exit.min(f64::MAX), d_edge)
+}
+
+/// Writes the "boundary40" extra row: sin and cos of the signed track error
+/// `wrap(track - bearing)`, the along-track distance to the boundary on the current track
+/// over d_min (capped at d_det / d_min), that exit distance minus the distance to target
+/// over d_min (clamped to +-d_det / d_min; about 0 when flying at the target, negative
+/// when the current track leaves the sector before the target's distance), and the
+/// distance to the nearest boundary edge over d_min (capped at d_det / d_min).
+#[inline]
+pub fn write_boundary_row(
+    out: &mut [f32],
+    sc: &ObsScales,
+    track_error_rad: f64,
+    d_exit_m: f64,
+    d_target_m: f64,
+    d_edge_m: f64,
+) {
+    let cap = sc.d_det_m / sc.d_min_m;
+    out[0] = track_error_rad.sin() as f32;
+    out[1] = track_error_rad.cos() as f32;
+    out[2] = (d_exit_m / sc.d_min_m).min(cap) as f32;
+    out[3] = ((d_exit_m - d_target_m) / sc.d_min_m).clamp(-cap, cap) as f32;
+    out[4] = (d_edge_m / sc.d_min_m).min(cap) as f32;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -193,6 +271,58 @@ mod tests {
         assert_eq!(sector_of(d(15.0) + 1e-12), 0);
         assert_eq!(sector_of(-1e-13), 0);
     }
+
+    #[test]
+    fn layouts_by_name() {
+        for l in ObsLayout::ALL {
+            assert_eq!(ObsLayout::from_name(l.name()), Some(l));
+            assert!(l.dim() <= 40, "fits the IPC record");
+        }
+        assert_eq!(ObsLayout::Boundary40.dim(), 40);
+        assert_eq!(ObsLayout::default(), ObsLayout::Thesis35);
+        assert_eq!(ObsLayout::from_name("wide40"), None);
+    }
+
+    #[test]
+    fn boundary_distances_of_a_square() {
+        // 10 x 10 square, clockwise on purpose.
+        let sq = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(0.0, 10.0),
+            Vec2::new(10.0, 10.0),
+            Vec2::new(10.0, 0.0),
+        ];
+        let p = Vec2::new(2.0, 3.0);
+        let east = Vec2::from_compass(std::f64::consts::FRAC_PI_2);
+        let (t, d) = boundary_distances(&sq, p, east);
+        assert!((t - 8.0).abs() < 1e-9, "{t}");
+        assert!((d - 2.0).abs() < 1e-9, "{d}");
+        let north = Vec2::from_compass(0.0);
+        let (t, _) = boundary_distances(&sq, p, north);
+        assert!((t - 7.0).abs() < 1e-9, "{t}");
+        let mut rev = sq;
+        rev.reverse();
+        assert_eq!(
+            boundary_distances(&rev, p, east),
+            boundary_distances(&sq, p, east)
+        );
+        // Outside: zeros.
+        assert_eq!(
+            boundary_distances(&sq, Vec2::new(-1.0, 3.0), east),
+            (0.0, 0.0)
+        );
+        let sc = ObsScales {
+            d_min_m: 1.0,
+            d_det_m: 6.0,
+            v_min_mps: 400.0,
+            v_max_mps: 500.0,
+            tcpa_cap_s: 600.0,
+        };
+        let mut row = [0f32; BOUNDARY_FEATURES];
+        write_boundary_row(&mut row, &sc, -FRAC_PI_2_F, 8.0, 3.0, 2.0);
+        assert_eq!(row, [-1.0, (-FRAC_PI_2_F).cos() as f32, 6.0, 5.0, 2.0]);
+    }
+    const FRAC_PI_2_F: f64 = std::f64::consts::FRAC_PI_2;
 
     #[test]
     fn filler_values() {

@@ -58,6 +58,13 @@ pub fn shaping_reward(k: &RewardConfig, progress: f64, arrived: bool, exited: bo
     r
 }
 
+/// The workload penalty of a flight's step (SPEC 6 extension, 0 under the thesis reward):
+/// `k_workload` when the step's action changed its track or speed.
+#[inline]
+pub fn workload_penalty(k: &RewardConfig, changed: bool) -> f64 {
+    if changed { k.k_workload } else { 0.0 }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -207,8 +207,9 @@ impl RunConfig {
     }
 
     /// The observation layout this run's simulators produce and its network reads.
+    /// Set by `sim.obs_layout` (default `thesis35`).
     pub fn obs_layout(&self) -> crate::obs::ObsLayout {
-        crate::obs::ObsLayout::default()
+        self.sim.obs_layout
     }
 
     /// The network's layer sizes, input first.
@@ -259,6 +260,17 @@ mod tests {
         assert_eq!(c.seed, 7);
         let back: RunConfig = toml::from_str(&c.to_toml()).unwrap();
         assert_eq!(back, c);
+    }
+
+    #[test]
+    fn obs_layout_is_configurable() {
+        let d = RunConfig::load(None, &[]).unwrap();
+        assert_eq!(d.obs_layout(), crate::obs::ObsLayout::Thesis35);
+        assert_eq!(d.layer_sizes()[0], 35);
+        let c = RunConfig::load(None, &["sim.obs_layout=\"boundary40\"".into()]).unwrap();
+        assert_eq!(c.obs_layout(), crate::obs::ObsLayout::Boundary40);
+        assert_eq!(c.layer_sizes()[0], 40);
+        assert_eq!(c.hello(0).unwrap().layout_name(), "boundary40");
     }
 
     #[test]

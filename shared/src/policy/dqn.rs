@@ -80,6 +80,14 @@ impl Policy for DqnPolicy {
     }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
+        assert_eq!(
+            env.obs_dim(),
+            self.net.input_dim(),
+            "the simulator writes the `{}` observation, the network reads {} floats: \
+             set sim.obs_layout to the model's layout",
+            env.layout().name(),
+            self.net.input_dim()
+        );
         self.ids.clear();
         self.batch.clear();
         for (i, f) in env.flights().iter().enumerate() {

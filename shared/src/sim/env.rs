@@ -7,11 +7,11 @@ use crate::config::{ConfigError, SimConfig};
 use crate::geometry::{Vec2, bearing_rad, velocity};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::{
-    NUM_SECTORS, ObsLayout, ObsScales, SECTOR_FEATURES, sector_of, write_empty_row, write_own_row,
-    write_sector_row,
+    NUM_SECTORS, ObsLayout, ObsScales, SECTOR_FEATURES, THESIS35_DIM, boundary_distances,
+    sector_of, write_boundary_row, write_empty_row, write_own_row, write_sector_row,
 };
 use crate::policy::{Action, NUM_ACTIONS};
-use crate::reward::{shaping_reward, step_reward};
+use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi, wrap_pi};
 
 /// Where a flight is in its life.
@@ -129,6 +129,8 @@ pub struct Env {
     rewards: Vec<f32>,
     acted: Vec<bool>,
     terminal: Vec<bool>,
+    /// Whether flight i's last action changed its track or speed.
+    changed: Vec<bool>,
     /// Each flight's distance-to-target reduction in the last step, m.
     progress_m: Vec<f64>,
     conflict_pairs: Vec<(u32, u32)>,
@@ -141,10 +143,11 @@ impl Env {
     pub fn new(cfg: SimConfig) -> Result<Self, ConfigError> {
         cfg.validate()?;
         let si = SiConfig::from_config(&cfg);
+        let layout = cfg.obs_layout;
         Ok(Self {
             cfg,
             si,
-            layout: ObsLayout::Thesis35,
+            layout,
             airspace: None,
             flights: Vec::new(),
             step: 0,
@@ -159,6 +162,7 @@ impl Env {
             rewards: Vec::new(),
             acted: Vec::new(),
             terminal: Vec::new(),
+            changed: Vec::new(),
             progress_m: Vec::new(),
             conflict_pairs: Vec::new(),
             ever_in_conflict: Vec::new(),
@@ -202,6 +206,8 @@ impl Env {
         self.acted.resize(n, false);
         self.terminal.clear();
         self.terminal.resize(n, false);
+        self.changed.clear();
+        self.changed.resize(n, false);
         self.progress_m.clear();
         self.progress_m.resize(n, 0.0);
         self.ever_in_conflict.clear();
@@ -230,6 +236,7 @@ impl Env {
         for (i, f) in self.flights.iter_mut().enumerate() {
             self.acted[i] = f.is_active();
             self.terminal[i] = false;
+            self.changed[i] = false;
             self.rewards[i] = 0.0;
             if !f.is_active() {
                 continue;
@@ -252,9 +259,11 @@ impl Env {
                 Action::Faster => f.speed_mps = (f.speed_mps + si.speed_step_mps).min(si.v_max_mps),
                 Action::Slower => f.speed_mps = (f.speed_mps - si.speed_step_mps).max(si.v_min_mps),
             }
-            if wrap_pi(f.track_rad - old_track).abs() > TURN_EPS_RAD {
+            let turned = wrap_pi(f.track_rad - old_track).abs() > TURN_EPS_RAD;
+            if turned {
                 self.metrics.turns += 1;
             }
+            self.changed[i] = turned || f.speed_mps != old_speed;
             if f.track_rad != old_track || f.speed_mps != old_speed {
                 f.vel = velocity(f.speed_mps, f.track_rad);
             }
@@ -357,7 +366,7 @@ impl Env {
                     self.progress_m[i] / (si.v_max_mps * si.dt_s),
                     f.status == FlightStatus::Arrived,
                     f.status == FlightStatus::Exited,
-                );
+                ) - workload_penalty(&k, self.changed[i]);
                 self.rewards[i] = r as f32;
             }
             if !f.is_active() {
@@ -382,15 +391,32 @@ impl Env {
                     );
                 }
             }
+            let d_target = (f.target - f.pos).norm();
             write_own_row(
-                &mut row[NUM_SECTORS * SECTOR_FEATURES..],
+                &mut row[NUM_SECTORS * SECTOR_FEATURES..THESIS35_DIM],
                 &si.scales,
-                (f.target - f.pos).norm(),
+                d_target,
                 self.d_closest_m[i],
                 f.track_rad,
                 bearing,
                 f.speed_mps,
             );
+            if self.layout == ObsLayout::Boundary40 {
+                let airspace = self.airspace.as_ref().expect("reset before observe");
+                let (d_exit, d_edge) = boundary_distances(
+                    airspace.vertices(),
+                    f.pos,
+                    crate::geometry::Vec2::from_compass(f.track_rad),
+                );
+                write_boundary_row(
+                    &mut row[THESIS35_DIM..],
+                    &si.scales,
+                    wrap_pi(f.track_rad - bearing),
+                    d_exit,
+                    d_target,
+                    d_edge,
+                );
+            }
         }
     }
 

@@ -369,3 +369,82 @@ fn shaped_reward_pays_progress_arrival_and_charges_exit() {
     env.step(&[0]);
     assert!((env.rewards()[0] as f64 - 0.1).abs() < 1e-6);
 }
+
+#[test]
+fn workload_penalty_charges_track_and_speed_changes_only() {
+    let mut cfg = SimConfig::with_flights(1);
+    cfg.reward = crate::config::RewardConfig::thesis();
+    cfg.reward.k_workload = 0.3;
+    let run = |kt: f64, actions: &[u8]| {
+        let mut env = Env::new(cfg.clone()).unwrap();
+        env.reset_to(&Scenario {
+            airspace: big_square(),
+            flights: vec![flight(0.0, 0.0, 90.0, kt)],
+        });
+        for &a in actions {
+            env.step(&[a]);
+        }
+        env.rewards()[0] as f64
+    };
+    assert!((run(450.0, &[0]) - 0.1).abs() < 1e-6, "keep: no charge");
+    assert!(
+        (run(450.0, &[1]) - 0.1).abs() < 1e-6,
+        "direct on track: no change"
+    );
+    assert!((run(450.0, &[8]) - (0.1 - 0.3)).abs() < 1e-6, "faster");
+    assert!((run(450.0, &[9]) - (0.1 - 0.3)).abs() < 1e-6, "slower");
+    assert!(
+        (run(450.0, &[2]) - (-0.3)).abs() < 1e-6,
+        "a turn, off track"
+    );
+    assert!(
+        (run(500.0, &[8]) - 0.1).abs() < 1e-6,
+        "faster at v_max changes nothing"
+    );
+    // The thesis reward (k_workload = 0) charges nothing.
+    let mut env = env_with(vec![flight(0.0, 0.0, 90.0, 450.0)]);
+    env.step(&[8]);
+    assert!((env.rewards()[0] as f64 - 0.1).abs() < 1e-6);
+}
+
+#[test]
+fn boundary40_extends_thesis35_with_boundary_features() {
+    let fl = || {
+        let mut a = flight(190.0, 0.0, 90.0, 450.0);
+        a.target = nm(200.0, 0.0);
+        vec![a, flight(-100.0, 50.0, 0.0, 450.0)]
+    };
+    let thesis = env_with(fl());
+    let mut cfg = SimConfig::with_flights(2);
+    cfg.obs_layout = ObsLayout::Boundary40;
+    let mut env = Env::new(cfg).unwrap();
+    env.reset_to(&Scenario {
+        airspace: big_square(),
+        flights: fl(),
+    });
+    assert_eq!(env.obs_dim(), 40);
+    assert_eq!(env.layout(), ObsLayout::Boundary40);
+    assert_eq!(env.obs_all().len(), 80);
+    let o = env.obs(0);
+    assert_eq!(&o[..35], thesis.obs(0), "the first 35 floats are thesis35");
+    // On track: sin 0, cos 1; the boundary 10 NM ahead (= 2 d_min), which is where the
+    // target is; the nearest edge 10 NM away.
+    assert!(
+        o[35].abs() < 1e-6 && (o[36] - 1.0).abs() < 1e-6,
+        "{:?}",
+        &o[35..]
+    );
+    assert!((o[37] - 2.0).abs() < 1e-4, "{:?}", &o[35..]);
+    assert!(o[38].abs() < 1e-4, "{:?}", &o[35..]);
+    assert!((o[39] - 2.0).abs() < 1e-4, "{:?}", &o[35..]);
+    // Flight 1, 150 NM from the north edge flying north: exit distance capped at 6.
+    let o1 = env.obs(1);
+    assert_eq!(o1[37], 6.0);
+    // A right turn of 15 deg: positive signed error, a longer way to the boundary.
+    env.step(&[2, 0]);
+    let o = env.obs(0);
+    // (The bearing to the target moved by about 1 deg during the step.)
+    assert!(o[35] > 0.25 && o[35] < 0.3, "{:?}", &o[35..]);
+    assert!(o[37] > 2.0 - 0.5 && o[38] > 0.0, "{:?}", &o[35..]);
+    assert!(o.iter().all(|x| x.is_finite()));
+}

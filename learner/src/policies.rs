@@ -34,25 +34,6 @@ pub fn shipped_model() -> Option<PathBuf> {
     candidates.into_iter().find(|p| p.is_file())
 }
 
-/// The policy called `name`; `dqn` loads its network from `checkpoint`, or from the
-/// shipped model when there is none. The network must read `obs_dim` floats (the
-/// simulator's layout); see `make_for_model` to fly a model in its own layout.
-pub fn make(name: &str, checkpoint: Option<&Path>, obs_dim: usize) -> Result<Box<dyn Policy>> {
-    let (p, layout) = make_for_model(name, checkpoint)?;
-    if let Some(l) = layout
-        && l.dim() != obs_dim
-    {
-        bail!(
-            "--policy dqn: the model reads the `{}` observation ({} floats), this simulator \
-             writes {obs_dim}; set sim.obs_layout=\"{}\"",
-            l.name(),
-            l.dim(),
-            l.name()
-        );
-    }
-    Ok(p)
-}
-
 /// The policy called `name` and, for `dqn`, the observation layout its network reads:
 /// the simulator that flies it must write that layout (`SimConfig::obs_layout`).
 pub fn make_for_model(
@@ -113,7 +94,7 @@ mod tests {
         // A missing file named by AIRSEP_MODEL is the one tried (and reported).
         // SAFETY: the only test of this binary that touches the environment.
         unsafe { std::env::set_var("AIRSEP_MODEL", "/nonexistent/airsep-model.bin") };
-        let e = make("dqn", None, 35).err().unwrap();
+        let e = make_for_model("dqn", None).err().unwrap();
         assert!(
             format!("{e:#}").contains("/nonexistent/airsep-model.bin"),
             "{e:#}"

@@ -512,7 +512,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
         .into_iter()
         .collect();
     let run_cfg = a.cfg.load(&extra)?;
-    let (scenario, sim_cfg, origin) = match (&a.scenario, a.seed) {
+    let (scenario, mut sim_cfg, origin) = match (&a.scenario, a.seed) {
         (Some(path), _) => {
             let (s, c) = Scenario::load(path, &run_cfg.sim)?;
             (s, c, format!("scenario {}", path.display()))
@@ -524,11 +524,8 @@ pub fn run(a: RenderArgs) -> Result<()> {
         ),
         (None, None) => unreachable!("clap requires --seed or --scenario"),
     };
-    let mut policy = policies::make(
-        &a.policy,
-        a.checkpoint.as_deref(),
-        airsep::obs::THESIS35_DIM,
-    )?;
+    let (mut policy, obs_layout) = policies::make_for_model(&a.policy, a.checkpoint.as_deref())?;
+    sim_cfg.obs_layout = policies::layout_for(sim_cfg.obs_layout, [obs_layout])?;
     let mut env = Env::new(sim_cfg)?;
     env.reset_to(&scenario);
     let mut snaps = vec![snapshot(&env)];

@@ -340,8 +340,10 @@ fn run_setting(
                 dir.join("checkpoints").display()
             )
         })?;
-    let obs_dim = airsep::obs::ObsLayout::default().dim();
-    let mut pol = policies::make("dqn", Some(&ckpt), obs_dim)?;
+    // The sweep may vary the layout itself: fly each model in its own.
+    let (mut pol, layout) = policies::make_for_model("dqn", Some(&ckpt))?;
+    let mut cfg = cfg;
+    cfg.sim.obs_layout = policies::layout_for(cfg.sim.obs_layout, [layout])?;
     let eps = evaluate(
         &cfg.sim,
         pol.as_mut(),

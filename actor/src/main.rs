@@ -226,7 +226,10 @@ fn run(a: &Args) -> Result<ExitCode> {
     } else {
         0.4
     };
-    let mut out: Vec<TransitionRecord> = Vec::with_capacity(limits.max_slice_len);
+    // Records are written once, straight into a loaned shared-memory slice; the few of
+    // a step that overflow a full slice wait in `spill` for the next one.
+    let mut batch = ep.begin_batch()?;
+    let mut spill: Vec<TransitionRecord> = Vec::new();
     let mut env_steps = 0u64;
     let mut episodes = 0u64;
     let mut last_check = Instant::now();
@@ -243,14 +246,17 @@ fn run(a: &Args) -> Result<ExitCode> {
             let ended = r.step(
                 |env, acts| policy.act_explore(env, eps, &mut rng, acts),
                 |t| {
-                    out.push(TransitionRecord::new(
+                    let rec = TransitionRecord::new(
                         t.obs,
                         t.action,
                         t.reward,
                         t.next_obs,
                         t.done,
                         version as u32,
-                    ))
+                    );
+                    if !batch.push(rec) {
+                        spill.push(rec);
+                    }
                 },
             )?;
             env_steps += 1;
@@ -261,10 +267,18 @@ fn run(a: &Args) -> Result<ExitCode> {
                 episodes += 1;
             }
         }
-        if out.len() >= limits.max_slice_len {
+        if batch.is_full() {
             let t = Instant::now();
-            ep.send_transitions(version, &out)?;
-            out.clear();
+            // More than one slice can be pending when a step has more flights than a
+            // slice has records.
+            while batch.is_full() {
+                let full = std::mem::replace(&mut batch, ep.begin_batch()?);
+                ep.send_batch(version, full)?;
+                let n = spill.len().min(limits.max_slice_len);
+                for rec in spill.drain(..n) {
+                    batch.push(rec);
+                }
+            }
             if let Some(v) = ep.latest_weights(&mut params)? {
                 policy
                     .set_params(&params)

@@ -30,6 +30,44 @@ type UninitSlice = iceoryx2::sample_mut_uninit::SampleMutUninit<
 >;
 type InitSlice = iceoryx2::sample_mut::SampleMut<Ipc, [TransitionRecord], TransitionHeader>;
 
+/// A transition slice loaned from shared memory and filled in place as transitions are
+/// made, so each record is written once, straight where the learner reads it.
+pub struct TransitionBatch {
+    sample: UninitSlice,
+    filled: usize,
+}
+
+impl TransitionBatch {
+    /// Writes the next record; false (and nothing written) when the batch is full.
+    #[inline]
+    pub fn push(&mut self, record: TransitionRecord) -> bool {
+        let slots = self.sample.payload_mut();
+        match slots.get_mut(self.filled) {
+            Some(slot) => {
+                slot.write(record);
+                self.filled += 1;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Records written so far.
+    pub fn len(&self) -> usize {
+        self.filled
+    }
+
+    /// True before the first record.
+    pub fn is_empty(&self) -> bool {
+        self.filled == 0
+    }
+
+    /// True when every slot holds a record: the batch can be sent.
+    pub fn is_full(&self) -> bool {
+        self.filled == self.sample.payload().len()
+    }
+}
+
 /// While no learner answers at all, the hello is repeated this often.
 const HELLO_RETRY_UNSEEN: Duration = Duration::from_millis(50);
 /// A learner that got the hello but has not answered is asked again this often, in
@@ -276,18 +314,55 @@ impl ActorEndpoint {
         Ok(delivered)
     }
 
+    /// Loans a slice of `max_slice_len` records to fill with [`TransitionBatch::push`].
+    pub fn begin_batch(&mut self) -> Result<TransitionBatch, IpcError> {
+        let sample = self
+            .transitions_pub
+            .loan_slice_uninit(self.limits.max_slice_len)
+            .map_err(|e| {
+                IpcError::service(&self.names.transitions, "loaning a transition slice", e)
+            })?;
+        Ok(TransitionBatch { sample, filled: 0 })
+    }
+
+    /// Sends a full batch (waiting at most `send_timeout` for room) and returns the
+    /// records delivered; a batch that is not full is dropped and counted, since only
+    /// initialised records may be sent.
+    pub fn send_batch(
+        &mut self,
+        policy_version: u64,
+        batch: TransitionBatch,
+    ) -> Result<usize, IpcError> {
+        let len = batch.filled;
+        if !batch.is_full() {
+            self.stats.dropped_batches += 1;
+            self.stats.dropped_transitions += len as u64;
+            return Ok(0);
+        }
+        // SAFETY: every slot was written by `push` (filled == capacity).
+        let sample = unsafe { batch.sample.assume_init() };
+        self.send_loaned(policy_version, len, sample)
+    }
+
     fn send_slice(
         &mut self,
         policy_version: u64,
         len: usize,
         write: impl FnOnce(UninitSlice) -> InitSlice,
     ) -> Result<usize, IpcError> {
+        let sample = self.transitions_pub.loan_slice_uninit(len).map_err(|e| {
+            IpcError::service(&self.names.transitions, "loaning a transition slice", e)
+        })?;
+        self.send_loaned(policy_version, len, write(sample))
+    }
+
+    fn send_loaned(
+        &mut self,
+        policy_version: u64,
+        len: usize,
+        mut sample: InitSlice,
+    ) -> Result<usize, IpcError> {
         let name = &self.names.transitions;
-        let sample = self
-            .transitions_pub
-            .loan_slice_uninit(len)
-            .map_err(|e| IpcError::service(name, "loaning a transition slice", e))?;
-        let mut sample = write(sample);
         *sample.user_header_mut() = TransitionHeader {
             actor_id: self.actor_id,
             count: len as u32,

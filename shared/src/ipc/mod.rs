@@ -37,7 +37,7 @@ mod services;
 #[cfg(test)]
 mod tests;
 
-pub use actor::{ActorEndpoint, ActorStats};
+pub use actor::{ActorEndpoint, ActorStats, TransitionBatch};
 pub use cleanup::{
     CleanupReport, NodeInfo, cleanup_dead_nodes, cleanup_dead_nodes_in_run, list_nodes,
     list_run_nodes,

@@ -613,3 +613,40 @@ fn a_read_pass_takes_turns_between_actors() {
     from.sort();
     assert_eq!(from, [1, 1, 2, 2], "one pass serves both actors");
 }
+
+#[test]
+fn batches_filled_in_place_arrive_whole_and_partial_ones_are_counted() {
+    let run = run("batch");
+    let limits = small_limits();
+    let mut learner = LearnerEndpoint::create(&run, limits).expect("learner");
+    let mut actor = ActorEndpoint::connect(&run, 5, limits).expect("actor");
+    let mut batch = actor.begin_batch().expect("loan");
+    assert!(batch.is_empty());
+    let mut k = 0;
+    while batch.push(record(k)) {
+        k += 1;
+    }
+    assert_eq!(k, limits.max_slice_len, "a batch holds one slice");
+    assert!(batch.is_full());
+    assert_eq!(
+        actor.send_batch(3, batch).expect("send"),
+        limits.max_slice_len
+    );
+    let mut got = Vec::new();
+    learner
+        .recv_transitions(4, |h, recs| {
+            assert_eq!((h.actor_id, h.policy_version), (5, 3));
+            got.extend_from_slice(recs);
+        })
+        .expect("recv");
+    assert_eq!(got.len(), limits.max_slice_len);
+    for (i, r) in got.iter().enumerate() {
+        assert_eq!(*r, record(i), "record {i} intact and in order");
+    }
+    // A batch that is not full holds uninitialised slots: it is never sent.
+    let mut part = actor.begin_batch().expect("loan");
+    assert!(part.push(record(0)));
+    assert_eq!(actor.send_batch(4, part).expect("send"), 0);
+    assert_eq!(actor.dropped_transitions(), 1);
+    assert_eq!(learner.recv_transitions(4, |_, _| ()).expect("recv"), 0);
+}

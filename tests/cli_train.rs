@@ -124,52 +124,24 @@ fn a_damaged_newest_checkpoint_is_skipped_with_a_warning() {
 fn an_existing_run_is_not_overwritten_and_bad_flags_are_named() {
     let runs = scratch("train-refuse");
     train(&runs, "x", &["--env-steps", "50"]);
-    let mut c = bin("airsep-learner");
-    c.args([
-        "train",
-        "--inline",
-        "--run",
-        "x",
-        "--env-steps",
-        "50",
-        "--runs-dir",
-    ])
-    .arg(&runs);
-    let e = fails(&mut c);
+    // Inline training in `runs` with `args`, expected to be refused.
+    let refused = |args: &[&str]| {
+        let mut c = bin("airsep-learner");
+        c.args(["train", "--inline", "--runs-dir"])
+            .arg(&runs)
+            .args(args);
+        fails(&mut c)
+    };
+    let e = refused(&["--run", "x", "--env-steps", "50"]);
     assert!(
         e.contains("--resume") && e.contains("already has checkpoints"),
         "{e}"
     );
-    let mut c = bin("airsep-learner");
-    c.args([
-        "train",
-        "--inline",
-        "--run",
-        "y",
-        "--env-steps",
-        "0",
-        "--minutes",
-        "0",
-        "--runs-dir",
-    ])
-    .arg(&runs);
-    assert!(fails(&mut c).contains("no budget"));
-    let mut c = bin("airsep-learner");
-    c.args([
-        "train",
-        "--inline",
-        "--run",
-        "y",
-        "--set",
-        "dqn.lr=-1",
-        "--runs-dir",
-    ])
-    .arg(&runs);
-    assert!(fails(&mut c).contains("dqn"));
-    let mut c = bin("airsep-learner");
-    c.args([
-        "train",
-        "--inline",
+    let e = refused(&["--run", "y", "--env-steps", "0", "--minutes", "0"]);
+    assert!(e.contains("no budget"), "{e}");
+    let e = refused(&["--run", "y", "--set", "dqn.lr=-1"]);
+    assert!(e.contains("dqn"), "{e}");
+    let e = refused(&[
         "--run",
         "x",
         "--resume",
@@ -177,8 +149,6 @@ fn an_existing_run_is_not_overwritten_and_bad_flags_are_named() {
         "sim.flights=20",
         "--env-steps",
         "5",
-        "--runs-dir",
-    ])
-    .arg(&runs);
-    assert!(fails(&mut c).contains("keeps its [sim]"));
+    ]);
+    assert!(e.contains("keeps its [sim]"), "{e}");
 }

@@ -2,13 +2,14 @@
 # Stops a running training run gracefully: the learner writes a final checkpoint and
 # tells its actors to stop. Waits until the run has ended.
 set -uo pipefail
+CALLER_PWD=$PWD
 cd "$(dirname "$0")/.."
 RUN=""
 RUNS_DIR="runs"
 while [ $# -gt 0 ]; do
   case "$1" in
     --run) RUN="${2:?--run needs a NAME}"; shift 2 ;;
-    --runs-dir) RUNS_DIR="${2:?--runs-dir needs a DIR}"; shift 2 ;;
+    --runs-dir) RUNS_DIR="${2:?--runs-dir needs a DIR}"; [[ "$RUNS_DIR" = /* ]] || RUNS_DIR="$CALLER_PWD/$RUNS_DIR"; shift 2 ;;
     -h|--help) echo "usage: scripts/stop.sh --run NAME [--runs-dir DIR]"; exit 0 ;;
     *) echo "stop.sh: unknown option '$1' (usage: scripts/stop.sh --run NAME)" >&2; exit 2 ;;
   esac

@@ -3,7 +3,11 @@
 # resumes a learner that crashes from its newest checkpoint, and on Ctrl-C or SIGTERM
 # stops everything gracefully after a final checkpoint.
 set -uo pipefail
+# Paths the user gives are relative to where they ran this; runs/ and the build are the
+# project's.
+CALLER_PWD=$PWD
 cd "$(dirname "$0")/.."
+abspath() { case "$1" in /*) echo "$1" ;; *) echo "$CALLER_PWD/$1" ;; esac; }
 
 usage() {
   cat <<'USAGE'
@@ -36,9 +40,9 @@ while [ $# -gt 0 ]; do
     --run) RUN="${2:?--run needs a NAME}"; shift 2 ;;
     --actors) ACTORS="${2:?--actors needs a number}"; shift 2 ;;
     --actors-per-core) PER_CORE="${2:?--actors-per-core needs a number}"; shift 2 ;;
-    --config) CONFIG="${2:?--config needs a FILE}"; shift 2 ;;
+    --config) CONFIG="$(abspath "${2:?--config needs a FILE}")"; shift 2 ;;
     --resume) RESUME=1; shift ;;
-    --runs-dir) RUNS_DIR="${2:?--runs-dir needs a DIR}"; shift 2 ;;
+    --runs-dir) RUNS_DIR="$(abspath "${2:?--runs-dir needs a DIR}")"; shift 2 ;;
     --envs-per-actor) ENVS="${2:?--envs-per-actor needs a number}"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --) shift; LEARNER_ARGS=("$@"); break ;;

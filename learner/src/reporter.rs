@@ -91,7 +91,18 @@ impl Reporter {
             episodes_csv,
             learner_csv,
             tb: EventWriter::create(&dir.root)?,
-            prog: Progress::new(label, budget.total()),
+            // The bar counts env steps under a step budget, seconds under a time budget.
+            prog: Progress::new(
+                &format!(
+                    "{label} ({})",
+                    if budget.env_steps > 0 {
+                        "env steps"
+                    } else {
+                        "s"
+                    }
+                ),
+                budget.total(),
+            ),
             recent: Recent::default(),
             budget,
             start: Instant::now(),

@@ -22,3 +22,6 @@ pub mod sim;
 pub mod trace;
 pub mod training;
 pub mod units;
+
+#[cfg(test)]
+pub(crate) mod test_util;

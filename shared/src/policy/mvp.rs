@@ -155,9 +155,9 @@ impl Policy for MvpPolicy {
 mod tests {
     use super::super::none::NonePolicy;
     use super::super::roa::RoaPolicy;
-    use super::super::roa::test_util::*;
     use super::*;
     use crate::geometry::cpa;
+    use crate::test_util::*;
 
     #[test]
     fn head_on_both_deviate_to_the_right() {

@@ -218,13 +218,9 @@ impl Policy for RoaPolicy {
 }
 
 #[cfg(test)]
-#[path = "geometry_tests.rs"]
-pub(crate) mod test_util;
-
-#[cfg(test)]
 mod tests {
-    use super::test_util::*;
     use super::*;
+    use crate::test_util::*;
 
     fn is_right_turn(a: u8) -> bool {
         (2..=4).contains(&a)

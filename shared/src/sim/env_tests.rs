@@ -2,44 +2,9 @@
 
 use super::*;
 use crate::sim::FlightInit;
-use crate::units::{M_PER_NM, kt_to_mps};
+use crate::test_util::{big_square, env_with, flight, nm};
+use crate::units::kt_to_mps;
 use std::f64::consts::PI;
-
-fn nm(x: f64, y: f64) -> Vec2 {
-    Vec2::new(x * M_PER_NM, y * M_PER_NM)
-}
-
-/// A 400 NM square centred on the origin.
-fn big_square() -> Airspace {
-    Airspace::from_vertices(vec![
-        nm(-200.0, -200.0),
-        nm(200.0, -200.0),
-        nm(200.0, 200.0),
-        nm(-200.0, 200.0),
-    ])
-    .unwrap()
-}
-
-fn flight(x: f64, y: f64, track_deg: f64, kt: f64) -> FlightInit {
-    let t = track_deg.to_radians();
-    let pos = nm(x, y);
-    // Target 150 NM ahead on the track, so the flight starts on course.
-    FlightInit {
-        position: pos,
-        target: pos + Vec2::from_compass(t) * (150.0 * M_PER_NM),
-        speed_mps: kt_to_mps(kt),
-        track_rad: t,
-    }
-}
-
-fn env_with(flights: Vec<FlightInit>) -> Env {
-    let mut env = Env::new(SimConfig::with_flights(flights.len())).unwrap();
-    env.reset_to(&Scenario {
-        airspace: big_square(),
-        flights,
-    });
-    env
-}
 
 #[test]
 fn straight_line_kinematics_after_k_steps() {

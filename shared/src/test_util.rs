@@ -1,5 +1,5 @@
-//! Crafted encounters shared by the policy tests: a big empty sector and flights placed
-//! in NM, degrees and knots.
+//! Crafted encounters shared by the simulator and policy tests: a big empty sector and
+//! flights placed in NM, degrees and knots.
 
 use crate::config::SimConfig;
 use crate::geometry::Vec2;

@@ -9,35 +9,17 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use airsep::eval::fly_episode;
-use airsep::sim::{Env, FlightStatus, Scenario};
+use airsep::sim::{Env, FlightStatus};
 use airsep::units::m_to_nm;
 
-use crate::ConfigArgs;
 use crate::plot_scene::{Align, Group, Rgb, Scene, Shape, paint, write_gif};
-use crate::policies;
+use crate::simulate_cmd::{Episode, EpisodeArgs};
 
 /// Flags of `render`.
 #[derive(Args, Debug)]
 pub struct RenderArgs {
-    /// Policy flying every flight: none, roa, mvp, dqn.
-    #[arg(long, default_value = "none")]
-    pub policy: String,
-    /// Checkpoint file of the dqn policy.
-    #[arg(long, value_name = "FILE")]
-    pub checkpoint: Option<PathBuf>,
-    /// Scenario seed.
-    #[arg(
-        long,
-        conflicts_with = "scenario",
-        required_unless_present = "scenario"
-    )]
-    pub seed: Option<u64>,
-    /// Scenario file (JSON) to fly instead of a seed.
-    #[arg(long, value_name = "FILE")]
-    pub scenario: Option<PathBuf>,
-    /// Flights (with --seed; the sector area scales with it).
-    #[arg(long)]
-    pub flights: Option<usize>,
+    #[command(flatten)]
+    pub episode: EpisodeArgs,
     /// Output: FILE.svg (one step) or FILE.gif (the whole episode, one frame per step).
     #[arg(long, value_name = "FILE")]
     pub out: PathBuf,
@@ -50,8 +32,6 @@ pub struct RenderArgs {
     /// GIF frame duration in milliseconds.
     #[arg(long, default_value_t = 60, value_name = "MS")]
     pub frame_ms: u32,
-    #[command(flatten)]
-    pub cfg: ConfigArgs,
 }
 
 /// A flight's separation state as drawn.
@@ -506,26 +486,12 @@ pub fn run(a: RenderArgs) -> Result<()> {
     if !(200..=4000).contains(&a.size) {
         bail!("--size {}: expected 200 to 4000 pixels", a.size);
     }
-    let extra: Vec<String> = a
-        .flights
-        .map(|n| format!("sim.flights={n}"))
-        .into_iter()
-        .collect();
-    let run_cfg = a.cfg.load(&extra)?;
-    let (scenario, mut sim_cfg, origin) = match (&a.scenario, a.seed) {
-        (Some(path), _) => {
-            let (s, c) = Scenario::load(path, &run_cfg.sim)?;
-            (s, c, format!("scenario {}", path.display()))
-        }
-        (None, Some(seed)) => (
-            Scenario::generate(&run_cfg.sim, seed)?,
-            run_cfg.sim.clone(),
-            format!("seed {seed}"),
-        ),
-        (None, None) => unreachable!("clap requires --seed or --scenario"),
-    };
-    let (mut policy, obs_layout) = policies::make_for_model(&a.policy, a.checkpoint.as_deref())?;
-    sim_cfg.obs_layout = policies::layout_for(sim_cfg.obs_layout, [obs_layout])?;
+    let Episode {
+        scenario,
+        sim_cfg,
+        mut policy,
+        origin,
+    } = a.episode.prepare()?;
     let mut env = Env::new(sim_cfg)?;
     env.reset_to(&scenario);
     let mut snaps = vec![snapshot(&env)];
@@ -534,7 +500,7 @@ pub fn run(a: RenderArgs) -> Result<()> {
     let last = env.step_count();
     let title = format!(
         "{origin} · policy {} · {} flights · {} conflict pair-steps, min separation {:.1} NM",
-        a.policy,
+        a.episode.policy,
         env.flights().len(),
         m.simultaneous_conflicts,
         m.min_separation_nm

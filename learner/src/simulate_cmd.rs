@@ -8,16 +8,19 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
+use airsep::config::SimConfig;
 use airsep::eval::fly_episode;
+use airsep::policy::Policy;
 use airsep::sim::{Env, Scenario};
 use airsep::trace::write_line;
 
 use crate::ConfigArgs;
 use crate::policies;
 
-/// Flags of `simulate`.
+/// The flags that choose one episode: the scenario (seed or file), the policy flying it
+/// and the configuration; shared by `simulate` and `render`.
 #[derive(Args, Debug)]
-pub struct SimulateArgs {
+pub struct EpisodeArgs {
     /// Scenario seed.
     #[arg(
         long,
@@ -37,31 +40,75 @@ pub struct SimulateArgs {
     /// Flights (with --seed; the sector area scales with it).
     #[arg(long)]
     pub flights: Option<usize>,
+    #[command(flatten)]
+    pub cfg: ConfigArgs,
+}
+
+/// An episode ready to fly.
+pub struct Episode {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Its configuration, with the observation layout the policy reads.
+    pub sim_cfg: SimConfig,
+    /// The policy.
+    pub policy: Box<dyn Policy>,
+    /// Where the scenario came from, in words (`seed 7`, `scenario FILE`).
+    pub origin: String,
+}
+
+impl EpisodeArgs {
+    /// Resolves the scenario, its configuration and the policy.
+    pub fn prepare(&self) -> Result<Episode> {
+        let extra: Vec<String> = self
+            .flights
+            .map(|n| format!("sim.flights={n}"))
+            .into_iter()
+            .collect();
+        let run_cfg = self.cfg.load(&extra)?;
+        let (scenario, mut sim_cfg, origin) = match (&self.scenario, self.seed) {
+            (Some(path), _) => {
+                let (s, c) = Scenario::load(path, &run_cfg.sim)?;
+                (s, c, format!("scenario {}", path.display()))
+            }
+            (None, Some(seed)) => (
+                Scenario::generate(&run_cfg.sim, seed)?,
+                run_cfg.sim.clone(),
+                format!("seed {seed}"),
+            ),
+            (None, None) => unreachable!("clap requires --seed or --scenario"),
+        };
+        let (policy, layout) = policies::make_for_model(&self.policy, self.checkpoint.as_deref())?;
+        sim_cfg.obs_layout = policies::layout_for(sim_cfg.obs_layout, [layout])?;
+        Ok(Episode {
+            scenario,
+            sim_cfg,
+            policy,
+            origin,
+        })
+    }
+}
+
+/// Flags of `simulate`.
+#[derive(Args, Debug)]
+pub struct SimulateArgs {
+    #[command(flatten)]
+    pub episode: EpisodeArgs,
     /// Write the scenario flown as JSON.
     #[arg(long, value_name = "FILE")]
     pub export_scenario: Option<PathBuf>,
     /// Write the trace, one JSON line per step.
     #[arg(long, value_name = "FILE")]
     pub trace: Option<PathBuf>,
-    #[command(flatten)]
-    pub cfg: ConfigArgs,
 }
 
 /// Runs `simulate`.
 pub fn run(a: SimulateArgs) -> Result<()> {
-    let extra: Vec<String> = a
-        .flights
-        .map(|n| format!("sim.flights={n}"))
-        .into_iter()
-        .collect();
-    let run_cfg = a.cfg.load(&extra)?;
-    let (scenario, mut sim_cfg) = match (&a.scenario, a.seed) {
-        (Some(path), _) => Scenario::load(path, &run_cfg.sim)?,
-        (None, Some(seed)) => (Scenario::generate(&run_cfg.sim, seed)?, run_cfg.sim.clone()),
-        (None, None) => unreachable!("clap requires --seed or --scenario"),
-    };
-    let (mut policy, layout) = policies::make_for_model(&a.policy, a.checkpoint.as_deref())?;
-    sim_cfg.obs_layout = policies::layout_for(sim_cfg.obs_layout, [layout])?;
+    let Episode {
+        scenario,
+        sim_cfg,
+        mut policy,
+        ..
+    } = a.episode.prepare()?;
     if let Some(path) = &a.export_scenario {
         let text = serde_json::to_string_pretty(&scenario.to_json(&sim_cfg))?;
         std::fs::write(path, text + "\n")
@@ -96,7 +143,7 @@ pub fn run(a: SimulateArgs) -> Result<()> {
     println!(
         "policy {}: {} steps, success {}, conflicts {} pair-steps / {} pairs, min separation {:.2} NM, \
          arrived {}, exited {}, unfinished {}, reward {:.2}",
-        a.policy,
+        a.episode.policy,
         m.steps,
         m.success(),
         m.simultaneous_conflicts,

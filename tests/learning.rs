@@ -1,7 +1,7 @@
 //! Learning on the simulator itself: the TD loss on simulator transitions falls.
 
 use airsep::dqn::Batch;
-use airsep::rollout::Rollout;
+use airsep::rollout::{Returns, Rollout};
 use airsep::run_config::RunConfig;
 use airsep::training::Learner;
 use rand::SeedableRng;
@@ -15,7 +15,7 @@ fn td_loss_falls_on_simulator_transitions() {
     cfg.dqn.replay_capacity = 5000;
     let mut learner = Learner::new(cfg.clone()).unwrap();
     // Fill replay with transitions of a mixed policy flown in the real simulator.
-    let mut r = Rollout::new(cfg.sim.clone(), cfg.seed, 0, 0).unwrap();
+    let mut r = Rollout::new(cfg.sim.clone(), Returns::ONE_STEP, cfg.seed, 0, 0).unwrap();
     let mut k = 0u8;
     let mut trans = Vec::new();
     while trans.len() < 4000 {

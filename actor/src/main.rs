@@ -21,7 +21,7 @@ use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcError, IpcLimits, RunName, Tr
 use airsep::metrics::EpisodeMetrics;
 use airsep::nn::Mlp;
 use airsep::policy::dqn::DqnPolicy;
-use airsep::rollout::Rollout;
+use airsep::rollout::{Returns, Rollout};
 use airsep::run_config::RunConfig;
 
 /// How an actor explores.
@@ -212,6 +212,7 @@ fn run(a: &Args) -> Result<ExitCode> {
         .map(|k| {
             Rollout::new(
                 cfg.sim.clone(),
+                Returns::of(&cfg.dqn),
                 cfg.seed,
                 a.id * 1024 + k as u32,
                 incarnation << 40,
@@ -246,14 +247,8 @@ fn run(a: &Args) -> Result<ExitCode> {
             let ended = r.step(
                 |env, acts| policy.act_explore(env, eps, &mut rng, acts),
                 |t| {
-                    let rec = TransitionRecord::new(
-                        t.obs,
-                        t.action,
-                        t.reward,
-                        t.next_obs,
-                        t.done,
-                        version as u32,
-                    );
+                    let rec =
+                        TransitionRecord::from_transition(&t.transition(), 0.0, version as u32);
                     if !batch.push(rec) {
                         spill.push(rec);
                     }

@@ -120,16 +120,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
                 for r in recs {
                     // A bad record (non-finite values) is refused by replay; count it
                     // rather than let one actor stop the run.
-                    if learner
-                        .insert(
-                            &r.obs[..d],
-                            r.action,
-                            r.reward,
-                            &r.next_obs[..d],
-                            r.is_done(),
-                        )
-                        .is_err()
-                    {
+                    if learner.insert(&r.transition(d)).is_err() {
                         rejected += 1;
                     }
                 }

@@ -22,7 +22,9 @@ use crate::run_config::RunConfig;
 const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version of the envelope and payload layout; bump on any change to `TrainState`.
 /// Version 3: `SimConfig` gained `obs_layout` and `reward.k_workload` (in `TrainState`).
-pub const FORMAT_VERSION: u32 = 3;
+/// Version 4: replay stores n-step horizons and priorities; `DqnConfig` gained the
+/// dueling, n-step and prioritised-replay settings.
+pub const FORMAT_VERSION: u32 = 4;
 /// The oldest version whose `ModelFile` payload this build still reads: `ModelFile` has
 /// not changed since version 2, so shipped models of version 2 stay usable.
 pub const OLDEST_MODEL_VERSION: u32 = 2;
@@ -383,8 +385,15 @@ mod tests {
         let mut l = Learner::new(c).unwrap();
         let o = vec![0.5f32; 35];
         for k in 0..30 {
-            l.insert(&o, (k % 10) as u8, -0.1 * k as f32, &o, k % 7 == 0)
-                .unwrap();
+            l.insert(&crate::dqn::Transition {
+                obs: &o,
+                action: (k % 10) as u8,
+                reward: -0.1 * k as f32,
+                next_obs: &o,
+                done: k % 7 == 0,
+                horizon: 1 + (k % 3) as u8,
+            })
+            .unwrap();
         }
         l.state
     }

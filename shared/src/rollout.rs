@@ -1,11 +1,38 @@
 //! Flying episodes for training: a simulator, its stream of scenario seeds, and the
-//! transitions each step yields (one per flight that acted). Used the same way by the
-//! inline trainer and by every actor process.
+//! transitions each step yields (one per flight that acted, or with n-step returns one
+//! per flight once n steps of it are known). Used the same way by the inline trainer
+//! and by every actor process.
 
 use crate::checkpoint::EpisodeInFlight;
 use crate::config::SimConfig;
+use crate::dqn::{DqnConfig, NStep, NStepTransition, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::sim::{Env, ScenarioError};
+
+/// How transitions accumulate rewards: over `n_step` steps discounted by `gamma`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Returns {
+    /// Steps per return (1: plain one-step transitions).
+    pub n_step: usize,
+    /// Discount between the summed rewards.
+    pub gamma: f32,
+}
+
+impl Returns {
+    /// Plain one-step transitions.
+    pub const ONE_STEP: Returns = Returns {
+        n_step: 1,
+        gamma: 1.0,
+    };
+
+    /// The returns a DQN configuration learns from.
+    pub fn of(dqn: &DqnConfig) -> Self {
+        Self {
+            n_step: dqn.n_step,
+            gamma: dqn.gamma as f32,
+        }
+    }
+}
 
 /// The scenario seed of training episode `episode` of actor `actor` in a run.
 ///
@@ -30,10 +57,40 @@ pub struct StepTransition<'a> {
     pub action: u8,
     /// Reward of the step.
     pub reward: f32,
-    /// Observation after the step (zeros when terminal).
+    /// Observation `horizon` steps after `obs` (zeros when terminal).
     pub next_obs: &'a [f32],
-    /// The flight became done in this step.
+    /// The flight became done within the horizon.
     pub done: bool,
+    /// Steps (rewards summed) between `obs` and `next_obs`.
+    pub horizon: u8,
+}
+
+impl<'a> StepTransition<'a> {
+    /// The transition as replay stores it.
+    pub fn transition(&self) -> Transition<'a> {
+        Transition {
+            obs: self.obs,
+            action: self.action,
+            reward: self.reward,
+            next_obs: self.next_obs,
+            done: self.done,
+            horizon: self.horizon,
+        }
+    }
+}
+
+impl<'a> From<NStepTransition<'a>> for StepTransition<'a> {
+    fn from(t: NStepTransition<'a>) -> Self {
+        Self {
+            flight: t.flight,
+            obs: t.obs,
+            action: t.action,
+            reward: t.reward,
+            next_obs: t.next_obs,
+            done: t.done,
+            horizon: t.horizon,
+        }
+    }
 }
 
 /// A simulator flying consecutive training episodes.
@@ -46,17 +103,26 @@ pub struct Rollout {
     prev_obs: Vec<f32>,
     actions: Vec<u8>,
     record: EpisodeInFlight,
+    nstep: NStep,
 }
 
 impl Rollout {
     /// Starts episode `episode` of actor `actor`.
     pub fn new(
         cfg: SimConfig,
+        returns: Returns,
         run_seed: u64,
         actor: u32,
         episode: u64,
     ) -> Result<Self, ScenarioError> {
         let env = Env::new(cfg)?;
+        let nstep = NStep::new(returns.n_step, returns.gamma, env.obs_dim()).map_err(|e| {
+            ScenarioError::Invalid {
+                path: "config".into(),
+                field: "dqn.n_step".into(),
+                message: e.to_string(),
+            }
+        })?;
         let mut r = Self {
             env,
             run_seed,
@@ -65,21 +131,24 @@ impl Rollout {
             prev_obs: Vec::new(),
             actions: Vec::new(),
             record: EpisodeInFlight::default(),
+            nstep,
         };
         r.start_episode()?;
         Ok(r)
     }
 
     /// Restores episode `episode` part-way through by replaying its recorded actions, so
-    /// a resumed run continues from exactly the state it stopped in.
+    /// a resumed run continues from exactly the state it stopped in (the n-step
+    /// accumulators refill; the transitions they complete were stored before the stop).
     pub fn resume(
         cfg: SimConfig,
+        returns: Returns,
         run_seed: u64,
         actor: u32,
         episode: u64,
         in_flight: &EpisodeInFlight,
     ) -> Result<Self, ScenarioError> {
-        let mut r = Self::new(cfg, run_seed, actor, episode)?;
+        let mut r = Self::new(cfg, returns, run_seed, actor, episode)?;
         let n = r.env.flights().len();
         // `%` rather than `is_multiple_of`, which is newer than the crate's MSRV (1.85).
         #[allow(clippy::manual_is_multiple_of)]
@@ -94,11 +163,10 @@ impl Rollout {
             if r.env.is_over() {
                 break;
             }
-            r.env.step(acts);
+            r.actions.copy_from_slice(acts);
+            r.advance(|_| {});
         }
         r.record.actions.clone_from(&in_flight.actions);
-        r.prev_obs.clear();
-        r.prev_obs.extend_from_slice(r.env.obs_all());
         Ok(r)
     }
 
@@ -113,7 +181,33 @@ impl Rollout {
         self.prev_obs.extend_from_slice(self.env.obs_all());
         self.actions.clear();
         self.actions.resize(self.env.flights().len(), 0);
+        self.nstep.clear();
         Ok(())
+    }
+
+    /// Steps the simulator with `self.actions` and feeds every acting flight's
+    /// one-step transition through the n-step accumulators.
+    fn advance(&mut self, mut emit: impl FnMut(StepTransition<'_>)) {
+        self.env.step(&self.actions);
+        let d = self.env.obs_dim();
+        for i in 0..self.env.flights().len() {
+            if !self.env.acted(i) {
+                continue;
+            }
+            self.nstep.push(
+                i,
+                &self.prev_obs[i * d..(i + 1) * d],
+                self.actions[i],
+                self.env.rewards()[i],
+                self.env.obs(i),
+                self.env.terminal(i),
+                |t| emit(t.into()),
+            );
+        }
+        if self.env.is_over() {
+            self.nstep.end_episode(|t| emit(t.into()));
+        }
+        self.prev_obs.copy_from_slice(self.env.obs_all());
     }
 
     /// The simulator (its current state is what the policy should act on).
@@ -137,32 +231,17 @@ impl Rollout {
     pub fn step(
         &mut self,
         choose: impl FnOnce(&Env, &mut [u8]),
-        mut emit: impl FnMut(StepTransition<'_>),
+        emit: impl FnMut(StepTransition<'_>),
     ) -> Result<Option<EpisodeMetrics>, ScenarioError> {
         choose(&self.env, &mut self.actions);
-        self.env.step(&self.actions);
+        self.advance(emit);
         self.record.actions.extend_from_slice(&self.actions);
-        let d = self.env.obs_dim();
-        for i in 0..self.env.flights().len() {
-            if !self.env.acted(i) {
-                continue;
-            }
-            emit(StepTransition {
-                flight: i,
-                obs: &self.prev_obs[i * d..(i + 1) * d],
-                action: self.actions[i],
-                reward: self.env.rewards()[i],
-                next_obs: self.env.obs(i),
-                done: self.env.terminal(i),
-            });
-        }
         if self.env.is_over() {
             let m = self.env.metrics().clone();
             self.episode += 1;
             self.start_episode()?;
             return Ok(Some(m));
         }
-        self.prev_obs.copy_from_slice(self.env.obs_all());
         Ok(None)
     }
 }
@@ -183,7 +262,7 @@ mod tests {
     #[test]
     fn transitions_chain_and_resume_replays_exactly() {
         let cfg = SimConfig::default();
-        let mut r = Rollout::new(cfg.clone(), 9, 0, 0).unwrap();
+        let mut r = Rollout::new(cfg.clone(), Returns::ONE_STEP, 9, 0, 0).unwrap();
         let mut k = 0u8;
         let mut last_next: Vec<Vec<f32>> = vec![Vec::new(); 10];
         let mut n = 0;
@@ -209,8 +288,83 @@ mod tests {
             .unwrap();
         }
         assert!(n > 0);
-        let back = Rollout::resume(cfg, 9, 0, r.episode(), r.in_flight()).unwrap();
+        let back =
+            Rollout::resume(cfg, Returns::ONE_STEP, 9, 0, r.episode(), r.in_flight()).unwrap();
         assert_eq!(back.env().obs_all(), r.env().obs_all());
         assert_eq!(back.env().metrics(), r.env().metrics());
+    }
+
+    /// Every transition of a run, as owned values.
+    type Owned = (usize, Vec<f32>, u8, f32, Vec<f32>, bool, u8);
+
+    fn fly(r: &mut Rollout, steps: usize, out: &mut Vec<Owned>) -> usize {
+        let mut acted = 0;
+        for s in 0..steps {
+            r.step(
+                |env, a| {
+                    for (i, x) in a.iter_mut().enumerate() {
+                        *x = ((s * 3 + i * 7) % 10) as u8;
+                    }
+                    acted += env.flights().iter().filter(|f| f.is_active()).count();
+                },
+                |t| {
+                    out.push((
+                        t.flight,
+                        t.obs.to_vec(),
+                        t.action,
+                        t.reward,
+                        t.next_obs.to_vec(),
+                        t.done,
+                        t.horizon,
+                    ))
+                },
+            )
+            .unwrap();
+        }
+        acted
+    }
+
+    #[test]
+    fn n_step_rollouts_emit_every_step_once_and_resume_exactly() {
+        let cfg = SimConfig::default();
+        let returns = Returns {
+            n_step: 4,
+            gamma: 0.9,
+        };
+        let mut r = Rollout::new(cfg.clone(), returns, 5, 0, 0).unwrap();
+        let mut all = Vec::new();
+        // Several whole episodes: each acting flight-step leaves exactly one transition.
+        let mut acted = 0;
+        while r.episode() < 3 {
+            acted += fly(&mut r, 1, &mut all);
+        }
+        let mut one = Rollout::new(cfg.clone(), Returns::ONE_STEP, 5, 0, 0).unwrap();
+        let mut ones = Vec::new();
+        while one.episode() < 3 {
+            fly(&mut one, 1, &mut ones);
+        }
+        assert_eq!(all.len(), acted, "one n-step transition per flight-step");
+        assert_eq!(all.len(), ones.len());
+        assert!(all.iter().all(|t| (1..=4).contains(&t.6)));
+        assert!(all.iter().any(|t| t.6 == 4) && all.iter().any(|t| t.6 < 4));
+        // A 4-step return is the discounted sum of the 4 one-step rewards it spans.
+        let first = &all[0];
+        let f = first.0;
+        let rewards: Vec<f32> = ones.iter().filter(|t| t.0 == f).map(|t| t.3).collect();
+        let want: f32 = (0..usize::from(first.6))
+            .map(|k| 0.9f32.powi(k as i32) * rewards[k])
+            .sum();
+        assert!((first.3 - want).abs() < 1e-5, "{} vs {want}", first.3);
+
+        // Stop part-way through an episode, resume, and the rest is identical.
+        let mut a = Rollout::new(cfg.clone(), returns, 6, 1, 0).unwrap();
+        let mut head = Vec::new();
+        fly(&mut a, 7, &mut head);
+        let mut b = Rollout::resume(cfg, returns, 6, 1, a.episode(), a.in_flight()).unwrap();
+        let (mut rest_a, mut rest_b) = (Vec::new(), Vec::new());
+        fly(&mut a, 200, &mut rest_a);
+        fly(&mut b, 200, &mut rest_b);
+        assert!(!rest_a.is_empty());
+        assert_eq!(rest_a, rest_b);
     }
 }

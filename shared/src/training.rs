@@ -9,12 +9,12 @@ use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::checkpoint::TrainState;
-use crate::dqn::{Agent, Batch, DqnError, LearnStats, ReplayBuffer};
+use crate::dqn::{Agent, Batch, DqnError, LearnStats, ReplayBuffer, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::ObsLayout;
 use crate::policy::roa::RoaPolicy;
 use crate::policy::{NUM_ACTIONS, Policy};
-use crate::rollout::{Rollout, StepTransition};
+use crate::rollout::{Returns, Rollout, StepTransition};
 use crate::run_config::RunConfig;
 use crate::sim::ScenarioError;
 
@@ -93,16 +93,9 @@ impl Learner {
 
     /// Stores a transition; once learning has started it earns `replay_ratio / batch`
     /// learn steps.
-    pub fn insert(
-        &mut self,
-        obs: &[f32],
-        action: u8,
-        reward: f32,
-        next: &[f32],
-        done: bool,
-    ) -> Result<(), TrainError> {
+    pub fn insert(&mut self, t: &Transition<'_>) -> Result<(), TrainError> {
         let s = &mut self.state;
-        s.replay.push(obs, action, reward, next, done)?;
+        s.replay.push_transition(t)?;
         s.transitions += 1;
         if s.replay.len() >= s.config.dqn.learning_starts {
             s.learn_credit += s.config.train.replay_ratio / s.config.dqn.batch_size as f64;
@@ -179,6 +172,7 @@ struct Pending {
     actions: Vec<u8>,
     rewards: Vec<f32>,
     dones: Vec<bool>,
+    horizons: Vec<u8>,
 }
 
 impl InlineTrainer {
@@ -186,9 +180,10 @@ impl InlineTrainer {
     pub fn new(learner: Learner) -> Result<Self, TrainError> {
         let s = &learner.state;
         let cfg = s.config.sim.clone();
+        let returns = Returns::of(&s.config.dqn);
         let rollout = match &s.episode {
-            Some(ep) => Rollout::resume(cfg, s.config.seed, 0, s.episodes, ep)?,
-            None => Rollout::new(cfg, s.config.seed, 0, s.episodes)?,
+            Some(ep) => Rollout::resume(cfg, returns, s.config.seed, 0, s.episodes, ep)?,
+            None => Rollout::new(cfg, returns, s.config.seed, 0, s.episodes)?,
         };
         Ok(Self {
             learner,
@@ -246,12 +241,14 @@ impl InlineTrainer {
         pending.actions.clear();
         pending.rewards.clear();
         pending.dones.clear();
+        pending.horizons.clear();
         let ended = rollout.step(choose, |t: StepTransition<'_>| {
             pending.obs.extend_from_slice(t.obs);
             pending.next.extend_from_slice(t.next_obs);
             pending.actions.push(t.action);
             pending.rewards.push(t.reward);
             pending.dones.push(t.done);
+            pending.horizons.push(t.horizon);
         })?;
         if let Some(e) = act_err {
             return Err(e.into());
@@ -262,13 +259,14 @@ impl InlineTrainer {
                 &pending.obs[k * d..(k + 1) * d],
                 &pending.next[k * d..(k + 1) * d],
             );
-            learner.insert(
-                o,
-                pending.actions[k],
-                pending.rewards[k],
-                n,
-                pending.dones[k],
-            )?;
+            learner.insert(&Transition {
+                obs: o,
+                action: pending.actions[k],
+                reward: pending.rewards[k],
+                next_obs: n,
+                done: pending.dones[k],
+                horizon: pending.horizons[k],
+            })?;
         }
         learner.state.env_steps += 1;
         if ended.is_some() {
@@ -342,25 +340,47 @@ mod tests {
 
     #[test]
     fn stop_and_resume_equals_one_go_through_a_checkpoint() {
-        let whole = train(small(), 400);
-        let first = train(small(), 250);
-        let bytes = crate::checkpoint::encode(crate::checkpoint::Kind::Train, &first);
-        let back: TrainState =
-            crate::checkpoint::decode(&bytes, crate::checkpoint::Kind::Train, "mem").unwrap();
-        let mut t = InlineTrainer::new(Learner::from_state(back).unwrap()).unwrap();
-        for _ in 0..150 {
-            t.step().unwrap();
+        for n_step in [1, 3] {
+            let mut c = small();
+            c.dqn.n_step = n_step;
+            let whole = train(c.clone(), 400);
+            let first = train(c.clone(), 250);
+            let bytes = crate::checkpoint::encode(crate::checkpoint::Kind::Train, &first);
+            let back: TrainState =
+                crate::checkpoint::decode(&bytes, crate::checkpoint::Kind::Train, "mem").unwrap();
+            let mut t = InlineTrainer::new(Learner::from_state(back).unwrap()).unwrap();
+            for _ in 0..150 {
+                t.step().unwrap();
+            }
+            let resumed = t.state();
+            assert_eq!(resumed.env_steps, whole.env_steps);
+            assert_eq!(resumed.transitions, whole.transitions, "n_step {n_step}");
+            assert_eq!(resumed.agent.learn_steps(), whole.agent.learn_steps());
+            assert_eq!(
+                resumed.agent.online().params(),
+                whole.agent.online().params()
+            );
+            assert_eq!(
+                resumed.agent.target().params(),
+                whole.agent.target().params()
+            );
+            assert_eq!(resumed.replay, whole.replay);
         }
-        let resumed = t.state();
-        assert_eq!(resumed.env_steps, whole.env_steps);
-        assert_eq!(resumed.agent.learn_steps(), whole.agent.learn_steps());
-        assert_eq!(
-            resumed.agent.online().params(),
-            whole.agent.online().params()
-        );
-        assert_eq!(
-            resumed.agent.target().params(),
-            whole.agent.target().params()
+    }
+
+    #[test]
+    fn n_step_training_stores_multi_step_transitions() {
+        let mut c = small();
+        c.dqn.n_step = 5;
+        let s = train(c, 300);
+        let horizons: Vec<u8> = (0..s.replay.len())
+            .map(|i| s.replay.get(i).unwrap().horizon)
+            .collect();
+        assert!(horizons.iter().all(|&h| (1..=5).contains(&h)));
+        assert!(horizons.iter().filter(|&&h| h == 5).count() > horizons.len() / 2);
+        assert!(
+            horizons.contains(&1),
+            "terminal flights flush short returns"
         );
     }
 

@@ -189,9 +189,9 @@ impl Agent {
         Ok(())
     }
 
-    /// TD targets `y = r + gamma (1 - done) Q_target(s', a*)` for the batch,
-    /// with `a* = argmax_a Q_target(s', a)`, or `argmax_a Q_online(s', a)`
-    /// under Double DQN.
+    /// TD targets `y = r + gamma^k (1 - done) Q_target(s', a*)` for the batch, with
+    /// `k` the transition's horizon (1, or n for n-step returns) and
+    /// `a* = argmax_a Q_target(s', a)`, or `argmax_a Q_online(s', a)` under Double DQN.
     pub fn td_targets(&mut self, batch: &Batch) -> Result<&[f32], DqnError> {
         self.check_batch(batch)?;
         self.compute_targets(batch)?;
@@ -202,6 +202,14 @@ impl Agent {
         let n = batch.len();
         let k = self.n_actions();
         let gamma = self.config.gamma as f32;
+        // gamma^1 is gamma itself, so one-step targets are bit-identical to plain DQN's.
+        let discount = |h: u8| {
+            if h == 1 {
+                gamma
+            } else {
+                gamma.powi(i32::from(h))
+            }
+        };
         let ws = &mut self.ws;
         ws.targets.resize(n, 0.0);
         self.target.forward(batch.next_obs(), n, &mut ws.target)?;
@@ -210,6 +218,7 @@ impl Agent {
             .rewards()
             .iter()
             .zip(batch.dones())
+            .zip(batch.horizons())
             .zip(&mut ws.targets);
         if self.config.double_dqn {
             self.online.forward(batch.next_obs(), n, &mut ws.online)?;
@@ -218,12 +227,12 @@ impl Agent {
                 .output_slice()
                 .chunks_exact(k)
                 .zip(qt.chunks_exact(k));
-            for (((&r, &d), y), (co, ct)) in bootstrap.zip(cols) {
-                *y = r + gamma * (1.0 - d) * ct[argmax(co)];
+            for ((((&r, &d), &h), y), (co, ct)) in bootstrap.zip(cols) {
+                *y = r + discount(h) * (1.0 - d) * ct[argmax(co)];
             }
         } else {
-            for (((&r, &d), y), ct) in bootstrap.zip(qt.chunks_exact(k)) {
-                *y = r + gamma * (1.0 - d) * ct[argmax(ct)];
+            for ((((&r, &d), &h), y), ct) in bootstrap.zip(qt.chunks_exact(k)) {
+                *y = r + discount(h) * (1.0 - d) * ct[argmax(ct)];
             }
         }
         Ok(())
@@ -503,6 +512,26 @@ mod tests {
         // Vanilla: 0.5 + 0.5 * max(1, 3); double: 0.5 + 0.5 * Q_target(s', argmax online = 0).
         assert_eq!(targets[0], [2.0, 2.0]);
         assert_eq!(targets[1], [1.0, 2.0]);
+    }
+
+    #[test]
+    fn n_step_targets_discount_by_gamma_to_the_horizon() {
+        let mut batch = Batch::new(1, 3);
+        for (i, h) in [1u8, 3, 5].into_iter().enumerate() {
+            batch.set(i, &[1.0], 0, 0.5, &[1.0], false).unwrap();
+            batch.set_horizon(i, h).unwrap();
+        }
+        assert!(batch.set_horizon(0, 0).is_err());
+        let config = DqnConfig {
+            hidden_sizes: vec![],
+            gamma: 0.5,
+            ..DqnConfig::default()
+        };
+        let mut agent = Agent::new(config, 1, 2, &mut rng(0)).unwrap();
+        // max_a Q_target(s') = 4 for every sample.
+        agent.target.set_params(&[4.0, 1.0, 0.0, 0.0]).unwrap();
+        let y = agent.td_targets(&batch).unwrap();
+        assert_eq!(y, [0.5 + 0.5 * 4.0, 0.5 + 0.125 * 4.0, 0.5 + 0.03125 * 4.0]);
     }
 
     #[test]

@@ -43,6 +43,27 @@ pub struct DqnConfig {
     /// Double DQN: the online network picks the next action and the target
     /// network values it, which curbs max-operator overestimation. Default false.
     pub double_dqn: bool,
+    /// Dueling heads (Wang et al. 2016): the last hidden layer becomes two streams
+    /// of its size, one estimating the state value V(s), one the advantages
+    /// A(s, a); Q = V + A - mean(A). Actors receive the equivalent plain network
+    /// (one layer wider). Default false.
+    pub dueling: bool,
+    /// Steps per return: a transition carries `r_t + ... + gamma^(n-1) r_(t+n-1)`
+    /// and bootstraps from s_(t+n) with gamma^n, so a late reward (an arrival, an
+    /// exit) reaches the action that earned it n times sooner. 1 is plain
+    /// one-step DQN. Default 1.
+    pub n_step: usize,
+    /// Prioritised replay (Schaul et al. 2016, Ape-X): transitions are drawn with
+    /// probability proportional to priority^alpha, priority = |TD error| +
+    /// priority_eps, first computed by the actor that flew it, then refreshed after
+    /// each learn step; importance weights (N P)^-beta correct the bias. Default false.
+    pub prioritized: bool,
+    /// How strongly priorities skew sampling: 0 is uniform. Default 0.6.
+    pub priority_alpha: f64,
+    /// Importance-sampling correction exponent: 1 removes all bias. Default 0.4.
+    pub priority_beta: f64,
+    /// Added to every |TD error| so no transition is never drawn. Default 1e-3.
+    pub priority_eps: f64,
     /// Exploration floor, epsilon after infinitely many environment steps. Default 0.1.
     pub eps_min: f64,
     /// Exploration at the first environment step. Default 1.
@@ -78,6 +99,12 @@ impl DqnConfig {
             target_update_every: 10,
             tau: 1.0,
             double_dqn: false,
+            dueling: false,
+            n_step: 1,
+            prioritized: false,
+            priority_alpha: 0.6,
+            priority_beta: 0.4,
+            priority_eps: 1e-3,
             eps_min: 0.1,
             eps_max: 1.0,
             eps_decay: 1e-4,
@@ -105,11 +132,30 @@ impl DqnConfig {
     }
 
     /// Layer sizes of the Q-network for this observation and action count.
+    ///
+    /// This is the network actors fly and models ship: under `dueling` it is the
+    /// plain network equivalent to the two-stream one the learner trains, whose last
+    /// hidden layer holds both streams (twice as wide).
     pub fn layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
         let mut s = Vec::with_capacity(self.hidden_sizes.len() + 2);
         s.push(obs_dim);
         s.extend_from_slice(&self.hidden_sizes);
+        if self.dueling && !self.hidden_sizes.is_empty() {
+            let last_hidden = s.len() - 1;
+            s[last_hidden] *= 2;
+        }
         s.push(n_actions);
+        s
+    }
+
+    /// Layer sizes of the network the learner trains: [`Self::layer_sizes`], except
+    /// that under `dueling` the output is V(s) followed by the n advantages.
+    pub fn train_layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
+        let mut s = self.layer_sizes(obs_dim, n_actions);
+        if self.dueling {
+            let out = s.len() - 1;
+            s[out] += 1;
+        }
         s
     }
 
@@ -146,6 +192,26 @@ impl DqnConfig {
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad(format!("tau {} must be in (0, 1]", self.tau));
         }
+        if !(1..=64).contains(&self.n_step) {
+            return bad(format!("n_step {} must be between 1 and 64", self.n_step));
+        }
+        if self.dueling && self.hidden_sizes.is_empty() {
+            return bad("dueling needs at least one hidden layer to split into streams".into());
+        }
+        for (name, v, lo, hi) in [
+            ("priority_alpha", self.priority_alpha, 0.0, 1.0),
+            ("priority_beta", self.priority_beta, 0.0, 1.0),
+        ] {
+            if !(lo..=hi).contains(&v) {
+                return bad(format!("{name} {v} must be in [{lo}, {hi}]"));
+            }
+        }
+        if !(self.priority_eps > 0.0 && self.priority_eps.is_finite()) {
+            return bad(format!(
+                "priority_eps {} must be finite and > 0",
+                self.priority_eps
+            ));
+        }
         self.epsilon().validate()?;
         Ok(())
     }
@@ -165,7 +231,8 @@ mod tests {
             (64, 10_000, 10)
         );
         assert_eq!((c.eps_min, c.eps_max, c.eps_decay), (0.1, 1.0, 1e-4));
-        assert!(!c.double_dqn);
+        assert!(!c.double_dqn && !c.dueling && !c.prioritized);
+        assert_eq!(c.n_step, 1);
         c.validate().unwrap();
         assert_eq!(DqnConfig::default(), c);
     }
@@ -195,6 +262,27 @@ mod tests {
             },
             DqnConfig {
                 lr: 0.0,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                n_step: 0,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                n_step: 65,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                dueling: true,
+                hidden_sizes: vec![],
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                priority_alpha: 1.5,
+                ..DqnConfig::default()
+            },
+            DqnConfig {
+                priority_eps: 0.0,
                 ..DqnConfig::default()
             },
             DqnConfig {

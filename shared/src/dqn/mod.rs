@@ -5,11 +5,13 @@
 pub mod agent;
 pub mod config;
 pub mod epsilon;
+pub mod nstep;
 pub mod replay;
 
 pub use agent::{Agent, LearnStats};
 pub use config::DqnConfig;
 pub use epsilon::EpsilonSchedule;
+pub use nstep::{NStep, NStepTransition};
 pub use replay::{Batch, ReplayBuffer, Transition};
 
 use crate::nn::NnError;

@@ -25,6 +25,8 @@ pub struct ReplayBuffer {
     actions: Vec<u8>,
     rewards: Vec<f32>,
     dones: Vec<bool>,
+    /// Rewards summed into each transition (n-step returns; 1 for one-step).
+    horizons: Vec<u8>,
 }
 
 /// Unchecked wire form of [`ReplayBuffer`], validated on deserialisation.
@@ -39,6 +41,7 @@ struct ReplayData {
     actions: Vec<u8>,
     rewards: Vec<f32>,
     dones: Vec<bool>,
+    horizons: Vec<u8>,
 }
 
 impl TryFrom<ReplayData> for ReplayBuffer {
@@ -55,6 +58,8 @@ impl TryFrom<ReplayData> for ReplayBuffer {
             && d.next_obs.len() == len * d.obs_dim
             && d.rewards.len() == len
             && d.dones.len() == len
+            && d.horizons.len() == len
+            && d.horizons.iter().all(|&h| h >= 1)
             && d.pushed >= len as u64;
         if !consistent {
             return Err(DqnError::Corrupt(format!(
@@ -76,6 +81,7 @@ impl TryFrom<ReplayData> for ReplayBuffer {
             actions: d.actions,
             rewards: d.rewards,
             dones: d.dones,
+            horizons: d.horizons,
         };
         b.reserve_full();
         Ok(b)
@@ -95,6 +101,8 @@ pub struct Transition<'a> {
     pub next_obs: &'a [f32],
     /// Whether s' is terminal (no bootstrapping from it).
     pub done: bool,
+    /// Rewards summed into `reward`: s' is this many steps after s.
+    pub horizon: u8,
 }
 
 fn check_len(what: &'static str, expected: usize, got: usize) -> Result<(), DqnError> {
@@ -136,6 +144,7 @@ impl ReplayBuffer {
             actions: Vec::new(),
             rewards: Vec::new(),
             dones: Vec::new(),
+            horizons: Vec::new(),
         };
         b.reserve_full();
         Ok(b)
@@ -148,10 +157,10 @@ impl ReplayBuffer {
         self.actions.reserve_exact(free);
         self.rewards.reserve_exact(free);
         self.dones.reserve_exact(free);
+        self.horizons.reserve_exact(free);
     }
 
-    /// Stores one transition, overwriting the oldest when full. Rejects
-    /// wrong-length or non-finite data, which would poison every later batch.
+    /// Stores a one-step transition, overwriting the oldest when full.
     pub fn push(
         &mut self,
         obs: &[f32],
@@ -160,25 +169,45 @@ impl ReplayBuffer {
         next_obs: &[f32],
         done: bool,
     ) -> Result<(), DqnError> {
-        check_len("obs", self.obs_dim, obs.len())?;
-        check_len("next_obs", self.obs_dim, next_obs.len())?;
-        check_finite("obs", obs)?;
-        check_finite("next_obs", next_obs)?;
-        check_finite("reward", &[reward])?;
+        self.push_transition(&Transition {
+            obs,
+            action,
+            reward,
+            next_obs,
+            done,
+            horizon: 1,
+        })
+    }
+
+    /// Stores a transition, overwriting the oldest when full. Rejects wrong-length
+    /// or non-finite data, which would poison every later batch, and a zero horizon.
+    pub fn push_transition(&mut self, t: &Transition<'_>) -> Result<(), DqnError> {
+        check_len("obs", self.obs_dim, t.obs.len())?;
+        check_len("next_obs", self.obs_dim, t.next_obs.len())?;
+        check_finite("obs", t.obs)?;
+        check_finite("next_obs", t.next_obs)?;
+        check_finite("reward", &[t.reward])?;
+        if t.horizon == 0 {
+            return Err(DqnError::Config(
+                "a transition's horizon must be >= 1".into(),
+            ));
+        }
         let d = self.obs_dim;
         if self.actions.len() < self.capacity {
-            self.obs.extend_from_slice(obs);
-            self.next_obs.extend_from_slice(next_obs);
-            self.actions.push(action);
-            self.rewards.push(reward);
-            self.dones.push(done);
+            self.obs.extend_from_slice(t.obs);
+            self.next_obs.extend_from_slice(t.next_obs);
+            self.actions.push(t.action);
+            self.rewards.push(t.reward);
+            self.dones.push(t.done);
+            self.horizons.push(t.horizon);
         } else {
             let i = self.next;
-            self.obs[i * d..(i + 1) * d].copy_from_slice(obs);
-            self.next_obs[i * d..(i + 1) * d].copy_from_slice(next_obs);
-            self.actions[i] = action;
-            self.rewards[i] = reward;
-            self.dones[i] = done;
+            self.obs[i * d..(i + 1) * d].copy_from_slice(t.obs);
+            self.next_obs[i * d..(i + 1) * d].copy_from_slice(t.next_obs);
+            self.actions[i] = t.action;
+            self.rewards[i] = t.reward;
+            self.dones[i] = t.done;
+            self.horizons[i] = t.horizon;
         }
         self.next = (self.next + 1) % self.capacity;
         self.pushed += 1;
@@ -211,9 +240,12 @@ impl ReplayBuffer {
     }
 
     /// Bytes of storage one transition occupies (two observations, action,
-    /// reward, done flag).
+    /// reward, done flag, horizon).
     pub fn bytes_per_transition(&self) -> usize {
-        2 * self.obs_dim * size_of::<f32>() + size_of::<u8>() + size_of::<f32>() + size_of::<bool>()
+        2 * self.obs_dim * size_of::<f32>()
+            + 2 * size_of::<u8>()
+            + size_of::<f32>()
+            + size_of::<bool>()
     }
 
     /// Transition number `i` counted from the oldest stored one.
@@ -237,6 +269,7 @@ impl ReplayBuffer {
             reward: self.rewards[s],
             next_obs: &self.next_obs[s * d..(s + 1) * d],
             done: self.dones[s],
+            horizon: self.horizons[s],
         }
     }
 
@@ -262,6 +295,7 @@ impl ReplayBuffer {
             out.actions[j] = self.actions[s];
             out.rewards[j] = self.rewards[s];
             out.dones[j] = if self.dones[s] { 1.0 } else { 0.0 };
+            out.horizons[j] = self.horizons[s];
         }
         Ok(())
     }
@@ -278,6 +312,7 @@ pub struct Batch {
     rewards: Vec<f32>,
     next_obs: Vec<f32>,
     dones: Vec<f32>,
+    horizons: Vec<u8>,
 }
 
 impl Batch {
@@ -295,6 +330,7 @@ impl Batch {
         self.actions.resize(len, 0);
         self.rewards.resize(len, 0.0);
         self.dones.resize(len, 0.0);
+        self.horizons.resize(len, 1);
     }
 
     /// Overwrites transition `i` (for hand-built batches).
@@ -321,7 +357,23 @@ impl Batch {
         self.actions[i] = action;
         self.rewards[i] = reward;
         self.dones[i] = if done { 1.0 } else { 0.0 };
+        self.horizons[i] = 1;
         Ok(())
+    }
+
+    /// Sets transition `i`'s horizon (for hand-built n-step batches).
+    pub fn set_horizon(&mut self, i: usize, horizon: u8) -> Result<(), DqnError> {
+        let len = self.len();
+        match self.horizons.get_mut(i) {
+            Some(h) if horizon >= 1 => {
+                *h = horizon;
+                Ok(())
+            }
+            Some(_) => Err(DqnError::Config(
+                "a transition's horizon must be >= 1".into(),
+            )),
+            None => Err(DqnError::IndexOutOfRange { index: i, len }),
+        }
     }
 
     /// Number of transitions.
@@ -362,6 +414,11 @@ impl Batch {
     /// 1.0 where s' is terminal, else 0.0.
     pub fn dones(&self) -> &[f32] {
         &self.dones
+    }
+
+    /// Steps between s and s' (the TD target discounts by gamma to this power).
+    pub fn horizons(&self) -> &[u8] {
+        &self.horizons
     }
 }
 
@@ -496,6 +553,6 @@ mod tests {
     #[test]
     fn memory_per_transition_counts_both_observations() {
         let b = ReplayBuffer::new(35, 10).unwrap();
-        assert_eq!(b.bytes_per_transition(), 2 * 35 * 4 + 1 + 4 + 1);
+        assert_eq!(b.bytes_per_transition(), 2 * 35 * 4 + 1 + 1 + 4 + 1);
     }
 }

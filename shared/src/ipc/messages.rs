@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_OBS_DIM: usize = 40;
 
 /// Version of the message formats in this module; part of the [`Hello`] handshake.
-pub const IPC_FORMAT_VERSION: u32 = 1;
+pub const IPC_FORMAT_VERSION: u32 = 2;
 
 /// Longest observation layout name a [`Hello`] can carry, in bytes.
 pub const MAX_LAYOUT_NAME: usize = 16;
@@ -25,13 +25,14 @@ pub const MAX_LAYERS: usize = 8;
 /// Longest refusal reason a [`HelloAnswer`] can carry, in bytes.
 pub const MAX_REASON: usize = 128;
 
-/// One (s, a, r, s', done) transition of one flight.
+/// One (s, a, r, s', done) transition of one flight, with its n-step horizon and the
+/// replay priority the actor computed for it.
 ///
 /// Only the first `obs_dim` floats of `obs` and `next_obs` are meaningful (`obs_dim` is
 /// agreed in the [`Hello`] handshake); the rest are zero.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("airsep::TransitionRecord/v1")]
+#[type_name("airsep::TransitionRecord/v2")]
 pub struct TransitionRecord {
     /// Observation before the action.
     pub obs: [f32; MAX_OBS_DIM],
@@ -41,12 +42,17 @@ pub struct TransitionRecord {
     pub reward: f32,
     /// Action index taken.
     pub action: u8,
-    /// 1 when the flight's episode ended with this step (terminal), else 0.
+    /// 1 when the flight's episode ended within the horizon (terminal), else 0.
     pub done: u8,
+    /// Steps between `obs` and `next_obs` (n-step returns; 1 for one-step).
+    pub horizon: u8,
     /// Explicit padding so the layout has no hidden bytes.
-    pub _pad: [u8; 2],
+    pub _pad: u8,
     /// Policy version that chose the action (low 32 bits of the weights version).
     pub policy_version: u32,
+    /// Initial replay priority (|TD error| by the actor's network); 0 when the run does
+    /// not prioritise, and the learner then uses its largest priority.
+    pub priority: f32,
 }
 
 impl Default for TransitionRecord {
@@ -57,8 +63,10 @@ impl Default for TransitionRecord {
             reward: 0.0,
             action: 0,
             done: 0,
-            _pad: [0; 2],
+            horizon: 1,
+            _pad: 0,
             policy_version: 0,
+            priority: 0.0,
         }
     }
 }
@@ -86,6 +94,38 @@ impl TransitionRecord {
         let n = next_obs.len().min(MAX_OBS_DIM);
         r.next_obs[..n].copy_from_slice(&next_obs[..n]);
         r
+    }
+
+    /// A record of an n-step transition with its initial replay priority.
+    pub fn from_transition(
+        t: &crate::dqn::Transition<'_>,
+        priority: f32,
+        policy_version: u32,
+    ) -> Self {
+        let mut r = Self::new(
+            t.obs,
+            t.action,
+            t.reward,
+            t.next_obs,
+            t.done,
+            policy_version,
+        );
+        r.horizon = t.horizon;
+        r.priority = priority;
+        r
+    }
+
+    /// The transition, borrowed, with observations cut to `obs_dim` floats.
+    pub fn transition(&self, obs_dim: usize) -> crate::dqn::Transition<'_> {
+        let d = obs_dim.min(MAX_OBS_DIM);
+        crate::dqn::Transition {
+            obs: &self.obs[..d],
+            action: self.action,
+            reward: self.reward,
+            next_obs: &self.next_obs[..d],
+            done: self.is_done(),
+            horizon: self.horizon,
+        }
     }
 
     /// True when the transition is terminal.
@@ -416,7 +456,7 @@ mod tests {
         // processes; the explicit `_pad` fields make the sizes add up exactly.
         assert_eq!(
             std::mem::size_of::<TransitionRecord>(),
-            2 * 4 * MAX_OBS_DIM + 12
+            2 * 4 * MAX_OBS_DIM + 16
         );
         assert_eq!(std::mem::size_of::<TransitionHeader>(), 24);
         assert_eq!(std::mem::size_of::<WeightsHeader>(), 16);
@@ -446,7 +486,7 @@ mod tests {
     fn mismatch_names_every_differing_field() {
         let learner = hello(&[35, 64, 64, 64, 10]);
         let mut actor = Hello::new(1, "wide40", 40, 10, &[40, 128, 10]).expect("valid hello");
-        actor.format_version = 2;
+        actor.format_version = IPC_FORMAT_VERSION + 1;
         let err = check_compat(&learner, &actor).expect_err("must differ");
         let fields: Vec<_> = err.differences.iter().map(|d| d.field).collect();
         assert_eq!(
@@ -463,7 +503,11 @@ mod tests {
             msg.contains("layers expected [35, 64, 64, 64, 10], found [40, 128, 10]"),
             "{msg}"
         );
-        assert!(msg.contains("format_version expected 1, found 2"), "{msg}");
+        let want = format!(
+            "format_version expected {IPC_FORMAT_VERSION}, found {}",
+            IPC_FORMAT_VERSION + 1
+        );
+        assert!(msg.contains(&want), "{msg}");
         assert!(!msg.contains("num_actions"), "{msg}");
     }
 
@@ -499,6 +543,16 @@ mod tests {
         assert_eq!(r.obs[35], 0.0);
         assert_eq!(r.next_obs[34], 2.0);
         assert!(r.is_done());
-        assert_eq!((r.action, r.policy_version), (4, 7));
+        assert_eq!((r.action, r.policy_version, r.horizon), (4, 7, 1));
+        let t = crate::dqn::Transition {
+            horizon: 3,
+            ..r.transition(35)
+        };
+        let back = TransitionRecord::from_transition(&t, 0.25, 9);
+        assert_eq!(
+            (back.horizon, back.priority, back.policy_version),
+            (3, 0.25, 9)
+        );
+        assert_eq!(back.transition(35), t);
     }
 }

@@ -6,12 +6,14 @@ pub mod agent;
 pub mod config;
 pub mod epsilon;
 pub mod nstep;
+pub mod priority;
 pub mod replay;
 
 pub use agent::{Agent, LearnStats};
 pub use config::DqnConfig;
 pub use epsilon::EpsilonSchedule;
 pub use nstep::{NStep, NStepTransition};
+pub use priority::SumTree;
 pub use replay::{Batch, ReplayBuffer, Transition};
 
 use crate::nn::NnError;

@@ -207,6 +207,70 @@ fn learner_and_two_actors_learn_stop_and_resume() {
     );
 }
 
+/// Dueling heads, 3-step returns and prioritised replay with actor-computed initial
+/// priorities, through real processes: the actor flies the folded dueling network it
+/// receives, its n-step transitions and priorities reach the learner's replay.
+#[test]
+fn every_lever_travels_from_the_actor_to_the_learner() {
+    use airsep::checkpoint::{CheckpointDir, TrainState};
+    let runs = scratch("mp-levers");
+    let run = format!("levers{}", std::process::id());
+    let dir = runs.join(&run);
+    let levers = [
+        "--set",
+        "dqn.dueling=true",
+        "--set",
+        "dqn.n_step=3",
+        "--set",
+        "dqn.prioritized=true",
+        "--set",
+        "dqn.double_dqn=true",
+    ];
+    let mut extra = vec!["--minutes", "5"];
+    extra.extend_from_slice(&levers);
+    let mut l = learner(&runs, &run, &extra);
+    let mut a0 = actor(&runs, &run, 0, &[]);
+    let dump = || format!("learner.log:\n{}", read(&dir.join("learner.log")));
+    wait_for(60.0, "episodes flown with published weights", dump, || {
+        episode_rows(&dir).iter().filter(|r| r.1 >= 3).count() >= 3
+    });
+    sigterm(l.id());
+    assert_eq!(wait_exit(&mut l, 30), 0, "{}", dump());
+    assert_eq!(wait_exit(&mut a0, 30), 0);
+    let log = read(&dir.join("learner.log"));
+    let last = log
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("stopped:"))
+        .unwrap_or_else(|| panic!("{log}"));
+    // "... N transitions received (M with actor priorities) ..."
+    let words: Vec<&str> = last.split_whitespace().collect();
+    let at = words.iter().position(|w| *w == "received").unwrap();
+    let received: u64 = words[at - 2].parse().unwrap();
+    let with_priority: u64 = words[at + 1].trim_start_matches('(').parse().unwrap();
+    assert!(received > 1000, "{last}");
+    assert_eq!(
+        with_priority, received,
+        "every transition carried its actor's priority"
+    );
+    let (newest, warnings) = CheckpointDir::new(dir.join("checkpoints"), 3).newest_valid();
+    assert!(warnings.is_empty(), "{warnings:?}");
+    let (_, state): (_, TrainState) = newest.unwrap();
+    assert!(state.config.dqn.dueling && state.replay.is_prioritized());
+    let horizons: Vec<u8> = (0..state.replay.len())
+        .map(|i| state.replay.get(i).unwrap().horizon)
+        .collect();
+    assert!(horizons.contains(&3) && horizons.iter().any(|&h| h < 3));
+    assert!(horizons.iter().all(|&h| (1..=3).contains(&h)));
+    let distinct: std::collections::HashSet<u64> = (0..state.replay.len())
+        .map(|i| state.replay.priority(i).unwrap().to_bits())
+        .collect();
+    assert!(
+        distinct.len() > state.replay.len() / 2,
+        "per-transition priorities"
+    );
+}
+
 #[test]
 fn a_mismatched_actor_is_refused_in_both_logs() {
     let runs = scratch("mp-mismatch");

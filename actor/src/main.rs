@@ -17,9 +17,10 @@ use clap::{Parser, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+use airsep::dqn::{Batch, td_errors};
 use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcError, IpcLimits, RunName, TransitionRecord};
 use airsep::metrics::EpisodeMetrics;
-use airsep::nn::Mlp;
+use airsep::nn::{Mlp, MlpWorkspace};
 use airsep::policy::dqn::DqnPolicy;
 use airsep::rollout::{Returns, Rollout};
 use airsep::run_config::RunConfig;
@@ -231,6 +232,15 @@ fn run(a: &Args) -> Result<ExitCode> {
     // a step that overflow a full slice wait in `spill` for the next one.
     let mut batch = ep.begin_batch()?;
     let mut spill: Vec<TransitionRecord> = Vec::new();
+    // One step's transitions, and (prioritised replay) their initial priorities: the
+    // |TD error| under this actor's copy of the policy, as in Ape-X.
+    let (obs_dim, gamma, prioritized) = (
+        cfg.obs_layout().dim(),
+        cfg.dqn.gamma as f32,
+        cfg.dqn.prioritized,
+    );
+    let mut step = Batch::default();
+    let (mut td, mut td_buf, mut td_ws) = (Vec::new(), Vec::new(), MlpWorkspace::new());
     let mut env_steps = 0u64;
     let mut episodes = 0u64;
     let mut last_check = Instant::now();
@@ -244,16 +254,43 @@ fn run(a: &Args) -> Result<ExitCode> {
             EpsilonMode::Apex => apex_eps,
         };
         for r in rollouts.iter_mut() {
+            step.clear(obs_dim);
+            let mut bad = None;
             let ended = r.step(
                 |env, acts| policy.act_explore(env, eps, &mut rng, acts),
                 |t| {
-                    let rec =
-                        TransitionRecord::from_transition(&t.transition(), 0.0, version as u32);
-                    if !batch.push(rec) {
-                        spill.push(rec);
+                    if let Err(e) = step.push(&t.transition()) {
+                        bad = Some(e);
                     }
                 },
             )?;
+            if let Some(e) = bad {
+                return Err(e.into());
+            }
+            if prioritized {
+                td_errors(
+                    policy.net(),
+                    None,
+                    gamma,
+                    &step,
+                    &mut td_ws,
+                    &mut td_buf,
+                    &mut td,
+                )?;
+            }
+            for k in 0..step.len() {
+                // 0 tells the learner "not estimated", so an exact zero is sent as the
+                // smallest positive float instead.
+                let p = match td.get(k) {
+                    Some(&e) if prioritized => e.max(f32::MIN_POSITIVE),
+                    _ => 0.0,
+                };
+                let t = step.get(k).expect("k < len");
+                let rec = TransitionRecord::from_transition(&t, p, version as u32);
+                if !batch.push(rec) {
+                    spill.push(rec);
+                }
+            }
             env_steps += 1;
             if let Some(m) = ended {
                 let t = Instant::now();

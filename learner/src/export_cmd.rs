@@ -39,7 +39,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
     });
     let m = ModelFile {
         layout: s.layout.clone(),
-        net: s.agent.online().clone(),
+        net: s.agent.policy_net()?.into_owned(),
         provenance,
     };
     let bytes = checkpoint::encode(Kind::Model, &m);

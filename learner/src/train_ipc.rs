@@ -70,7 +70,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
     )?;
     let resume_steps = learner.state.env_steps;
     let mut version = learner.state.weights_version + 1;
-    ep.publish_weights(version, learner.state.agent.online().params_slice())?;
+    ep.publish_weights(version, learner.state.agent.policy_net()?.params_slice())?;
     learner.state.weights_version = version;
     log.line(&format!(
         "training {} with actors: seed {}, {} flights, budget {}; waiting for actors (airsep-actor --run {} --id K)",
@@ -84,6 +84,8 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
     let mut actor_steps: HashMap<u32, u64> = HashMap::new();
     let mut steps_this_run = 0u64;
     let mut rejected = 0u64;
+    // Transitions whose initial replay priority an actor computed (Ape-X).
+    let mut actor_prioritized = 0u64;
     let (mut last_hello, mut last_beat, mut last_reap, mut last_ckpt) = (
         Instant::now() - Duration::from_secs(1),
         Instant::now(),
@@ -109,7 +111,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             worked = true;
             if learner.state.agent.learn_steps() % cfg.train.publish_every == 0 {
                 version += 1;
-                ep.publish_weights(version, learner.state.agent.online().params_slice())?;
+                ep.publish_weights(version, learner.state.agent.policy_net()?.params_slice())?;
                 learner.state.weights_version = version;
             }
         } else {
@@ -120,7 +122,10 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
                 for r in recs {
                     // A bad record (non-finite values) is refused by replay; count it
                     // rather than let one actor stop the run.
-                    if learner.insert(&r.transition(d)).is_err() {
+                    // A priority of 0 means the actor did not estimate one.
+                    let td = (r.priority > 0.0).then_some(r.priority);
+                    actor_prioritized += u64::from(td.is_some());
+                    if learner.insert(&r.transition(d), td).is_err() {
                         rejected += 1;
                     }
                 }
@@ -185,13 +190,14 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
     let path = ckpts.save(learner.state.env_steps, &learner.state)?;
     let s = ep.stats();
     log.line(&format!(
-        "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received, {} slices missed, success(last 100) {:.1}%, checkpoint {}",
+        "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received ({} with actor priorities), {} slices missed, success(last 100) {:.1}%, checkpoint {}",
         if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
         learner.state.env_steps,
         learner.state.env_steps - resume_steps,
         learner.state.episodes,
         learner.state.agent.learn_steps(),
         s.transitions,
+        actor_prioritized,
         s.missed_batches,
         rep.recent.pct(),
         path.display()

@@ -300,7 +300,14 @@ pub fn load_policy(path: &Path) -> Result<(Mlp, ObsLayout), CheckpointError> {
         return Ok((m.net, l));
     }
     let s: TrainState = decode(&bytes, Kind::Train, &origin)?;
-    let net = s.agent.online().clone();
+    let net = s
+        .agent
+        .policy_net()
+        .map_err(|e| CheckpointError::Decode {
+            path: origin.clone(),
+            message: e.to_string(),
+        })?
+        .into_owned();
     let l = check_layout(&s.layout, &net)?;
     Ok((net, l))
 }
@@ -380,20 +387,32 @@ mod tests {
     use crate::training::Learner;
 
     fn state() -> TrainState {
+        state_of(RunConfig::default())
+    }
+
+    /// A state with replay prioritised, a dueling network and 3-step returns.
+    fn state_with_levers() -> TrainState {
         let mut c = RunConfig::default();
+        c.dqn.prioritized = true;
+        c.dqn.dueling = true;
+        c.dqn.n_step = 3;
+        state_of(c)
+    }
+
+    fn state_of(mut c: RunConfig) -> TrainState {
         c.dqn.replay_capacity = 100;
         let mut l = Learner::new(c).unwrap();
         let o = vec![0.5f32; 35];
         for k in 0..30 {
-            l.insert(&crate::dqn::Transition {
+            let t = crate::dqn::Transition {
                 obs: &o,
                 action: (k % 10) as u8,
                 reward: -0.1 * k as f32,
                 next_obs: &o,
                 done: k % 7 == 0,
                 horizon: 1 + (k % 3) as u8,
-            })
-            .unwrap();
+            };
+            l.insert(&t, Some(0.1 * k as f32)).unwrap();
         }
         l.state
     }
@@ -407,12 +426,21 @@ mod tests {
 
     #[test]
     fn round_trip_is_exact() {
-        let s = state();
-        let back: TrainState = decode(&encode(Kind::Train, &s), Kind::Train, "mem").unwrap();
-        assert_eq!(back.agent.online().params(), s.agent.online().params());
-        assert_eq!(back.replay, s.replay);
-        assert_eq!(back.explore_rng, s.explore_rng);
-        assert_eq!(back.config, s.config);
+        for s in [state(), state_with_levers()] {
+            let back: TrainState = decode(&encode(Kind::Train, &s), Kind::Train, "mem").unwrap();
+            assert_eq!(back.agent.online().params(), s.agent.online().params());
+            assert_eq!(back.replay, s.replay);
+            assert_eq!(back.explore_rng, s.explore_rng);
+            assert_eq!(back.config, s.config);
+            assert_eq!(
+                back.agent.policy_net().unwrap().sizes(),
+                s.config.layer_sizes().as_slice()
+            );
+        }
+        let s = state_with_levers();
+        assert!(s.replay.is_prioritized());
+        assert_eq!(s.agent.online().sizes(), [35, 64, 64, 128, 11]);
+        assert_eq!(s.agent.policy_net().unwrap().sizes(), [35, 64, 64, 128, 10]);
     }
 
     #[test]

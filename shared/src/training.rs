@@ -9,7 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::checkpoint::TrainState;
-use crate::dqn::{Agent, Batch, DqnError, LearnStats, ReplayBuffer, Transition};
+use crate::dqn::{Agent, Batch, DqnError, LearnStats, Prioritization, ReplayBuffer, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::ObsLayout;
 use crate::policy::roa::RoaPolicy;
@@ -53,7 +53,17 @@ impl Learner {
         let layout = config.obs_layout();
         let mut init = sub_rng(config.seed, 1);
         let agent = Agent::new(config.dqn.clone(), layout.dim(), NUM_ACTIONS, &mut init)?;
-        let replay = ReplayBuffer::new(layout.dim(), config.dqn.replay_capacity)?;
+        let d = &config.dqn;
+        let replay = if d.prioritized {
+            let p = Prioritization {
+                alpha: d.priority_alpha,
+                beta: d.priority_beta,
+                eps: d.priority_eps,
+            };
+            ReplayBuffer::prioritized(layout.dim(), d.replay_capacity, p)?
+        } else {
+            ReplayBuffer::new(layout.dim(), d.replay_capacity)?
+        };
         let state = TrainState {
             layout: layout.name().to_string(),
             agent,
@@ -91,11 +101,12 @@ impl Learner {
         })
     }
 
-    /// Stores a transition; once learning has started it earns `replay_ratio / batch`
-    /// learn steps.
-    pub fn insert(&mut self, t: &Transition<'_>) -> Result<(), TrainError> {
+    /// Stores a transition with the TD error its actor estimated (the initial replay
+    /// priority, if prioritised); once learning has started it earns
+    /// `replay_ratio / batch` learn steps.
+    pub fn insert(&mut self, t: &Transition<'_>, td_error: Option<f32>) -> Result<(), TrainError> {
         let s = &mut self.state;
-        s.replay.push_transition(t)?;
+        s.replay.push_transition(t, td_error)?;
         s.transitions += 1;
         if s.replay.len() >= s.config.dqn.learning_starts {
             s.learn_credit += s.config.train.replay_ratio / s.config.dqn.batch_size as f64;
@@ -114,12 +125,15 @@ impl Learner {
         self.state.learn_credit
     }
 
-    /// One learn step on a uniformly sampled minibatch.
+    /// One learn step on a sampled minibatch (uniform or prioritised), then the
+    /// sampled transitions' priorities refreshed with their new TD errors.
     pub fn learn_once(&mut self) -> Result<LearnStats, TrainError> {
         let s = &mut self.state;
         s.replay
             .sample(&mut s.sample_rng, s.config.dqn.batch_size, &mut self.batch)?;
         let st = s.agent.learn(&self.batch)?;
+        s.replay
+            .update_priorities(self.batch.slots(), s.agent.last_td_errors())?;
         s.learn_credit -= 1.0;
         Ok(st)
     }
@@ -160,19 +174,11 @@ pub struct InlineTrainer {
     obs_batch: Vec<f32>,
     ids: Vec<usize>,
     acts: Vec<u8>,
-    pending: Pending,
-}
-
-/// A step's transitions, held until the policy's borrow of the agent ends; reused so the
-/// loop does not allocate.
-#[derive(Debug, Default)]
-struct Pending {
-    obs: Vec<f32>,
-    next: Vec<f32>,
-    actions: Vec<u8>,
-    rewards: Vec<f32>,
-    dones: Vec<bool>,
-    horizons: Vec<u8>,
+    /// A step's transitions, held until the policy's borrow of the agent ends; reused
+    /// so the loop does not allocate.
+    pending: Batch,
+    /// Their initial TD errors (prioritised replay).
+    td: Vec<f32>,
 }
 
 impl InlineTrainer {
@@ -192,7 +198,8 @@ impl InlineTrainer {
             obs_batch: Vec::new(),
             ids: Vec::new(),
             acts: Vec::new(),
-            pending: Pending::default(),
+            pending: Batch::default(),
+            td: Vec::new(),
         })
     }
 
@@ -209,6 +216,7 @@ impl InlineTrainer {
             ids,
             acts,
             pending,
+            td,
         } = self;
         let s = &mut learner.state;
         let mut act_err = None;
@@ -236,37 +244,23 @@ impl InlineTrainer {
                 actions[i] = acts[k];
             }
         };
-        pending.obs.clear();
-        pending.next.clear();
-        pending.actions.clear();
-        pending.rewards.clear();
-        pending.dones.clear();
-        pending.horizons.clear();
+        pending.clear(rollout.env().obs_dim());
+        let mut push_err = None;
         let ended = rollout.step(choose, |t: StepTransition<'_>| {
-            pending.obs.extend_from_slice(t.obs);
-            pending.next.extend_from_slice(t.next_obs);
-            pending.actions.push(t.action);
-            pending.rewards.push(t.reward);
-            pending.dones.push(t.done);
-            pending.horizons.push(t.horizon);
+            if let Err(e) = pending.push(&t.transition()) {
+                push_err = Some(e);
+            }
         })?;
-        if let Some(e) = act_err {
+        if let Some(e) = act_err.or(push_err) {
             return Err(e.into());
         }
-        let d = rollout.env().obs_dim();
-        for k in 0..pending.actions.len() {
-            let (o, n) = (
-                &pending.obs[k * d..(k + 1) * d],
-                &pending.next[k * d..(k + 1) * d],
-            );
-            learner.insert(&Transition {
-                obs: o,
-                action: pending.actions[k],
-                reward: pending.rewards[k],
-                next_obs: n,
-                done: pending.dones[k],
-                horizon: pending.horizons[k],
-            })?;
+        let prioritized = learner.state.replay.is_prioritized();
+        if prioritized {
+            learner.state.agent.estimate_td_errors(pending, td)?;
+        }
+        for k in 0..pending.len() {
+            let t = pending.get(k).expect("k < len");
+            learner.insert(&t, td.get(k).copied().filter(|_| prioritized))?;
         }
         learner.state.env_steps += 1;
         if ended.is_some() {
@@ -365,6 +359,39 @@ mod tests {
                 whole.agent.target().params()
             );
             assert_eq!(resumed.replay, whole.replay);
+        }
+    }
+
+    #[test]
+    fn every_lever_together_trains_deterministically_and_refreshes_priorities() {
+        let mut c = small();
+        c.dqn.double_dqn = true;
+        c.dqn.dueling = true;
+        c.dqn.n_step = 3;
+        c.dqn.prioritized = true;
+        let (a, b) = (train(c.clone(), 300), train(c.clone(), 300));
+        assert!(a.agent.learn_steps() > 0);
+        assert_eq!(a.agent.online().params(), b.agent.online().params());
+        assert_eq!(a.replay, b.replay);
+        let p: Vec<f64> = (0..a.replay.len())
+            .map(|i| a.replay.priority(i).unwrap())
+            .collect();
+        let distinct = p
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<std::collections::HashSet<_>>();
+        assert!(
+            distinct.len() > p.len() / 2,
+            "priorities are per transition"
+        );
+        // One more learn step sets the sampled slots to (|TD error| + eps)^alpha.
+        let mut l = Learner::from_state(a).unwrap();
+        l.state.learn_credit = 1.0;
+        l.learn_once().unwrap();
+        let (alpha, eps) = (c.dqn.priority_alpha, c.dqn.priority_eps);
+        for (&slot, &td) in l.batch.slots().iter().zip(l.state.agent.last_td_errors()) {
+            let want = (f64::from(td) + eps).powf(alpha);
+            assert!((l.state.replay.priority(slot).unwrap() - want).abs() < 1e-9);
         }
     }
 

@@ -2,9 +2,16 @@
 //! learn step (TD target, Huber loss, backpropagation, Adam, periodic target
 //! update), plus batched greedy and epsilon-greedy action selection.
 //!
+//! Options: Double DQN targets, n-step horizons (read from the batch), importance
+//! weights of prioritised replay (read from the batch; the new |TD errors| are kept
+//! for the priority update), and a dueling head whose Q = V + A - mean(A) is formed
+//! from the raw network outputs here and folded into a plain network for acting.
+//!
 //! Every buffer the learn step touches is preallocated in a workspace that is
 //! reused from step to step, so after the first step with a given batch size
 //! the hot loop allocates nothing of its own.
+
+use std::borrow::Cow;
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -12,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use super::DqnError;
 use super::config::DqnConfig;
 use super::replay::Batch;
-use crate::nn::{Adam, Mlp, MlpWorkspace, huber_selected};
+use crate::nn::{Adam, DuelingHead, Mlp, MlpWorkspace, dueling, huber_selected_weighted};
 
 /// Figures from one learn step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -33,6 +40,9 @@ pub struct Agent {
     target: Mlp,
     adam: Adam,
     learn_steps: u64,
+    /// Present under `dueling`: how raw outputs become Q-values.
+    #[serde(skip)]
+    head: Option<DuelingHead>,
     #[serde(skip)]
     ws: Workspace,
 }
@@ -52,9 +62,8 @@ impl TryFrom<AgentData> for Agent {
 
     fn try_from(d: AgentData) -> Result<Self, DqnError> {
         d.config.validate()?;
-        let sizes = d
-            .config
-            .layer_sizes(d.online.input_dim(), d.online.output_dim());
+        let n_actions = d.online.output_dim() - usize::from(d.config.dueling);
+        let sizes = d.config.train_layer_sizes(d.online.input_dim(), n_actions);
         if d.online.sizes() != sizes || d.target.sizes() != sizes {
             return Err(DqnError::Corrupt(format!(
                 "networks {:?} / {:?} do not match the configured layers {sizes:?}",
@@ -62,12 +71,17 @@ impl TryFrom<AgentData> for Agent {
                 d.target.sizes()
             )));
         }
-        if d.online.output_dim() > usize::from(u8::MAX) + 1 {
+        if n_actions == 0 || n_actions > usize::from(u8::MAX) + 1 {
             return Err(DqnError::Corrupt(format!(
-                "{} actions do not fit a u8 action index",
-                d.online.output_dim()
+                "{n_actions} actions do not fit a u8 action index"
             )));
         }
+        let head = match d.config.dueling {
+            true => Some(
+                DuelingHead::for_net(&d.online).map_err(|e| DqnError::Corrupt(e.to_string()))?,
+            ),
+            false => None,
+        };
         if d.adam.num_params() != d.online.num_params() || *d.adam.config() != d.config.adam() {
             return Err(DqnError::Corrupt(
                 "optimiser state does not match the network or config".into(),
@@ -79,6 +93,7 @@ impl TryFrom<AgentData> for Agent {
             target: d.target,
             adam: d.adam,
             learn_steps: d.learn_steps,
+            head,
             ws: Workspace::default(),
         })
     }
@@ -95,6 +110,97 @@ struct Workspace {
     act: MlpWorkspace,
     /// TD targets y, one per sample.
     targets: Vec<f32>,
+    /// |y - Q(s, a)| of the last learn step, one per sample.
+    td_abs: Vec<f32>,
+    /// Dueling Q-values formed from raw outputs: target on s', online on s' (Double
+    /// DQN), online on s (the learn step), and for acting.
+    q_target: Vec<f32>,
+    q_next: Vec<f32>,
+    q_online: Vec<f32>,
+    q_act: Vec<f32>,
+    /// dLoss/dQ before the dueling head's chain rule.
+    grad_q: Vec<f32>,
+}
+
+/// The Q-values of a forward pass: the raw outputs, or the dueling combination
+/// written into `buf`.
+fn q_of<'a>(
+    head: Option<DuelingHead>,
+    ws: &'a MlpWorkspace,
+    n: usize,
+    buf: &'a mut Vec<f32>,
+) -> Result<&'a [f32], DqnError> {
+    match head {
+        None => Ok(ws.output_slice()),
+        Some(h) => {
+            h.combine(ws.output_slice(), n, buf)?;
+            Ok(buf)
+        }
+    }
+}
+
+/// gamma^h; gamma^1 is gamma itself, so one-step targets are bit-identical to plain DQN's.
+fn discount(gamma: f32, h: u8) -> f32 {
+    if h == 1 {
+        gamma
+    } else {
+        gamma.powi(i32::from(h))
+    }
+}
+
+/// Sum of the taken actions' Q-values; writes each sample's |y - Q(s, a)| to `td_abs`.
+fn taken(q: &[f32], k: usize, actions: &[u8], targets: &[f32], td_abs: &mut Vec<f32>) -> f64 {
+    td_abs.clear();
+    let mut sum = 0.0f64;
+    for ((c, &a), &y) in q.chunks_exact(k).zip(actions).zip(targets) {
+        let v = c[usize::from(a)];
+        td_abs.push((y - v).abs());
+        sum += f64::from(v);
+    }
+    sum
+}
+
+/// The |TD errors| `|r + gamma^k (1 - done) max_a Q(s', a) - Q(s, a)|` of `batch`
+/// under one network (`head` applied to its raw outputs under dueling): the initial
+/// replay priorities an actor computes with its copy of the policy (Ape-X).
+pub fn td_errors(
+    net: &Mlp,
+    head: Option<DuelingHead>,
+    gamma: f32,
+    batch: &Batch,
+    ws: &mut MlpWorkspace,
+    buf: &mut Vec<f32>,
+    out: &mut Vec<f32>,
+) -> Result<(), DqnError> {
+    let n = batch.len();
+    out.clear();
+    if n == 0 {
+        return Ok(());
+    }
+    let k = net.output_dim() - usize::from(head.is_some());
+    net.forward(batch.next_obs(), n, ws)?;
+    let q_next = q_of(head, ws, n, buf)?;
+    for (((c, &r), &d), &h) in q_next
+        .chunks_exact(k)
+        .zip(batch.rewards())
+        .zip(batch.dones())
+        .zip(batch.horizons())
+    {
+        out.push(r + discount(gamma, h) * (1.0 - d) * c[argmax(c)]);
+    }
+    net.forward(batch.obs(), n, ws)?;
+    let q = q_of(head, ws, n, buf)?;
+    for ((y, c), &a) in out.iter_mut().zip(q.chunks_exact(k)).zip(batch.actions()) {
+        let v = *c
+            .get(usize::from(a))
+            .ok_or(crate::nn::NnError::ActionOutOfRange {
+                action: a,
+                row: 0,
+                outputs: k,
+            })?;
+        *y = (*y - v).abs();
+    }
+    Ok(())
 }
 
 /// Index of the largest entry, the first one on ties.
@@ -123,7 +229,14 @@ impl Agent {
                 "{n_actions} actions do not fit a u8 action index"
             )));
         }
-        let online = Mlp::new(&config.layer_sizes(obs_dim, n_actions), rng)?;
+        let sizes = config.train_layer_sizes(obs_dim, n_actions);
+        let (online, head) = if config.dueling {
+            let net = dueling::init(&sizes, rng)?;
+            let head = DuelingHead::for_net(&net)?;
+            (net, Some(head))
+        } else {
+            (Mlp::new(&sizes, rng)?, None)
+        };
         let adam = Adam::new(online.num_params(), config.adam())?;
         Ok(Self {
             target: online.clone(),
@@ -131,6 +244,7 @@ impl Agent {
             adam,
             config,
             learn_steps: 0,
+            head,
             ws: Workspace::default(),
         })
     }
@@ -140,9 +254,46 @@ impl Agent {
         &self.config
     }
 
-    /// The network being trained (and published to actors).
+    /// The network being trained (under `dueling`, its raw outputs are V then A).
     pub fn online(&self) -> &Mlp {
         &self.online
+    }
+
+    /// The plain network whose outputs are the online Q-values: what actors fly and
+    /// models ship (the online network itself, or its dueling head folded in).
+    pub fn policy_net(&self) -> Result<Cow<'_, Mlp>, DqnError> {
+        Ok(match self.head {
+            None => Cow::Borrowed(&self.online),
+            Some(h) => Cow::Owned(h.collapse(&self.online)?),
+        })
+    }
+
+    /// Initial replay priorities of fresh transitions under the online network, the
+    /// way an actor computes them with its copy ([`td_errors`]).
+    pub fn estimate_td_errors(
+        &mut self,
+        batch: &Batch,
+        out: &mut Vec<f32>,
+    ) -> Result<(), DqnError> {
+        if !batch.is_empty() {
+            self.check_batch(batch)?;
+        }
+        let gamma = self.config.gamma as f32;
+        let ws = &mut self.ws;
+        td_errors(
+            &self.online,
+            self.head,
+            gamma,
+            batch,
+            &mut ws.act,
+            &mut ws.q_act,
+            out,
+        )
+    }
+
+    /// |TD error| of each sample of the last learn step (new replay priorities).
+    pub fn last_td_errors(&self) -> &[f32] {
+        &self.ws.td_abs
     }
 
     /// The slowly updated network the TD targets bootstrap from.
@@ -167,7 +318,7 @@ impl Agent {
 
     /// Number of actions.
     pub fn n_actions(&self) -> usize {
-        self.online.output_dim()
+        self.online.output_dim() - usize::from(self.head.is_some())
     }
 
     /// Exploration rate after `env_steps` environment steps (thesis eq. 1.13).
@@ -202,18 +353,11 @@ impl Agent {
         let n = batch.len();
         let k = self.n_actions();
         let gamma = self.config.gamma as f32;
-        // gamma^1 is gamma itself, so one-step targets are bit-identical to plain DQN's.
-        let discount = |h: u8| {
-            if h == 1 {
-                gamma
-            } else {
-                gamma.powi(i32::from(h))
-            }
-        };
+        let head = self.head;
         let ws = &mut self.ws;
         ws.targets.resize(n, 0.0);
         self.target.forward(batch.next_obs(), n, &mut ws.target)?;
-        let qt = ws.target.output_slice();
+        let qt = q_of(head, &ws.target, n, &mut ws.q_target)?;
         let bootstrap = batch
             .rewards()
             .iter()
@@ -222,26 +366,25 @@ impl Agent {
             .zip(&mut ws.targets);
         if self.config.double_dqn {
             self.online.forward(batch.next_obs(), n, &mut ws.online)?;
-            let cols = ws
-                .online
-                .output_slice()
-                .chunks_exact(k)
-                .zip(qt.chunks_exact(k));
+            let qo = q_of(head, &ws.online, n, &mut ws.q_next)?;
+            let cols = qo.chunks_exact(k).zip(qt.chunks_exact(k));
             for ((((&r, &d), &h), y), (co, ct)) in bootstrap.zip(cols) {
-                *y = r + discount(h) * (1.0 - d) * ct[argmax(co)];
+                *y = r + discount(gamma, h) * (1.0 - d) * ct[argmax(co)];
             }
         } else {
             for ((((&r, &d), &h), y), ct) in bootstrap.zip(qt.chunks_exact(k)) {
-                *y = r + discount(h) * (1.0 - d) * ct[argmax(ct)];
+                *y = r + discount(gamma, h) * (1.0 - d) * ct[argmax(ct)];
             }
         }
         Ok(())
     }
 
     /// One learn step on `batch`: TD targets from the target network, Huber
-    /// loss on the taken actions' online Q-values, backpropagation, one Adam
-    /// step, and every `target_update_every` steps a target update with
-    /// coefficient `tau`. On error nothing is changed.
+    /// loss (scaled by the batch's importance weights) on the taken actions'
+    /// online Q-values, backpropagation, one Adam step, and every
+    /// `target_update_every` steps a target update with coefficient `tau`. The
+    /// samples' new |TD errors| are then in [`Agent::last_td_errors`]. On error
+    /// nothing is changed.
     pub fn learn(&mut self, batch: &Batch) -> Result<LearnStats, DqnError> {
         self.check_batch(batch)?;
         let n = batch.len();
@@ -260,23 +403,55 @@ impl Agent {
             .into());
         }
         self.compute_targets(batch)?;
+        let head = self.head;
         let ws = &mut self.ws;
         self.online.forward(batch.obs(), n, &mut ws.online)?;
-        let (q, grad) = ws.online.output_and_grad_mut();
-        let loss = huber_selected(
-            q,
-            k,
-            batch.actions(),
-            &ws.targets,
-            self.config.huber_beta as f32,
-            grad,
-        )?;
-        let q_taken: f64 = q
-            .chunks_exact(k)
-            .zip(batch.actions())
-            .map(|(c, &a)| f64::from(c[usize::from(a)]))
-            .sum();
+        let beta = self.config.huber_beta as f32;
+        let (loss, q_taken) = match head {
+            None => {
+                let (q, grad) = ws.online.output_and_grad_mut();
+                let loss = huber_selected_weighted(
+                    q,
+                    k,
+                    batch.actions(),
+                    &ws.targets,
+                    batch.weights(),
+                    beta,
+                    grad,
+                )?;
+                (
+                    loss,
+                    taken(q, k, batch.actions(), &ws.targets, &mut ws.td_abs),
+                )
+            }
+            Some(h) => {
+                h.combine(ws.online.output_slice(), n, &mut ws.q_online)?;
+                ws.grad_q.resize(k * n, 0.0);
+                let loss = huber_selected_weighted(
+                    &ws.q_online,
+                    k,
+                    batch.actions(),
+                    &ws.targets,
+                    batch.weights(),
+                    beta,
+                    &mut ws.grad_q,
+                )?;
+                h.combine_backward(&ws.grad_q, n, ws.online.output_grad_mut())?;
+                let q_taken = taken(
+                    &ws.q_online,
+                    k,
+                    batch.actions(),
+                    &ws.targets,
+                    &mut ws.td_abs,
+                );
+                (loss, q_taken)
+            }
+        };
         self.online.backward(batch.obs(), &mut ws.online)?;
+        if let Some(h) = head {
+            // The cross-stream weights start at zero; a zero gradient keeps Adam from moving them.
+            h.zero_masked_grads(&self.online, ws.online.grads_mut())?;
+        }
         self.adam
             .step(self.online.params_mut(), ws.online.grads())?;
         self.learn_steps += 1;
@@ -317,7 +492,10 @@ impl Agent {
         obs_flat: &[f32],
         n: usize,
     ) -> Result<nalgebra::DMatrixView<'_, f32>, DqnError> {
-        Ok(self.online.forward(obs_flat, n, &mut self.ws.act)?)
+        let k = self.n_actions();
+        self.online.forward(obs_flat, n, &mut self.ws.act)?;
+        let q = q_of(self.head, &self.ws.act, n, &mut self.ws.q_act)?;
+        Ok(nalgebra::DMatrixView::from_slice(q, k, n))
     }
 
     /// Greedy action of each of `n` observations stored back to back in
@@ -337,10 +515,8 @@ impl Agent {
         }
         let k = self.n_actions();
         self.online.forward(obs_flat, n, &mut self.ws.act)?;
-        for (a, col) in out
-            .iter_mut()
-            .zip(self.ws.act.output_slice().chunks_exact(k))
-        {
+        let q = q_of(self.head, &self.ws.act, n, &mut self.ws.q_act)?;
+        for (a, col) in out.iter_mut().zip(q.chunks_exact(k)) {
             // n_actions <= 256 is checked at construction.
             *a = argmax(col) as u8;
         }
@@ -379,6 +555,7 @@ impl Agent {
 mod tests {
     use super::*;
     use crate::dqn::ReplayBuffer;
+    use crate::nn::DuelingHead;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -408,7 +585,13 @@ mod tests {
     fn learns_closed_form_q_values_of_a_chain() {
         const S: usize = 5;
         let gamma = 0.9f64;
-        for double_dqn in [false, true] {
+        // Plain, Double, dueling, and prioritised (with priority updates) DQN.
+        for (double_dqn, dueling, prioritized) in [
+            (false, false, false),
+            (true, false, false),
+            (false, true, false),
+            (true, true, true),
+        ] {
             let config = DqnConfig {
                 hidden_sizes: vec![32, 32],
                 lr: 1e-3,
@@ -416,11 +599,21 @@ mod tests {
                 batch_size: 32,
                 target_update_every: 10,
                 double_dqn,
+                dueling,
                 ..DqnConfig::default()
             };
             let mut r = rng(42);
             let mut agent = Agent::new(config, S, 2, &mut r).unwrap();
-            let mut replay = ReplayBuffer::new(S, 100).unwrap();
+            let mut replay = if prioritized {
+                let p = crate::dqn::Prioritization {
+                    alpha: 0.6,
+                    beta: 0.4,
+                    eps: 1e-3,
+                };
+                ReplayBuffer::prioritized(S, 100, p).unwrap()
+            } else {
+                ReplayBuffer::new(S, 100).unwrap()
+            };
             for s in 0..4usize {
                 let left = s.saturating_sub(1);
                 replay
@@ -441,6 +634,9 @@ mod tests {
             for _ in 0..4000 {
                 replay.sample(&mut r, 32, &mut batch).unwrap();
                 agent.learn(&batch).unwrap();
+                replay
+                    .update_priorities(batch.slots(), agent.last_td_errors())
+                    .unwrap();
             }
             // Q*(s, right) = gamma^(3 - s); Q*(s, left) = gamma * V*(max(s - 1, 0)).
             let v = |s: usize| gamma.powi(3 - s as i32);
@@ -452,7 +648,7 @@ mod tests {
                     let got = f64::from(q[(a, s)]);
                     assert!(
                         (got - want[a]).abs() < 0.02,
-                        "double={double_dqn} Q({s},{a}) = {got}, want {}",
+                        "double={double_dqn} dueling={dueling} per={prioritized} Q({s},{a}) = {got}, want {}",
                         want[a]
                     );
                 }
@@ -460,7 +656,73 @@ mod tests {
             let mut acts = [9u8; 4];
             agent.greedy_actions(&obs, 4, &mut acts).unwrap();
             assert_eq!(acts, [1, 1, 1, 1]);
+            // The network actors fly computes the same Q-values.
+            let plain = agent.policy_net().unwrap().into_owned();
+            let mut ws = MlpWorkspace::new();
+            let qp = plain.forward(&obs, 4, &mut ws).unwrap();
+            assert_eq!(plain.sizes(), agent.config().layer_sizes(S, 2).as_slice());
+            for (a, b) in qp.iter().zip(q.iter()) {
+                assert!((a - b).abs() < 1e-5, "policy net {a} vs agent {b}");
+            }
         }
+    }
+
+    #[test]
+    fn dueling_learn_steps_keep_the_cross_stream_weights_at_zero() {
+        let config = DqnConfig {
+            dueling: true,
+            hidden_sizes: vec![8, 6],
+            lr: 1e-2,
+            ..DqnConfig::default()
+        };
+        let mut r = rng(12);
+        let mut agent = Agent::new(config, 4, 3, &mut r).unwrap();
+        assert_eq!(agent.online().sizes(), [4, 8, 12, 4]);
+        assert_eq!(agent.n_actions(), 3);
+        let batch = random_batch(&mut r, 4, 16, 3);
+        let before = agent.online().params();
+        for _ in 0..20 {
+            agent.learn(&batch).unwrap();
+        }
+        let head = DuelingHead::for_net(agent.online()).unwrap();
+        let mut masked = agent.online().clone();
+        head.mask(&mut masked).unwrap();
+        assert_eq!(
+            &masked,
+            agent.online(),
+            "masked weights stayed exactly zero"
+        );
+        assert_ne!(agent.online().params(), before, "the rest learned");
+    }
+
+    #[test]
+    fn td_errors_and_importance_weights_enter_the_learn_step() {
+        let mut r = rng(13);
+        let mut agent = Agent::new(DqnConfig::default(), 4, 3, &mut r).unwrap();
+        let batch = random_batch(&mut r, 4, 8, 3);
+        // The actor-side estimate under the online network equals |y - Q(s, a)| with
+        // plain max targets before any learning.
+        let mut est = Vec::new();
+        agent.estimate_td_errors(&batch, &mut est).unwrap();
+        let y = agent.td_targets(&batch).unwrap().to_vec();
+        let q = agent.q_values(batch.obs(), 8).unwrap().clone_owned();
+        for j in 0..8 {
+            let want = (y[j] - q[(usize::from(batch.actions()[j]), j)]).abs();
+            assert!((est[j] - want).abs() < 1e-6, "{j}: {} vs {want}", est[j]);
+        }
+        let mut twin = agent.clone();
+        let full = agent.learn(&batch).unwrap();
+        assert_eq!(agent.last_td_errors(), est.as_slice());
+        // Halving every importance weight halves the loss from the same state.
+        let mut half = batch.clone();
+        for j in 0..8 {
+            half.set_weight(j, 0.5).unwrap();
+        }
+        let halved = twin.learn(&half).unwrap();
+        assert!(full.loss > 0.0);
+        assert!((halved.loss - 0.5 * full.loss).abs() < 1e-6 * full.loss.max(1.0));
+        assert_eq!(halved.mean_q, full.mean_q);
+        assert_ne!(twin.online().params(), agent.online().params());
     }
 
     #[test]

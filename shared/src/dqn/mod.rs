@@ -9,12 +9,12 @@ pub mod nstep;
 pub mod priority;
 pub mod replay;
 
-pub use agent::{Agent, LearnStats};
+pub use agent::{Agent, LearnStats, td_errors};
 pub use config::DqnConfig;
 pub use epsilon::EpsilonSchedule;
 pub use nstep::{NStep, NStepTransition};
 pub use priority::SumTree;
-pub use replay::{Batch, ReplayBuffer, Transition};
+pub use replay::{Batch, Prioritization, ReplayBuffer, Transition};
 
 use crate::nn::NnError;
 

@@ -1,5 +1,5 @@
 //! Ring replay buffer of (s, a, r, s', done) transitions in flat `f32`
-//! storage, and the preallocated minibatch it samples into.
+//! storage, optionally prioritised, and the preallocated minibatch it samples into.
 //!
 //! Observations are stored back to back (`obs_dim` floats each), which is also
 //! the column-major `obs_dim x n` layout the network consumes, so a sampled
@@ -9,6 +9,34 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::DqnError;
+use super::priority::SumTree;
+
+/// Proportional prioritisation (Schaul et al. 2016): slot i is drawn with
+/// probability p_i / sum p, p_i = (|TD error| + eps)^alpha, and weighted by
+/// (N P(i))^-beta, normalised by the batch's largest weight.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Prioritization {
+    /// Skew of sampling towards large TD errors (0: uniform).
+    pub alpha: f64,
+    /// Importance-sampling correction exponent (1: unbiased).
+    pub beta: f64,
+    /// Added to every |TD error| so that no transition is never drawn.
+    pub eps: f64,
+}
+
+impl Prioritization {
+    /// The priority of a transition with TD error `td`.
+    pub fn priority(&self, td: f32) -> f64 {
+        (f64::from(td.abs()) + self.eps).powf(self.alpha)
+    }
+}
+
+/// The priorities of a prioritised buffer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Priorities {
+    settings: Prioritization,
+    tree: SumTree,
+}
 
 /// Fixed-capacity FIFO of transitions; once full, each push overwrites the oldest.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -27,6 +55,8 @@ pub struct ReplayBuffer {
     dones: Vec<bool>,
     /// Rewards summed into each transition (n-step returns; 1 for one-step).
     horizons: Vec<u8>,
+    /// Present when sampling is prioritised.
+    priorities: Option<Priorities>,
 }
 
 /// Unchecked wire form of [`ReplayBuffer`], validated on deserialisation.
@@ -42,6 +72,7 @@ struct ReplayData {
     rewards: Vec<f32>,
     dones: Vec<bool>,
     horizons: Vec<u8>,
+    priorities: Option<Priorities>,
 }
 
 impl TryFrom<ReplayData> for ReplayBuffer {
@@ -60,6 +91,10 @@ impl TryFrom<ReplayData> for ReplayBuffer {
             && d.dones.len() == len
             && d.horizons.len() == len
             && d.horizons.iter().all(|&h| h >= 1)
+            && d.priorities.as_ref().is_none_or(|p| {
+                p.tree.capacity() == d.capacity
+                    && (0..d.capacity).all(|i| (i < len) == (p.tree.get(i) > 0.0))
+            })
             && d.pushed >= len as u64;
         if !consistent {
             return Err(DqnError::Corrupt(format!(
@@ -82,6 +117,7 @@ impl TryFrom<ReplayData> for ReplayBuffer {
             rewards: d.rewards,
             dones: d.dones,
             horizons: d.horizons,
+            priorities: d.priorities,
         };
         b.reserve_full();
         Ok(b)
@@ -145,9 +181,38 @@ impl ReplayBuffer {
             rewards: Vec::new(),
             dones: Vec::new(),
             horizons: Vec::new(),
+            priorities: None,
         };
         b.reserve_full();
         Ok(b)
+    }
+
+    /// An empty buffer that samples in proportion to priority (see [`Prioritization`]).
+    pub fn prioritized(
+        obs_dim: usize,
+        capacity: usize,
+        settings: Prioritization,
+    ) -> Result<Self, DqnError> {
+        let ok = |v: f64, lo: f64| v.is_finite() && v >= lo;
+        let valid = ok(settings.alpha, 0.0)
+            && ok(settings.eps, f64::MIN_POSITIVE)
+            && (0.0..=1.0).contains(&settings.beta);
+        if !valid {
+            return Err(DqnError::Config(format!(
+                "prioritisation {settings:?}: alpha >= 0, beta in [0, 1] and eps > 0 expected"
+            )));
+        }
+        let mut b = Self::new(obs_dim, capacity)?;
+        b.priorities = Some(Priorities {
+            settings,
+            tree: SumTree::new(capacity)?,
+        });
+        Ok(b)
+    }
+
+    /// Whether sampling is prioritised.
+    pub fn is_prioritized(&self) -> bool {
+        self.priorities.is_some()
     }
 
     fn reserve_full(&mut self) {
@@ -169,19 +234,30 @@ impl ReplayBuffer {
         next_obs: &[f32],
         done: bool,
     ) -> Result<(), DqnError> {
-        self.push_transition(&Transition {
-            obs,
-            action,
-            reward,
-            next_obs,
-            done,
-            horizon: 1,
-        })
+        self.push_transition(
+            &Transition {
+                obs,
+                action,
+                reward,
+                next_obs,
+                done,
+                horizon: 1,
+            },
+            None,
+        )
     }
 
     /// Stores a transition, overwriting the oldest when full. Rejects wrong-length
     /// or non-finite data, which would poison every later batch, and a zero horizon.
-    pub fn push_transition(&mut self, t: &Transition<'_>) -> Result<(), DqnError> {
+    ///
+    /// In a prioritised buffer, `td_error` (an actor's estimate) sets its priority;
+    /// without one (or with a non-finite one) it gets the largest priority stored, so
+    /// that it is drawn soon.
+    pub fn push_transition(
+        &mut self,
+        t: &Transition<'_>,
+        td_error: Option<f32>,
+    ) -> Result<(), DqnError> {
         check_len("obs", self.obs_dim, t.obs.len())?;
         check_len("next_obs", self.obs_dim, t.next_obs.len())?;
         check_finite("obs", t.obs)?;
@@ -193,6 +269,15 @@ impl ReplayBuffer {
             ));
         }
         let d = self.obs_dim;
+        let slot = self.next;
+        if let Some(p) = &mut self.priorities {
+            let value = match td_error.filter(|e| e.is_finite()) {
+                Some(e) => p.settings.priority(e),
+                None if p.tree.total() > 0.0 => p.tree.max(),
+                None => 1.0,
+            };
+            p.tree.set(slot, value)?;
+        }
         if self.actions.len() < self.capacity {
             self.obs.extend_from_slice(t.obs);
             self.next_obs.extend_from_slice(t.next_obs);
@@ -273,10 +358,10 @@ impl ReplayBuffer {
         }
     }
 
-    /// Fills `out` with `batch_size` transitions drawn uniformly with
-    /// replacement; the draw depends only on the rng state and the buffer
-    /// contents. `out` is resized only if its shape differs, so a reused batch
-    /// never allocates.
+    /// Fills `out` with `batch_size` transitions drawn with replacement: uniformly,
+    /// or in proportion to priority (stratified, with importance weights) when
+    /// prioritised. The draw depends only on the rng state and the buffer contents.
+    /// `out` is resized only if its shape differs, so a reused batch never allocates.
     pub fn sample<R: Rng + ?Sized>(
         &self,
         rng: &mut R,
@@ -287,9 +372,21 @@ impl ReplayBuffer {
             return Err(DqnError::EmptyReplay);
         }
         out.reshape(self.obs_dim, batch_size);
+        match &self.priorities {
+            None => {
+                for s in &mut out.slots {
+                    *s = rng.random_range(0..self.len());
+                }
+                out.weights.fill(1.0);
+            }
+            Some(p) => {
+                p.tree.sample_stratified(rng, batch_size, &mut out.slots)?;
+                p.tree
+                    .importance_weights(&out.slots, p.settings.beta, &mut out.weights)?;
+            }
+        }
         let d = self.obs_dim;
-        for j in 0..batch_size {
-            let s = rng.random_range(0..self.len());
+        for (j, &s) in out.slots.iter().enumerate() {
             out.obs[j * d..(j + 1) * d].copy_from_slice(&self.obs[s * d..(s + 1) * d]);
             out.next_obs[j * d..(j + 1) * d].copy_from_slice(&self.next_obs[s * d..(s + 1) * d]);
             out.actions[j] = self.actions[s];
@@ -298,6 +395,36 @@ impl ReplayBuffer {
             out.horizons[j] = self.horizons[s];
         }
         Ok(())
+    }
+
+    /// Sets the priorities of the slots a batch was drawn from to their new TD
+    /// errors (a no-op for a uniform buffer).
+    pub fn update_priorities(
+        &mut self,
+        slots: &[usize],
+        td_errors: &[f32],
+    ) -> Result<(), DqnError> {
+        check_len("td_errors", slots.len(), td_errors.len())?;
+        let Some(p) = &mut self.priorities else {
+            return Ok(());
+        };
+        for (&s, &e) in slots.iter().zip(td_errors) {
+            if s >= self.actions.len() {
+                return Err(DqnError::IndexOutOfRange {
+                    index: s,
+                    len: self.actions.len(),
+                });
+            }
+            check_finite("td_errors", &[e])?;
+            p.tree.set(s, p.settings.priority(e))?;
+        }
+        Ok(())
+    }
+
+    /// Priority of the transition in slot `slot` (None for a uniform buffer).
+    pub fn priority(&self, slot: usize) -> Option<f64> {
+        let p = self.priorities.as_ref()?;
+        (slot < self.len()).then(|| p.tree.get(slot))
     }
 }
 
@@ -313,6 +440,10 @@ pub struct Batch {
     next_obs: Vec<f32>,
     dones: Vec<f32>,
     horizons: Vec<u8>,
+    /// Importance-sampling weights (1 for uniform sampling).
+    weights: Vec<f32>,
+    /// Replay slots the samples came from, for priority updates.
+    slots: Vec<usize>,
 }
 
 impl Batch {
@@ -331,6 +462,28 @@ impl Batch {
         self.rewards.resize(len, 0.0);
         self.dones.resize(len, 0.0);
         self.horizons.resize(len, 1);
+        self.weights.resize(len, 1.0);
+        self.slots.resize(len, 0);
+    }
+
+    /// Empties the batch, ready for [`Batch::push`].
+    pub fn clear(&mut self, obs_dim: usize) {
+        self.reshape(obs_dim, 0);
+    }
+
+    /// Appends a transition (weight 1).
+    pub fn push(&mut self, t: &Transition<'_>) -> Result<(), DqnError> {
+        check_len("obs", self.obs_dim, t.obs.len())?;
+        check_len("next_obs", self.obs_dim, t.next_obs.len())?;
+        self.obs.extend_from_slice(t.obs);
+        self.next_obs.extend_from_slice(t.next_obs);
+        self.actions.push(t.action);
+        self.rewards.push(t.reward);
+        self.dones.push(if t.done { 1.0 } else { 0.0 });
+        self.horizons.push(t.horizon.max(1));
+        self.weights.push(1.0);
+        self.slots.push(0);
+        Ok(())
     }
 
     /// Overwrites transition `i` (for hand-built batches).
@@ -361,6 +514,18 @@ impl Batch {
         Ok(())
     }
 
+    /// Sets transition `i`'s importance weight (for hand-built batches).
+    pub fn set_weight(&mut self, i: usize, weight: f32) -> Result<(), DqnError> {
+        let len = self.len();
+        let w = self
+            .weights
+            .get_mut(i)
+            .ok_or(DqnError::IndexOutOfRange { index: i, len })?;
+        check_finite("weight", &[weight])?;
+        *w = weight;
+        Ok(())
+    }
+
     /// Sets transition `i`'s horizon (for hand-built n-step batches).
     pub fn set_horizon(&mut self, i: usize, horizon: u8) -> Result<(), DqnError> {
         let len = self.len();
@@ -379,6 +544,19 @@ impl Batch {
     /// Number of transitions.
     pub fn len(&self) -> usize {
         self.actions.len()
+    }
+
+    /// Transition `i`, borrowed.
+    pub fn get(&self, i: usize) -> Option<Transition<'_>> {
+        let d = self.obs_dim;
+        (i < self.len()).then(|| Transition {
+            obs: &self.obs[i * d..(i + 1) * d],
+            action: self.actions[i],
+            reward: self.rewards[i],
+            next_obs: &self.next_obs[i * d..(i + 1) * d],
+            done: self.dones[i] != 0.0,
+            horizon: self.horizons[i],
+        })
     }
 
     /// Whether the batch holds no transition.
@@ -419,6 +597,16 @@ impl Batch {
     /// Steps between s and s' (the TD target discounts by gamma to this power).
     pub fn horizons(&self) -> &[u8] {
         &self.horizons
+    }
+
+    /// Importance-sampling weight of each sample's loss.
+    pub fn weights(&self) -> &[f32] {
+        &self.weights
+    }
+
+    /// Replay slot each sample was drawn from.
+    pub fn slots(&self) -> &[usize] {
+        &self.slots
     }
 }
 
@@ -554,5 +742,116 @@ mod tests {
     fn memory_per_transition_counts_both_observations() {
         let b = ReplayBuffer::new(35, 10).unwrap();
         assert_eq!(b.bytes_per_transition(), 2 * 35 * 4 + 1 + 1 + 4 + 1);
+    }
+
+    fn prioritized(cap: usize) -> ReplayBuffer {
+        let p = Prioritization {
+            alpha: 1.0,
+            beta: 1.0,
+            eps: 1e-3,
+        };
+        ReplayBuffer::prioritized(3, cap, p).unwrap()
+    }
+
+    #[test]
+    fn prioritized_sampling_follows_td_errors_and_updates() {
+        let mut b = prioritized(4);
+        let t = |v: f32| Transition {
+            obs: &[0.0; 3],
+            action: v as u8,
+            reward: v,
+            next_obs: &[0.0; 3],
+            done: false,
+            horizon: 2,
+        };
+        // An actor's estimate sets the priority; none gives the largest so far.
+        b.push_transition(&t(0.0), Some(1.0)).unwrap();
+        b.push_transition(&t(1.0), Some(3.0)).unwrap();
+        b.push_transition(&t(2.0), None).unwrap();
+        assert!((b.priority(0).unwrap() - 1.001).abs() < 1e-12);
+        assert_eq!(b.priority(2), b.priority(1));
+        let mut r = ChaCha8Rng::seed_from_u64(4);
+        let mut batch = Batch::default();
+        let mut count = [0usize; 3];
+        for _ in 0..2000 {
+            b.sample(&mut r, 7, &mut batch).unwrap();
+            for (j, &s) in batch.slots().iter().enumerate() {
+                count[s] += 1;
+                assert_eq!(batch.actions()[j], s as u8);
+                assert_eq!(batch.horizons()[j], 2);
+            }
+        }
+        // Priorities 1 : 3 : 3 of 7.
+        let share = |k: usize| count[k] as f64 / 14_000.0;
+        assert!((share(0) - 1.0 / 7.0).abs() < 0.02, "{count:?}");
+        assert!((share(1) - 3.0 / 7.0).abs() < 0.02, "{count:?}");
+        // Rare samples weigh more: with beta 1, weights are p_min / p_i in the batch.
+        while !batch.slots().contains(&0) || !batch.slots().contains(&1) {
+            b.sample(&mut r, 7, &mut batch).unwrap();
+        }
+        for (&s, &w) in batch.slots().iter().zip(batch.weights()) {
+            let want = if s == 0 { 1.0 } else { 1.001 / 3.001 };
+            assert!((f64::from(w) - want).abs() < 1e-6, "slot {s} weight {w}");
+        }
+        b.update_priorities(&[0, 1], &[9.0, 0.0]).unwrap();
+        assert!((b.priority(0).unwrap() - 9.001).abs() < 1e-9);
+        assert!((b.priority(1).unwrap() - 0.001).abs() < 1e-12);
+        assert!(b.update_priorities(&[3], &[1.0]).is_err(), "empty slot");
+        assert!(b.update_priorities(&[0], &[f32::NAN]).is_err());
+        // A uniform buffer reports no priorities and ignores updates.
+        let mut u = filled(4, 4);
+        assert_eq!(u.priority(0), None);
+        u.update_priorities(&[0], &[1.0]).unwrap();
+    }
+
+    #[test]
+    fn prioritized_buffers_round_trip_and_refuse_a_mismatched_tree() {
+        let mut b = prioritized(5);
+        for k in 0..7 {
+            let v = k as f32;
+            b.push_transition(
+                &Transition {
+                    obs: &[v; 3],
+                    action: 1,
+                    reward: v,
+                    next_obs: &[v; 3],
+                    done: k == 3,
+                    horizon: 1 + (k % 3) as u8,
+                },
+                Some(v),
+            )
+            .unwrap();
+        }
+        let cfg = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(&b, cfg).unwrap();
+        let (back, _): (ReplayBuffer, _) = bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+        assert_eq!(back, b);
+        let (mut s1, mut s2) = (Batch::default(), Batch::default());
+        b.sample(&mut ChaCha8Rng::seed_from_u64(1), 5, &mut s1)
+            .unwrap();
+        back.sample(&mut ChaCha8Rng::seed_from_u64(1), 5, &mut s2)
+            .unwrap();
+        assert_eq!(s1, s2);
+        let mut partial = prioritized(5);
+        partial
+            .push_transition(&b.get(0).unwrap(), Some(1.0))
+            .unwrap();
+        let mut bad = partial.clone();
+        bad.priorities.as_mut().unwrap().tree = SumTree::new(4).unwrap();
+        let bytes = bincode::serde::encode_to_vec(&bad, cfg).unwrap();
+        assert!(bincode::serde::decode_from_slice::<ReplayBuffer, _>(&bytes, cfg).is_err());
+        let mut bad = partial;
+        bad.priorities.as_mut().unwrap().tree.set(3, 1.0).unwrap();
+        let bytes = bincode::serde::encode_to_vec(&bad, cfg).unwrap();
+        assert!(
+            bincode::serde::decode_from_slice::<ReplayBuffer, _>(&bytes, cfg).is_err(),
+            "a priority on an empty slot"
+        );
+        let bad = Prioritization {
+            alpha: 0.6,
+            beta: 2.0,
+            eps: 1e-3,
+        };
+        assert!(ReplayBuffer::prioritized(3, 4, bad).is_err());
     }
 }

@@ -33,6 +33,33 @@ pub fn huber_selected(
     beta: f32,
     grad: &mut [f32],
 ) -> Result<f32, NnError> {
+    selected(q, outputs, actions, targets, None, beta, grad)
+}
+
+/// [`huber_selected`] with sample `j`'s loss (and gradient) scaled by `weights[j]`:
+/// the importance-sampling correction of prioritised replay. Weights of 1 give
+/// exactly [`huber_selected`].
+pub fn huber_selected_weighted(
+    q: &[f32],
+    outputs: usize,
+    actions: &[u8],
+    targets: &[f32],
+    weights: &[f32],
+    beta: f32,
+    grad: &mut [f32],
+) -> Result<f32, NnError> {
+    selected(q, outputs, actions, targets, Some(weights), beta, grad)
+}
+
+fn selected(
+    q: &[f32],
+    outputs: usize,
+    actions: &[u8],
+    targets: &[f32],
+    weights: Option<&[f32]>,
+    beta: f32,
+    grad: &mut [f32],
+) -> Result<f32, NnError> {
     let n = actions.len();
     if n == 0 {
         return Err(NnError::EmptyBatch);
@@ -63,6 +90,13 @@ pub fn huber_selected(
             got: targets.len(),
         });
     }
+    if let Some(w) = weights.filter(|w| w.len() != n) {
+        return Err(NnError::BatchLength {
+            what: "importance weights",
+            expected: n,
+            got: w.len(),
+        });
+    }
     if let Some((row, &action)) = actions
         .iter()
         .enumerate()
@@ -81,8 +115,16 @@ pub fn huber_selected(
     for (j, (&a, &y)) in actions.iter().zip(targets).enumerate() {
         let k = j * outputs + a as usize;
         let diff = q[k] - y;
-        total += f64::from(huber(diff, beta));
-        grad[k] = huber_grad(diff, beta) * scale;
+        match weights {
+            None => {
+                total += f64::from(huber(diff, beta));
+                grad[k] = huber_grad(diff, beta) * scale;
+            }
+            Some(w) => {
+                total += f64::from(w[j] * huber(diff, beta));
+                grad[k] = w[j] * huber_grad(diff, beta) * scale;
+            }
+        }
     }
     Ok((total / n as f64) as f32)
 }
@@ -111,6 +153,24 @@ mod tests {
         // Sample 0: diff 0.5 -> 0.125; sample 1: diff 4 -> 3.5.
         assert!((loss - (0.125 + 3.5) / 2.0).abs() < 1e-7);
         assert_eq!(g, [0.0, 0.25, 0.0, 0.0, 0.0, 0.5]);
+    }
+
+    #[test]
+    fn weighted_loss_scales_each_sample() {
+        let q = [1.0, 2.0, 3.0, -1.0, 0.0, 5.0];
+        let (mut g, mut g1) = ([0.0; 6], [0.0; 6]);
+        let loss = huber_selected_weighted(&q, 3, &[1, 2], &[1.5, 1.0], &[0.5, 0.25], 1.0, &mut g)
+            .unwrap();
+        assert!((loss - (0.5 * 0.125 + 0.25 * 3.5) / 2.0).abs() < 1e-7);
+        assert_eq!(g, [0.0, 0.125, 0.0, 0.0, 0.0, 0.125]);
+        let ones = huber_selected_weighted(&q, 3, &[1, 2], &[1.5, 1.0], &[1.0, 1.0], 1.0, &mut g1)
+            .unwrap();
+        let plain = huber_selected(&q, 3, &[1, 2], &[1.5, 1.0], 1.0, &mut g).unwrap();
+        assert_eq!((ones.to_bits(), g1), (plain.to_bits(), g));
+        assert!(matches!(
+            huber_selected_weighted(&q, 3, &[1, 2], &[1.5, 1.0], &[1.0], 1.0, &mut g),
+            Err(NnError::BatchLength { .. })
+        ));
     }
 
     #[test]

@@ -697,6 +697,11 @@ impl MlpWorkspace {
     pub fn grads(&self) -> &[f32] {
         &self.grads
     }
+
+    /// The parameter gradients, mutably (to hold structurally zero weights at zero).
+    pub fn grads_mut(&mut self) -> &mut [f32] {
+        &mut self.grads
+    }
 }
 
 #[cfg(test)]

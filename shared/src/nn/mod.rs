@@ -6,11 +6,13 @@
 //! `W (out x in) * X (in x batch)` product (see [`mlp`] for the kernels).
 
 pub mod adam;
+pub mod dueling;
 pub mod loss;
 pub mod mlp;
 
 pub use adam::{Adam, AdamConfig};
-pub use loss::{huber, huber_grad, huber_selected};
+pub use dueling::DuelingHead;
+pub use loss::{huber, huber_grad, huber_selected, huber_selected_weighted};
 pub use mlp::{Mlp, MlpWorkspace};
 
 /// Errors from building, feeding or updating a network.

@@ -26,7 +26,8 @@ fn td_loss_falls_on_simulator_transitions() {
                     *a = if k.is_multiple_of(4) { k % 10 } else { 0 };
                 }
             },
-            |t| {
+            |step| {
+                let t = step.transition;
                 trans.push((
                     t.obs.to_vec(),
                     t.action,

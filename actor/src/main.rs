@@ -259,7 +259,7 @@ fn run(a: &Args) -> Result<ExitCode> {
             let ended = r.step(
                 |env, acts| policy.act_explore(env, eps, &mut rng, acts),
                 |t| {
-                    if let Err(e) = step.push(&t.transition()) {
+                    if let Err(e) = step.push(&t.transition) {
                         bad = Some(e);
                     }
                 },

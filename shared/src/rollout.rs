@@ -5,7 +5,7 @@
 
 use crate::checkpoint::EpisodeInFlight;
 use crate::config::SimConfig;
-use crate::dqn::{DqnConfig, NStep, NStepTransition, Transition};
+use crate::dqn::{DqnConfig, NStep, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::sim::{Env, ScenarioError};
 
@@ -46,51 +46,13 @@ pub fn scenario_seed(run_seed: u64, actor: u32, episode: u64) -> u64 {
     (z ^ (z >> 31)) | (1 << 63)
 }
 
-/// One transition as a step yields it.
+/// One transition as a step yields it: whose, and what replay stores.
 #[derive(Debug, Clone, Copy)]
 pub struct StepTransition<'a> {
     /// The flight.
     pub flight: usize,
-    /// Observation before the step.
-    pub obs: &'a [f32],
-    /// Action taken.
-    pub action: u8,
-    /// Reward of the step.
-    pub reward: f32,
-    /// Observation `horizon` steps after `obs` (zeros when terminal).
-    pub next_obs: &'a [f32],
-    /// The flight became done within the horizon.
-    pub done: bool,
-    /// Steps (rewards summed) between `obs` and `next_obs`.
-    pub horizon: u8,
-}
-
-impl<'a> StepTransition<'a> {
-    /// The transition as replay stores it.
-    pub fn transition(&self) -> Transition<'a> {
-        Transition {
-            obs: self.obs,
-            action: self.action,
-            reward: self.reward,
-            next_obs: self.next_obs,
-            done: self.done,
-            horizon: self.horizon,
-        }
-    }
-}
-
-impl<'a> From<NStepTransition<'a>> for StepTransition<'a> {
-    fn from(t: NStepTransition<'a>) -> Self {
-        Self {
-            flight: t.flight,
-            obs: t.obs,
-            action: t.action,
-            reward: t.reward,
-            next_obs: t.next_obs,
-            done: t.done,
-            horizon: t.horizon,
-        }
-    }
+    /// Its transition (`horizon` steps long under n-step returns).
+    pub transition: Transition<'a>,
 }
 
 /// A simulator flying consecutive training episodes.
@@ -201,11 +163,12 @@ impl Rollout {
                 self.env.rewards()[i],
                 self.env.obs(i),
                 self.env.terminal(i),
-                |t| emit(t.into()),
+                |flight, transition| emit(StepTransition { flight, transition }),
             );
         }
         if self.env.is_over() {
-            self.nstep.end_episode(|t| emit(t.into()));
+            self.nstep
+                .end_episode(|flight, transition| emit(StepTransition { flight, transition }));
         }
         self.prev_obs.copy_from_slice(self.env.obs_all());
     }
@@ -274,14 +237,14 @@ mod tests {
                         *x = k % 10;
                     }
                 },
-                |t| {
-                    if !last_next[t.flight].is_empty() {
-                        assert_eq!(
-                            last_next[t.flight], t.obs,
-                            "s' of one step is s of the next"
-                        );
+                |StepTransition {
+                     flight,
+                     transition: t,
+                 }| {
+                    if !last_next[flight].is_empty() {
+                        assert_eq!(last_next[flight], t.obs, "s' of one step is s of the next");
                     }
-                    last_next[t.flight] = t.next_obs.to_vec();
+                    last_next[flight] = t.next_obs.to_vec();
                     n += 1;
                 },
             )
@@ -307,9 +270,12 @@ mod tests {
                     }
                     acted += env.flights().iter().filter(|f| f.is_active()).count();
                 },
-                |t| {
+                |StepTransition {
+                     flight,
+                     transition: t,
+                 }| {
                     out.push((
-                        t.flight,
+                        flight,
                         t.obs.to_vec(),
                         t.action,
                         t.reward,

@@ -247,7 +247,7 @@ impl InlineTrainer {
         pending.clear(rollout.env().obs_dim());
         let mut push_err = None;
         let ended = rollout.step(choose, |t: StepTransition<'_>| {
-            if let Err(e) = pending.push(&t.transition()) {
+            if let Err(e) = pending.push(&t.transition) {
                 push_err = Some(e);
             }
         })?;

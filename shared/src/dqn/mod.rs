@@ -12,7 +12,7 @@ pub mod replay;
 pub use agent::{Agent, LearnStats, td_errors};
 pub use config::DqnConfig;
 pub use epsilon::EpsilonSchedule;
-pub use nstep::{NStep, NStepTransition};
+pub use nstep::NStep;
 pub use priority::SumTree;
 pub use replay::{Batch, Prioritization, ReplayBuffer, Transition};
 

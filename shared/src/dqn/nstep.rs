@@ -8,24 +8,14 @@
 //! With `n = 1` every transition passes through unchanged, in the same order.
 
 use super::DqnError;
+use super::replay::Transition;
 
-/// One transition as it leaves the accumulator.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct NStepTransition<'a> {
-    /// The flight.
-    pub flight: usize,
-    /// Observation s_t.
-    pub obs: &'a [f32],
-    /// Action a_t.
-    pub action: u8,
-    /// Discounted sum of the `horizon` rewards from step t on.
-    pub reward: f32,
-    /// Observation s_{t+horizon} to bootstrap from (zeros when terminal).
-    pub next_obs: &'a [f32],
-    /// The flight's episode ended within the horizon: no bootstrapping.
-    pub done: bool,
-    /// Number of rewards summed (1..=n).
-    pub horizon: u8,
+/// n, the observation length and gamma: what every queue operation needs.
+#[derive(Debug, Clone, Copy)]
+struct Shape {
+    n: usize,
+    d: usize,
+    gamma: f32,
 }
 
 /// The last up-to-n steps of one flight, oldest first from `start`.
@@ -40,12 +30,12 @@ struct Queue {
     last_next: Vec<f32>,
 }
 
-/// Per-flight n-step accumulators for one simulator.
+/// Per-flight n-step accumulators for one simulator. Each emitted transition is
+/// `(flight, transition)`: its reward the discounted sum of `horizon` rewards, its
+/// `next_obs` the observation `horizon` steps later (zeros when terminal).
 #[derive(Debug, Clone)]
 pub struct NStep {
-    n: usize,
-    gamma: f32,
-    obs_dim: usize,
+    shape: Shape,
     queues: Vec<Queue>,
 }
 
@@ -64,16 +54,18 @@ impl NStep {
             )));
         }
         Ok(Self {
-            n,
-            gamma,
-            obs_dim,
+            shape: Shape {
+                n,
+                d: obs_dim,
+                gamma,
+            },
             queues: Vec::new(),
         })
     }
 
     /// The horizon n.
     pub fn n(&self) -> usize {
-        self.n
+        self.shape.n
     }
 
     /// Forgets every partial sequence (a new episode starts).
@@ -96,9 +88,10 @@ impl NStep {
         reward: f32,
         next_obs: &[f32],
         done: bool,
-        mut emit: impl FnMut(NStepTransition<'_>),
+        mut emit: impl FnMut(usize, Transition<'_>),
     ) {
-        let (n, d, gamma) = (self.n, self.obs_dim, self.gamma);
+        let shape = self.shape;
+        let (n, d) = (shape.n, shape.d);
         if self.queues.len() <= flight {
             self.queues.resize_with(flight + 1, Queue::default);
         }
@@ -116,18 +109,17 @@ impl NStep {
         q.len += 1;
         q.last_next.copy_from_slice(next_obs);
         if done {
-            q.drain(flight, n, d, gamma, true, &mut emit);
+            q.drain(flight, shape, true, &mut emit);
         } else if q.len == n {
-            q.emit_front(flight, n, d, gamma, false, &mut emit);
+            q.emit_front(flight, shape, false, &mut emit);
         }
     }
 
     /// The episode was cut off (step limit): every flight still queued emits its
     /// partial returns, bootstrapping from its last observation.
-    pub fn end_episode(&mut self, mut emit: impl FnMut(NStepTransition<'_>)) {
-        let (n, d, gamma) = (self.n, self.obs_dim, self.gamma);
+    pub fn end_episode(&mut self, mut emit: impl FnMut(usize, Transition<'_>)) {
         for (flight, q) in self.queues.iter_mut().enumerate() {
-            q.drain(flight, n, d, gamma, false, &mut emit);
+            q.drain(flight, self.shape, false, &mut emit);
         }
     }
 }
@@ -137,11 +129,9 @@ impl Queue {
     fn emit_front(
         &mut self,
         flight: usize,
-        n: usize,
-        d: usize,
-        gamma: f32,
+        Shape { n, d, gamma }: Shape,
         done: bool,
-        emit: &mut impl FnMut(NStepTransition<'_>),
+        emit: &mut impl FnMut(usize, Transition<'_>),
     ) {
         let mut ret = 0.0f32;
         let mut g = 1.0f32;
@@ -150,8 +140,7 @@ impl Queue {
             g *= gamma;
         }
         let s = self.start;
-        emit(NStepTransition {
-            flight,
+        let t = Transition {
             obs: &self.obs[s * d..(s + 1) * d],
             action: self.actions[s],
             reward: ret,
@@ -159,7 +148,8 @@ impl Queue {
             done,
             // len <= n <= 255, checked in NStep::new.
             horizon: self.len as u8,
-        });
+        };
+        emit(flight, t);
         self.start = (self.start + 1) % n;
         self.len -= 1;
     }
@@ -167,14 +157,12 @@ impl Queue {
     fn drain(
         &mut self,
         flight: usize,
-        n: usize,
-        d: usize,
-        gamma: f32,
+        shape: Shape,
         done: bool,
-        emit: &mut impl FnMut(NStepTransition<'_>),
+        emit: &mut impl FnMut(usize, Transition<'_>),
     ) {
         while self.len > 0 {
-            self.emit_front(flight, n, d, gamma, done, emit);
+            self.emit_front(flight, shape, done, emit);
         }
         self.start = 0;
     }
@@ -190,9 +178,9 @@ mod tests {
     fn run(n: usize, steps: &[(f32, bool)], cut: bool) -> Vec<Out> {
         let mut acc = NStep::new(n, 0.5, 1).unwrap();
         let mut out = Vec::new();
-        let mut take = |t: NStepTransition<'_>| {
+        let mut take = |flight: usize, t: Transition<'_>| {
             out.push((
-                t.flight,
+                flight,
                 t.obs[0],
                 t.action,
                 t.reward,
@@ -268,13 +256,13 @@ mod tests {
                     continue;
                 }
                 let o = [f as f32, f32::from(t)];
-                acc.push(f, &o, t, 1.0, &o, t == end, |x| {
-                    assert_eq!(x.obs[0], x.flight as f32, "flights do not mix");
-                    seen[x.flight].push(x.action);
+                acc.push(f, &o, t, 1.0, &o, t == end, |flight, x| {
+                    assert_eq!(x.obs[0], flight as f32, "flights do not mix");
+                    seen[flight].push(x.action);
                 });
             }
         }
-        acc.end_episode(|x| seen[x.flight].push(x.action));
+        acc.end_episode(|flight, x| seen[flight].push(x.action));
         for (f, s) in seen.iter().enumerate() {
             let end = (5 + 8 * f as u8).min(19);
             assert_eq!(*s, (0..=end).collect::<Vec<_>>(), "flight {f}");

@@ -69,10 +69,39 @@ fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
     assert_eq!(v1["metrics"], arr[0]["metrics"]);
 }
 
+/// The exit shield through the command line: the same policy, named `+shield`, keeps
+/// every flight inside the sector on the same scenarios.
+#[test]
+fn the_exit_shield_keeps_flights_in_the_sector() {
+    let d = scratch("shield");
+    let json = d.join("s.json");
+    ok(bin("airsep-learner")
+        .args([
+            "eval",
+            "--policy",
+            "roa,roa+shield",
+            "--episodes",
+            "30",
+            "--seed",
+            "1",
+            "--json",
+        ])
+        .arg(&json));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let m = |k: usize, key: &str| v[k]["metrics"][key].as_f64().unwrap();
+    assert_eq!(v[1]["policy"], "roa+shield");
+    assert!(m(0, "exited") > 0.0, "roa loses flights at the boundary on these seeds");
+    assert_eq!(m(1, "exited"), 0.0);
+    assert!(m(1, "arrived") > m(0, "arrived"));
+}
+
 #[test]
 fn eval_refuses_bad_flags_by_name() {
     let e = fails(bin("airsep-learner").args(["eval", "--policy", "magic", "--episodes", "2"]));
     assert!(e.contains("--policy") && e.contains("magic"), "{e}");
+    let e = fails(bin("airsep-learner").args(["eval", "--policy", "magic+shield"]));
+    assert!(e.contains("magic+shield") && e.contains("+shield"), "{e}");
     let e = fails(bin("airsep-learner").args([
         "eval",
         "--policy",

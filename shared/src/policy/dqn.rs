@@ -31,6 +31,9 @@ pub struct DqnPolicy {
     ids: Vec<usize>,
     /// Exploration rate used by `act_explore`.
     pub epsilon: f64,
+    /// Behind the exit shield: an action that would leave the sector gives way to the
+    /// best-valued one that does not ([`super::shield`]).
+    shield: bool,
 }
 
 impl DqnPolicy {
@@ -49,7 +52,14 @@ impl DqnPolicy {
             batch: Vec::new(),
             ids: Vec::new(),
             epsilon: 0.0,
+            shield: false,
         })
+    }
+
+    /// The same policy behind the exit shield (named `dqn+shield`).
+    pub fn with_exit_shield(mut self) -> Self {
+        self.shield = true;
+        self
     }
 
     /// The network.
@@ -76,7 +86,7 @@ impl DqnPolicy {
 
 impl Policy for DqnPolicy {
     fn name(&self) -> &str {
-        "dqn"
+        if self.shield { "dqn+shield" } else { "dqn" }
     }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
@@ -112,6 +122,15 @@ impl Policy for DqnPolicy {
                 }
             }
             actions[i] = best as u8;
+            if self.shield {
+                let values: [f32; NUM_ACTIONS] = std::array::from_fn(|a| col[a]);
+                actions[i] = super::shield::keep_inside(
+                    env,
+                    i,
+                    actions[i],
+                    super::shield::ranked_by(&values),
+                );
+            }
         }
     }
 }

@@ -109,6 +109,20 @@ impl SiConfig {
 const TURN_EPS_RAD: f64 = 1e-6;
 
 /// The simulator: one episode at a time, reused across resets without reallocating.
+/// Track and speed of flight `f` after action `a` (turns and speed changes are
+/// instantaneous, SPEC 5).
+fn steer(f: &Flight, a: Action, si: &SiConfig) -> (f64, f64) {
+    let (track, speed) = (f.track_rad, f.speed_mps);
+    match a {
+        Action::Keep => (track, speed),
+        Action::Direct => (bearing_rad(f.pos, f.target), speed),
+        Action::Right(k) => (wrap_2pi(track + k as f64 * si.turn_step_rad), speed),
+        Action::Left(k) => (wrap_2pi(track - k as f64 * si.turn_step_rad), speed),
+        Action::Faster => (track, (speed + si.speed_step_mps).min(si.v_max_mps)),
+        Action::Slower => (track, (speed - si.speed_step_mps).max(si.v_min_mps)),
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Env {
     cfg: SimConfig,
@@ -247,18 +261,7 @@ impl Env {
             self.metrics.action_counts[a as usize] += 1;
             let old_track = f.track_rad;
             let old_speed = f.speed_mps;
-            match Action::from_index(a) {
-                Action::Keep => {}
-                Action::Direct => f.track_rad = bearing_rad(f.pos, f.target),
-                Action::Right(k) => {
-                    f.track_rad = wrap_2pi(f.track_rad + k as f64 * si.turn_step_rad)
-                }
-                Action::Left(k) => {
-                    f.track_rad = wrap_2pi(f.track_rad - k as f64 * si.turn_step_rad)
-                }
-                Action::Faster => f.speed_mps = (f.speed_mps + si.speed_step_mps).min(si.v_max_mps),
-                Action::Slower => f.speed_mps = (f.speed_mps - si.speed_step_mps).max(si.v_min_mps),
-            }
+            (f.track_rad, f.speed_mps) = steer(f, Action::from_index(a), &si);
             let turned = wrap_pi(f.track_rad - old_track).abs() > TURN_EPS_RAD;
             if turned {
                 self.metrics.turns += 1;
@@ -466,6 +469,15 @@ impl Env {
     /// The sector of the current episode.
     pub fn airspace(&self) -> &Airspace {
         self.airspace.as_ref().expect("reset first")
+    }
+    /// Whether active flight `i` taking action `a` now would leave the sector in the
+    /// next step (without arriving first): the one-step look-ahead of an exit shield.
+    pub fn would_exit(&self, i: usize, a: u8) -> bool {
+        let f = &self.flights[i];
+        let (track, speed) = steer(f, Action::from_index(a), &self.si);
+        let pos = f.pos + velocity(speed, track) * self.si.dt_s;
+        let tol = self.si.tol_m;
+        (f.target - pos).norm2() > tol * tol && !self.airspace().contains(pos)
     }
     /// All flights, by id.
     pub fn flights(&self) -> &[Flight] {

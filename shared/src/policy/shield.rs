@@ -1,0 +1,150 @@
+//! The exit shield: a one-step look-ahead that keeps a policy from flying a flight out
+//! of the sector (not in the thesis; an option of `eval`, `simulate` and `render`).
+//!
+//! Exits are what separate the policies once conflicts are solved: avoiding an intruder
+//! next to the boundary, a flight turns away and leaves. The shield replaces an action
+//! that would leave the sector in the next step with the policy's next choice that does
+//! not: for `dqn` the next-best Q-value, for the others "direct", which never leaves a
+//! convex sector (the segment to a target inside it stays inside). Separation is then
+//! still the policy's own, and the shield's overrides are counted in the action mix.
+
+use super::{NUM_ACTIONS, Policy};
+use crate::sim::Env;
+
+/// Action 1, "direct": the fallback of policies that do not rank their actions.
+const DIRECT: u8 = 1;
+
+/// `preferred` if it keeps flight `i` inside, else the first of `ranked` that does;
+/// `preferred` when every candidate leaves (the flight is past saving).
+pub fn keep_inside(env: &Env, i: usize, preferred: u8, ranked: impl IntoIterator<Item = u8>) -> u8 {
+    if !env.would_exit(i, preferred) {
+        return preferred;
+    }
+    ranked
+        .into_iter()
+        .find(|&a| !env.would_exit(i, a))
+        .unwrap_or(preferred)
+}
+
+/// Actions ordered by decreasing value of `q` (first index on ties).
+pub fn ranked_by(q: &[f32]) -> [u8; NUM_ACTIONS] {
+    let mut order: [u8; NUM_ACTIONS] = std::array::from_fn(|a| a as u8);
+    order.sort_by(|&a, &b| q[usize::from(b)].total_cmp(&q[usize::from(a)]));
+    order
+}
+
+/// Any policy behind the exit shield, falling back on "direct".
+pub struct Shielded<P> {
+    inner: P,
+    name: String,
+}
+
+impl<P: Policy> Shielded<P> {
+    /// `inner` behind the shield; its name gains a `+shield` suffix.
+    pub fn new(inner: P) -> Self {
+        let name = format!("{}+shield", inner.name());
+        Self { inner, name }
+    }
+}
+
+impl<P: Policy> Policy for Shielded<P> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn act(&mut self, env: &Env, actions: &mut [u8]) {
+        self.inner.act(env, actions);
+        for (i, f) in env.flights().iter().enumerate() {
+            if f.is_active() {
+                actions[i] = keep_inside(env, i, actions[i], [DIRECT]);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+    use crate::policy::none::NonePolicy;
+    use crate::sim::FlightStatus;
+
+    /// Flies `policy` on seeds 1..=n; returns (exits, arrivals).
+    fn fly(policy: &mut dyn Policy, n: u64) -> (u32, u32) {
+        let mut env = Env::new(SimConfig::default()).unwrap();
+        let mut acts = vec![0u8; 64];
+        let (mut exits, mut arrivals) = (0, 0);
+        for seed in 1..=n {
+            env.reset(seed).unwrap();
+            while !env.is_over() {
+                policy.act(&env, &mut acts);
+                env.step(&acts);
+            }
+            for f in env.flights() {
+                exits += u32::from(f.status == FlightStatus::Exited);
+                arrivals += u32::from(f.status == FlightStatus::Arrived);
+            }
+        }
+        (exits, arrivals)
+    }
+
+    /// Always turns right 45: flights circle and many leave the sector.
+    struct Spinner;
+    impl Policy for Spinner {
+        fn name(&self) -> &str {
+            "spinner"
+        }
+        fn act(&mut self, _: &Env, actions: &mut [u8]) {
+            actions.fill(4);
+        }
+    }
+
+    #[test]
+    fn the_shield_stops_exits_a_policy_would_cause() {
+        let (exits, _) = fly(&mut Spinner, 5);
+        assert!(exits > 5, "the spinner loses flights: {exits}");
+        let mut shielded = Shielded::new(Spinner);
+        assert_eq!(shielded.name(), "spinner+shield");
+        let (exits, arrivals) = fly(&mut shielded, 5);
+        assert_eq!(exits, 0);
+        assert!(arrivals > 0);
+        // A policy that never exits is left alone.
+        assert_eq!(
+            fly(&mut Shielded::new(NonePolicy), 3),
+            fly(&mut NonePolicy, 3)
+        );
+    }
+
+    #[test]
+    fn would_exit_matches_the_next_step() {
+        let mut env = Env::new(SimConfig::default()).unwrap();
+        let mut checked = 0;
+        for seed in 1..=5 {
+            env.reset(seed).unwrap();
+            let mut acts = vec![4u8; env.flights().len()];
+            while !env.is_over() {
+                let active: Vec<usize> = (0..env.flights().len())
+                    .filter(|&i| env.flights()[i].is_active())
+                    .collect();
+                let predicted: Vec<bool> = active.iter().map(|&i| env.would_exit(i, 4)).collect();
+                acts.fill(4);
+                env.step(&acts);
+                for (&i, &p) in active.iter().zip(&predicted) {
+                    assert_eq!(
+                        p,
+                        env.flights()[i].status == FlightStatus::Exited,
+                        "seed {seed}"
+                    );
+                    checked += usize::from(p);
+                }
+            }
+        }
+        assert!(checked > 0, "some exits were predicted");
+    }
+
+    #[test]
+    fn ranking_orders_by_value() {
+        let q = [0.0, 3.0, -1.0, 3.0, 2.0, 0.5, 0.0, 0.0, -2.0, 1.0];
+        assert_eq!(ranked_by(&q), [1, 3, 4, 9, 5, 0, 6, 7, 2, 8]);
+    }
+}

@@ -91,7 +91,10 @@ fn the_exit_shield_keeps_flights_in_the_sector() {
         serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let m = |k: usize, key: &str| v[k]["metrics"][key].as_f64().unwrap();
     assert_eq!(v[1]["policy"], "roa+shield");
-    assert!(m(0, "exited") > 0.0, "roa loses flights at the boundary on these seeds");
+    assert!(
+        m(0, "exited") > 0.0,
+        "roa loses flights at the boundary on these seeds"
+    );
     assert_eq!(m(1, "exited"), 0.0);
     assert!(m(1, "arrived") > m(0, "arrived"));
 }

@@ -10,7 +10,7 @@ use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use airsep::dqn::{Agent, Batch, DqnConfig, ReplayBuffer};
+use airsep::dqn::{Agent, Batch, DqnConfig, Prioritization, ReplayBuffer};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -130,12 +130,14 @@ fn main() {
     let mut batch = Batch::default();
     replay.sample(&mut rng, BATCH, &mut batch).expect("sample");
 
-    for (name, double_dqn) in [
-        ("learn_steps_per_s", false),
-        ("learn_steps_per_s_double_dqn", true),
+    for (name, double_dqn, dueling) in [
+        ("learn_steps_per_s", false, false),
+        ("learn_steps_per_s_double_dqn", true, false),
+        ("learn_steps_per_s_dueling", false, true),
     ] {
         let config = DqnConfig {
             double_dqn,
+            dueling,
             ..thesis.clone()
         };
         let mut agent = Agent::new(config, OBS_DIM, N_ACTIONS, &mut rng).expect("agent");
@@ -160,6 +162,39 @@ fn main() {
         black_box(agent.learn(&batch).expect("learn"));
     });
     println!("sample_and_learn_steps_per_s: {:.0} steps/s", r.best);
+
+    // Prioritised replay: stratified sum-tree draws, importance weights, and the
+    // priority refresh after every learn step.
+    let mut per = ReplayBuffer::prioritized(
+        OBS_DIM,
+        thesis.replay_capacity,
+        Prioritization {
+            alpha: 0.6,
+            beta: 0.4,
+            eps: 1e-3,
+        },
+    )
+    .expect("replay");
+    for i in 0..replay.len() {
+        let t = replay.get(i).expect("stored");
+        per.push_transition(&t, Some(rng.random_range(0.0..2.0)))
+            .expect("push");
+    }
+    let r = measure(|| {
+        per.sample(&mut sample_rng, BATCH, &mut batch)
+            .expect("sample");
+        black_box(agent.learn(&batch).expect("learn"));
+        per.update_priorities(batch.slots(), agent.last_td_errors())
+            .expect("priorities");
+    });
+    println!(
+        "prioritized_sample_learn_update_steps_per_s: {:.0} steps/s",
+        r.best
+    );
+    println!(
+        "prioritized_sample_learn_update_steps_per_s_median: {:.0} steps/s",
+        r.median
+    );
 
     let flights = 10;
     let obs: Vec<f32> = (0..OBS_DIM * flights)

@@ -134,6 +134,11 @@ pub struct SimConfig {
     pub reward: RewardConfig,
     /// Observation layout the simulator writes (`"thesis35"` or `"boundary40"`, SPEC 4).
     pub obs_layout: crate::obs::ObsLayout,
+    /// Shielded dynamics (not in the thesis): an action that would carry its flight out
+    /// of the sector on this step is flown as "direct" instead (which never leaves a
+    /// convex sector). Training with it on teaches the DQN what its actions do behind
+    /// the shield; `eval --policy NAME+shield` is the evaluation-side equivalent. Default false.
+    pub exit_shield: bool,
 }
 
 impl Default for SimConfig {
@@ -157,6 +162,7 @@ impl Default for SimConfig {
             spawn_max_tries: 10_000,
             reward: RewardConfig::default(),
             obs_layout: crate::obs::ObsLayout::default(),
+            exit_shield: false,
         }
     }
 }

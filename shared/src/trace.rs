@@ -28,7 +28,8 @@ struct FlightLine<'a> {
 }
 
 /// Writes the line for the current state of `env`; `actions` are those of the step that
-/// led to it (None on line 0).
+/// led to it (None on line 0). The line records the action each flight flew, which under
+/// the exit shield (`SimConfig::exit_shield`) may be "direct" instead of the one given.
 pub fn write_line(out: &mut impl Write, env: &Env, actions: Option<&[u8]>) -> std::io::Result<()> {
     let flights = env
         .flights()
@@ -44,7 +45,7 @@ pub fn write_line(out: &mut impl Write, env: &Env, actions: Option<&[u8]>) -> st
                 speed_kt: mps_to_kt(f.speed_mps),
                 status: f.status,
                 obs: f.is_active().then(|| env.obs(i)),
-                action: if acted { actions.map(|a| a[i]) } else { None },
+                action: acted.then(|| env.flown_actions()[i]),
                 reward: acted.then(|| env.rewards()[i]),
             }
         })

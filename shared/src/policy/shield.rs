@@ -71,7 +71,11 @@ mod tests {
 
     /// Flies `policy` on seeds 1..=n; returns (exits, arrivals).
     fn fly(policy: &mut dyn Policy, n: u64) -> (u32, u32) {
-        let mut env = Env::new(SimConfig::default()).unwrap();
+        fly_in(SimConfig::default(), policy, n)
+    }
+
+    fn fly_in(cfg: SimConfig, policy: &mut dyn Policy, n: u64) -> (u32, u32) {
+        let mut env = Env::new(cfg).unwrap();
         let mut acts = vec![0u8; 64];
         let (mut exits, mut arrivals) = (0, 0);
         for seed in 1..=n {
@@ -113,6 +117,27 @@ mod tests {
             fly(&mut Shielded::new(NonePolicy), 3),
             fly(&mut NonePolicy, 3)
         );
+    }
+
+    #[test]
+    fn shielded_dynamics_fly_direct_instead_of_leaving() {
+        let cfg = SimConfig {
+            exit_shield: true,
+            ..SimConfig::default()
+        };
+        let (exits, arrivals) = fly_in(cfg.clone(), &mut Spinner, 5);
+        assert_eq!(exits, 0);
+        assert!(arrivals > 0);
+        // The metrics count the action flown: "direct", which the spinner never chose.
+        let mut env = Env::new(cfg).unwrap();
+        env.reset(1).unwrap();
+        let acts = vec![4u8; env.flights().len()];
+        while !env.is_over() {
+            env.step(&acts);
+        }
+        assert!(env.metrics().action_counts[1] > 0);
+        // Off by default: the same flights leave.
+        assert!(fly(&mut Spinner, 5).0 > 0);
     }
 
     #[test]

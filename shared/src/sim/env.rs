@@ -143,6 +143,9 @@ pub struct Env {
     rewards: Vec<f32>,
     acted: Vec<bool>,
     terminal: Vec<bool>,
+    /// The actions flown in the last step: as given, or "direct" where the exit shield
+    /// (`SimConfig::exit_shield`) replaced one.
+    flown: Vec<u8>,
     /// Whether flight i's last action changed its track or speed.
     changed: Vec<bool>,
     /// Each flight's distance-to-target reduction in the last step, m.
@@ -176,6 +179,7 @@ impl Env {
             rewards: Vec::new(),
             acted: Vec::new(),
             terminal: Vec::new(),
+            flown: Vec::new(),
             changed: Vec::new(),
             progress_m: Vec::new(),
             conflict_pairs: Vec::new(),
@@ -247,6 +251,16 @@ impl Env {
         assert!(actions.len() >= self.flights.len(), "one action per flight");
         let si = self.si;
         let mut acted_count = 0usize;
+        self.flown.clear();
+        self.flown.extend_from_slice(&actions[..self.flights.len()]);
+        if self.cfg.exit_shield {
+            for i in 0..self.flights.len() {
+                let a = self.flown[i];
+                if self.flights[i].is_active() && self.would_exit(i, a) {
+                    self.flown[i] = Action::Direct.index();
+                }
+            }
+        }
         for (i, f) in self.flights.iter_mut().enumerate() {
             self.acted[i] = f.is_active();
             self.terminal[i] = false;
@@ -256,7 +270,7 @@ impl Env {
                 continue;
             }
             acted_count += 1;
-            let a = actions[i];
+            let a = self.flown[i];
             assert!((a as usize) < NUM_ACTIONS, "action {a} out of range");
             self.metrics.action_counts[a as usize] += 1;
             let old_track = f.track_rad;
@@ -503,6 +517,11 @@ impl Env {
     /// Each flight's reward for the last step (0 for flights that did not act).
     pub fn rewards(&self) -> &[f32] {
         &self.rewards
+    }
+    /// The action each flight flew in the last step: the one given, or "direct" where
+    /// the exit shield replaced it.
+    pub fn flown_actions(&self) -> &[u8] {
+        &self.flown
     }
     /// Whether flight i acted in the last step (it was active before it).
     pub fn acted(&self, i: usize) -> bool {

@@ -680,22 +680,28 @@ mod tests {
     #[test]
     fn serde_round_trip_is_exact() {
         let b = filled(8, 13);
-        let cfg = bincode::config::standard();
-        let bytes = bincode::serde::encode_to_vec(&b, cfg).unwrap();
-        let (mut back, _): (ReplayBuffer, _) =
-            bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
-        assert_eq!(back, b);
+        let mut back = round_trip(&b);
         // The restored ring keeps overwriting in the same order.
         let mut b = b;
         b.push(&[9.0; 3], 1, 1.0, &[9.0; 3], false).unwrap();
         back.push(&[9.0; 3], 1, 1.0, &[9.0; 3], false).unwrap();
         assert_eq!(back, b);
+        round_trip(&b);
+    }
+
+    /// Encodes and decodes `b`, checks the copy is equal and samples the same batch.
+    fn round_trip(b: &ReplayBuffer) -> ReplayBuffer {
+        let cfg = bincode::config::standard();
+        let bytes = bincode::serde::encode_to_vec(b, cfg).unwrap();
+        let (back, _): (ReplayBuffer, _) = bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
+        assert_eq!(&back, b);
         let (mut s1, mut s2) = (Batch::default(), Batch::default());
         b.sample(&mut ChaCha8Rng::seed_from_u64(1), 5, &mut s1)
             .unwrap();
         back.sample(&mut ChaCha8Rng::seed_from_u64(1), 5, &mut s2)
             .unwrap();
         assert_eq!(s1, s2);
+        back
     }
 
     #[test]
@@ -822,16 +828,8 @@ mod tests {
             )
             .unwrap();
         }
+        round_trip(&b);
         let cfg = bincode::config::standard();
-        let bytes = bincode::serde::encode_to_vec(&b, cfg).unwrap();
-        let (back, _): (ReplayBuffer, _) = bincode::serde::decode_from_slice(&bytes, cfg).unwrap();
-        assert_eq!(back, b);
-        let (mut s1, mut s2) = (Batch::default(), Batch::default());
-        b.sample(&mut ChaCha8Rng::seed_from_u64(1), 5, &mut s1)
-            .unwrap();
-        back.sample(&mut ChaCha8Rng::seed_from_u64(1), 5, &mut s2)
-            .unwrap();
-        assert_eq!(s1, s2);
         let mut partial = prioritized(5);
         partial
             .push_transition(&b.get(0).unwrap(), Some(1.0))

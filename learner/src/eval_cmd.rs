@@ -15,7 +15,8 @@ use crate::progress::Progress;
 /// Flags of `eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Policies to compare, in columns: none, roa, mvp, dqn (repeat or comma-separate).
+    /// Policies to compare, in columns: none, roa, mvp, dqn (repeat or comma-separate); a
+    /// `+shield` suffix (e.g. dqn+shield) flies it behind the exit shield.
     #[arg(long, value_delimiter = ',', required = true)]
     pub policy: Vec<String>,
     /// Checkpoint file of the dqn policy.

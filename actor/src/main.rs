@@ -207,6 +207,9 @@ fn run(a: &Args) -> Result<ExitCode> {
     let net = Mlp::from_params(&layers, params.clone())
         .context("the learner's weights do not fit the network")?;
     let mut policy = DqnPolicy::new(net, cfg.obs_layout().dim())?;
+    if cfg.train.exit_shield {
+        policy = policy.with_exit_shield();
+    }
 
     let incarnation = next_incarnation(&root.join("actors"), a.id)?;
     let mut rollouts = (0..envs)

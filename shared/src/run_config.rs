@@ -33,6 +33,10 @@ pub struct TrainConfig {
     pub publish_every: u64,
     /// Seconds an actor keeps flying without hearing from the learner before it exits.
     pub learner_timeout_s: f64,
+    /// Fly the exploring policy behind the exit shield (as `dqn+shield` evaluates): an
+    /// action that would leave the sector gives way to the next-best Q-value that stays,
+    /// and the transition records the action flown. Default false.
+    pub exit_shield: bool,
 }
 
 impl Default for TrainConfig {
@@ -47,6 +51,7 @@ impl Default for TrainConfig {
             envs_per_actor: 1,
             publish_every: 50,
             learner_timeout_s: 30.0,
+            exit_shield: false,
         }
     }
 }

@@ -13,7 +13,7 @@ use crate::dqn::{Agent, Batch, DqnError, LearnStats, Prioritization, ReplayBuffe
 use crate::metrics::EpisodeMetrics;
 use crate::obs::ObsLayout;
 use crate::policy::roa::RoaPolicy;
-use crate::policy::{NUM_ACTIONS, Policy};
+use crate::policy::{NUM_ACTIONS, Policy, shield};
 use crate::rollout::{Returns, Rollout, StepTransition};
 use crate::run_config::RunConfig;
 use crate::sim::ScenarioError;
@@ -207,6 +207,7 @@ impl InlineTrainer {
     /// its transitions stored, and the learn steps they earned taken.
     pub fn step(&mut self) -> Result<InlineStep, TrainError> {
         let drlt = self.learner.state.episodes < self.learner.state.config.train.drlt_episodes;
+        let shield = self.learner.state.config.train.exit_shield;
         let eps = self.learner.epsilon();
         let Self {
             learner,
@@ -239,6 +240,19 @@ impl InlineTrainer {
                     .epsilon_greedy_actions(obs_batch, ids.len(), eps, &mut s.explore_rng, acts)
             {
                 act_err = Some(e);
+            }
+            if shield && act_err.is_none() {
+                // As `dqn+shield` flies: an action that would leave gives way to the
+                // next-best Q-value that stays; the transition records the action flown.
+                match s.agent.q_values(obs_batch, ids.len()) {
+                    Ok(q) => {
+                        for (k, &i) in ids.iter().enumerate() {
+                            let col: [f32; NUM_ACTIONS] = std::array::from_fn(|a| q[(a, k)]);
+                            acts[k] = shield::keep_inside(env, i, acts[k], shield::ranked_by(&col));
+                        }
+                    }
+                    Err(e) => act_err = Some(e),
+                }
             }
             for (k, &i) in ids.iter().enumerate() {
                 actions[i] = acts[k];
@@ -393,6 +407,26 @@ mod tests {
             let want = (f64::from(td) + eps).powf(alpha);
             assert!((l.state.replay.priority(slot).unwrap() - want).abs() < 1e-9);
         }
+    }
+
+    #[test]
+    fn exploring_behind_the_shield_loses_no_flight_to_the_boundary() {
+        // Early training explores almost uniformly: unshielded, flights leave the sector.
+        let exits = |shield: bool| {
+            let mut c = small();
+            c.train.exit_shield = shield;
+            let mut t = InlineTrainer::new(Learner::new(c).unwrap()).unwrap();
+            let (mut exited, mut episodes) = (0, 0);
+            while episodes < 4 {
+                if let Some(m) = t.step().unwrap().episode {
+                    exited += m.exited;
+                    episodes += 1;
+                }
+            }
+            exited
+        };
+        assert!(exits(false) > 0);
+        assert_eq!(exits(true), 0);
     }
 
     #[test]

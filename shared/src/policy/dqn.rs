@@ -34,6 +34,8 @@ pub struct DqnPolicy {
     /// Behind the exit shield: an action that would leave the sector gives way to the
     /// best-valued one that does not ([`super::shield`]).
     shield: bool,
+    /// Q-values of the flights in `ids` from the last `act`, kept for the shield.
+    q: Vec<f32>,
 }
 
 impl DqnPolicy {
@@ -53,6 +55,7 @@ impl DqnPolicy {
             ids: Vec::new(),
             epsilon: 0.0,
             shield: false,
+            q: Vec::new(),
         })
     }
 
@@ -73,12 +76,18 @@ impl DqnPolicy {
     }
 
     /// Greedy actions, then each active flight independently explores with probability
-    /// `epsilon`.
+    /// `epsilon` (behind the shield, an explored action that would leave the sector gives
+    /// way like a greedy one).
     pub fn act_explore(&mut self, env: &Env, epsilon: f64, rng: &mut impl Rng, actions: &mut [u8]) {
         self.act(env, actions);
-        for &i in &self.ids {
+        for (k, &i) in self.ids.iter().enumerate() {
             if rng.random::<f64>() < epsilon {
                 actions[i] = rng.random_range(0..NUM_ACTIONS as u8);
+                if self.shield {
+                    let q = &self.q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
+                    actions[i] =
+                        super::shield::keep_inside(env, i, actions[i], super::shield::ranked_by(q));
+                }
             }
         }
     }
@@ -122,15 +131,60 @@ impl Policy for DqnPolicy {
                 }
             }
             actions[i] = best as u8;
-            if self.shield {
-                let values: [f32; NUM_ACTIONS] = std::array::from_fn(|a| col[a]);
-                actions[i] = super::shield::keep_inside(
-                    env,
-                    i,
-                    actions[i],
-                    super::shield::ranked_by(&values),
-                );
+        }
+        if self.shield {
+            self.q.clear();
+            self.q.extend_from_slice(self.ws.output_slice());
+            for (k, &i) in self.ids.iter().enumerate() {
+                let q = &self.q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
+                actions[i] =
+                    super::shield::keep_inside(env, i, actions[i], super::shield::ranked_by(q));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+    use crate::sim::FlightStatus;
+    use rand::SeedableRng;
+
+    /// Exits over `episodes` episodes of purely random exploration (epsilon 1).
+    fn exits(shield: bool, episodes: u64) -> usize {
+        let net = Mlp::new(
+            &[35, 8, NUM_ACTIONS],
+            &mut rand_chacha::ChaCha8Rng::seed_from_u64(1),
+        )
+        .unwrap();
+        let mut p = DqnPolicy::new(net, 35).unwrap();
+        if shield {
+            p = p.with_exit_shield();
+        }
+        assert_eq!(p.name(), if shield { "dqn+shield" } else { "dqn" });
+        let mut env = Env::new(SimConfig::default()).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
+        let mut acts = vec![0u8; 10];
+        let mut n = 0;
+        for seed in 1..=episodes {
+            env.reset(seed).unwrap();
+            while !env.is_over() {
+                p.act_explore(&env, 1.0, &mut rng, &mut acts);
+                env.step(&acts);
+            }
+            n += env
+                .flights()
+                .iter()
+                .filter(|f| f.status == FlightStatus::Exited)
+                .count();
+        }
+        n
+    }
+
+    #[test]
+    fn explored_actions_stay_behind_the_shield() {
+        assert!(exits(false, 3) > 0);
+        assert_eq!(exits(true, 3), 0);
     }
 }

@@ -23,7 +23,7 @@ const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version of the envelope and payload layout; bump on any change to `TrainState`.
 /// Version 3: `SimConfig` gained `obs_layout` and `reward.k_workload` (in `TrainState`).
 /// Version 4: replay stores n-step horizons and priorities; `DqnConfig` gained the
-/// dueling, n-step and prioritised-replay settings.
+/// dueling, n-step and prioritised-replay settings; `sim.exit_shield`, `train.exit_shield`.
 pub const FORMAT_VERSION: u32 = 4;
 /// The oldest version whose `ModelFile` payload this build still reads: `ModelFile` has
 /// not changed since version 2, so shipped models of version 2 stay usable.

@@ -8,13 +8,15 @@ pub mod epsilon;
 pub mod nstep;
 pub mod priority;
 pub mod replay;
+pub mod td;
 
-pub use agent::{Agent, LearnStats, td_errors};
+pub use agent::{Agent, LearnStats};
 pub use config::DqnConfig;
 pub use epsilon::EpsilonSchedule;
 pub use nstep::NStep;
 pub use priority::SumTree;
 pub use replay::{Batch, Prioritization, ReplayBuffer, Transition};
+pub use td::td_errors;
 
 use crate::nn::NnError;
 

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::DqnError;
 use super::epsilon::EpsilonSchedule;
-use crate::nn::AdamConfig;
+use crate::nn::{AdamConfig, dueling};
 
 /// DQN hyperparameters. Missing fields in a config file take their defaults;
 /// unknown fields are rejected so a misspelt hyperparameter cannot be ignored.
@@ -137,25 +137,32 @@ impl DqnConfig {
     /// plain network equivalent to the two-stream one the learner trains, whose last
     /// hidden layer holds both streams (twice as wide).
     pub fn layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
-        let mut s = Vec::with_capacity(self.hidden_sizes.len() + 2);
-        s.push(obs_dim);
-        s.extend_from_slice(&self.hidden_sizes);
-        if self.dueling && !self.hidden_sizes.is_empty() {
-            let last_hidden = s.len() - 1;
-            s[last_hidden] *= 2;
-        }
-        s.push(n_actions);
-        s
+        let shaped = self
+            .dueling
+            .then(|| dueling::acting_sizes(obs_dim, &self.hidden_sizes, n_actions));
+        shaped
+            .and_then(Result::ok)
+            .unwrap_or_else(|| self.plain_sizes(obs_dim, n_actions))
     }
 
     /// Layer sizes of the network the learner trains: [`Self::layer_sizes`], except
     /// that under `dueling` the output is V(s) followed by the n advantages.
     pub fn train_layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
-        let mut s = self.layer_sizes(obs_dim, n_actions);
-        if self.dueling {
-            let out = s.len() - 1;
-            s[out] += 1;
-        }
+        let shaped = self
+            .dueling
+            .then(|| dueling::raw_sizes(obs_dim, &self.hidden_sizes, n_actions));
+        shaped
+            .and_then(Result::ok)
+            .unwrap_or_else(|| self.plain_sizes(obs_dim, n_actions))
+    }
+
+    /// `[obs, hidden.., n_actions]`; also the fallback for a dueling configuration the
+    /// head cannot build, which `validate` refuses before any network is made.
+    fn plain_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
+        let mut s = Vec::with_capacity(self.hidden_sizes.len() + 2);
+        s.push(obs_dim);
+        s.extend_from_slice(&self.hidden_sizes);
+        s.push(n_actions);
         s
     }
 
@@ -235,6 +242,18 @@ mod tests {
         assert_eq!(c.n_step, 1);
         c.validate().unwrap();
         assert_eq!(DqnConfig::default(), c);
+    }
+
+    #[test]
+    fn dueling_widens_the_last_hidden_layer_and_trains_v_plus_a() {
+        let c = DqnConfig {
+            dueling: true,
+            ..DqnConfig::default()
+        };
+        assert_eq!(c.layer_sizes(35, 10), [35, 64, 64, 128, 10]);
+        assert_eq!(c.train_layer_sizes(35, 10), [35, 64, 64, 128, 11]);
+        let plain = DqnConfig::default();
+        assert_eq!(plain.train_layer_sizes(35, 10), plain.layer_sizes(35, 10));
     }
 
     #[test]

@@ -244,14 +244,10 @@ impl InlineTrainer {
             if shield && act_err.is_none() {
                 // As `dqn+shield` flies: an action that would leave gives way to the
                 // next-best Q-value that stays; the transition records the action flown.
-                match s.agent.q_values(obs_batch, ids.len()) {
-                    Ok(q) => {
-                        for (k, &i) in ids.iter().enumerate() {
-                            let col: [f32; NUM_ACTIONS] = std::array::from_fn(|a| q[(a, k)]);
-                            acts[k] = shield::keep_inside(env, i, acts[k], shield::ranked_by(&col));
-                        }
-                    }
-                    Err(e) => act_err = Some(e),
+                let q = s.agent.last_action_q();
+                for (k, &i) in ids.iter().enumerate() {
+                    let col = &q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
+                    acts[k] = shield::keep_inside(env, i, acts[k], shield::ranked_by(col));
                 }
             }
             for (k, &i) in ids.iter().enumerate() {

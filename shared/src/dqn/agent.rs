@@ -432,6 +432,16 @@ impl Agent {
         Ok(())
     }
 
+    /// The online Q-values (`n_actions` per observation, back to back) that the last
+    /// [`Agent::greedy_actions`] or [`Agent::epsilon_greedy_actions`] chose from; valid
+    /// until the next call that evaluates the online network for acting or estimating.
+    pub fn last_action_q(&self) -> &[f32] {
+        match self.head {
+            None => self.ws.act.output_slice(),
+            Some(_) => &self.ws.q_act,
+        }
+    }
+
     /// Epsilon-greedy actions: each of the `n` observations independently
     /// takes a uniformly random action with probability `epsilon`, else its
     /// greedy one. Draws one uniform per observation, plus one action draw

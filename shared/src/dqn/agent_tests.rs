@@ -444,3 +444,26 @@ fn bad_batches_are_rejected_without_changing_state() {
         .is_err()
     );
 }
+
+#[test]
+fn the_last_action_q_values_are_those_acted_on() {
+    for dueling in [false, true] {
+        let config = DqnConfig {
+            dueling,
+            ..DqnConfig::default()
+        };
+        let mut r = rng(14);
+        let mut agent = Agent::new(config, 6, 4, &mut r).unwrap();
+        let obs: Vec<f32> = (0..6 * 5).map(|_| r.random_range(-3.0..3.0)).collect();
+        let mut acts = [0u8; 5];
+        agent
+            .epsilon_greedy_actions(&obs, 5, 0.0, &mut rng(1), &mut acts)
+            .unwrap();
+        let seen = agent.last_action_q().to_vec();
+        let q = agent.q_values(&obs, 5).unwrap().clone_owned();
+        assert_eq!(seen.as_slice(), q.as_slice(), "dueling {dueling}");
+        for (j, &a) in acts.iter().enumerate() {
+            assert_eq!(usize::from(a), q.column(j).argmax().0);
+        }
+    }
+}

@@ -34,8 +34,6 @@ pub struct DqnPolicy {
     /// Behind the exit shield: an action that would leave the sector gives way to the
     /// best-valued one that does not ([`super::shield`]).
     shield: bool,
-    /// Q-values of the flights in `ids` from the last `act`, kept for the shield.
-    q: Vec<f32>,
 }
 
 impl DqnPolicy {
@@ -55,7 +53,6 @@ impl DqnPolicy {
             ids: Vec::new(),
             epsilon: 0.0,
             shield: false,
-            q: Vec::new(),
         })
     }
 
@@ -84,7 +81,8 @@ impl DqnPolicy {
             if rng.random::<f64>() < epsilon {
                 actions[i] = rng.random_range(0..NUM_ACTIONS as u8);
                 if self.shield {
-                    let q = &self.q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
+                    // The workspace still holds `act`'s forward pass: the flights' Q-values.
+                    let q = &self.ws.output_slice()[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
                     actions[i] =
                         super::shield::keep_inside(env, i, actions[i], super::shield::ranked_by(q));
                 }
@@ -133,10 +131,8 @@ impl Policy for DqnPolicy {
             actions[i] = best as u8;
         }
         if self.shield {
-            self.q.clear();
-            self.q.extend_from_slice(self.ws.output_slice());
             for (k, &i) in self.ids.iter().enumerate() {
-                let q = &self.q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
+                let q = &self.ws.output_slice()[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
                 actions[i] =
                     super::shield::keep_inside(env, i, actions[i], super::shield::ranked_by(q));
             }

@@ -42,6 +42,15 @@ pub fn paint(colour: Rgb, alpha: f64) -> Paint {
     Paint { colour, alpha }
 }
 
+impl Paint {
+    /// The raster stroke of this paint, `width` pixels wide (at least one).
+    fn stroke(self, width: f64) -> ShapeStyle {
+        self.colour
+            .plotters(self.alpha)
+            .stroke_width(width.round().max(1.0) as u32)
+    }
+}
+
 /// Horizontal text alignment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Align {
@@ -300,10 +309,7 @@ impl Scene {
                             if let Some((p, width)) = stroke {
                                 let mut closed = v.clone();
                                 closed.extend(v.first().copied());
-                                let style = p
-                                    .colour
-                                    .plotters(p.alpha)
-                                    .stroke_width(width.round().max(1.0) as u32);
+                                let style = p.stroke(*width);
                                 root.draw(&PathElement::new(closed, style))
                                     .map_err(draw_err("a polygon"))?;
                             }
@@ -323,10 +329,7 @@ impl Scene {
                                     .map_err(draw_err("a circle"))?;
                             }
                             if let Some((p, width)) = stroke {
-                                let style = p
-                                    .colour
-                                    .plotters(p.alpha)
-                                    .stroke_width(width.round().max(1.0) as u32);
+                                let style = p.stroke(*width);
                                 if *dashed {
                                     let ring = ring_points(c, r as f64);
                                     root.draw(&DashedPathElement::new(ring, 5, 4, style))
@@ -344,10 +347,7 @@ impl Scene {
                             ..
                         } => {
                             let v: Vec<(i32, i32)> = points.iter().map(ip).collect();
-                            let style = p
-                                .colour
-                                .plotters(p.alpha)
-                                .stroke_width(width.round().max(1.0) as u32);
+                            let style = p.stroke(*width);
                             if *dashed {
                                 root.draw(&DashedPathElement::new(v, 4, 4, style))
                                     .map_err(draw_err("a line"))?;

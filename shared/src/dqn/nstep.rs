@@ -63,11 +63,6 @@ impl NStep {
         })
     }
 
-    /// The horizon n.
-    pub fn n(&self) -> usize {
-        self.shape.n
-    }
-
     /// Forgets every partial sequence (a new episode starts).
     pub fn clear(&mut self) {
         for q in &mut self.queues {

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::policy::NUM_ACTIONS;
+use crate::sim::NUM_ACTIONS;
 
 /// What one episode measured.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

@@ -10,8 +10,8 @@ use crate::obs::{
     NUM_SECTORS, ObsLayout, ObsScales, SECTOR_FEATURES, THESIS35_DIM, boundary_distances,
     sector_of, write_boundary_row, write_empty_row, write_own_row, write_sector_row,
 };
-use crate::policy::{Action, NUM_ACTIONS};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
+use crate::sim::action::{Action, NUM_ACTIONS};
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi, wrap_pi};
 
 /// Where a flight is in its life.

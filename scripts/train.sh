@@ -12,7 +12,8 @@ abspath() { case "$1" in /*) echo "$1" ;; *) echo "$CALLER_PWD/$1" ;; esac; }
 usage() {
   cat <<'USAGE'
 usage: scripts/train.sh [--run NAME] [--actors N | --actors-per-core K] [--config FILE]
-                        [--resume] [--runs-dir DIR] [--envs-per-actor K] [-- LEARNER ARGS]
+                        [--resume] [--runs-dir DIR] [--envs-per-actor K]
+                        [--failure-window-s S] [-- LEARNER ARGS]
 
   --run NAME            run name (default: run-YYYYmmdd-HHMMSS); files in runs/NAME/
   --actors N            actor processes (default: one per core beside the learner's, >= 1)
@@ -21,9 +22,13 @@ usage: scripts/train.sh [--run NAME] [--actors N | --actors-per-core K] [--confi
   --resume              continue the run from its newest valid checkpoint
   --runs-dir DIR        where runs live (default: runs)
   --envs-per-actor K    simulators per actor process (default: train.envs_per_actor)
+  --failure-window-s S  give up when the learner has crashed 6 times within S seconds
+                        (default 600); crashes further apart are resumed however many
   -- LEARNER ARGS       passed to `airsep-learner train`, e.g. -- --minutes 5 --set dqn.lr=3e-4
 
 Stop with Ctrl-C, SIGTERM, or scripts/stop.sh --run NAME (each writes a final checkpoint).
+One supervisor owns a run: a second train.sh for a run in use (or one whose learner or
+actors outlived a killed train.sh) is refused with exit 75 and changes nothing.
 USAGE
 }
 
@@ -34,6 +39,7 @@ CONFIG=""
 RESUME=0
 RUNS_DIR="runs"
 ENVS=""
+FAILURE_WINDOW_S=600
 LEARNER_ARGS=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -44,6 +50,7 @@ while [ $# -gt 0 ]; do
     --resume) RESUME=1; shift ;;
     --runs-dir) RUNS_DIR="$(abspath "${2:?--runs-dir needs a DIR}")"; shift 2 ;;
     --envs-per-actor) ENVS="${2:?--envs-per-actor needs a number}"; shift 2 ;;
+    --failure-window-s) FAILURE_WINDOW_S="${2:?--failure-window-s needs a number of seconds}"; shift 2 ;;
     -h|--help) usage; exit 0 ;;
     --) shift; LEARNER_ARGS=("$@"); break ;;
     *) echo "train.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
@@ -66,36 +73,117 @@ fi
 if [ -n "$ENVS" ]; then
   is_count "$ENVS" || { echo "train.sh: --envs-per-actor expects a whole number >= 1, got '$ENVS'" >&2; exit 2; }
 fi
+if ! [[ "$FAILURE_WINDOW_S" =~ ^[0-9]+$ ]]; then
+  echo "train.sh: --failure-window-s expects a whole number of seconds, got '$FAILURE_WINDOW_S'" >&2; exit 2
+fi
 if [ -n "$CONFIG" ] && [ ! -f "$CONFIG" ]; then
   echo "train.sh: --config $CONFIG: no such file" >&2; exit 2
 fi
+# The learner checks the name too, but the directory (and its lock) is made before it runs.
+if ! [[ "$RUN" =~ ^[A-Za-z0-9_-]+$ ]]; then
+  echo "train.sh: --run expects letters, digits, '_' and '-', got '$RUN'" >&2; exit 2
+fi
+
+source scripts/lib/run_owner.sh
+mkdir -p "$RUNS_DIR/$RUN" || { echo "train.sh: cannot create $RUNS_DIR/$RUN" >&2; exit 1; }
+DIR=$(cd "$RUNS_DIR/$RUN" && pwd -P)
+STOP_HINT="scripts/stop.sh --run $RUN --runs-dir $(dirname "$DIR")"
+
+# Refuses to start beside the live processes PIDS (one a line) of this run, touching
+# nothing of it.
+refuse_in_use() {
+  local pids=$1 pid supervisor=0
+  echo "train.sh: run '$RUN' in $(dirname "$DIR") is in use; nothing was started or changed:" >&2
+  for pid in $pids; do
+    echo "train.sh:   $(describe_pid "$pid")" >&2
+    [ "$(pid_role "$pid")" = supervisor ] && supervisor=1
+  done
+  if [ -z "$pids" ]; then
+    echo "train.sh:   (by a process that ended just now; try again)" >&2
+  elif [ "$supervisor" = 0 ]; then
+    echo "train.sh: no train.sh supervises them: they outlived a supervisor that was killed, or were started by hand" >&2
+  fi
+  echo "train.sh: stop it with $STOP_HINT, or wait for it to end" >&2
+  exit 75
+}
+# The lock lives on descriptor 9, which the learner and actors inherit on purpose (see
+# scripts/lib/run_owner.sh); commands that are not part of the run get `9>&-`.
+exec 9>>"$(run_lock_file "$DIR")" || { echo "train.sh: cannot open $(run_lock_file "$DIR")" >&2; exit 1; }
+if ! flock -n 9; then
+  exec 9>&-
+  refuse_in_use "$(run_pids "$DIR" $$)"
+fi
+# Holding the lock, the run may still have a learner or actors started by hand or by a
+# supervisor from before the lock existed.
+OTHERS=$({ pids_holding "$DIR/learner.lock"; run_processes_by_cmdline "$(dirname "$DIR")" "$RUN"; } |
+  sort -un | while read -r pid; do pid_alive "$pid" && echo "$pid"; done)
+if [ -n "$OTHERS" ]; then
+  exec 9>&-
+  refuse_in_use "$OTHERS"
+fi
 
 BIN="target/release"
+[ -n "${AIRSEP_BIN_DIR:-}" ] && BIN="$(abspath "$AIRSEP_BIN_DIR")"
 if [ -z "${AIRSEP_NO_BUILD:-}" ]; then
-  cargo build --release --quiet --bins || { echo "train.sh: build failed" >&2; exit 1; }
+  cargo build --release --quiet --bins 9>&- || { echo "train.sh: build failed" >&2; exit 1; }
 fi
-DIR="$RUNS_DIR/$RUN"
-mkdir -p "$DIR"
 echo $$ > "$DIR/train.pid"
+rm -f "$DIR/learner.pid"
 
-learner_cmd=("$BIN/airsep-learner" train --run "$RUN" --runs-dir "$RUNS_DIR")
+learner_cmd=("$BIN/airsep-learner" train --run "$RUN" --runs-dir "$(dirname "$DIR")")
 [ -n "$CONFIG" ] && learner_cmd+=(--config "$CONFIG")
 log() { echo "train.sh: $*" | tee -a "$DIR/train.log" >&2; }
 
+# The learner's stderr (its errors and panics, which its own learner.log misses) goes to
+# the terminal as before and into learner-stderr.log, one marked section per start.
+LSTDERR="$DIR/learner-stderr.log"
 LPID=""
 start_learner() {
   local extra=()
   [ "$RESUME" = 1 ] && extra+=(--resume)
-  "${learner_cmd[@]}" "${extra[@]}" "${LEARNER_ARGS[@]}" &
+  echo "== train.sh: learner started $(date -u +%Y-%m-%dT%H:%M:%SZ)" >> "$LSTDERR"
+  "${learner_cmd[@]}" "${extra[@]}" "${LEARNER_ARGS[@]}" 2> >(tee -a "$LSTDERR" >&2 9>&-) &
   LPID=$!
   echo "$LPID" > "$DIR/learner.pid"
+}
+# The learner's stderr since its latest start, backtraces left out (the message that
+# matters comes before or after one).
+latest_learner_stderr() {
+  awk '/^== train.sh: learner started/ { n = 0; skip = 0; delete buf; next }
+       /^stack backtrace:/ { skip = 1; next }
+       skip && /^note: .*RUST_BACKTRACE/ { skip = 0; next }
+       !skip { buf[n++] = $0 }
+       END { for (i = 0; i < n; i++) print buf[i] }' "$LSTDERR" 2>/dev/null
+}
+# Shows the learner's last words of its latest start: its stderr, else learner.log.
+show_learner_tail() {
+  local lines
+  lines=$(latest_learner_stderr | tail -n 8)
+  if [ -z "$lines" ]; then
+    lines=$(tail -n 5 "$DIR/learner.log" 2>/dev/null)
+    [ -n "$lines" ] && log "its stderr is empty; the end of $DIR/learner.log:"
+  else
+    log "its last words ($LSTDERR):"
+  fi
+  while IFS= read -r l; do log "  | $l"; done <<<"$lines"
+}
+exit_meaning() {
+  if [ "$1" -gt 128 ]; then echo "exit $1, killed by SIG$(kill -l $(($1 - 128)) 2>/dev/null)"; else echo "exit $1"; fi
+}
+# A learner that exits with 1 or 2 refused its flags, configuration or run state, or hit
+# an error such as a full disk; one that aborts because memory for its configuration
+# cannot be had would fail the same way again. Neither is retried. A panic (101) or any
+# other signal is a crash worth resuming from.
+retry_cannot_help() {
+  [ "$1" -lt 101 ] && return 0
+  [ "$1" = 134 ] && latest_learner_stderr | grep -q "memory allocation of .* failed"
 }
 declare -a APID ASTART AFAILS
 start_actor() {
   local k=$1 extra=()
   [ -n "$ENVS" ] && extra+=(--envs "$ENVS")
   ASTART[$k]=$SECONDS
-  "$BIN/airsep-actor" --run "$RUN" --id "$k" --runs-dir "$RUNS_DIR" --num-actors "$N" "${extra[@]}" \
+  "$BIN/airsep-actor" --run "$RUN" --id "$k" --runs-dir "$(dirname "$DIR")" --num-actors "$N" "${extra[@]}" \
     >> "$DIR/actor-$k.log" 2>&1 &
   APID[$k]=$!
 }
@@ -113,30 +201,35 @@ start_learner
 for ((k = 0; k < N; k++)); do start_actor "$k"; done
 
 RC=0
-LEARNER_RESTARTS=0
+# When the learner crashed, in seconds since start; only those within the window count.
+declare -a CRASHES=()
+MAX_CRASHES=6
 while true; do
-  sleep 0.5
+  sleep 0.5 9>&-
   if ! kill -0 "$LPID" 2>/dev/null; then
     wait "$LPID"; rc=$?
     if [ "$STOPPING" = 1 ] || [ "$rc" = 0 ]; then
       RC=$rc
       break
     fi
-    # 1 and 2 are the learner's own refusals (bad flag, config, run state): retrying
-    # cannot help. A panic (101) or a signal (>128) is a crash worth resuming from.
-    if [ "$rc" -lt 101 ]; then
-      log "the learner refused to run (exit $rc): see its message above"
+    if retry_cannot_help "$rc"; then
+      log "the learner stopped ($(exit_meaning "$rc")) on an error that retrying cannot fix; not restarting it"
+      show_learner_tail
       RC=$rc
       STOPPING=1
       break
     fi
-    LEARNER_RESTARTS=$((LEARNER_RESTARTS + 1))
-    if [ "$LEARNER_RESTARTS" -gt 5 ]; then
-      log "the learner failed $LEARNER_RESTARTS times (last exit $rc); giving up, see $DIR/learner.log"
+    recent=()
+    for t in "${CRASHES[@]}"; do [ $((SECONDS - t)) -lt "$FAILURE_WINDOW_S" ] && recent+=("$t"); done
+    CRASHES=("${recent[@]}" "$SECONDS")
+    [ "$FAILURE_WINDOW_S" = 0 ] && CRASHES=()
+    [ "$rc" != 137 ] && show_learner_tail
+    if [ "${#CRASHES[@]}" -ge "$MAX_CRASHES" ]; then
+      log "the learner crashed ${#CRASHES[@]} times within ${FAILURE_WINDOW_S} s (last $(exit_meaning "$rc")); giving up, see $DIR/learner.log and $LSTDERR"
       RC=1
       break
     fi
-    log "the learner exited with $rc; resuming it from its newest checkpoint"
+    log "the learner crashed ($(exit_meaning "$rc"); ${#CRASHES[@]} of $MAX_CRASHES allowed within ${FAILURE_WINDOW_S} s); resuming it from its newest checkpoint"
     RESUME=1
     start_learner
   fi
@@ -144,6 +237,13 @@ while true; do
     for ((k = 0; k < N; k++)); do
       if [ -n "${APID[$k]}" ] && ! kill -0 "${APID[$k]}" 2>/dev/null; then
         wait "${APID[$k]}"; rc=$?
+        # Exit 0 is an actor told to stop (by the learner, or a signal of its own): not
+        # a death.
+        if [ "$rc" = 0 ]; then
+          log "actor $k stopped (exit 0); not restarting it"
+          APID[$k]=""
+          continue
+        fi
         # An actor that keeps failing at once (refused by the learner, bad flag) is
         # given up on rather than restarted forever.
         if [ $((SECONDS - ASTART[$k])) -lt 5 ] && [ "$rc" -ne 137 ]; then
@@ -152,26 +252,29 @@ while true; do
           AFAILS[$k]=0
         fi
         if [ "${AFAILS[$k]}" -ge 5 ]; then
-          log "actor $k failed $((AFAILS[$k])) times in a row right after starting (last exit $rc); not restarting it, see $DIR/actor-$k.log"
+          log "actor $k failed $((AFAILS[$k])) times in a row right after starting (last $(exit_meaning "$rc")); not restarting it, see $DIR/actor-$k.log"
           APID[$k]=""
           continue
         fi
-        log "actor $k exited with $rc; restarting it"
+        log "actor $k exited ($(exit_meaning "$rc")); restarting it"
         start_actor "$k"
       fi
     done
   fi
 done
 
-# The learner told the actors to stop; give them a moment, then make sure.
+# A learner that stopped cleanly told the actors to stop; give them a moment, then make
+# sure. One that failed told them nothing.
 actors_alive() {
   local k
   for ((k = 0; k < N; k++)); do [ -n "${APID[$k]}" ] && kill -0 "${APID[$k]}" 2>/dev/null && return 0; done
   return 1
 }
-for _ in $(seq 1 40); do actors_alive || break; sleep 0.25; done
+if [ "$RC" = 0 ]; then
+  for _ in $(seq 1 40); do actors_alive || break; sleep 0.25 9>&-; done
+fi
 for ((k = 0; k < N; k++)); do [ -n "${APID[$k]}" ] && kill -TERM "${APID[$k]}" 2>/dev/null; done
-for _ in $(seq 1 20); do actors_alive || break; sleep 0.25; done
+for _ in $(seq 1 20); do actors_alive || break; sleep 0.25 9>&-; done
 for ((k = 0; k < N; k++)); do [ -n "${APID[$k]}" ] && kill -KILL "${APID[$k]}" 2>/dev/null; done
 wait 2>/dev/null
 rm -f "$DIR/train.pid" "$DIR/learner.pid"

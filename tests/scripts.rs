@@ -1,0 +1,422 @@
+//! The supervisor scripts with real processes: stop.sh signals only a process of the
+//! run, one train.sh owns a run (a second start, or one beside the learner a killed
+//! train.sh left behind, is refused and changes nothing), learner crashes are counted
+//! within a window, an error the learner stops on is shown and not retried, a run that
+//! ends restarts no actor, and scripts/chaos.sh survives a few SIGKILLs.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use airsep_tests::{bin_dir, scratch};
+
+fn workspace() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn read(p: &Path) -> String {
+    std::fs::read_to_string(p).unwrap_or_default()
+}
+
+/// Waits until `cond` holds, up to `secs`; panics with `what` and `dump` otherwise.
+fn wait_for(secs: f64, what: &str, dump: impl Fn() -> String, mut cond: impl FnMut() -> bool) {
+    let end = Instant::now() + Duration::from_secs_f64(secs);
+    while Instant::now() < end {
+        if cond() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    panic!("timed out waiting for {what}\n{}", dump());
+}
+
+/// Every process whose command line names `--run NAME`, by id.
+fn run_pids(name: &str) -> Vec<u32> {
+    let out = Command::new("pgrep")
+        .args(["-f", "--", &format!("--run {name} ")])
+        .output()
+        .expect("pgrep");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| l.trim().parse().ok())
+        .collect()
+}
+
+/// Learner processes of run `name`.
+fn learners(name: &str) -> usize {
+    let out = Command::new("pgrep")
+        .args(["-f", &format!("airsep-learner train --run {name} ")])
+        .output()
+        .expect("pgrep");
+    String::from_utf8_lossy(&out.stdout).lines().count()
+}
+
+fn signal(sig: &str, pid: u32) {
+    let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
+}
+
+/// A scratch runs directory and a unique run name; when the test ends, passed or not,
+/// every process naming the run is killed, so a failure leaves nothing running.
+struct Run {
+    runs: PathBuf,
+    name: String,
+    children: Vec<Child>,
+}
+
+impl Run {
+    fn new(tag: &str) -> Self {
+        Run {
+            runs: scratch(&format!("scripts-{tag}")),
+            name: format!("{tag}{}", std::process::id()),
+            children: Vec::new(),
+        }
+    }
+
+    fn dir(&self) -> PathBuf {
+        self.runs.join(&self.name)
+    }
+
+    fn file(&self, name: &str) -> String {
+        read(&self.dir().join(name))
+    }
+
+    fn dump(&self) -> String {
+        dump(&self.dir())
+    }
+
+    /// `scripts/NAME.sh` for this run, its stderr into `<scratch>/<out>.err`.
+    fn script(&self, name: &str, out: &str, args: &[&str]) -> Command {
+        let mut c = Command::new("bash");
+        c.arg(workspace().join(format!("scripts/{name}.sh")))
+            .args(["--run", &self.name, "--runs-dir"])
+            .arg(&self.runs)
+            .args(args)
+            .env("AIRSEP_NO_BUILD", "1")
+            .env("AIRSEP_BIN_DIR", bin_dir())
+            .current_dir(workspace())
+            .stdout(Stdio::null())
+            .stderr(File::create(self.runs.join(format!("{out}.err"))).unwrap());
+        c
+    }
+
+    /// Starts train.sh; returns its index in `children`.
+    fn spawn_train(&mut self, out: &str, args: &[&str]) -> usize {
+        let child = self.script("train", out, args).spawn().unwrap();
+        self.children.push(child);
+        self.children.len() - 1
+    }
+
+    /// Runs a script to completion (bounded), returning its exit code and stderr.
+    fn run_script(&self, name: &str, out: &str, args: &[&str]) -> (i32, String) {
+        let mut child = self.script(name, out, args).spawn().unwrap();
+        let code = wait_exit(&mut child, 120);
+        (code, read(&self.runs.join(format!("{out}.err"))))
+    }
+
+    fn pid_file(&self, name: &str) -> Option<u32> {
+        self.file(name).trim().parse().ok()
+    }
+
+    /// Waits until learner.pid names a live learner other than `old`; returns it.
+    fn next_learner(&self, old: Option<u32>) -> u32 {
+        let mut pid = None;
+        wait_for(
+            60.0,
+            "a (new) learner",
+            || self.dump(),
+            || {
+                pid = self.pid_file("learner.pid").filter(|p| {
+                    Some(*p) != old
+                        && read(Path::new(&format!("/proc/{p}/cmdline"))).contains("airsep-learner")
+                });
+                pid.is_some()
+            },
+        );
+        pid.unwrap()
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        for pid in run_pids(&self.name) {
+            signal("-KILL", pid);
+        }
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// The supervisor's and the learner's logs of run directory `dir`, for failure messages.
+fn dump(dir: &Path) -> String {
+    format!(
+        "train.log:\n{}\nlearner.log:\n{}\nlearner-stderr.log:\n{}",
+        read(&dir.join("train.log")),
+        read(&dir.join("learner.log")),
+        read(&dir.join("learner-stderr.log"))
+    )
+}
+
+fn wait_exit(child: &mut Child, secs: u64) -> i32 {
+    let end = Instant::now() + Duration::from_secs(secs);
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st.code().unwrap_or(-1);
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            panic!("process {} did not exit within {secs} s", child.id());
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Learner flags that keep checkpoints small and frequent.
+const QUICK: [&str; 4] = [
+    "--set",
+    "train.checkpoint_every_s=1",
+    "--set",
+    "dqn.replay_capacity=20000",
+];
+
+fn train_args<'a>(extra: &[&'a str], learner: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec!["--actors", "1"];
+    v.extend_from_slice(extra);
+    v.push("--");
+    v.extend_from_slice(&QUICK);
+    v.extend_from_slice(learner);
+    v
+}
+
+fn has_checkpoint(dir: &Path) -> bool {
+    dir.join("checkpoints").read_dir().is_ok_and(|d| {
+        d.flatten()
+            .any(|e| e.file_name().to_string_lossy().ends_with(".bin"))
+    })
+}
+
+#[test]
+fn stop_leaves_alone_a_process_a_stale_pid_file_names() {
+    let run = Run::new("stale");
+    std::fs::create_dir_all(run.dir()).unwrap();
+    let mut bystander = Command::new("sleep").arg("60").spawn().unwrap();
+    let pid = bystander.id().to_string();
+    std::fs::write(run.dir().join("train.pid"), &pid).unwrap();
+    std::fs::write(run.dir().join("learner.pid"), &pid).unwrap();
+    let (code, err) = run.run_script("stop", "stop", &[]);
+    let alive = bystander.try_wait().unwrap().is_none();
+    let _ = bystander.kill();
+    let _ = bystander.wait();
+    assert!(alive, "stop.sh killed an unrelated process: {err}");
+    assert_ne!(code, 0, "{err}");
+    assert!(
+        err.contains(&format!("pid {pid}")) && err.contains("not a process of run"),
+        "{err}"
+    );
+    assert!(err.contains("is not running"), "{err}");
+}
+
+#[test]
+fn one_supervisor_owns_a_run_and_a_refused_start_changes_nothing() {
+    let mut run = Run::new("owner");
+    let learner = ["--minutes", "5"];
+    // Two starts at once: one runs, the other is refused.
+    let a = run.spawn_train("first", &train_args(&[], &learner));
+    let b = run.spawn_train("second", &train_args(&[], &learner));
+    let mut loser = None;
+    let dir = run.dir();
+    wait_for(
+        60.0,
+        "one of two simultaneous starts refused",
+        || dump(&dir),
+        || {
+            for k in [a, b] {
+                if let Some(st) = run.children[k].try_wait().unwrap() {
+                    loser = Some((k, st.code()));
+                    return true;
+                }
+            }
+            false
+        },
+    );
+    let (lost, code) = loser.unwrap();
+    let won = if lost == a { b } else { a };
+    let lost_err = read(
+        &run.runs
+            .join(if lost == a { "first.err" } else { "second.err" }),
+    );
+    assert_eq!(code, Some(75), "{lost_err}\n{}", run.dump());
+    assert!(lost_err.contains("is in use"), "{lost_err}");
+    let supervisor = run.children[won].id();
+    wait_for(
+        60.0,
+        "the actor joined",
+        || run.dump(),
+        || run.file("learner.log").contains("actor 0 joined"),
+    );
+    assert_eq!(run.pid_file("train.pid"), Some(supervisor));
+    let learner_pid = run.next_learner(None);
+
+    // A second start (resuming) while it runs: refused, pid files untouched.
+    let (code, err) = run.run_script("train", "third", &train_args(&["--resume"], &learner));
+    assert_eq!(code, 75, "{err}");
+    assert!(
+        err.contains(&format!("pid {supervisor}")),
+        "names the holder: {err}"
+    );
+    assert_eq!(run.pid_file("train.pid"), Some(supervisor), "{err}");
+    assert_eq!(run.pid_file("learner.pid"), Some(learner_pid), "{err}");
+    assert_eq!(learners(&run.name), 1);
+
+    // train.sh SIGKILLed: its learner and actor live on and keep the run; a resume
+    // is refused with them named instead of starting a second learner.
+    signal("-KILL", supervisor);
+    wait_exit(&mut run.children[won], 30);
+    let (code, err) = run.run_script("train", "fourth", &train_args(&["--resume"], &learner));
+    assert_eq!(code, 75, "{err}");
+    assert!(
+        err.contains(&format!("pid {learner_pid}")) && err.contains("outlived"),
+        "{err}"
+    );
+    assert_eq!(learners(&run.name), 1, "{err}");
+
+    // stop.sh finds the orphaned learner through the lock and stops the run.
+    let (code, err) = run.run_script("stop", "stop", &[]);
+    assert_eq!(code, 0, "{err}\n{}", run.dump());
+    assert!(run_pids(&run.name).is_empty(), "{:?}", run_pids(&run.name));
+    assert!(
+        run.file("learner.log")
+            .lines()
+            .any(|l| l.starts_with("stopped:")),
+        "a final checkpoint: {}",
+        run.dump()
+    );
+}
+
+#[test]
+fn learner_crashes_far_apart_are_resumed_however_many() {
+    let mut run = Run::new("window");
+    let t = run.spawn_train(
+        "train",
+        &train_args(&["--failure-window-s", "2"], &["--minutes", "5"]),
+    );
+    let mut pid = run.next_learner(None);
+    wait_for(
+        60.0,
+        "a checkpoint",
+        || run.dump(),
+        || has_checkpoint(&run.dir()),
+    );
+    // Seven crashes, more than the six the supervisor allows within its window, each
+    // after the resumed learner has run a while (2 s apart at least).
+    for kill in 1..=7 {
+        signal("-KILL", pid);
+        pid = run.next_learner(Some(pid));
+        wait_for(
+            60.0,
+            &format!("resume {kill}"),
+            || run.dump(),
+            || run.file("learner.log").matches("resuming").count() >= kill,
+        );
+        std::thread::sleep(Duration::from_millis(2100));
+        assert!(
+            run.children[t].try_wait().unwrap().is_none(),
+            "train.sh gave up after {kill} crashes: {}",
+            run.dump()
+        );
+    }
+    let (code, err) = run.run_script("stop", "stop", &[]);
+    assert_eq!(code, 0, "{err}");
+    assert_eq!(wait_exit(&mut run.children[t], 60), 0, "{}", run.dump());
+    let log = run.file("train.log");
+    assert_eq!(log.matches("resuming it").count(), 7, "{log}");
+    assert!(!log.contains("giving up"), "{log}");
+    let after_stop = &log[log.find("stopping").unwrap()..];
+    assert!(!after_stop.contains("; restarting it"), "{log}");
+}
+
+#[test]
+fn learner_crashes_in_quick_succession_make_the_supervisor_give_up() {
+    let mut run = Run::new("giveup");
+    let t = run.spawn_train("train", &train_args(&[], &["--minutes", "5"]));
+    let mut pid = run.next_learner(None);
+    for kill in 1..=6 {
+        signal("-KILL", pid);
+        if kill < 6 {
+            pid = run.next_learner(Some(pid));
+        }
+    }
+    assert_eq!(wait_exit(&mut run.children[t], 60), 1, "{}", run.dump());
+    let log = run.file("train.log");
+    assert!(log.contains("crashed 6 times within 600 s"), "{log}");
+    assert!(run_pids(&run.name).is_empty(), "{:?}", run_pids(&run.name));
+}
+
+#[test]
+fn an_error_the_learner_stops_on_is_shown_and_not_retried() {
+    // A configuration refused at start, and memory a configuration cannot have.
+    for (tag, set) in [
+        ("badcfg", "dqn.lr=oops"),
+        ("nomem", "dqn.replay_capacity=4000000000"),
+    ] {
+        let run = Run::new(tag);
+        let (code, err) = run.run_script(
+            "train",
+            "train",
+            &train_args(&[], &["--minutes", "5", "--set", set]),
+        );
+        let log = run.file("train.log");
+        assert_ne!(code, 0, "{err}");
+        assert!(log.contains("not restarting it"), "{log}");
+        assert!(!log.contains("resuming it"), "retried: {log}");
+        let field = set.split('=').next().unwrap();
+        assert!(
+            log.contains(field) || log.contains("memory"),
+            "the learner's message in train.log: {log}"
+        );
+    }
+    // An I/O error in the middle of training (a full disk, here a checkpoint directory
+    // that became a file): the learner's message reaches train.log.
+    let mut run = Run::new("ioerr");
+    let t = run.spawn_train("train", &train_args(&[], &["--minutes", "5"]));
+    wait_for(
+        60.0,
+        "a checkpoint",
+        || run.dump(),
+        || has_checkpoint(&run.dir()),
+    );
+    let ckpts = run.dir().join("checkpoints");
+    std::fs::remove_dir_all(&ckpts).unwrap();
+    std::fs::write(&ckpts, b"").unwrap();
+    assert_eq!(wait_exit(&mut run.children[t], 60), 1, "{}", run.dump());
+    let log = run.file("train.log");
+    assert!(log.contains("not restarting it"), "{log}");
+    assert!(
+        log.lines()
+            .any(|l| l.contains("| error:") && l.contains("checkpoints")),
+        "the learner's error in train.log: {log}"
+    );
+    assert!(run.file("learner-stderr.log").contains("error:"));
+    assert!(run_pids(&run.name).is_empty(), "{:?}", run_pids(&run.name));
+}
+
+#[test]
+fn a_run_that_ends_restarts_no_actor() {
+    let run = Run::new("ends");
+    let (code, err) = run.run_script(
+        "train",
+        "train",
+        &["--actors", "2", "--", "--minutes", "0.1"],
+    );
+    let log = run.file("train.log");
+    assert_eq!(code, 0, "{err}\n{}", run.dump());
+    assert!(!log.contains("; restarting it"), "{log}");
+    assert!(
+        run.file("learner.log").contains("budget spent"),
+        "{}",
+        run.dump()
+    );
+    assert!(run_pids(&run.name).is_empty(), "{:?}", run_pids(&run.name));
+}

@@ -88,17 +88,8 @@ newest_ckpt_steps() {
   done
   echo "$best"
 }
-# The step gap between the two newest checkpoints (0 with fewer than two).
-ckpt_gap() {
-  local f steps=()
-  for f in "$CKPTS"/ckpt-*.bin; do
-    [ -e "$f" ] || continue
-    f=${f##*/ckpt-}; steps+=($((10#${f%.bin})))
-  done
-  [ ${#steps[@]} -ge 2 ] || { echo 0; return; }
-  printf '%s\n' "${steps[@]}" | sort -n | tail -n 2 | paste -sd' ' | awk '{ print $2 - $1 }'
-}
-ckpt_tmp_present() { compgen -G "$CKPTS/*tmp*" >/dev/null; }
+# Whether learner PID is writing a checkpoint (its temporary file, named for it, exists).
+ckpt_tmp_present() { compgen -G "$CKPTS/*.tmp$1" >/dev/null; }
 resumes() { grep -cE '^resuming |starting it afresh' "$DIR/learner.log" 2>/dev/null || true; }
 last_resume_steps() {
   local line
@@ -173,21 +164,25 @@ AIRSEP_NO_BUILD=1 AIRSEP_BIN_DIR="$BIN" bash scripts/train.sh --run "$RUN" --run
 TPID=$!
 # Interrupted, it stops the run it started rather than leave it training.
 trap 'say "interrupted; stopping the run"; bash scripts/stop.sh --run "$RUN" --runs-dir "$RUNS_DIR" >&2; exit 130' INT TERM
+# Every checkpoint that ever appears (pruning keeps only the newest few), for the
+# interval between two in env steps.
+SEEN="$RUNS_DIR/$RUN-checkpoints-seen.txt"
+( while kill -0 "$TPID" 2>/dev/null; do ls "$CKPTS" 2>/dev/null; sleep 0.2; done >"$SEEN" ) &
+OBSERVER=$!
 FAILURES=()
 fail() { FAILURES+=("$*"); say "FAIL: $*"; }
 
 K_LEARNER=0 K_AFTER_CKPT=0 K_MID_WRITE=0 K_RANDOM=0 K_ACTOR=0
-RESUMED_VALID=0 ACTOR_RESTARTS=0 STEPS_BACK_MAX=0 GAP_MAX=0
+RESUMED_VALID=0 ACTOR_RESTARTS=0 STEPS_BACK_MAX=0
 DEADLINE=$((SECONDS + BUDGET_S))
 MEAN_DELAY_MS=$(( BUDGET_S * 1000 / 2 / (KILLS_LEARNER + KILLS_ACTOR + 1) ))
 [ "$MEAN_DELAY_MS" -gt 3000 ] && MEAN_DELAY_MS=3000
 [ "$MEAN_DELAY_MS" -lt 300 ] && MEAN_DELAY_MS=300
 
 kill_learner() {
-  local mode=$((RANDOM % 3)) pid before_ckpt before_rows before_resumes resumed back gap mid=0
+  local mode=$((RANDOM % 3)) pid before_ckpt before_rows before_resumes resumed back mid=0
   pid=$(learner_pid)
   [ -n "$pid" ] || { fail "no learner to kill (kill $((K_LEARNER + 1)))"; return 1; }
-  gap=$(ckpt_gap); [ "$gap" -gt "$GAP_MAX" ] && GAP_MAX=$gap
   before_resumes=$(resumes)
   note_learners
   # Everything is looked up beforehand so that the kill follows the awaited moment
@@ -195,9 +190,9 @@ kill_learner() {
   case $mode in
     0) sleep_ms "$(rand_between 100 $((2 * MEAN_DELAY_MS)))" ;;
     1) POLL_S=0.005 wait_until 15 test_newer_ckpt "$(newest_ckpt_steps)" ;;
-    2) POLL_S=0.002 wait_until 15 ckpt_tmp_present ;;
+    2) POLL_S=0.002 wait_until 15 ckpt_tmp_present "$pid" ;;
   esac
-  ckpt_tmp_present && mid=1
+  ckpt_tmp_present "$pid" && mid=1
   kill -KILL "$pid"
   # A dead learner renames nothing: what is there now is what there was at the kill.
   before_ckpt=$(newest_ckpt_steps)
@@ -278,6 +273,9 @@ if [ "$STOP_RC" != 0 ]; then
 fi
 wait "$TPID"; TRAIN_RC=$?
 [ "$TRAIN_RC" = 0 ] || fail "train.sh exited with $TRAIN_RC (see $RUNS_DIR/$RUN-train.out)"
+wait "$OBSERVER" 2>/dev/null
+GAP_MAX=$(sed -n 's/^ckpt-0*\([0-9][0-9]*\)\.bin$/\1/p' "$SEEN" | sort -nu |
+  awk 'NR > 1 && $1 - prev > gap { gap = $1 - prev } { prev = $1 } END { print gap + 0 }')
 [ "$LEARNERS_MAX" -le 1 ] || fail "$LEARNERS_MAX learners ran at once"
 [ "$RESUMED_VALID" = "$K_LEARNER" ] || fail "$RESUMED_VALID of $K_LEARNER learner kills resumed from the newest checkpoint"
 [ "$ACTOR_RESTARTS" = "$K_ACTOR" ] || fail "$ACTOR_RESTARTS of $K_ACTOR killed actors restarted"
@@ -333,13 +331,14 @@ resumed_valid: $RESUMED_VALID
 actor_restarts: $ACTOR_RESTARTS
 learners_at_once_max: $LEARNERS_MAX
 steps_back_max: $STEPS_BACK_MAX
-checkpoint_gap_steps_max: $GAP_MAX
+checkpoint_interval_steps_max: $GAP_MAX
 env_steps_counted: $COUNTED
 env_steps_flyable_max: $BOUND
 metrics_rows: $ROWS
 torn_rows: $TORN
 ckpt_tmp_left: $TMP_LEFT
 shm_left: $SHM_LEFT
+iceoryx_services_watched: ${#SERVICE_HASHES[@]}
 final_checkpoint_valid: $FINAL_VALID
 seconds: $SECONDS
 EOF

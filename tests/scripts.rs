@@ -420,3 +420,53 @@ fn a_run_that_ends_restarts_no_actor() {
     );
     assert!(run_pids(&run.name).is_empty(), "{:?}", run_pids(&run.name));
 }
+
+/// The fault-injection script at a small budget: three learner and three actor
+/// SIGKILLs under train.sh, every check of scripts/chaos.sh passing.
+#[test]
+fn chaos_with_three_learner_and_three_actor_kills_passes_every_check() {
+    let runs = scratch("scripts-chaos");
+    let out = Command::new("bash")
+        .arg(workspace().join("scripts/chaos.sh"))
+        .args([
+            "--kills-learner",
+            "3",
+            "--kills-actor",
+            "3",
+            "--seconds",
+            "90",
+            "--seed",
+            "7",
+            "--runs-dir",
+        ])
+        .arg(&runs)
+        .env("AIRSEP_NO_BUILD", "1")
+        .env("AIRSEP_BIN_DIR", bin_dir())
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    let all = format!("{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+    let figure = |name: &str| -> i64 {
+        stdout
+            .lines()
+            .find_map(|l| l.strip_prefix(&format!("{name}: ")))
+            .and_then(|v| v.trim().parse().ok())
+            .unwrap_or_else(|| panic!("no `{name}` line: {all}"))
+    };
+    assert_eq!(figure("kills_learner"), 3, "{all}");
+    assert_eq!(figure("kills_actor"), 3, "{all}");
+    assert_eq!(figure("resumed_valid"), 3, "{all}");
+    assert_eq!(figure("actor_restarts"), 3, "{all}");
+    assert_eq!(figure("learners_at_once_max"), 1, "{all}");
+    assert_eq!(figure("torn_rows"), 0, "{all}");
+    assert_eq!(figure("shm_left"), 0, "{all}");
+    assert_eq!(figure("final_checkpoint_valid"), 1, "{all}");
+    assert!(
+        figure("env_steps_counted") <= figure("env_steps_flyable_max"),
+        "{all}"
+    );
+    assert_eq!(figure("ckpt_tmp_left"), 0, "{all}");
+    assert!(stdout.contains("result: PASS"), "{all}");
+    assert_eq!(out.status.code(), Some(0), "{all}");
+}

@@ -336,10 +336,36 @@ fn an_actor_exits_on_its_own_when_the_learner_is_gone() {
     );
 }
 
-fn shm_entries() -> usize {
-    std::fs::read_dir("/dev/shm")
-        .map(|d| d.count())
-        .unwrap_or(0)
+/// The iceoryx2 service hashes of run `run`, read from the static service files that
+/// name it (`/tmp/iceoryx2/services/iox2_<hash>.service`).
+fn service_hashes(run: &str) -> Vec<String> {
+    let needle = format!("service_name = \"airsep/{run}/");
+    std::fs::read_dir("/tmp/iceoryx2/services")
+        .map(|d| {
+            d.flatten()
+                .filter(|e| read(&e.path()).contains(&needle))
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    Some(
+                        name.strip_prefix("iox2_")?
+                            .strip_suffix(".service")?
+                            .to_owned(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Files of those services left in /dev/shm (their segments, named by the hash) and
+/// in /tmp/iceoryx2/services. Only this run's count: other tests' runs come and go.
+fn shm_entries_of(hashes: &[String]) -> Vec<String> {
+    ["/dev/shm", "/tmp/iceoryx2/services"]
+        .iter()
+        .flat_map(|dir| std::fs::read_dir(dir).into_iter().flatten().flatten())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| hashes.iter().any(|h| name.contains(h.as_str())))
+        .collect()
 }
 
 #[test]
@@ -347,7 +373,6 @@ fn supervision_restarts_killed_actors_resumes_a_killed_learner_and_leaks_no_shm(
     let runs = scratch("mp-super");
     let run = format!("sup{}", std::process::id());
     let dir = runs.join(&run);
-    let shm_before = shm_entries();
     let mut train = Guard(
         Command::new("bash")
             .arg(workspace().join("scripts/train.sh"))
@@ -378,6 +403,8 @@ fn supervision_restarts_killed_actors_resumes_a_killed_learner_and_leaks_no_shm(
         let l = read(&dir.join("learner.log"));
         l.contains("actor 0 joined") && l.contains("actor 1 joined")
     });
+    let hashes = service_hashes(&run);
+    assert!(hashes.len() >= 3, "the run's services: {hashes:?}");
     // Twenty SIGKILLs of actors: each is restarted and rejoins; the learner keeps
     // learning; the dead nodes' shared memory is reclaimed.
     for cycle in 0..20 {
@@ -436,13 +463,9 @@ fn supervision_restarts_killed_actors_resumes_a_killed_learner_and_leaks_no_shm(
         "{}",
         dump()
     );
-    // Nothing left behind by 21 killed processes (a small allowance for other tests
-    // running at the same time on this machine).
-    let shm_after = shm_entries();
-    assert!(
-        shm_after <= shm_before + 4,
-        "/dev/shm grew from {shm_before} to {shm_after} entries"
-    );
+    // Nothing of the run's services left behind by 21 killed processes.
+    let left = shm_entries_of(&hashes);
+    assert!(left.is_empty(), "left behind: {left:?}");
 }
 
 fn actor_pid_opt(dir: &Path, k: u32) -> Option<u32> {

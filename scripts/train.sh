@@ -170,13 +170,23 @@ show_learner_tail() {
 exit_meaning() {
   if [ "$1" -gt 128 ]; then echo "exit $1, killed by SIG$(kill -l $(($1 - 128)) 2>/dev/null)"; else echo "exit $1"; fi
 }
-# A learner that exits with 1 or 2 refused its flags, configuration or run state, or hit
-# an error such as a full disk; one that aborts because memory for its configuration
-# cannot be had would fail the same way again. Neither is retried. A panic (101) or any
-# other signal is a crash worth resuming from.
+# What the learner's exit codes below 101 say (learner/src/exit_code.rs): none is worth
+# retrying. One that aborts because the memory its configuration needs cannot be had
+# (before the learner checked it itself) would fail the same way again. A panic (101) or
+# any other signal is a crash worth resuming from.
 retry_cannot_help() {
   [ "$1" -lt 101 ] && return 0
   [ "$1" = 134 ] && latest_learner_stderr | grep -q "memory allocation of .* failed"
+}
+refusal_meaning() {
+  case "$1" in
+    1) echo "stopped on an error while running (exit 1)" ;;
+    2) echo "refused its command line (exit 2)" ;;
+    3) echo "refused its configuration or the run's state (exit 3)" ;;
+    4) echo "found the run locked by another learner (exit 4)" ;;
+    134) echo "could not allocate the memory its configuration needs ($(exit_meaning 134))" ;;
+    *) echo "stopped ($(exit_meaning "$1"))" ;;
+  esac
 }
 declare -a APID ASTART AFAILS
 start_actor() {
@@ -213,7 +223,7 @@ while true; do
       break
     fi
     if retry_cannot_help "$rc"; then
-      log "the learner stopped ($(exit_meaning "$rc")) on an error that retrying cannot fix; not restarting it"
+      log "the learner $(refusal_meaning "$rc"), which retrying cannot fix; not restarting it"
       show_learner_tail
       RC=$rc
       STOPPING=1

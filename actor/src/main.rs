@@ -19,7 +19,6 @@ use rand_chacha::ChaCha8Rng;
 
 use airsep::dqn::{Batch, td_errors};
 use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcError, IpcLimits, RunName, TransitionRecord};
-use airsep::metrics::EpisodeMetrics;
 use airsep::nn::{Mlp, MlpWorkspace};
 use airsep::policy::dqn::DqnPolicy;
 use airsep::rollout::{Returns, Rollout};
@@ -116,33 +115,6 @@ fn next_incarnation(dir: &Path, id: u32) -> Result<u64> {
         .unwrap_or(0);
     airsep::checkpoint::write_atomic(&f, format!("{}\n", n + 1).as_bytes())?;
     Ok(n)
-}
-
-fn report(
-    actor: u32,
-    episode: u64,
-    env_steps: u64,
-    version: u64,
-    eps: f64,
-    m: &EpisodeMetrics,
-) -> EpisodeReport {
-    EpisodeReport {
-        episode,
-        env_steps,
-        policy_version: version,
-        reward: m.reward,
-        min_separation_nm: m.min_separation_nm,
-        distance_left_nm: m.distance_left_nm,
-        extra_distance_nm: m.extra_distance_nm,
-        actor_id: actor,
-        simultaneous_conflicts: m.simultaneous_conflicts,
-        aircraft_conflicts: m.aircraft_conflicts,
-        turns: m.turns,
-        arrived: m.arrived,
-        exited: m.exited,
-        unfinished: m.unfinished,
-        epsilon: eps as f32,
-    }
 }
 
 fn run(a: &Args) -> Result<ExitCode> {
@@ -297,7 +269,14 @@ fn run(a: &Args) -> Result<ExitCode> {
             env_steps += 1;
             if let Some(m) = ended {
                 let t = Instant::now();
-                ep.send_episode(&report(a.id, episodes, env_steps, version, eps, &m))?;
+                ep.send_episode(&EpisodeReport {
+                    episode: episodes,
+                    env_steps,
+                    policy_version: version,
+                    actor_id: a.id,
+                    epsilon: eps as f32,
+                    metrics: m,
+                })?;
                 ipc_time += t.elapsed();
                 episodes += 1;
             }

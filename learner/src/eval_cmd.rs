@@ -74,7 +74,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         .with_context(|| format!("evaluating {name}"))?;
         prog.finish();
         let s = MetricsSummary::from_episodes(&eps);
-        reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, &s));
+        reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, s));
     }
     print!("{}", format_table(&reports));
     if let Some(path) = &a.json {

@@ -2,6 +2,7 @@
 //! offline tools: `eval` (paired evaluation of policies) and `simulate` (one episode,
 //! scenario and trace files).
 
+mod csv_log;
 mod eval_cmd;
 mod export_cmd;
 mod plot_cmd;
@@ -12,6 +13,7 @@ mod policies;
 mod progress;
 mod render_cmd;
 mod reporter;
+mod rows;
 mod run_dir;
 mod simulate_cmd;
 mod sweep_cmd;

@@ -52,36 +52,45 @@ pub struct Table {
 impl Table {
     /// Reads a CSV file whose every field is a number.
     pub fn read(path: &Path) -> Result<Self> {
-        let text =
-            fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        Self::parse(&text).with_context(|| path.display().to_string())
+        let bytes = fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        // A live run may be writing its last line: plot the whole lines only.
+        let whole = match bytes.iter().rposition(|&b| b == b'\n') {
+            Some(end) => &bytes[..=end],
+            None => &bytes[..],
+        };
+        Self::parse(whole).with_context(|| path.display().to_string())
     }
 
     /// Parses CSV text whose first line is the header.
-    pub fn parse(text: &str) -> Result<Self> {
-        let mut lines = text.lines();
-        let names: Vec<String> = lines
-            .next()
-            .context("empty file: no header")?
-            .split(',')
-            .map(|s| s.trim().to_string())
+    pub fn parse(text: &[u8]) -> Result<Self> {
+        let mut reader = csv::ReaderBuilder::new()
+            .trim(csv::Trim::All)
+            .flexible(true)
+            .from_reader(text);
+        let names: Vec<String> = reader
+            .headers()
+            .context("reading the header")?
+            .iter()
+            .map(str::to_string)
             .collect();
+        if names.is_empty() {
+            bail!("empty file: no header");
+        }
         let mut cols = vec![Vec::new(); names.len()];
-        for (k, line) in lines.enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-            let fields: Vec<&str> = line.split(',').collect();
-            if fields.len() != names.len() {
+        for rec in reader.records() {
+            let rec = rec.context("reading a row")?;
+            let line = rec.position().map_or(0, |p| p.line());
+            if rec.len() != names.len() {
                 bail!(
-                    "line {}: {} fields, the header has {}",
-                    k + 2,
-                    fields.len(),
+                    "line {line}: {} fields, the header has {}",
+                    rec.len(),
                     names.len()
                 );
             }
-            for ((c, f), name) in cols.iter_mut().zip(&fields).zip(&names) {
+            for ((c, f), name) in cols.iter_mut().zip(rec.iter()).zip(&names) {
                 c.push(
-                    f.trim()
-                        .parse()
-                        .with_context(|| format!("line {}, column {name}: `{f}`", k + 2))?,
+                    f.parse()
+                        .with_context(|| format!("line {line}, column {name}: `{f}`"))?,
                 );
             }
         }
@@ -499,10 +508,10 @@ mod tests {
 
     #[test]
     fn table_parses_columns_and_names_bad_fields() {
-        let t = Table::parse("a,b\n1,2\n3,4.5\n").unwrap();
+        let t = Table::parse(b"a,b\n1,2\n3,4.5\n").unwrap();
         assert_eq!(t.col("b"), Some(&[2.0, 4.5][..]));
         assert_eq!(t.rows(), 2);
-        let e = Table::parse("a,b\n1,x\n").unwrap_err();
+        let e = Table::parse(b"a,b\n1,x\n").unwrap_err();
         assert!(format!("{e:#}").contains("column b"), "{e:#}");
     }
 

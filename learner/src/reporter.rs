@@ -5,15 +5,15 @@ use std::collections::VecDeque;
 use std::time::Instant;
 
 use anyhow::Result;
+use serde::Deserialize;
 
 use airsep::checkpoint::TrainState;
 use airsep::metrics::EpisodeMetrics;
 
+use crate::csv_log::{CsvLog, Resumed};
 use crate::progress::Progress;
-use crate::run_dir::{
-    CsvLog, EPISODE_HEADER, EpisodeRow, LEARNER_HEADER, LearnerRow, RunDir, episode_line,
-    learner_line,
-};
+use crate::rows::{EpisodeRow, LearnerRow};
+use crate::run_dir::RunDir;
 use crate::tensorboard::EventWriter;
 use crate::train_cmd::Budget;
 
@@ -43,10 +43,39 @@ impl Recent {
     }
 }
 
+/// The columns of a metrics.csv row that decide whether it survives a resume.
+#[derive(Deserialize)]
+struct EpisodeKey {
+    episode: u64,
+    env_steps: u64,
+}
+
+/// The column of a learner.csv row that decides whether it survives a resume.
+#[derive(Deserialize)]
+struct LearnerKey {
+    env_steps: u64,
+}
+
+/// Tells on stderr what a resume dropped of a run's CSV file: nothing goes silently.
+fn say(path: &std::path::Path, r: &Resumed) {
+    for d in &r.dropped {
+        eprintln!("warning: {}: dropped {d}", path.display());
+    }
+    if !r.dropped.is_empty() || r.superseded > 0 {
+        eprintln!(
+            "{}: kept {} rows, dropped {} damaged, {} after the resumed checkpoint (produced again)",
+            path.display(),
+            r.kept,
+            r.dropped.len(),
+            r.superseded
+        );
+    }
+}
+
 /// Training's reporting state.
 pub struct Reporter {
-    episodes_csv: CsvLog,
-    learner_csv: CsvLog,
+    episodes_csv: CsvLog<EpisodeRow>,
+    learner_csv: CsvLog<LearnerRow>,
     tb: EventWriter,
     prog: Progress,
     /// Rolling success rate.
@@ -71,22 +100,14 @@ impl Reporter {
     /// produced again).
     pub fn open(dir: &RunDir, st: &TrainState, budget: Budget, label: &str) -> Result<Self> {
         let (steps, episodes) = (st.env_steps, st.episodes);
-        let episodes_csv = CsvLog::open(&dir.metrics(), EPISODE_HEADER, |l| {
-            l.split(',')
-                .nth(3)
-                .and_then(|e| e.parse::<u64>().ok())
-                .is_some_and(|e| e <= steps)
-                && l.split(',')
-                    .next()
-                    .and_then(|e| e.parse::<u64>().ok())
-                    .is_some_and(|e| e < episodes)
+        let (episodes_csv, resumed) = CsvLog::open(&dir.metrics(), |k: &EpisodeKey| {
+            k.env_steps <= steps && k.episode < episodes
         })?;
-        let learner_csv = CsvLog::open(&dir.learner_metrics(), LEARNER_HEADER, |l| {
-            l.split(',')
-                .nth(1)
-                .and_then(|e| e.parse::<u64>().ok())
-                .is_some_and(|e| e <= steps)
+        say(&dir.metrics(), &resumed);
+        let (learner_csv, resumed) = CsvLog::open(&dir.learner_metrics(), |k: &LearnerKey| {
+            k.env_steps <= steps
         })?;
+        say(&dir.learner_metrics(), &resumed);
         Ok(Self {
             episodes_csv,
             learner_csv,
@@ -149,11 +170,11 @@ impl Reporter {
             actor,
             policy_version: version,
             env_steps,
-            m,
+            metrics: *m,
             epsilon: eps,
         };
-        self.episodes_csv.row(&episode_line(&row))?;
-        self.tb.episode(&row)
+        self.episodes_csv.row(&row)?;
+        self.tb.row(&row)
     }
 
     /// Every couple of seconds: a learner row and a progress update.
@@ -182,8 +203,8 @@ impl Reporter {
             replay_size: st.replay.len(),
             dropped: self.dropped,
         };
-        self.learner_csv.row(&learner_line(&row))?;
-        self.tb.learner(&row)?;
+        self.learner_csv.row(&row)?;
+        self.tb.row(&row)?;
         self.tb.flush()?;
         let lps = (ls - self.row_base.0) as f64 / dt;
         self.row_base = (ls, st.transitions);

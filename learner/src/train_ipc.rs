@@ -13,8 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 
-use airsep::ipc::{EpisodeReport, IpcLimits, LearnerEndpoint};
-use airsep::metrics::EpisodeMetrics;
+use airsep::ipc::{IpcLimits, LearnerEndpoint};
 
 use crate::reporter::Reporter;
 use crate::train_cmd::{Setup, describe};
@@ -27,22 +26,6 @@ pub fn limits() -> IpcLimits {
     IpcLimits {
         send_timeout: Duration::from_millis(200),
         ..IpcLimits::default()
-    }
-}
-
-fn metrics_of(r: &EpisodeReport) -> EpisodeMetrics {
-    EpisodeMetrics {
-        reward: r.reward,
-        simultaneous_conflicts: r.simultaneous_conflicts,
-        aircraft_conflicts: r.aircraft_conflicts,
-        min_separation_nm: r.min_separation_nm,
-        turns: r.turns,
-        distance_left_nm: r.distance_left_nm,
-        extra_distance_nm: r.extra_distance_nm,
-        arrived: r.arrived,
-        exited: r.exited,
-        unfinished: r.unfinished,
-        ..Default::default()
     }
 }
 
@@ -156,7 +139,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
                 r.actor_id,
                 r.policy_version,
                 learner.state.env_steps,
-                &metrics_of(&r),
+                &r.metrics,
                 f64::from(r.epsilon),
             )?;
         }

@@ -1,10 +1,10 @@
 //! Paired evaluation (SPEC 7-8): policies flown on the same seeds, metric means, the
 //! thesis-style comparison table and the JSON report of INTERFACES.
 
-use serde::Serialize;
+use serde::ser::{Serialize, SerializeMap, SerializeStruct, Serializer};
 
 use crate::config::SimConfig;
-use crate::metrics::{EpisodeMetrics, MetricsSummary};
+use crate::metrics::{COLUMNS, EpisodeMetrics, MetricsSummary, Report};
 use crate::policy::Policy;
 use crate::sim::{Env, ScenarioError};
 
@@ -32,101 +32,83 @@ pub fn evaluate(
     for e in 0..episodes {
         env.reset(seed.wrapping_add(e as u64))?;
         fly_episode(&mut env, policy, |_, _| {});
-        out.push(env.metrics().clone());
+        out.push(*env.metrics());
         progress(e + 1, env.metrics());
     }
     Ok(out)
 }
 
-/// One policy's evaluation, in the JSON shape of INTERFACES.
-#[derive(Debug, Clone, Serialize)]
+/// One policy's evaluation; serialises to the JSON report of `eval --json`:
+/// `policy`, `episodes`, `seed`, `flights`, a `metrics` object with one key per
+/// [`Report::Thesis`] or [`Report::Extra`] column, and `actions_pct`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct EvalReport {
     /// Policy name.
     pub policy: String,
-    /// Episodes flown.
-    pub episodes: usize,
     /// First seed.
     pub seed: u64,
     /// Flights per episode.
     pub flights: usize,
-    /// Metric means.
-    pub metrics: ReportMetrics,
-    /// Share of flight-steps per action, percent.
-    pub actions_pct: Vec<f64>,
-}
-
-/// The metrics block of the JSON report.
-#[derive(Debug, Clone, Serialize)]
-pub struct ReportMetrics {
-    /// Conflict-free episodes, percent.
-    pub success_rate_pct: f64,
-    /// Mean episode reward.
-    pub reward: f64,
-    /// Mean pair-steps in conflict.
-    pub simultaneous_conflicts: f64,
-    /// Mean distinct pairs in conflict.
-    pub aircraft_conflicts: f64,
-    /// Mean minimum separation, NM.
-    pub min_separation_nm: f64,
-    /// Mean turns.
-    pub turns: f64,
-    /// Mean distance left, NM.
-    pub distance_left_nm: f64,
-    /// Mean extra distance, NM.
-    pub extra_distance_nm: f64,
-    /// Mean arrived flights.
-    pub arrived: f64,
-    /// Mean exited flights.
-    pub exited: f64,
-    /// Mean unfinished flights.
-    pub unfinished: f64,
+    /// The summary of the episodes flown.
+    pub summary: MetricsSummary,
 }
 
 impl EvalReport {
     /// The report of `policy` from its summary.
-    pub fn new(policy: &str, seed: u64, flights: usize, s: &MetricsSummary) -> Self {
+    pub fn new(policy: &str, seed: u64, flights: usize, summary: MetricsSummary) -> Self {
         Self {
             policy: policy.to_string(),
-            episodes: s.episodes,
             seed,
             flights,
-            metrics: ReportMetrics {
-                success_rate_pct: s.success_rate_pct,
-                reward: s.reward,
-                simultaneous_conflicts: s.simultaneous_conflicts,
-                aircraft_conflicts: s.aircraft_conflicts,
-                min_separation_nm: s.min_separation_nm,
-                turns: s.turns,
-                distance_left_nm: s.distance_left_nm,
-                extra_distance_nm: s.extra_distance_nm,
-                arrived: s.arrived,
-                exited: s.exited,
-                unfinished: s.unfinished,
-            },
-            actions_pct: s.actions_pct.to_vec(),
+            summary,
         }
     }
 
-    fn rows(&self) -> [(&'static str, f64); 11] {
-        let m = &self.metrics;
-        [
-            ("success rate (%)", m.success_rate_pct),
-            ("reward", m.reward),
-            ("simultaneous conflicts", m.simultaneous_conflicts),
-            ("aircraft conflicts", m.aircraft_conflicts),
-            ("min separation (NM)", m.min_separation_nm),
-            ("turns", m.turns),
-            ("distance left (NM)", m.distance_left_nm),
-            ("extra distance (NM)", m.extra_distance_nm),
-            ("arrived", m.arrived),
-            ("exited", m.exited),
-            ("unfinished", m.unfinished),
-        ]
+    /// Episodes flown.
+    pub fn episodes(&self) -> usize {
+        self.summary.episodes
+    }
+
+    /// Share of flight-steps per action, percent, in action order.
+    pub fn actions_pct(&self) -> Vec<f64> {
+        self.summary
+            .of_kind(Report::ActionShare)
+            .map(|(_, v)| v)
+            .collect()
+    }
+}
+
+/// The `metrics` object of the JSON report, keys in table order.
+struct MetricsObject<'a>(&'a MetricsSummary);
+
+impl Serialize for MetricsObject<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut map = s.serialize_map(None)?;
+        for (c, v) in COLUMNS.iter().zip(self.0.values()) {
+            if c.report.in_metrics_object() {
+                map.serialize_entry(c.summary_name, v)?;
+            }
+        }
+        map.end()
+    }
+}
+
+impl Serialize for EvalReport {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let mut st = s.serialize_struct("EvalReport", 6)?;
+        st.serialize_field("policy", &self.policy)?;
+        st.serialize_field("episodes", &self.episodes())?;
+        st.serialize_field("seed", &self.seed)?;
+        st.serialize_field("flights", &self.flights)?;
+        st.serialize_field("metrics", &MetricsObject(&self.summary))?;
+        st.serialize_field("actions_pct", &self.actions_pct())?;
+        st.end()
     }
 }
 
 /// The comparison table (thesis Table 4.4): a column per policy, each after the first
-/// with its difference to the first, then the action distribution.
+/// with its difference to the first, a row per [`Report::Thesis`] column, then the action
+/// distribution.
 pub fn format_table(reports: &[EvalReport]) -> String {
     use std::fmt::Write;
     let mut s = String::new();
@@ -136,9 +118,9 @@ pub fn format_table(reports: &[EvalReport]) -> String {
     let _ = writeln!(
         s,
         "{} episodes, seeds {}..{}, {} flights",
-        first.episodes,
+        first.episodes(),
         first.seed,
-        first.seed + first.episodes as u64 - 1,
+        first.seed + first.episodes() as u64 - 1,
         first.flights
     );
     let _ = write!(s, "{:<24}", "metric");
@@ -149,24 +131,27 @@ pub fn format_table(reports: &[EvalReport]) -> String {
         }
     }
     s.push('\n');
-    let base = first.rows();
-    for (row, (name, v0)) in base.iter().enumerate() {
-        let _ = write!(s, "{name:<24}{v0:>12.2}");
+    let value = |r: &EvalReport, row: usize| r.summary.values()[row];
+    for (row, c) in COLUMNS.iter().enumerate() {
+        if c.report != Report::Thesis {
+            continue;
+        }
+        let v0 = value(first, row);
+        let _ = write!(s, "{:<24}{v0:>12.2}", c.label);
         for r in &reports[1..] {
-            let v = r.rows()[row].1;
+            let v = value(r, row);
             let _ = write!(s, "{v:>12.2}{:>+12.2}", v - v0);
         }
         s.push('\n');
     }
     let _ = writeln!(s, "actions (% of flight-steps)");
-    const NAMES: [&str; 10] = [
-        "keep", "direct", "right 15", "right 30", "right 45", "left 15", "left 30", "left 45",
-        "faster", "slower",
-    ];
-    for (a, name) in NAMES.iter().enumerate() {
-        let _ = write!(s, "  {:<22}", format!("{a} {name}"));
+    for (row, c) in COLUMNS.iter().enumerate() {
+        if c.report != Report::ActionShare {
+            continue;
+        }
+        let _ = write!(s, "  {:<22}", c.label);
         for (k, r) in reports.iter().enumerate() {
-            let _ = write!(s, "{:>12.2}", r.actions_pct[a]);
+            let _ = write!(s, "{:>12.2}", value(r, row));
             if k > 0 {
                 let _ = write!(s, "{:>12}", "");
             }
@@ -179,6 +164,7 @@ pub fn format_table(reports: &[EvalReport]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::metrics::Column;
     use crate::policy::none::NonePolicy;
 
     #[test]
@@ -189,11 +175,69 @@ mod tests {
         assert_eq!(a, b);
         let s = MetricsSummary::from_episodes(&a);
         // Every flight is accounted for at the end of each episode.
-        assert_eq!(s.arrived + s.exited + s.unfinished, 10.0);
-        assert_eq!(s.actions_pct[0], 100.0);
-        let r = EvalReport::new("none", 5, 10, &s);
+        let v = |n| s.value(n).unwrap();
+        assert_eq!(v("arrived") + v("exited") + v("unfinished"), 10.0);
+        let r = EvalReport::new("none", 5, 10, s);
+        assert_eq!(r.actions_pct()[0], 100.0);
         let t = format_table(&[r.clone(), r]);
         assert!(t.contains("success rate"));
         assert!(t.contains("d(none)"));
+    }
+
+    /// The JSON report and the table show what the column table says, by construction:
+    /// each metrics-object column is a key, each thesis column a row, each action column
+    /// an entry of `actions_pct` and a row; nothing else.
+    #[test]
+    fn report_and_table_follow_the_column_table() {
+        let eps = evaluate(&SimConfig::default(), &mut NonePolicy, 1, 2, |_, _| {}).unwrap();
+        let r = EvalReport::new("none", 1, 10, MetricsSummary::from_episodes(&eps));
+        let json = serde_json::to_value(&r).unwrap();
+        let keys: Vec<&str> = json
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        assert_eq!(
+            keys,
+            [
+                "actions_pct",
+                "episodes",
+                "flights",
+                "metrics",
+                "policy",
+                "seed"
+            ]
+        );
+        let metrics = json["metrics"].as_object().unwrap();
+        let want: Vec<&str> = COLUMNS
+            .iter()
+            .filter(|c| c.report.in_metrics_object())
+            .map(|c| c.summary_name)
+            .collect();
+        assert_eq!(metrics.len(), want.len());
+        for c in COLUMNS.iter().filter(|c| c.report.in_metrics_object()) {
+            assert_eq!(
+                metrics[c.summary_name].as_f64(),
+                r.summary.value(c.summary_name),
+                "{}",
+                c.summary_name
+            );
+        }
+        let shares = COLUMNS
+            .iter()
+            .filter(|c| c.report == Report::ActionShare)
+            .count();
+        assert_eq!(json["actions_pct"].as_array().unwrap().len(), shares);
+        let table = format_table(std::slice::from_ref(&r));
+        let rows: Vec<&str> = table.lines().skip(2).collect();
+        let thesis: Vec<&Column> = COLUMNS
+            .iter()
+            .filter(|c| c.report == Report::Thesis)
+            .collect();
+        assert_eq!(rows.len(), thesis.len() + 1 + shares);
+        for (line, c) in rows.iter().zip(&thesis) {
+            assert!(line.starts_with(c.label), "{line} / {}", c.label);
+        }
     }
 }

@@ -200,7 +200,7 @@ impl Rollout {
         self.advance(emit);
         self.record.actions.extend_from_slice(&self.actions);
         if self.env.is_over() {
-            let m = self.env.metrics().clone();
+            let m = *self.env.metrics();
             self.episode += 1;
             self.start_episode()?;
             return Ok(Some(m));

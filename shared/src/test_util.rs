@@ -66,7 +66,7 @@ pub fn actions_of(policy: &mut dyn Policy, env: &Env) -> Vec<u8> {
 /// Flies the episode to its end and returns its metrics.
 pub fn fly(env: &mut Env, policy: &mut dyn Policy) -> EpisodeMetrics {
     crate::eval::fly_episode(env, policy, |_, _| {});
-    env.metrics().clone()
+    *env.metrics()
 }
 
 /// Success rate (percent) and mean conflict pair-steps of `policy` on the default

@@ -10,11 +10,13 @@ use std::fmt;
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
+use crate::metrics::EpisodeMetrics;
+
 /// Room for one observation in a [`TransitionRecord`]; the current layout uses 35.
 pub const MAX_OBS_DIM: usize = 40;
 
 /// Version of the message formats in this module; part of the [`Hello`] handshake.
-pub const IPC_FORMAT_VERSION: u32 = 2;
+pub const IPC_FORMAT_VERSION: u32 = 3;
 
 /// Longest observation layout name a [`Hello`] can carry, in bytes.
 pub const MAX_LAYOUT_NAME: usize = 16;
@@ -163,10 +165,11 @@ pub struct WeightsHeader {
     pub _pad: u32,
 }
 
-/// Metrics of one finished episode, from an actor to the learner.
+/// One finished episode, from an actor to the learner: who flew it, when, and its
+/// [`EpisodeMetrics`] exactly as the simulator recorded them.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("airsep::EpisodeReport/v1")]
+#[type_name("airsep::EpisodeReport/v2")]
 pub struct EpisodeReport {
     /// Episode counter of the actor.
     pub episode: u64,
@@ -174,30 +177,12 @@ pub struct EpisodeReport {
     pub env_steps: u64,
     /// Weights version that flew the episode.
     pub policy_version: u64,
-    /// Total reward of the episode.
-    pub reward: f64,
-    /// Smallest separation seen between two flights, NM.
-    pub min_separation_nm: f64,
-    /// Sum over flights of the distance left to target at the end, NM.
-    pub distance_left_nm: f64,
-    /// Sum over flights of the distance flown beyond the direct route, NM.
-    pub extra_distance_nm: f64,
     /// Actor that flew the episode.
     pub actor_id: u32,
-    /// Conflict pair-steps (simultaneous conflicts).
-    pub simultaneous_conflicts: u32,
-    /// Flights that were in at least one conflict.
-    pub aircraft_conflicts: u32,
-    /// Turn actions taken.
-    pub turns: u32,
-    /// Flights that reached their target.
-    pub arrived: u32,
-    /// Flights that left the airspace.
-    pub exited: u32,
-    /// Flights still flying when the episode was cut.
-    pub unfinished: u32,
     /// Exploration rate at the end of the episode.
     pub epsilon: f32,
+    /// What the episode measured.
+    pub metrics: EpisodeMetrics,
 }
 
 /// Learner status broadcast to actors: heartbeat and the latched stop request.
@@ -460,7 +445,15 @@ mod tests {
         );
         assert_eq!(std::mem::size_of::<TransitionHeader>(), 24);
         assert_eq!(std::mem::size_of::<WeightsHeader>(), 16);
-        assert_eq!(std::mem::size_of::<EpisodeReport>(), 7 * 8 + 8 * 4);
+        // The record carried as it is: 4 f64, NUM_ACTIONS u64, 8 u32 (padding included).
+        assert_eq!(
+            std::mem::size_of::<EpisodeMetrics>(),
+            4 * 8 + 8 * crate::sim::NUM_ACTIONS + 8 * 4
+        );
+        assert_eq!(
+            std::mem::size_of::<EpisodeReport>(),
+            3 * 8 + 2 * 4 + std::mem::size_of::<EpisodeMetrics>()
+        );
         assert_eq!(std::mem::size_of::<LearnerStatus>(), 32);
         assert_eq!(
             std::mem::size_of::<Hello>(),

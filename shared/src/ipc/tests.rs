@@ -132,22 +132,28 @@ fn episodes_arrive_intact() {
     let run = run("episodes");
     let mut learner = LearnerEndpoint::create(&run, small_limits()).expect("learner");
     let mut actor = ActorEndpoint::connect(&run, 1, small_limits()).expect("actor");
+    // Every metric crosses as it is, the step and action counts too.
     let report = EpisodeReport {
         actor_id: 1,
         episode: 42,
         env_steps: 12_345,
         policy_version: 9,
-        reward: -3.5,
-        simultaneous_conflicts: 4,
-        aircraft_conflicts: 2,
-        min_separation_nm: 4.2,
-        turns: 17,
-        distance_left_nm: 1.5,
-        extra_distance_nm: 8.25,
-        arrived: 8,
-        exited: 1,
-        unfinished: 1,
         epsilon: 0.25,
+        metrics: crate::metrics::EpisodeMetrics {
+            reward: -3.5,
+            simultaneous_conflicts: 4,
+            aircraft_conflicts: 2,
+            min_separation_nm: 4.2,
+            turns: 17,
+            distance_left_nm: 1.5,
+            extra_distance_nm: 8.25,
+            arrived: 8,
+            exited: 1,
+            unfinished: 1,
+            steps: 150,
+            action_counts: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10],
+            _pad: 0,
+        },
     };
     assert!(actor.send_episode(&report).expect("send"));
     let mut got = Vec::new();

@@ -253,7 +253,7 @@ fn same_seed_same_trajectory() {
             env.step(&acts);
             trail.extend(env.obs_all().iter().map(|x| x.to_bits()));
         }
-        (trail, env.metrics().clone())
+        (trail, *env.metrics())
     };
     assert_eq!(run(42), run(42));
     assert_ne!(run(42).0, run(43).0);

@@ -1,8 +1,12 @@
 //! `airsep-learner sweep`: a grid of inline trainings, as many at a time as there are
 //! cores, each evaluated with its dqn policy on the same scenarios; the results as a
 //! Markdown and CSV table (thesis Appendix C) and a parallel-coordinates PNG (Fig. 3.7).
+//! This module runs the settings; `grid` expands the parameters, `table` writes the
+//! results.
 
-use std::fmt::Write as _;
+mod grid;
+mod table;
+
 use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -19,8 +23,9 @@ use airsep::metrics::MetricsSummary;
 use airsep::run_config::RunConfig;
 
 use crate::ConfigArgs;
-use crate::plot_parallel::{PcAxis, fmt_num, write_parallel_png};
 use crate::policies;
+use grid::{Param, describe, grid, parse_param};
+use table::{Outcome, csv_table, markdown, write_parallel};
 
 /// Flags of `sweep`.
 #[derive(Args, Debug)]
@@ -52,66 +57,6 @@ pub struct SweepArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub cfg: ConfigArgs,
-}
-
-/// A swept parameter and its values, in the order given.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Param {
-    /// Configuration key, as `--set` takes it.
-    pub name: String,
-    /// Values to try.
-    pub values: Vec<String>,
-}
-
-/// Parses one `--param NAME=V1,V2,...`.
-pub fn parse_param(s: &str) -> Result<Param> {
-    let usage = "expected NAME=V1,V2,... such as --param dqn.lr=0.001,0.0005";
-    let Some((name, values)) = s.split_once('=') else {
-        bail!("--param `{s}`: {usage}")
-    };
-    let name = name.trim();
-    if name.is_empty() || name.contains(|c: char| c.is_whitespace() || c == ',') {
-        bail!("--param `{s}`: `{name}` is not a configuration key; {usage}");
-    }
-    let values: Vec<String> = values.split(',').map(|v| v.trim().to_string()).collect();
-    if values.iter().any(String::is_empty) {
-        bail!("--param `{s}`: an empty value; {usage}");
-    }
-    if matches!(name, "train.env_steps" | "train.minutes") {
-        bail!(
-            "--param {name}: the budget is set with --env-steps or --minutes, the same for every setting"
-        );
-    }
-    Ok(Param {
-        name: name.to_string(),
-        values,
-    })
-}
-
-/// The grid: every combination, the first parameter varying slowest.
-pub fn grid(params: &[Param]) -> Vec<Vec<(String, String)>> {
-    let mut out: Vec<Vec<(String, String)>> = vec![Vec::new()];
-    for p in params {
-        out = out
-            .into_iter()
-            .flat_map(|prefix| {
-                p.values.iter().map(move |v| {
-                    let mut s = prefix.clone();
-                    s.push((p.name.clone(), v.clone()));
-                    s
-                })
-            })
-            .collect();
-    }
-    out
-}
-
-/// One evaluated setting.
-struct Outcome {
-    run: String,
-    setting: Vec<(String, String)>,
-    report: EvalReport,
-    train_s: f64,
 }
 
 /// Runs `sweep`.
@@ -187,8 +132,8 @@ pub fn run(a: SweepArgs) -> Result<()> {
                             "sweep: [{n}/{}] {} {desc}: success {:.1}%, reward {:.2} (trained {:.0} s)",
                             settings.len(),
                             o.run,
-                            o.report.metrics.success_rate_pct,
-                            o.report.metrics.reward,
+                            o.metric("success_rate_pct"),
+                            o.metric("reward"),
                             o.train_s
                         ),
                         Err(e) => eprintln!("sweep: [{n}/{}] {desc}: failed: {e:#}", settings.len()),
@@ -227,7 +172,7 @@ pub fn run(a: SweepArgs) -> Result<()> {
     );
     fs::write(&md, markdown(&names, &ok, &info, &failed))
         .with_context(|| format!("writing {}", md.display()))?;
-    fs::write(&csv, csv_table(&names, &ok))
+    fs::write(&csv, csv_table(&names, &ok)?)
         .with_context(|| format!("writing {}", csv.display()))?;
     if !ok.is_empty() {
         write_parallel(&png, &names, &ok)?;
@@ -253,14 +198,6 @@ fn budget_words(env_steps: u64, minutes: f64) -> String {
         (n, false) => format!("{n} env steps"),
         (n, true) => format!("{n} env steps or {minutes} min"),
     }
-}
-
-fn describe(setting: &[(String, String)]) -> String {
-    setting
-        .iter()
-        .map(|(n, v)| format!("{n}={v}"))
-        .collect::<Vec<_>>()
-        .join(" ")
 }
 
 /// Trains one setting in a child process, then evaluates its final checkpoint here.
@@ -356,7 +293,7 @@ fn run_setting(
         "dqn",
         a.eval_seed,
         cfg.sim.flights,
-        &MetricsSummary::from_episodes(&eps),
+        MetricsSummary::from_episodes(&eps),
     );
     let json = dir.join("eval.json");
     fs::write(&json, serde_json::to_string_pretty(&report)? + "\n")
@@ -367,189 +304,4 @@ fn run_setting(
         report,
         train_s,
     })
-}
-
-/// The metric columns of the tables: CSV name, Markdown title, value.
-fn metric_columns(r: &EvalReport) -> [(&'static str, &'static str, f64); 11] {
-    let m = &r.metrics;
-    [
-        ("success_rate_pct", "success rate (%)", m.success_rate_pct),
-        ("reward", "reward", m.reward),
-        (
-            "simultaneous_conflicts",
-            "simultaneous conflicts",
-            m.simultaneous_conflicts,
-        ),
-        (
-            "aircraft_conflicts",
-            "aircraft conflicts",
-            m.aircraft_conflicts,
-        ),
-        (
-            "min_separation_nm",
-            "min separation (NM)",
-            m.min_separation_nm,
-        ),
-        ("turns", "turns", m.turns),
-        ("distance_left_nm", "distance left (NM)", m.distance_left_nm),
-        (
-            "extra_distance_nm",
-            "extra distance (NM)",
-            m.extra_distance_nm,
-        ),
-        ("arrived", "arrived", m.arrived),
-        ("exited", "exited", m.exited),
-        ("unfinished", "unfinished", m.unfinished),
-    ]
-}
-
-fn csv_table(names: &[&str], rows: &[Outcome]) -> String {
-    let dummy = EvalReport::new("dqn", 0, 0, &MetricsSummary::default());
-    let mut s = String::from("run");
-    for n in names {
-        let _ = write!(s, ",{n}");
-    }
-    for (c, _, _) in metric_columns(&dummy) {
-        let _ = write!(s, ",{c}");
-    }
-    s.push_str(",train_s\n");
-    for o in rows {
-        s.push_str(&o.run);
-        for (_, v) in &o.setting {
-            let _ = write!(s, ",{v}");
-        }
-        for (_, _, v) in metric_columns(&o.report) {
-            let _ = write!(s, ",{v:.4}");
-        }
-        let _ = writeln!(s, ",{:.1}", o.train_s);
-    }
-    s
-}
-
-fn markdown(names: &[&str], rows: &[Outcome], info: &str, failed: &[String]) -> String {
-    let dummy = EvalReport::new("dqn", 0, 0, &MetricsSummary::default());
-    let mut s = format!(
-        "# Sweep: {} settings\n\n{info}\n\n",
-        rows.len() + failed.len()
-    );
-    let best = rows.iter().enumerate().max_by(|a, b| {
-        let key = |o: &Outcome| (o.report.metrics.success_rate_pct, o.report.metrics.reward);
-        key(a.1)
-            .partial_cmp(&key(b.1))
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
-    if let Some((_, o)) = best {
-        let _ = writeln!(
-            s,
-            "Best: {} ({}), success rate {:.1}%, reward {:.2}.\n",
-            o.run,
-            describe(&o.setting),
-            o.report.metrics.success_rate_pct,
-            o.report.metrics.reward
-        );
-    }
-    s.push_str("| run |");
-    for n in names {
-        let _ = write!(s, " {n} |");
-    }
-    for (_, title, _) in metric_columns(&dummy) {
-        let _ = write!(s, " {title} |");
-    }
-    s.push('\n');
-    s.push_str("|---|");
-    s.push_str(&"---|".repeat(names.len()));
-    s.push_str(&"---:|".repeat(metric_columns(&dummy).len()));
-    s.push('\n');
-    let best_k = best.map(|(k, _)| k);
-    for (k, o) in rows.iter().enumerate() {
-        let mark = if Some(k) == best_k { "**" } else { "" };
-        let _ = write!(s, "| {mark}{}{mark} |", o.run);
-        for (_, v) in &o.setting {
-            let _ = write!(s, " {v} |");
-        }
-        for (_, _, v) in metric_columns(&o.report) {
-            let _ = write!(s, " {v:.2} |");
-        }
-        s.push('\n');
-    }
-    if !failed.is_empty() {
-        s.push_str("\nFailed settings:\n\n");
-        for f in failed {
-            let _ = writeln!(s, "- {}", f.lines().next().unwrap_or_default());
-        }
-    }
-    s
-}
-
-fn write_parallel(path: &Path, names: &[&str], rows: &[Outcome]) -> Result<()> {
-    let mut axes: Vec<PcAxis> = names
-        .iter()
-        .enumerate()
-        .map(|(i, n)| PcAxis {
-            name: n.to_string(),
-            values: rows.iter().map(|o| o.setting[i].1.clone()).collect(),
-        })
-        .collect();
-    let metric = |name: &str, f: fn(&EvalReport) -> f64| PcAxis {
-        name: name.to_string(),
-        values: rows.iter().map(|o| fmt_num(f(&o.report))).collect(),
-    };
-    axes.push(metric("reward", |r| r.metrics.reward));
-    axes.push(metric("aircraft conflicts", |r| {
-        r.metrics.aircraft_conflicts
-    }));
-    axes.push(metric("min separation (NM)", |r| {
-        r.metrics.min_separation_nm
-    }));
-    axes.push(metric("success rate (%)", |r| r.metrics.success_rate_pct));
-    // Colour by success rate, unless every setting ties on it: then reward tells them apart.
-    let success = &axes[axes.len() - 1].values;
-    let (colour_by, by) = if success.iter().all(|v| *v == success[0]) {
-        (names.len(), "reward")
-    } else {
-        (axes.len() - 1, "success rate")
-    };
-    let title = format!("Sweep of {} settings, coloured by {by}", rows.len());
-    write_parallel_png(path, &title, &axes, colour_by)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn params_parse_and_bad_ones_name_the_flag() {
-        let p = parse_param("dqn.lr=0.001, 0.0005").unwrap();
-        assert_eq!(p.name, "dqn.lr");
-        assert_eq!(p.values, ["0.001", "0.0005"]);
-        for bad in [
-            "dqn.lr",
-            "=1,2",
-            "dqn.lr=1,,2",
-            "dqn.lr=",
-            "a b=1",
-            "train.minutes=1,2",
-        ] {
-            let e = parse_param(bad).unwrap_err().to_string();
-            assert!(e.contains("--param"), "{bad}: {e}");
-        }
-    }
-
-    #[test]
-    fn grid_is_the_cartesian_product_first_slowest() {
-        let g = grid(&[
-            Param {
-                name: "a".into(),
-                values: vec!["1".into(), "2".into()],
-            },
-            Param {
-                name: "b".into(),
-                values: vec!["x".into(), "y".into(), "z".into()],
-            },
-        ]);
-        assert_eq!(g.len(), 6);
-        assert_eq!(describe(&g[0]), "a=1 b=x");
-        assert_eq!(describe(&g[1]), "a=1 b=y");
-        assert_eq!(describe(&g[5]), "a=2 b=z");
-    }
 }

@@ -152,3 +152,64 @@ fn an_existing_run_is_not_overwritten_and_bad_flags_are_named() {
     ]);
     assert!(e.contains("keeps its [sim]"), "{e}");
 }
+
+/// Regression (issue 11.8): a metrics.csv with a row that is not UTF-8 was read as empty
+/// on resume and every row dropped without a word, and a torn last line was kept as a
+/// short row. Now every valid row survives, the damage is dropped and named on stderr.
+#[test]
+fn resume_keeps_the_valid_rows_of_a_damaged_metrics_csv_and_says_what_it_dropped() {
+    let runs = scratch("train-damaged-csv");
+    train(&runs, "m", &["--env-steps", "2000"]);
+    let path = runs.join("m").join("metrics.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert!(lines.len() >= 5, "too few episodes to damage: {text}");
+    // Line 3 (the second row) gets a byte that is not UTF-8; a half row is appended.
+    let mut bytes = Vec::new();
+    for (k, l) in lines.iter().enumerate() {
+        if k == 2 {
+            bytes.extend_from_slice(&l.as_bytes()[..4]);
+            bytes.push(0xff);
+            bytes.extend_from_slice(&l.as_bytes()[5..]);
+        } else {
+            bytes.extend_from_slice(l.as_bytes());
+        }
+        bytes.push(b'\n');
+    }
+    let half = &lines[1][..lines[1].len() / 2];
+    bytes.extend_from_slice(half.as_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+
+    let log = train(&runs, "m", &["--resume", "--env-steps", "10"]);
+    assert!(
+        log.contains("dropped line 3: not UTF-8"),
+        "the damaged row is named: {log}"
+    );
+    assert!(
+        log.contains(&format!("dropped line {}: torn last line", lines.len() + 1)),
+        "the torn tail is named: {log}"
+    );
+    let after = std::fs::read_to_string(&path).unwrap();
+    let kept: Vec<&str> = after.lines().collect();
+    let want: Vec<&str> = lines
+        .iter()
+        .enumerate()
+        .filter(|(k, _)| *k != 2)
+        .map(|(_, l)| *l)
+        .collect();
+    assert_eq!(
+        kept[..want.len()],
+        want[..],
+        "every valid row survives, in order"
+    );
+    assert!(
+        kept[want.len()..]
+            .iter()
+            .all(|l| l.split(',').count() == header_len(&after)),
+        "no short row: {after}"
+    );
+}
+
+fn header_len(csv: &str) -> usize {
+    csv.lines().next().map_or(0, |h| h.split(',').count())
+}

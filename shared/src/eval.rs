@@ -1,5 +1,6 @@
-//! Paired evaluation (SPEC 7-8): policies flown on the same seeds, metric means, the
-//! thesis-style comparison table and the JSON report of INTERFACES.
+//! Paired evaluation (docs/model.md, Metrics): policies flown on the same seeds, their
+//! summaries, the thesis-style comparison table and the JSON report of `eval --json`,
+//! both drawn from [`crate::metrics::COLUMNS`].
 
 use serde::ser::{Serialize, SerializeMap, SerializeStruct, Serializer};
 

@@ -142,7 +142,14 @@ macro_rules! action_column {
 const _: () = assert!(NUM_ACTIONS == 10, "one action column per action");
 
 /// Every metric, in the order of the thesis table (Table 4.4) and of metrics.csv.
-pub const COLUMNS: [Column; 22] = [
+///
+/// A new metric is a field of [`EpisodeMetrics`] and one row here; a derived one (a
+/// rate) is only a row, e.g. a per-flight-hour rate summarised as total events over
+/// total hours: `Column { name: "los_per_flight_hour", ..., episode: |m| per-episode
+/// rate, aggregate: Aggregate::RatioOfTotals { numerator: |m| events, denominator: |m|
+/// hours, scale: 1.0 }, report: Report::Extra }`. `Report::Extra` keeps it out of the
+/// thesis table, whose text must not change.
+pub const COLUMNS: &[Column] = &[
     Column {
         name: "success",
         summary_name: "success_rate_pct",

@@ -99,7 +99,7 @@ fn column_names_are_unique_and_found() {
     assert_eq!(names.len(), COLUMNS.len());
     let summaries: HashSet<&str> = COLUMNS.iter().map(|c| c.summary_name).collect();
     assert_eq!(summaries.len(), COLUMNS.len());
-    for c in &COLUMNS {
+    for c in COLUMNS {
         assert!(
             c.name
                 .chars()

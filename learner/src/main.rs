@@ -11,6 +11,7 @@ mod plot_scene;
 mod policies;
 mod progress;
 mod render_cmd;
+mod render_scene;
 mod reporter;
 mod run_dir;
 mod simulate_cmd;

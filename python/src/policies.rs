@@ -1,0 +1,83 @@
+//! Policies by name, as `airsep-learner eval --policy` accepts them: none, roa, mvp, dqn
+//! (the shipped model, or a model/checkpoint file), each optionally `+shield`.
+
+use std::path::Path;
+
+use airsep::checkpoint::{Kind, ModelFile, decode, load_policy};
+use airsep::nn::Mlp;
+use airsep::obs::ObsLayout;
+use airsep::policy::shield::Shielded;
+use airsep::policy::{Policy, dqn::DqnPolicy, mvp::MvpPolicy, none::NonePolicy, roa::RoaPolicy};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+/// The names a policy may have; each may carry `+shield`.
+pub const POLICY_NAMES: [&str; 4] = ["none", "roa", "mvp", "dqn"];
+
+/// The suffix that puts a policy behind the exit shield.
+const SHIELD_SUFFIX: &str = "+shield";
+
+/// The shipped model (`models/airsep-dqn.bin`), compiled in so the wheel carries it.
+pub const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/airsep-dqn.bin");
+
+/// A policy that can move to another thread with its simulator.
+pub type BoxedPolicy = Box<dyn Policy + Send + Sync>;
+
+/// The network and layout of the shipped model, or of `$AIRSEP_MODEL` when set (as the
+/// CLI's `dqn` without `--checkpoint` does).
+pub fn shipped_net() -> PyResult<(Mlp, ObsLayout)> {
+    if let Some(p) = std::env::var_os("AIRSEP_MODEL") {
+        return model_net(Path::new(&p));
+    }
+    let m: ModelFile = decode(SHIPPED_MODEL, Kind::Model, "shipped airsep-dqn.bin")
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let layout = ObsLayout::from_name(&m.layout)
+        .ok_or_else(|| PyValueError::new_err("shipped model: unknown layout"))?;
+    Ok((m.net, layout))
+}
+
+/// The network and layout of a model file or training checkpoint.
+pub fn model_net(path: &Path) -> PyResult<(Mlp, ObsLayout)> {
+    load_policy(path).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// The policy called `name` (a built-in name, optionally `+shield`), flying the model at
+/// `checkpoint` (or the shipped one) for `dqn`; with the layout the model reads.
+pub fn by_name(
+    name: &str,
+    checkpoint: Option<&Path>,
+) -> PyResult<(BoxedPolicy, Option<ObsLayout>)> {
+    let (base, shield) = match name.strip_suffix(SHIELD_SUFFIX) {
+        Some(b) => (b, true),
+        None => (name, false),
+    };
+    let p: BoxedPolicy = match (base, shield) {
+        ("none", false) => Box::new(NonePolicy),
+        ("none", true) => Box::new(Shielded::new(NonePolicy)),
+        ("roa", false) => Box::new(RoaPolicy::new()),
+        ("roa", true) => Box::new(Shielded::new(RoaPolicy::new())),
+        ("mvp", false) => Box::new(MvpPolicy::new()),
+        ("mvp", true) => Box::new(Shielded::new(MvpPolicy::new())),
+        ("dqn", _) => {
+            let (net, layout) = match checkpoint {
+                Some(p) => model_net(p)?,
+                None => shipped_net()?,
+            };
+            return Ok((dqn(net, layout, shield)?, Some(layout)));
+        }
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "policy `{name}`: expected one of {}, each optionally with `{SHIELD_SUFFIX}`, \
+                 a model file path, or a callable obs[N, obs_dim] -> actions[N]",
+                POLICY_NAMES.join(", ")
+            )));
+        }
+    };
+    Ok((p, None))
+}
+
+/// The greedy DQN policy of `net`, which must read `layout`.
+pub fn dqn(net: Mlp, layout: ObsLayout, shield: bool) -> PyResult<BoxedPolicy> {
+    let p = DqnPolicy::new(net, layout.dim()).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(Box::new(if shield { p.with_exit_shield() } else { p }))
+}

@@ -1,0 +1,401 @@
+//! `VecEnv`: K simulators stepped per call into preallocated numpy buffers, with
+//! auto-reset, the GIL released while the simulators run.
+
+use std::collections::HashMap;
+
+use airsep::metrics::EpisodeMetrics;
+use airsep::run_config::RunConfig;
+use airsep::sim::Env;
+use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::config::run_config;
+use crate::input::read_actions;
+use crate::policies::{BoxedPolicy, by_name};
+
+/// Raw pointers into the numpy buffers, for the simulators to write while the GIL is
+/// released. The buffers belong to the `VecEnv` (it holds a reference to each) and are
+/// C-contiguous of the lengths recorded at construction.
+struct Buffers {
+    obs: *mut f32,
+    final_obs: *mut f32,
+    active: *mut bool,
+    rewards: *mut f32,
+    terminations: *mut bool,
+    truncations: *mut bool,
+    done: *mut bool,
+    seeds: *mut u64,
+}
+
+// SAFETY: the pointers are only dereferenced inside `VecEnv::step`/`reset` while `self`
+// is mutably borrowed, so no other Rust code touches the buffers; Python code in another
+// thread could, as with any numpy operation that releases the GIL.
+unsafe impl Send for Buffers {}
+
+/// K simulators of one configuration.
+#[pyclass(module = "airsep._airsep", subclass)]
+pub struct VecEnv {
+    envs: Vec<Env>,
+    cfg: RunConfig,
+    max_flights: usize,
+    obs_dim: usize,
+    next_seed: u64,
+    actions: Vec<u8>,
+    obs: Py<PyArray3<f32>>,
+    final_obs: Py<PyArray3<f32>>,
+    active: Py<PyArray2<bool>>,
+    rewards: Py<PyArray2<f32>>,
+    terminations: Py<PyArray2<bool>>,
+    truncations: Py<PyArray2<bool>>,
+    done: Py<PyArray1<bool>>,
+    seeds: Py<PyArray1<u64>>,
+    finished: Vec<(u64, EpisodeMetrics)>,
+    policies: HashMap<String, Vec<BoxedPolicy>>,
+    started: bool,
+}
+
+#[pymethods]
+impl VecEnv {
+    #[new]
+    #[pyo3(signature = (num_envs, config=None, seed=0, **overrides))]
+    fn new(
+        py: Python<'_>,
+        num_envs: i64,
+        config: Option<&Bound<'_, PyAny>>,
+        seed: u64,
+        overrides: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        if !(1..=65_536).contains(&num_envs) {
+            return Err(PyValueError::new_err(format!(
+                "num_envs: expected 1 to 65536 simulators, got {num_envs}"
+            )));
+        }
+        let k = num_envs as usize;
+        let cfg = run_config(config, overrides)?;
+        let env = Env::new(cfg.sim.clone()).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let (f, d) = (cfg.sim.flights, env.obs_dim());
+        Ok(Self {
+            envs: vec![env; k],
+            max_flights: f,
+            obs_dim: d,
+            next_seed: seed,
+            actions: vec![0; k * f],
+            obs: PyArray3::zeros(py, [k, f, d], false).unbind(),
+            final_obs: PyArray3::zeros(py, [k, f, d], false).unbind(),
+            active: PyArray2::from_vec2(py, &vec![vec![false; f]; k])?.unbind(),
+            rewards: PyArray2::zeros(py, [k, f], false).unbind(),
+            terminations: PyArray2::from_vec2(py, &vec![vec![false; f]; k])?.unbind(),
+            truncations: PyArray2::from_vec2(py, &vec![vec![false; f]; k])?.unbind(),
+            done: PyArray1::from_vec(py, vec![false; k]).unbind(),
+            seeds: PyArray1::zeros(py, [k], false).unbind(),
+            finished: Vec::new(),
+            policies: HashMap::new(),
+            cfg,
+            started: false,
+        })
+    }
+
+    /// Number of simulators K.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+    /// Flight slots per simulator.
+    #[getter]
+    fn max_flights(&self) -> usize {
+        self.max_flights
+    }
+    /// Floats per flight observation.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+    /// Number of discrete actions.
+    #[getter]
+    fn num_actions(&self) -> usize {
+        airsep::sim::NUM_ACTIONS
+    }
+    /// The observation layout's name.
+    #[getter]
+    fn obs_layout(&self) -> &'static str {
+        self.cfg.sim.obs_layout.name()
+    }
+    /// The resolved configuration as TOML.
+    #[getter]
+    fn config_toml(&self) -> String {
+        self.cfg.to_toml()
+    }
+    /// The buffers, always the same arrays.
+    #[getter]
+    fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f32>> {
+        self.obs.bind(py).clone()
+    }
+    #[getter]
+    fn final_obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f32>> {
+        self.final_obs.bind(py).clone()
+    }
+    #[getter]
+    fn active<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        self.active.bind(py).clone()
+    }
+    #[getter]
+    fn rewards<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
+        self.rewards.bind(py).clone()
+    }
+    #[getter]
+    fn terminations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        self.terminations.bind(py).clone()
+    }
+    #[getter]
+    fn truncations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
+        self.truncations.bind(py).clone()
+    }
+    #[getter]
+    fn episode_done<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        self.done.bind(py).clone()
+    }
+    #[getter]
+    fn episode_seeds<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
+        self.seeds.bind(py).clone()
+    }
+
+    /// Starts every simulator on a fresh scenario: env k flies seed `seed + k` (or the
+    /// next unused seeds when `seed` is None). Returns (obs, active).
+    #[pyo3(signature = (seed=None))]
+    #[allow(clippy::type_complexity)]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: Option<u64>,
+    ) -> PyResult<(Bound<'py, PyArray3<f32>>, Bound<'py, PyArray2<bool>>)> {
+        if let Some(s) = seed {
+            self.next_seed = s;
+        }
+        let bufs = self.buffers(py);
+        let (f, d) = (self.max_flights, self.obs_dim);
+        let envs = &mut self.envs;
+        let next = &mut self.next_seed;
+        py.detach(move || -> Result<(), String> {
+            for (k, env) in envs.iter_mut().enumerate() {
+                // SAFETY: see `Buffers`; every index is within the buffers' lengths.
+                unsafe {
+                    start(env, k, f, d, next, &bufs)?;
+                    std::ptr::write_bytes(bufs.rewards.add(k * f), 0, f);
+                    std::ptr::write_bytes(bufs.terminations.add(k * f), 0, f);
+                    std::ptr::write_bytes(bufs.truncations.add(k * f), 0, f);
+                    *bufs.done.add(k) = false;
+                }
+            }
+            Ok(())
+        })
+        .map_err(PyValueError::new_err)?;
+        self.started = true;
+        Ok((self.obs(py), self.active(py)))
+    }
+
+    /// Steps every simulator with `actions` (integers, shape [K, max_flights]; entries of
+    /// flights not active are ignored). A simulator whose episode ends is reset on the next
+    /// seed. Returns (obs, active, rewards, terminations, truncations).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyArray3<f32>>,
+        Bound<'py, PyArray2<bool>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<bool>>,
+        Bound<'py, PyArray2<bool>>,
+    )> {
+        if !self.started {
+            return Err(PyValueError::new_err(
+                "step before reset: call reset() first",
+            ));
+        }
+        let (k_envs, f, d) = (self.envs.len(), self.max_flights, self.obs_dim);
+        {
+            let active = self.active.bind(py).readonly();
+            let mask = active.as_slice().expect("own contiguous buffer");
+            read_actions(
+                actions,
+                &[k_envs, f],
+                "actions",
+                |i| mask[i],
+                &mut self.actions,
+            )?;
+        }
+        let bufs = self.buffers(py);
+        let envs = &mut self.envs;
+        let acts = &self.actions;
+        let next = &mut self.next_seed;
+        let finished = &mut self.finished;
+        py.detach(move || -> Result<(), String> {
+            for (k, env) in envs.iter_mut().enumerate() {
+                let n = env.flights().len();
+                env.step(&acts[k * f..k * f + n]);
+                let over = env.is_over();
+                // SAFETY: see `Buffers`; every index is within the buffers' lengths.
+                unsafe {
+                    for i in 0..f {
+                        let at = k * f + i;
+                        let flying = i < n && env.acted(i);
+                        *bufs.rewards.add(at) = if flying { env.rewards()[i] } else { 0.0 };
+                        *bufs.terminations.add(at) = flying && env.terminal(i);
+                        *bufs.truncations.add(at) = over && i < n && env.flights()[i].is_active();
+                    }
+                    *bufs.done.add(k) = over;
+                    if over {
+                        finished.push((*bufs.seeds.add(k), env.metrics().clone()));
+                        write_obs(env, bufs.final_obs.add(k * f * d), f, d);
+                        start(env, k, f, d, next, &bufs)?;
+                    } else {
+                        write_obs(env, bufs.obs.add(k * f * d), f, d);
+                        write_active(env, bufs.active.add(k * f), f);
+                    }
+                }
+            }
+            Ok(())
+        })
+        .map_err(PyValueError::new_err)?;
+        Ok((
+            self.obs(py),
+            self.active(py),
+            self.rewards(py),
+            self.terminations(py),
+            self.truncations(py),
+        ))
+    }
+
+    /// The actions of a built-in policy (`none`, `roa`, `mvp`, `dqn`, optionally
+    /// `+shield`) for every simulator's current state, shape [K, max_flights], int64.
+    fn policy_actions<'py>(
+        &mut self,
+        py: Python<'py>,
+        name: &str,
+    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        if !self.started {
+            return Err(PyValueError::new_err(
+                "policy_actions before reset: call reset() first",
+            ));
+        }
+        if !self.policies.contains_key(name) {
+            let mut v = Vec::with_capacity(self.envs.len());
+            for _ in 0..self.envs.len() {
+                let (p, layout) = by_name(name, None)?;
+                if let Some(l) = layout.filter(|&l| l != self.cfg.sim.obs_layout) {
+                    return Err(PyValueError::new_err(format!(
+                        "policy `{name}` reads the `{}` observation, this VecEnv writes `{}`: \
+                         create it with obs_layout=\"{}\"",
+                        l.name(),
+                        self.cfg.sim.obs_layout.name(),
+                        l.name()
+                    )));
+                }
+                v.push(p);
+            }
+            self.policies.insert(name.to_string(), v);
+        }
+        let f = self.max_flights;
+        let pols = self.policies.get_mut(name).expect("inserted above");
+        let envs = &self.envs;
+        let out = py.detach(|| {
+            let mut out = vec![0i64; envs.len() * f];
+            let mut acts = vec![0u8; f];
+            for (k, (env, p)) in envs.iter().zip(pols.iter_mut()).enumerate() {
+                acts.fill(0);
+                p.act(env, &mut acts);
+                for (i, f_) in env.flights().iter().enumerate() {
+                    out[k * f + i] = if f_.is_active() { acts[i] as i64 } else { 0 };
+                }
+            }
+            out
+        });
+        numpy::PyArray1::from_vec(py, out).reshape([self.envs.len(), f])
+    }
+
+    /// Metrics of the episodes finished since the last call, as a JSON list of
+    /// `{"seed": S, "metrics": {...}}` (the Python wrapper parses it).
+    fn pop_finished_json(&mut self) -> String {
+        let v: Vec<serde_json::Value> = self
+            .finished
+            .drain(..)
+            .map(|(seed, m)| serde_json::json!({"seed": seed, "metrics": m}))
+            .collect();
+        serde_json::Value::Array(v).to_string()
+    }
+}
+
+impl VecEnv {
+    fn buffers(&self, py: Python<'_>) -> Buffers {
+        Buffers {
+            obs: self.obs.bind(py).data(),
+            final_obs: self.final_obs.bind(py).data(),
+            active: self.active.bind(py).data(),
+            rewards: self.rewards.bind(py).data(),
+            terminations: self.terminations.bind(py).data(),
+            truncations: self.truncations.bind(py).data(),
+            done: self.done.bind(py).data(),
+            seeds: self.seeds.bind(py).data(),
+        }
+    }
+}
+
+/// Resets env `k` on seed `*next` (then advances it) and writes its first observation,
+/// active mask and seed.
+///
+/// # Safety
+/// The buffers must be those of a VecEnv of at least k+1 envs of `f` flights of `d` floats.
+unsafe fn start(
+    env: &mut Env,
+    k: usize,
+    f: usize,
+    d: usize,
+    next: &mut u64,
+    bufs: &Buffers,
+) -> Result<(), String> {
+    let seed = *next;
+    *next = next.wrapping_add(1);
+    env.reset(seed)
+        .map_err(|e| format!("scenario seed {seed}: {e}"))?;
+    if env.flights().len() > f {
+        return Err(format!(
+            "scenario seed {seed} has {} flights, more than the {f} slots",
+            env.flights().len()
+        ));
+    }
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        *bufs.seeds.add(k) = seed;
+        write_obs(env, bufs.obs.add(k * f * d), f, d);
+        write_active(env, bufs.active.add(k * f), f);
+    }
+    Ok(())
+}
+
+/// Copies `env`'s observation into `f * d` floats at `out`, zero rows past its flights.
+///
+/// # Safety
+/// `out` must be valid for `f * d` writes.
+unsafe fn write_obs(env: &Env, out: *mut f32, f: usize, d: usize) {
+    let src = env.obs_all();
+    // SAFETY: the caller guarantees f * d floats; src has flights * d <= f * d.
+    unsafe {
+        std::ptr::copy_nonoverlapping(src.as_ptr(), out, src.len());
+        std::ptr::write_bytes(out.add(src.len()), 0, f * d - src.len());
+    }
+}
+
+/// Writes each slot's "active" flag (flight exists and flies) into `f` bools at `out`.
+///
+/// # Safety
+/// `out` must be valid for `f` writes.
+unsafe fn write_active(env: &Env, out: *mut bool, f: usize) {
+    let flights = env.flights();
+    for i in 0..f {
+        // SAFETY: i < f.
+        unsafe { *out.add(i) = i < flights.len() && flights[i].is_active() };
+    }
+}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import tempfile
 from typing import Any, Callable, Dict, List, Optional, Union
 
 import numpy as np
@@ -160,38 +161,68 @@ def save_model(
     _airsep.save_model(os.fspath(path), weights, biases, layout, provenance)
 
 
-def forward(model: Dict[str, Any], obs: np.ndarray) -> np.ndarray:
-    """Q-values ``[N, num_actions]`` of a :func:`load_model` network for ``obs[N, obs_dim]``,
-    in numpy (float32)."""
+def forward(model: Dict[str, Any], obs: np.ndarray, exact: bool = False) -> np.ndarray:
+    """Q-values ``[N, num_actions]`` (float32) of a :func:`load_model` network for
+    ``obs[N, obs_dim]``, in numpy.
+
+    ``exact=False`` uses numpy's matrix product (fast; equal to the library's network to
+    rounding). ``exact=True`` follows the library's AVX2/FMA kernel operation by operation
+    (start from the bias, then one fused multiply-add per input, in input order), which
+    gives bit-identical Q-values on a CPU with AVX2 and FMA, hence exactly the greedy
+    actions of the ``dqn`` policy; it is some 30x slower.
+    """
     x = np.asarray(obs, dtype=np.float32)
+    if x.ndim != 2 or x.shape[1] != model["sizes"][0]:
+        raise ValueError(
+            f"obs: expected shape (N, {model['sizes'][0]}), got {tuple(x.shape)}"
+        )
     layers = list(zip(model["weights"], model["biases"]))
     for k, (w, b) in enumerate(layers):
-        x = x @ w.T + b
+        if exact:
+            # f32 x f32 products are exact in f64; one rounding to f32 per addition is
+            # then the single rounding of a fused multiply-add.
+            products = x.astype(np.float64)[:, :, None] * w.T.astype(np.float64)[None]
+            z = np.broadcast_to(b, (x.shape[0], b.shape[0])).astype(np.float32)
+            acc = np.empty(z.shape, np.float64)
+            for i in range(w.shape[1]):
+                np.add(products[:, i], z, out=acc)
+                z = acc.astype(np.float32)
+            x = z
+        else:
+            x = x @ w.T + b
         if k < len(layers) - 1:
-            x = np.maximum(x, 0.0)
+            x = np.maximum(x, np.float32(0.0))
     return x
 
 
-def model_policy(model: Dict[str, Any]) -> Callable[[np.ndarray], np.ndarray]:
+def model_policy(model: Dict[str, Any], exact: bool = False) -> Callable[[np.ndarray], np.ndarray]:
     """A greedy policy ``obs[N, obs_dim] -> actions[N]`` from a :func:`load_model`
-    network, pure numpy (for :func:`evaluate` or your own loop)."""
+    network, pure numpy (for :func:`evaluate` or your own loop); ``exact`` as in
+    :func:`forward`."""
 
     def act(obs: np.ndarray) -> np.ndarray:
-        return np.argmax(forward(model, obs), axis=1)
+        return np.argmax(forward(model, obs, exact=exact), axis=1)
 
     act.__name__ = "numpy-dqn"
     return act
 
 
 def _shipped_model_path() -> str:
-    here = os.path.join(os.path.dirname(__file__), "models", "airsep-dqn.bin")
-    if not os.path.isfile(here):
-        os.makedirs(os.path.dirname(here), exist_ok=True)
-        tmp = here + ".tmp%d" % os.getpid()
-        with open(tmp, "wb") as f:
-            f.write(_airsep.shipped_model_bytes())
-        os.replace(tmp, here)
-    return here
+    data = _airsep.shipped_model_bytes()
+    for folder in (os.path.join(os.path.dirname(__file__), "models"),
+                   os.path.join(tempfile.gettempdir(), "airsep-%d" % os.getuid())):
+        here = os.path.join(folder, "airsep-dqn.bin")
+        try:
+            if not (os.path.isfile(here) and open(here, "rb").read() == data):
+                os.makedirs(folder, exist_ok=True)
+                tmp = here + ".tmp%d" % os.getpid()
+                with open(tmp, "wb") as f:
+                    f.write(data)
+                os.replace(tmp, here)
+            return here
+        except OSError:
+            continue
+    raise OSError("no writable folder for the shipped model file")
 
 
 def __getattr__(name: str) -> Any:

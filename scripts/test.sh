@@ -18,3 +18,22 @@ if cargo nextest --version >/dev/null 2>&1; then
 else
   cargo test --release --workspace --no-fail-fast
 fi
+
+# The Python package (python/): its wheel built into a venv under target/ and its pytest
+# suite, which runs the release binaries built above to compare against the CLI.
+python_tests() {
+  echo "== python: wheel into target/py-venv, pytest"
+  local venv="$PWD/target/py-venv"
+  if ! "$venv/bin/python" -c "import pip" >/dev/null 2>&1; then
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+  fi
+  "$venv/bin/python" -m pip install -q "maturin>=1.7,<2" numpy pytest pettingzoo gymnasium
+  # No build isolation: the venv's maturin builds, so no download per run; maturin is
+  # found on PATH by its build hook.
+  PATH="$venv/bin:$PATH" "$venv/bin/python" -m pip install -q --no-build-isolation \
+    --force-reinstall --no-deps ./python
+  # pytest's own exit code stands, 5 (no tests collected) included.
+  (cd python && "$venv/bin/python" -m pytest -q -p no:cacheprovider tests)
+}
+python_tests

@@ -23,8 +23,8 @@ mod vec_env;
 #[allow(dead_code)]
 #[path = "../../learner/src/plot_common.rs"]
 mod plot_common;
-#[allow(dead_code)]
-#[path = "../../learner/src/plot_scene.rs"]
+#[allow(dead_code, unused_imports)]
+#[path = "../../learner/src/plot_scene/mod.rs"]
 mod plot_scene;
 #[allow(dead_code)]
 #[path = "../../learner/src/render_scene.rs"]

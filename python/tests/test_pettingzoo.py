@@ -79,4 +79,5 @@ def test_render_is_the_render_commands_picture(tmp_path, learner):
 def test_render_without_mode_returns_none():
     env = airsep.parallel_env()
     env.reset(seed=1)
-    assert env.render() is None
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None

@@ -9,6 +9,7 @@
 
 use pyo3::prelude::*;
 
+mod bench;
 mod config;
 mod evaluate;
 mod input;
@@ -36,6 +37,7 @@ fn _airsep(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<vec_env::VecEnv>()?;
     m.add_class::<simulator::Simulator>()?;
     m.add_function(wrap_pyfunction!(config::resolve_config, m)?)?;
+    m.add_function(wrap_pyfunction!(bench::bench_native, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(model::load_model, m)?)?;
     m.add_function(wrap_pyfunction!(model::save_model, m)?)?;

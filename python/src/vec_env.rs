@@ -127,35 +127,42 @@ impl VecEnv {
     fn config_toml(&self) -> String {
         self.cfg.to_toml()
     }
-    /// The buffers, always the same arrays.
+    /// Observations, float32 [K, max_flights, obs_dim] (zeros for flights not flying); the same array on every call.
     #[getter]
     fn obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f32>> {
         self.obs.bind(py).clone()
     }
+    /// The last observation of the episodes that ended in the last step (see `episode_done`).
     #[getter]
     fn final_obs<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray3<f32>> {
         self.final_obs.bind(py).clone()
     }
+    /// Flights that act on the next step, bool [K, max_flights].
     #[getter]
     fn active<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
         self.active.bind(py).clone()
     }
+    /// Each flight's reward for the last step, float32 [K, max_flights] (0 where it did not act).
     #[getter]
     fn rewards<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f32>> {
         self.rewards.bind(py).clone()
     }
+    /// Flights that arrived or exited in the last step, bool [K, max_flights].
     #[getter]
     fn terminations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
         self.terminations.bind(py).clone()
     }
+    /// Flights still flying when the step limit ended their episode in the last step.
     #[getter]
     fn truncations<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<bool>> {
         self.truncations.bind(py).clone()
     }
+    /// Simulators whose episode ended in the last step (and were reset), bool [K].
     #[getter]
     fn episode_done<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
         self.done.bind(py).clone()
     }
+    /// Each simulator's current scenario seed, uint64 [K].
     #[getter]
     fn episode_seeds<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u64>> {
         self.seeds.bind(py).clone()

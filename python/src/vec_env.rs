@@ -34,6 +34,9 @@ struct Buffers {
 // thread could, as with any numpy operation that releases the GIL.
 unsafe impl Send for Buffers {}
 
+/// The largest observation buffer a `VecEnv` allocates (4 GiB of float32).
+const MAX_OBS_FLOATS: usize = 1 << 30;
+
 /// K simulators of one configuration.
 #[pyclass(module = "airsep._airsep", subclass)]
 pub struct VecEnv {
@@ -76,6 +79,12 @@ impl VecEnv {
         let cfg = run_config(config, overrides)?;
         let env = Env::new(cfg.sim.clone()).map_err(|e| PyValueError::new_err(e.to_string()))?;
         let (f, d) = (cfg.sim.flights, env.obs_dim());
+        if k.saturating_mul(f).saturating_mul(d) > MAX_OBS_FLOATS {
+            return Err(PyValueError::new_err(format!(
+                "num_envs x flights: {k} x {f} observations of {d} floats exceed the \
+                 {MAX_OBS_FLOATS} floats a VecEnv buffer may hold"
+            )));
+        }
         Ok(Self {
             envs: vec![env; k],
             max_flights: f,

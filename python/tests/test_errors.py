@@ -78,6 +78,8 @@ def test_bad_config_values_name_the_field():
         airsep.VecEnv(1, reward={"k_trak": 1})
     with pytest.raises(ValueError, match="num_envs"):
         airsep.VecEnv(0)
+    with pytest.raises(ValueError, match="num_envs x flights"):
+        airsep.VecEnv(65536, flights=10000)
     with pytest.raises(ValueError, match="config: expected None, a TOML file path or a dict"):
         airsep.VecEnv(1, config=3.5)
     with pytest.raises(ValueError, match="nonexistent.toml"):

@@ -12,6 +12,7 @@ mod plot_scene;
 mod policies;
 mod progress;
 mod render_cmd;
+mod render_scene;
 mod reporter;
 mod rows;
 mod run_dir;

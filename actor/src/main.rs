@@ -4,7 +4,9 @@
 //! Life: read the run's config.toml, connect, handshake (a mismatched build is refused),
 //! take the newest weights, then fly; new weights are picked up between steps without
 //! waiting. Exits 0 on the learner's stop signal, and on its own (exit 3) when the learner
-//! has been gone for `train.learner_timeout_s`.
+//! has been gone for `train.learner_timeout_s`. The flying itself is the library's
+//! `acting::Actor`, the same as inline training's; this binary is its glue: arguments,
+//! connection, signals, and the sink that writes into shared memory.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -17,12 +19,13 @@ use clap::{Parser, ValueEnum};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use airsep::dqn::{Batch, td_errors};
-use airsep::ipc::{ActorEndpoint, EpisodeReport, IpcError, IpcLimits, RunName, TransitionRecord};
+use airsep::acting::{Actor, Behaviour, EpisodeEnd, PolicyNet, TransitionSink};
+use airsep::dqn::Transition;
+use airsep::ipc::{
+    ActorEndpoint, EpisodeReport, IpcError, IpcLimits, RunName, TransitionBatch, TransitionRecord,
+};
 use airsep::metrics::EpisodeMetrics;
-use airsep::nn::{Mlp, MlpWorkspace};
-use airsep::policy::dqn::DqnPolicy;
-use airsep::rollout::{Returns, Rollout};
+use airsep::nn::Mlp;
 use airsep::run_config::RunConfig;
 
 /// How an actor explores.
@@ -145,22 +148,90 @@ fn report(
     }
 }
 
-fn run(a: &Args) -> Result<ExitCode> {
+/// The actor's output: records written straight into a loaned shared-memory slice (the
+/// few of a step that overflow a full slice wait in `spill` for the next one), episode
+/// reports sent as they come.
+struct Outbox {
+    endpoint: ActorEndpoint,
+    batch: TransitionBatch,
+    spill: Vec<TransitionRecord>,
+    max_slice_len: usize,
+    actor_id: u32,
+    /// Weights version the records are tagged with.
+    version: u64,
+    /// Exploration rate of the step being flown, for the reports.
+    epsilon: f64,
+    episodes: u64,
+    ipc_time: Duration,
+}
+
+impl TransitionSink for Outbox {
+    type Error = anyhow::Error;
+
+    fn transition(&mut self, transition: &Transition<'_>, priority: Option<f32>) -> Result<()> {
+        // 0 tells the learner "not estimated", so an exact zero is sent as the smallest
+        // positive float instead.
+        let priority = priority.map_or(0.0, |p| p.max(f32::MIN_POSITIVE));
+        let record = TransitionRecord::from_transition(transition, priority, self.version as u32);
+        if !self.batch.push(record) {
+            self.spill.push(record);
+        }
+        Ok(())
+    }
+
+    fn episode_end(&mut self, end: &EpisodeEnd<'_>) -> Result<()> {
+        let started = Instant::now();
+        let message = report(
+            self.actor_id,
+            self.episodes,
+            end.env_steps,
+            self.version,
+            self.epsilon,
+            end.metrics,
+        );
+        self.endpoint.send_episode(&message)?;
+        self.ipc_time += started.elapsed();
+        self.episodes += 1;
+        Ok(())
+    }
+}
+
+impl Outbox {
+    /// Sends every full slice; true when one was sent. More than one slice can be
+    /// pending when a step has more flights than a slice has records.
+    fn flush_full(&mut self) -> Result<bool> {
+        let started = Instant::now();
+        let mut sent = false;
+        while self.batch.is_full() {
+            let full = std::mem::replace(&mut self.batch, self.endpoint.begin_batch()?);
+            self.endpoint.send_batch(self.version, full)?;
+            let n = self.spill.len().min(self.max_slice_len);
+            for record in self.spill.drain(..n) {
+                self.batch.push(record);
+            }
+            sent = true;
+        }
+        self.ipc_time += started.elapsed();
+        Ok(sent)
+    }
+}
+
+fn run(args: &Args) -> Result<ExitCode> {
     let stop = Arc::new(AtomicBool::new(false));
-    let s2 = stop.clone();
-    ctrlc::set_handler(move || s2.store(true, Ordering::SeqCst))
+    let stop_flag = stop.clone();
+    ctrlc::set_handler(move || stop_flag.store(true, Ordering::SeqCst))
         .context("installing the signal handler")?;
-    let run = RunName::new(&a.run).with_context(|| format!("--run `{}`", a.run))?;
-    if !(a.connect_timeout_s.is_finite() && a.connect_timeout_s > 0.0) {
+    let run = RunName::new(&args.run).with_context(|| format!("--run `{}`", args.run))?;
+    if !(args.connect_timeout_s.is_finite() && args.connect_timeout_s > 0.0) {
         bail!("--connect-timeout-s: expected a number of seconds > 0");
     }
-    if a.num_actors == 0 {
+    if args.num_actors == 0 {
         bail!("--num-actors: expected at least 1");
     }
-    let timeout = Duration::from_secs_f64(a.connect_timeout_s);
-    let root = a.runs_dir.join(run.as_str());
-    let cfg = wait_for_config(&root.join("config.toml"), &a.set, timeout, &stop)?;
-    let envs = a.envs.unwrap_or(cfg.train.envs_per_actor);
+    let timeout = Duration::from_secs_f64(args.connect_timeout_s);
+    let root = args.runs_dir.join(run.as_str());
+    let cfg = wait_for_config(&root.join("config.toml"), &args.set, timeout, &stop)?;
+    let envs = args.envs.unwrap_or(cfg.train.envs_per_actor);
     if envs == 0 || envs > 1024 {
         bail!("--envs: expected between 1 and 1024, got {envs}");
     }
@@ -170,15 +241,15 @@ fn run(a: &Args) -> Result<ExitCode> {
         ..IpcLimits::default()
     };
     airsep::ipc::quiet_iceoryx2_logs();
-    let mut ep =
-        ActorEndpoint::connect(&run, a.id, limits).context("connecting to the run's services")?;
-    let hello = cfg.hello(a.id)?;
+    let mut endpoint = ActorEndpoint::connect(&run, args.id, limits)
+        .context("connecting to the run's services")?;
+    let hello = cfg.hello(args.id)?;
     // Short tries so that a stop (Ctrl-C, SIGTERM) during start-up is honoured at once.
-    let t_hello = Instant::now();
+    let hello_sent = Instant::now();
     let answer = loop {
-        match ep.handshake(&hello, Duration::from_millis(500)) {
-            Ok(a) => break a,
-            Err(IpcError::Timeout { .. }) if t_hello.elapsed() < timeout => {
+        match endpoint.handshake(&hello, Duration::from_millis(500)) {
+            Ok(answer) => break answer,
+            Err(IpcError::Timeout { .. }) if hello_sent.elapsed() < timeout => {
                 if stop.load(Ordering::Relaxed) {
                     return Ok(ExitCode::SUCCESS);
                 }
@@ -188,159 +259,90 @@ fn run(a: &Args) -> Result<ExitCode> {
     };
     eprintln!(
         "actor {}: accepted by the learner (weights v{})",
-        a.id, answer.weights_version
+        args.id, answer.weights_version
     );
 
     // The learner publishes its first weights right after accepting; wait for them.
-    let layers = cfg.layer_sizes();
     let mut params = Vec::new();
-    let start = Instant::now();
-    let mut version = loop {
-        if let Some(v) = ep.latest_weights(&mut params)? {
-            break v;
+    let waiting_since = Instant::now();
+    let version = loop {
+        if let Some(version) = endpoint.latest_weights(&mut params)? {
+            break version;
         }
-        if start.elapsed() > timeout || stop.load(Ordering::Relaxed) {
+        if waiting_since.elapsed() > timeout || stop.load(Ordering::Relaxed) {
             bail!("no weights from the learner within {timeout:?}");
         }
         std::thread::sleep(Duration::from_millis(20));
     };
-    let net = Mlp::from_params(&layers, params.clone())
+    let net = Mlp::from_params(&cfg.layer_sizes(), params.clone())
         .context("the learner's weights do not fit the network")?;
-    let mut policy = DqnPolicy::new(net, cfg.obs_layout().dim())?;
-    if cfg.train.exit_shield {
-        policy = policy.with_exit_shield();
-    }
+    let mut net = PolicyNet::new(net, cfg.obs_layout().dim(), cfg.dqn.gamma as f32)?;
 
-    let incarnation = next_incarnation(&root.join("actors"), a.id)?;
-    let mut rollouts = (0..envs)
-        .map(|k| {
-            Rollout::new(
-                cfg.sim.clone(),
-                Returns::of(&cfg.dqn),
-                cfg.seed,
-                a.id * 1024 + k as u32,
-                incarnation << 40,
-            )
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut rng =
-        ChaCha8Rng::seed_from_u64(cfg.seed ^ (u64::from(a.id) << 32) ^ incarnation.rotate_left(17));
+    let incarnation = next_incarnation(&root.join("actors"), args.id)?;
+    let mut actor = Actor::for_run(&cfg, args.id, envs, incarnation << 40)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(
+        cfg.seed ^ (u64::from(args.id) << 32) ^ incarnation.rotate_left(17),
+    );
     let schedule = cfg.dqn.epsilon();
-    let apex_eps = if a.num_actors > 1 {
-        0.4f64.powf(1.0 + 7.0 * f64::from(a.id) / f64::from(a.num_actors - 1))
+    let apex_epsilon = if args.num_actors > 1 {
+        0.4f64.powf(1.0 + 7.0 * f64::from(args.id) / f64::from(args.num_actors - 1))
     } else {
         0.4
     };
-    // Records are written once, straight into a loaned shared-memory slice; the few of
-    // a step that overflow a full slice wait in `spill` for the next one.
-    let mut batch = ep.begin_batch()?;
-    let mut spill: Vec<TransitionRecord> = Vec::new();
-    // One step's transitions, and (prioritised replay) their initial priorities: the
-    // |TD error| under this actor's copy of the policy, as in Ape-X.
-    let (obs_dim, gamma, prioritized) = (
-        cfg.obs_layout().dim(),
-        cfg.dqn.gamma as f32,
-        cfg.dqn.prioritized,
-    );
-    let mut step = Batch::default();
-    let (mut td, mut td_buf, mut td_ws) = (Vec::new(), Vec::new(), MlpWorkspace::new());
-    let mut env_steps = 0u64;
-    let mut episodes = 0u64;
+    let mut outbox = Outbox {
+        batch: endpoint.begin_batch()?,
+        endpoint,
+        spill: Vec::new(),
+        max_slice_len: limits.max_slice_len,
+        actor_id: args.id,
+        version,
+        epsilon: 0.0,
+        episodes: 0,
+        ipc_time: Duration::ZERO,
+    };
     let mut last_check = Instant::now();
     let mut last_alive = Instant::now();
     let gone_after = Duration::from_secs_f64(cfg.train.learner_timeout_s);
-    let t0 = Instant::now();
-    let mut ipc_time = Duration::ZERO;
+    let started = Instant::now();
     loop {
-        let eps = match a.epsilon {
-            EpsilonMode::Spec => schedule.value(env_steps * u64::from(a.num_actors)),
-            EpsilonMode::Apex => apex_eps,
+        outbox.epsilon = match args.epsilon {
+            EpsilonMode::Spec => schedule.value(actor.env_steps() * u64::from(args.num_actors)),
+            EpsilonMode::Apex => apex_epsilon,
         };
-        for r in rollouts.iter_mut() {
-            step.clear(obs_dim);
-            let mut bad = None;
-            let ended = r.step(
-                |env, acts| policy.act_explore(env, eps, &mut rng, acts),
-                |t| {
-                    if let Err(e) = step.push(&t.transition) {
-                        bad = Some(e);
-                    }
-                },
-            )?;
-            if let Some(e) = bad {
-                return Err(e.into());
-            }
-            if prioritized {
-                td_errors(
-                    policy.net(),
-                    None,
-                    gamma,
-                    &step,
-                    &mut td_ws,
-                    &mut td_buf,
-                    &mut td,
-                )?;
-            }
-            for k in 0..step.len() {
-                // 0 tells the learner "not estimated", so an exact zero is sent as the
-                // smallest positive float instead.
-                let p = match td.get(k) {
-                    Some(&e) if prioritized => e.max(f32::MIN_POSITIVE),
-                    _ => 0.0,
-                };
-                let t = step.get(k).expect("k < len");
-                let rec = TransitionRecord::from_transition(&t, p, version as u32);
-                if !batch.push(rec) {
-                    spill.push(rec);
-                }
-            }
-            env_steps += 1;
-            if let Some(m) = ended {
-                let t = Instant::now();
-                ep.send_episode(&report(a.id, episodes, env_steps, version, eps, &m))?;
-                ipc_time += t.elapsed();
-                episodes += 1;
-            }
-        }
-        if batch.is_full() {
-            let t = Instant::now();
-            // More than one slice can be pending when a step has more flights than a
-            // slice has records.
-            while batch.is_full() {
-                let full = std::mem::replace(&mut batch, ep.begin_batch()?);
-                ep.send_batch(version, full)?;
-                let n = spill.len().min(limits.max_slice_len);
-                for rec in spill.drain(..n) {
-                    batch.push(rec);
-                }
-            }
-            if let Some(v) = ep.latest_weights(&mut params)? {
-                policy
-                    .set_params(&params)
+        let behaviour = Behaviour::Explore {
+            epsilon: outbox.epsilon,
+        };
+        actor.step(&mut net, behaviour, &mut rng, &mut outbox)?;
+        if outbox.flush_full()? {
+            let polled = Instant::now();
+            if let Some(version) = outbox.endpoint.latest_weights(&mut params)? {
+                net.set_params(&params)
                     .context("new weights do not fit the network")?;
-                version = v;
+                outbox.version = version;
             }
-            ipc_time += t.elapsed();
+            outbox.ipc_time += polled.elapsed();
         }
         if last_check.elapsed() >= Duration::from_millis(100) {
             last_check = Instant::now();
-            if stop.load(Ordering::Relaxed) || ep.stop_requested()? {
-                let s = ep.stats();
+            if stop.load(Ordering::Relaxed) || outbox.endpoint.stop_requested()? {
+                let stats = outbox.endpoint.stats();
                 eprintln!(
-                    "actor {}: stopping: {env_steps} env steps, {episodes} episodes, {} transitions sent, {} dropped, {:.1}% of time in IPC",
-                    a.id,
-                    s.sent_transitions,
-                    s.dropped_transitions,
-                    100.0 * ipc_time.as_secs_f64() / t0.elapsed().as_secs_f64()
+                    "actor {}: stopping: {} env steps, {} episodes, {} transitions sent, {} dropped, {:.1}% of time in IPC",
+                    args.id,
+                    actor.env_steps(),
+                    outbox.episodes,
+                    stats.sent_transitions,
+                    stats.dropped_transitions,
+                    100.0 * outbox.ipc_time.as_secs_f64() / started.elapsed().as_secs_f64()
                 );
                 return Ok(ExitCode::SUCCESS);
             }
-            if ep.learner_alive()? {
+            if outbox.endpoint.learner_alive()? {
                 last_alive = Instant::now();
             } else if last_alive.elapsed() > gone_after {
                 eprintln!(
                     "actor {}: the learner has been gone for {gone_after:?}; exiting",
-                    a.id
+                    args.id
                 );
                 return Ok(ExitCode::from(EXIT_LEARNER_GONE));
             }

@@ -5,6 +5,7 @@
 //! `sim` (actor flies) -> `obs`/`reward` -> `ipc` (transitions) -> `dqn::replay`
 //! -> `dqn` learn step on `nn` -> `ipc` (weights) -> `policy::dqn` (actor flies).
 
+pub mod acting;
 pub mod checkpoint;
 pub mod config;
 pub mod dqn;

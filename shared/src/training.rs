@@ -1,20 +1,21 @@
 //! The learning loop's core, shared by the inline trainer and the learner process:
 //! transitions into replay, a rate limiter that holds the replay ratio, learn steps.
 //!
-//! Inline mode (`InlineTrainer`) is that core plus one simulator flown by the current
-//! network: the deterministic reference the multi-process system is compared with.
+//! Inline mode (`InlineTrainer`) is that core plus an [`Actor`] with one simulator,
+//! flown by the network being trained: the deterministic reference the multi-process
+//! system is compared with, acting through the same code as an actor process.
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
+use crate::acting::{Actor, Behaviour, EpisodeEnd, TransitionSink};
 use crate::checkpoint::TrainState;
 use crate::dqn::{Agent, Batch, DqnError, LearnStats, Prioritization, ReplayBuffer, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::ObsLayout;
-use crate::policy::roa::RoaPolicy;
-use crate::policy::{NUM_ACTIONS, Policy, shield};
-use crate::rollout::{Returns, Rollout, StepTransition};
+use crate::policy::NUM_ACTIONS;
+use crate::rollout::{Returns, Rollout};
 use crate::run_config::RunConfig;
 use crate::sim::ScenarioError;
 
@@ -104,14 +105,20 @@ impl Learner {
     /// Stores a transition with the TD error its actor estimated (the initial replay
     /// priority, if prioritised); once learning has started it earns
     /// `replay_ratio / batch` learn steps.
-    pub fn insert(&mut self, t: &Transition<'_>, td_error: Option<f32>) -> Result<(), TrainError> {
-        let s = &mut self.state;
-        s.replay.push_transition(t, td_error)?;
-        s.transitions += 1;
-        if s.replay.len() >= s.config.dqn.learning_starts {
-            s.learn_credit += s.config.train.replay_ratio / s.config.dqn.batch_size as f64;
+    pub fn insert(
+        &mut self,
+        transition: &Transition<'_>,
+        td_error: Option<f32>,
+    ) -> Result<(), TrainError> {
+        let state = &mut self.state;
+        ReplayIntake {
+            replay: &mut state.replay,
+            transitions: &mut state.transitions,
+            learn_credit: &mut state.learn_credit,
+            config: &state.config,
+            ended: None,
         }
-        Ok(())
+        .store(transition, td_error)
     }
 
     /// Whether a learn step is owed.
@@ -120,22 +127,21 @@ impl Learner {
             && self.state.replay.len() >= self.state.config.dqn.learning_starts.max(1)
     }
 
-    /// Learn steps owed (whole).
-    pub fn credit(&self) -> f64 {
-        self.state.learn_credit
-    }
-
     /// One learn step on a sampled minibatch (uniform or prioritised), then the
     /// sampled transitions' priorities refreshed with their new TD errors.
     pub fn learn_once(&mut self) -> Result<LearnStats, TrainError> {
-        let s = &mut self.state;
-        s.replay
-            .sample(&mut s.sample_rng, s.config.dqn.batch_size, &mut self.batch)?;
-        let st = s.agent.learn(&self.batch)?;
-        s.replay
-            .update_priorities(self.batch.slots(), s.agent.last_td_errors())?;
-        s.learn_credit -= 1.0;
-        Ok(st)
+        let state = &mut self.state;
+        state.replay.sample(
+            &mut state.sample_rng,
+            state.config.dqn.batch_size,
+            &mut self.batch,
+        )?;
+        let stats = state.agent.learn(&self.batch)?;
+        state
+            .replay
+            .update_priorities(self.batch.slots(), state.agent.last_td_errors())?;
+        state.learn_credit -= 1.0;
+        Ok(stats)
     }
 
     /// Takes every learn step owed; returns the last step's statistics.
@@ -164,119 +170,113 @@ pub struct InlineStep {
     pub drlt: bool,
 }
 
+/// The learner's replay as an actor's sink: each transition stored (earning learn
+/// credit), the episode that ended kept for the caller.
+struct ReplayIntake<'a> {
+    replay: &'a mut ReplayBuffer,
+    transitions: &'a mut u64,
+    learn_credit: &'a mut f64,
+    config: &'a RunConfig,
+    ended: Option<EpisodeMetrics>,
+}
+
+impl ReplayIntake<'_> {
+    fn store(
+        &mut self,
+        transition: &Transition<'_>,
+        td_error: Option<f32>,
+    ) -> Result<(), TrainError> {
+        self.replay.push_transition(transition, td_error)?;
+        *self.transitions += 1;
+        let dqn = &self.config.dqn;
+        if self.replay.len() >= dqn.learning_starts {
+            *self.learn_credit += self.config.train.replay_ratio / dqn.batch_size as f64;
+        }
+        Ok(())
+    }
+}
+
+impl TransitionSink for ReplayIntake<'_> {
+    type Error = TrainError;
+
+    fn transition(
+        &mut self,
+        transition: &Transition<'_>,
+        priority: Option<f32>,
+    ) -> Result<(), TrainError> {
+        self.store(transition, priority)
+    }
+
+    fn episode_end(&mut self, end: &EpisodeEnd<'_>) -> Result<(), TrainError> {
+        self.ended = Some(end.metrics.clone());
+        Ok(())
+    }
+}
+
 /// The simulator inside the learner: fly, store, learn, in one deterministic loop.
 #[derive(Debug)]
 pub struct InlineTrainer {
     /// Replay, agent, counters.
     pub learner: Learner,
-    rollout: Rollout,
-    roa: RoaPolicy,
-    obs_batch: Vec<f32>,
-    ids: Vec<usize>,
-    acts: Vec<u8>,
-    /// A step's transitions, held until the policy's borrow of the agent ends; reused
-    /// so the loop does not allocate.
-    pending: Batch,
-    /// Their initial TD errors (prioritised replay).
-    td: Vec<f32>,
+    /// One simulator, flown by the agent's online network.
+    actor: Actor,
 }
 
 impl InlineTrainer {
     /// Starts (or, from a state with an episode in flight, continues) inline training.
     pub fn new(learner: Learner) -> Result<Self, TrainError> {
-        let s = &learner.state;
-        let cfg = s.config.sim.clone();
-        let returns = Returns::of(&s.config.dqn);
-        let rollout = match &s.episode {
-            Some(ep) => Rollout::resume(cfg, returns, s.config.seed, 0, s.episodes, ep)?,
-            None => Rollout::new(cfg, returns, s.config.seed, 0, s.episodes)?,
+        let state = &learner.state;
+        let sim = state.config.sim.clone();
+        let returns = Returns::of(&state.config.dqn);
+        let (seed, episodes) = (state.config.seed, state.episodes);
+        let rollout = match &state.episode {
+            Some(in_flight) => Rollout::resume(sim, returns, seed, 0, episodes, in_flight)?,
+            None => Rollout::new(sim, returns, seed, 0, episodes)?,
         };
-        Ok(Self {
-            learner,
-            rollout,
-            roa: RoaPolicy::new(),
-            obs_batch: Vec::new(),
-            ids: Vec::new(),
-            acts: Vec::new(),
-            pending: Batch::default(),
-            td: Vec::new(),
-        })
+        let actor = Actor::new(
+            vec![rollout],
+            state.config.train.exit_shield,
+            state.replay.is_prioritized(),
+        );
+        Ok(Self { learner, actor })
     }
 
     /// One environment step with the exploring policy (or roa during the DRLT warm-up),
     /// its transitions stored, and the learn steps they earned taken.
     pub fn step(&mut self) -> Result<InlineStep, TrainError> {
-        let drlt = self.learner.state.episodes < self.learner.state.config.train.drlt_episodes;
-        let shield = self.learner.state.config.train.exit_shield;
-        let eps = self.learner.epsilon();
-        let Self {
-            learner,
-            rollout,
-            roa,
-            obs_batch,
-            ids,
-            acts,
-            pending,
-            td,
-        } = self;
-        let s = &mut learner.state;
-        let mut act_err = None;
-        let choose = |env: &crate::sim::Env, actions: &mut [u8]| {
-            if drlt {
-                roa.act(env, actions);
-                return;
-            }
-            ids.clear();
-            obs_batch.clear();
-            for (i, f) in env.flights().iter().enumerate() {
-                if f.is_active() {
-                    ids.push(i);
-                    obs_batch.extend_from_slice(env.obs(i));
-                }
-            }
-            acts.resize(ids.len(), 0);
-            if let Err(e) =
-                s.agent
-                    .epsilon_greedy_actions(obs_batch, ids.len(), eps, &mut s.explore_rng, acts)
-            {
-                act_err = Some(e);
-            }
-            if shield && act_err.is_none() {
-                // As `dqn+shield` flies: an action that would leave gives way to the
-                // next-best Q-value that stays; the transition records the action flown.
-                let q = s.agent.last_action_q();
-                for (k, &i) in ids.iter().enumerate() {
-                    let col = &q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
-                    acts[k] = shield::keep_inside(env, i, acts[k], shield::ranked_by(col));
-                }
-            }
-            for (k, &i) in ids.iter().enumerate() {
-                actions[i] = acts[k];
+        let state = &mut self.learner.state;
+        let drlt = state.episodes < state.config.train.drlt_episodes;
+        let behaviour = if drlt {
+            Behaviour::RulesOfTheAir
+        } else {
+            Behaviour::Explore {
+                epsilon: state.agent.epsilon(state.env_steps),
             }
         };
-        pending.clear(rollout.env().obs_dim());
-        let mut push_err = None;
-        let ended = rollout.step(choose, |t: StepTransition<'_>| {
-            if let Err(e) = pending.push(&t.transition) {
-                push_err = Some(e);
-            }
-        })?;
-        if let Some(e) = act_err.or(push_err) {
-            return Err(e.into());
-        }
-        let prioritized = learner.state.replay.is_prioritized();
-        if prioritized {
-            learner.state.agent.estimate_td_errors(pending, td)?;
-        }
-        for k in 0..pending.len() {
-            let t = pending.get(k).expect("k < len");
-            learner.insert(&t, td.get(k).copied().filter(|_| prioritized))?;
-        }
-        learner.state.env_steps += 1;
+        let TrainState {
+            agent,
+            replay,
+            transitions,
+            learn_credit,
+            explore_rng,
+            config,
+            ..
+        } = state;
+        let mut intake = ReplayIntake {
+            replay,
+            transitions,
+            learn_credit,
+            config,
+            ended: None,
+        };
+        self.actor
+            .step(agent, behaviour, explore_rng, &mut intake)?;
+        let ended = intake.ended.take();
+        state.env_steps += 1;
         if ended.is_some() {
-            learner.state.episodes += 1;
+            state.episodes += 1;
         }
-        let learn = learner.learn_owed()?;
+        let learn = self.learner.learn_owed()?;
         Ok(InlineStep {
             episode: ended,
             learn,
@@ -291,7 +291,7 @@ impl InlineTrainer {
 
     /// The state to checkpoint, with the episode in flight recorded.
     pub fn checkpoint_state(&mut self) -> &TrainState {
-        self.learner.state.episode = Some(self.rollout.in_flight().clone());
+        self.learner.state.episode = Some(self.actor.rollouts()[0].in_flight().clone());
         &self.learner.state
     }
 

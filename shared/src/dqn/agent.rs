@@ -1,6 +1,7 @@
 //! The DQN agent: online and target Q-networks, their Adam state and the
 //! learn step (TD target, Huber loss, backpropagation, Adam, periodic target
-//! update), plus batched greedy and epsilon-greedy action selection.
+//! update), plus batched Q-values and greedy actions for acting (exploration itself
+//! is `acting::explore`).
 //!
 //! Options: Double DQN targets, n-step horizons (read from the batch), importance
 //! weights of prioritised replay (read from the batch; the new |TD errors| are kept
@@ -433,40 +434,14 @@ impl Agent {
     }
 
     /// The online Q-values (`n_actions` per observation, back to back) that the last
-    /// [`Agent::greedy_actions`] or [`Agent::epsilon_greedy_actions`] chose from; valid
+    /// [`Agent::greedy_actions`] or [`Agent::q_values`] computed (what an actor explores
+    /// from, `acting::explore`); valid
     /// until the next call that evaluates the online network for acting or estimating.
     pub fn last_action_q(&self) -> &[f32] {
         match self.head {
             None => self.ws.act.output_slice(),
             Some(_) => &self.ws.q_act,
         }
-    }
-
-    /// Epsilon-greedy actions: each of the `n` observations independently
-    /// takes a uniformly random action with probability `epsilon`, else its
-    /// greedy one. Draws one uniform per observation, plus one action draw
-    /// per explored observation, in order.
-    pub fn epsilon_greedy_actions<R: Rng + ?Sized>(
-        &mut self,
-        obs_flat: &[f32],
-        n: usize,
-        epsilon: f64,
-        rng: &mut R,
-        out: &mut [u8],
-    ) -> Result<(), DqnError> {
-        if !(0.0..=1.0).contains(&epsilon) {
-            return Err(DqnError::Config(format!(
-                "epsilon {epsilon} must be in [0, 1]"
-            )));
-        }
-        self.greedy_actions(obs_flat, n, out)?;
-        let k = self.n_actions();
-        for a in out.iter_mut() {
-            if rng.random::<f64>() < epsilon {
-                *a = rng.random_range(0..k) as u8;
-            }
-        }
-        Ok(())
     }
 }
 

@@ -340,41 +340,8 @@ fn batched_greedy_actions_match_row_by_row() {
 }
 
 #[test]
-fn epsilon_greedy_explores_with_probability_epsilon() {
-    let mut r = rng(9);
-    let mut agent = Agent::new(DqnConfig::default(), 5, 4, &mut r).unwrap();
-    let n = 2000;
-    let obs: Vec<f32> = (0..5 * n).map(|_| r.random_range(-1.0..1.0)).collect();
-    let mut greedy = vec![0u8; n];
-    agent.greedy_actions(&obs, n, &mut greedy).unwrap();
-    let mut out = vec![0u8; n];
-    agent
-        .epsilon_greedy_actions(&obs, n, 0.0, &mut rng(1), &mut out)
-        .unwrap();
-    assert_eq!(out, greedy);
-    agent
-        .epsilon_greedy_actions(&obs, n, 1.0, &mut rng(1), &mut out)
-        .unwrap();
-    let mut again = vec![0u8; n];
-    agent
-        .epsilon_greedy_actions(&obs, n, 1.0, &mut rng(1), &mut again)
-        .unwrap();
-    assert_eq!(out, again, "same seed, same actions");
-    for a in 0..4u8 {
-        let c = out.iter().filter(|&&x| x == a).count();
-        assert!((400..600).contains(&c), "action {a} drawn {c} times of {n}");
-    }
-    agent
-        .epsilon_greedy_actions(&obs, n, 0.3, &mut rng(2), &mut out)
-        .unwrap();
-    let differ = out.iter().zip(&greedy).filter(|(a, b)| a != b).count();
-    // Explored 30% of the time, and a random action misses the greedy one 3/4 of the time.
-    assert!((380..520).contains(&differ), "{differ}");
-    assert!(
-        agent
-            .epsilon_greedy_actions(&obs, n, 1.5, &mut rng(2), &mut out)
-            .is_err()
-    );
+fn epsilon_follows_the_schedule() {
+    let agent = Agent::new(DqnConfig::default(), 5, 4, &mut rng(9)).unwrap();
     assert!((agent.epsilon(0) - 1.0).abs() < 1e-12);
 }
 
@@ -456,9 +423,7 @@ fn the_last_action_q_values_are_those_acted_on() {
         let mut agent = Agent::new(config, 6, 4, &mut r).unwrap();
         let obs: Vec<f32> = (0..6 * 5).map(|_| r.random_range(-3.0..3.0)).collect();
         let mut acts = [0u8; 5];
-        agent
-            .epsilon_greedy_actions(&obs, 5, 0.0, &mut rng(1), &mut acts)
-            .unwrap();
+        agent.greedy_actions(&obs, 5, &mut acts).unwrap();
         let seen = agent.last_action_q().to_vec();
         let q = agent.q_values(&obs, 5).unwrap().clone_owned();
         assert_eq!(seen.as_slice(), q.as_slice(), "dueling {dueling}");

@@ -76,6 +76,20 @@ const HELLO_RETRY_SEEN: Duration = Duration::from_secs(1);
 /// Poll period while waiting for the handshake answer.
 const HELLO_POLL: Duration = Duration::from_millis(1);
 
+/// The first sleep of a send that waits for the learner to free a slot.
+const SEND_BACKOFF_FIRST: Duration = Duration::from_micros(50);
+/// The longest: short beside a learn step's batch of work, so a freed slot is used soon.
+const SEND_BACKOFF_MAX: Duration = Duration::from_millis(1);
+
+/// How long a waiting send sleeps before its next try: doubling from
+/// `SEND_BACKOFF_FIRST` up to `SEND_BACKOFF_MAX`.
+pub(crate) fn send_backoff(retries: u64) -> Duration {
+    let doublings = retries.min(16) as u32;
+    SEND_BACKOFF_FIRST
+        .saturating_mul(1 << doublings)
+        .min(SEND_BACKOFF_MAX)
+}
+
 /// Counters of what the actor sent and lost.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 pub struct ActorStats {
@@ -143,19 +157,21 @@ impl ActorEndpoint {
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_loaned_samples(PUBLISHER_LOANED)
             .backpressure_strategy(BackpressureStrategy::DiscardData);
-        // Without a handler iceoryx2 discards at once; the handler waits (spin, yield,
-        // then sleep) until the learner frees a slot or the timeout runs out, so a
-        // momentarily busy learner costs the actor time, not data, and a dead or hung
-        // one never blocks it for longer than the timeout.
+        // Without a handler iceoryx2 discards at once; the handler waits until the
+        // learner frees a slot or the timeout runs out, so a momentarily busy learner
+        // costs the actor time, not data, and a dead or hung one never blocks it for
+        // longer than the timeout. It sleeps between retries ([`send_backoff`]): left
+        // to itself iceoryx2 yields up to 10,000 times before it sleeps, and an actor
+        // that the learner's rate limiter holds back would take a core from it.
         let builder = if timeout.is_zero() {
             builder
         } else {
             builder.set_backpressure_handler(move |info: &BackpressureInfo| {
-                if info.elapsed_time < timeout {
-                    BackpressureAction::Retry
-                } else {
-                    BackpressureAction::DiscardData
+                if info.elapsed_time >= timeout {
+                    return BackpressureAction::DiscardData;
                 }
+                std::thread::sleep(send_backoff(info.retries));
+                BackpressureAction::Retry
             })
         };
         let transitions_pub = builder
@@ -504,5 +520,19 @@ impl ActorEndpoint {
             })
             .map_err(|e| IpcError::service(&self.names.control, "listing its nodes", e))?;
         Ok(alive)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_waiting_send_backs_off_to_a_bounded_sleep() {
+        assert_eq!(send_backoff(0), SEND_BACKOFF_FIRST);
+        let sleeps: Vec<Duration> = (0..40).map(send_backoff).collect();
+        assert!(sleeps.windows(2).all(|w| w[0] <= w[1]));
+        assert_eq!(*sleeps.last().unwrap(), SEND_BACKOFF_MAX);
+        assert_eq!(send_backoff(u64::MAX), SEND_BACKOFF_MAX);
     }
 }

@@ -1,9 +1,9 @@
-//! The learned policy: each active flight's greedy (or epsilon-greedy) action from one
-//! batched forward pass of the shared Q-network over every flight's own observation.
-
-use rand::Rng;
+//! The learned policy: each active flight's greedy action from one batched forward pass
+//! of the shared Q-network over every flight's own observation (training explores
+//! with the same network through `acting::Actor`).
 
 use super::{NUM_ACTIONS, Policy};
+use crate::acting::explore::greedy;
 use crate::nn::{Mlp, MlpWorkspace, NnError};
 use crate::sim::Env;
 
@@ -29,8 +29,6 @@ pub struct DqnPolicy {
     ws: MlpWorkspace,
     batch: Vec<f32>,
     ids: Vec<usize>,
-    /// Exploration rate used by `act_explore`.
-    pub epsilon: f64,
     /// Behind the exit shield: an action that would leave the sector gives way to the
     /// best-valued one that does not ([`super::shield`]).
     shield: bool,
@@ -51,7 +49,6 @@ impl DqnPolicy {
             ws: MlpWorkspace::new(),
             batch: Vec::new(),
             ids: Vec::new(),
-            epsilon: 0.0,
             shield: false,
         })
     }
@@ -70,24 +67,6 @@ impl DqnPolicy {
     /// Replaces the weights (same shape), as published by the learner.
     pub fn set_params(&mut self, p: &[f32]) -> Result<(), NnError> {
         self.net.set_params(p)
-    }
-
-    /// Greedy actions, then each active flight independently explores with probability
-    /// `epsilon` (behind the shield, an explored action that would leave the sector gives
-    /// way like a greedy one).
-    pub fn act_explore(&mut self, env: &Env, epsilon: f64, rng: &mut impl Rng, actions: &mut [u8]) {
-        self.act(env, actions);
-        for (k, &i) in self.ids.iter().enumerate() {
-            if rng.random::<f64>() < epsilon {
-                actions[i] = rng.random_range(0..NUM_ACTIONS as u8);
-                if self.shield {
-                    // The workspace still holds `act`'s forward pass: the flights' Q-values.
-                    let q = &self.ws.output_slice()[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
-                    actions[i] =
-                        super::shield::keep_inside(env, i, actions[i], super::shield::ranked_by(q));
-                }
-            }
-        }
     }
 }
 
@@ -116,25 +95,15 @@ impl Policy for DqnPolicy {
         if self.ids.is_empty() {
             return;
         }
-        let q = self
-            .net
+        self.net
             .forward(&self.batch, self.ids.len(), &mut self.ws)
             .expect("network input checked against the layout at load");
+        let q = self.ws.output_slice();
         for (k, &i) in self.ids.iter().enumerate() {
-            let col = q.column(k);
-            let mut best = 0;
-            for a in 1..NUM_ACTIONS {
-                if col[a] > col[best] {
-                    best = a;
-                }
-            }
-            actions[i] = best as u8;
-        }
-        if self.shield {
-            for (k, &i) in self.ids.iter().enumerate() {
-                let q = &self.ws.output_slice()[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
-                actions[i] =
-                    super::shield::keep_inside(env, i, actions[i], super::shield::ranked_by(q));
+            let values = &q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
+            actions[i] = greedy(values);
+            if self.shield {
+                actions[i] = super::shield::keep_inside_by_value(env, i, actions[i], values);
             }
         }
     }
@@ -147,7 +116,7 @@ mod tests {
     use crate::sim::FlightStatus;
     use rand::SeedableRng;
 
-    /// Exits over `episodes` episodes of purely random exploration (epsilon 1).
+    /// Exits over `episodes` episodes of an untrained network's greedy policy.
     fn exits(shield: bool, episodes: u64) -> usize {
         let net = Mlp::new(
             &[35, 8, NUM_ACTIONS],
@@ -160,13 +129,12 @@ mod tests {
         }
         assert_eq!(p.name(), if shield { "dqn+shield" } else { "dqn" });
         let mut env = Env::new(SimConfig::default()).unwrap();
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
         let mut acts = vec![0u8; 10];
         let mut n = 0;
         for seed in 1..=episodes {
             env.reset(seed).unwrap();
             while !env.is_over() {
-                p.act_explore(&env, 1.0, &mut rng, &mut acts);
+                p.act(&env, &mut acts);
                 env.step(&acts);
             }
             n += env
@@ -179,8 +147,8 @@ mod tests {
     }
 
     #[test]
-    fn explored_actions_stay_behind_the_shield() {
-        assert!(exits(false, 3) > 0);
-        assert_eq!(exits(true, 3), 0);
+    fn greedy_actions_stay_behind_the_shield() {
+        assert!(exits(false, 5) > 0);
+        assert_eq!(exits(true, 5), 0);
     }
 }

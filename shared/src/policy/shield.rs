@@ -1,29 +1,28 @@
-//! The exit shield: a one-step look-ahead that keeps a policy from flying a flight out
-//! of the sector (not in the thesis; an option of `eval`, `simulate` and `render`).
+//! The exit shield for policies: a one-step look-ahead that keeps a policy from flying
+//! a flight out of the sector (not in the thesis; an option of `eval`, `simulate`,
+//! `render` and of training's exploration, `train.exit_shield`).
 //!
 //! Exits are what separate the policies once conflicts are solved: avoiding an intruder
 //! next to the boundary, a flight turns away and leaves. The shield replaces an action
 //! that would leave the sector in the next step with the policy's next choice that does
-//! not: for `dqn` the next-best Q-value, for the others "direct", which never leaves a
-//! convex sector (the segment to a target inside it stays inside). Separation is then
-//! still the policy's own, and the shield's overrides are counted in the action mix.
+//! not: for Q-value policies the next-best Q-value, for the others "direct", which never
+//! leaves a convex sector (the segment to a target inside it stays inside). Separation is
+//! then still the policy's own, and the shield's overrides are counted in the action mix.
+//! The decision itself is [`crate::sim::shield::keep_inside`], shared with the
+//! simulator's `sim.exit_shield`.
 
 use super::{NUM_ACTIONS, Policy};
 use crate::sim::Env;
+use crate::sim::shield::keep_inside;
 
 /// Action 1, "direct": the fallback of policies that do not rank their actions.
 const DIRECT: u8 = 1;
 
-/// `preferred` if it keeps flight `i` inside, else the first of `ranked` that does;
-/// `preferred` when every candidate leaves (the flight is past saving).
-pub fn keep_inside(env: &Env, i: usize, preferred: u8, ranked: impl IntoIterator<Item = u8>) -> u8 {
-    if !env.would_exit(i, preferred) {
-        return preferred;
-    }
-    ranked
-        .into_iter()
-        .find(|&a| !env.would_exit(i, a))
-        .unwrap_or(preferred)
+/// The action flight `i` flies behind the shield when its policy values the actions at
+/// `q`: `preferred` if it stays inside, else the best-valued one that does, else
+/// `preferred` (every action leaves).
+pub fn keep_inside_by_value(env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
+    keep_inside(env, i, preferred, ranked_by(q)).unwrap_or(preferred)
 }
 
 /// Actions ordered by decreasing value of `q` (first index on ties).
@@ -56,7 +55,7 @@ impl<P: Policy> Policy for Shielded<P> {
         self.inner.act(env, actions);
         for (i, f) in env.flights().iter().enumerate() {
             if f.is_active() {
-                actions[i] = keep_inside(env, i, actions[i], [DIRECT]);
+                actions[i] = keep_inside(env, i, actions[i], [DIRECT]).unwrap_or(actions[i]);
             }
         }
     }

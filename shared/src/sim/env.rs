@@ -254,10 +254,11 @@ impl Env {
         self.flown.clear();
         self.flown.extend_from_slice(&actions[..self.flights.len()]);
         if self.cfg.exit_shield {
+            let direct = Action::Direct.index();
             for i in 0..self.flights.len() {
-                let a = self.flown[i];
-                if self.flights[i].is_active() && self.would_exit(i, a) {
-                    self.flown[i] = Action::Direct.index();
+                if self.flights[i].is_active() {
+                    let kept = super::shield::keep_inside(self, i, self.flown[i], [direct]);
+                    self.flown[i] = kept.unwrap_or(direct);
                 }
             }
         }

@@ -4,6 +4,7 @@ pub mod action;
 pub mod airspace;
 pub mod env;
 pub mod scenario;
+pub mod shield;
 pub mod spatial;
 
 pub use action::{Action, NUM_ACTIONS};

@@ -2,8 +2,9 @@
 //! policies, and the DQN maths and messages shared by the learner and the actors.
 //!
 //! The data path is visible from the module tree:
-//! `sim` (actor flies) -> `obs`/`reward` -> `ipc` (transitions) -> `dqn::replay`
-//! -> `dqn` learn step on `nn` -> `ipc` (weights) -> `policy::dqn` (actor flies).
+//! `acting` (an actor flies `sim`; `obs`/`reward`) -> `ipc` (transitions; inline:
+//! straight into) `dqn::replay` -> `dqn` learn step on `nn` -> `ipc` (weights) ->
+//! `acting::PolicyNet` (the actor flies them).
 
 pub mod acting;
 pub mod checkpoint;

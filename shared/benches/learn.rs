@@ -11,6 +11,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use airsep::dqn::{Agent, Batch, DqnConfig, Prioritization, ReplayBuffer};
+use airsep::nn::{Kernel, use_kernel};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -89,15 +90,20 @@ fn thread_cpu_ns() -> Option<u64> {
 
 /// Runs `step` repeatedly in windows of about `WINDOW` for about `MEASURE`
 /// after a warm-up.
-fn measure(mut step: impl FnMut()) -> Rate {
-    for _ in 0..500 {
+fn measure(step: impl FnMut()) -> Rate {
+    measure_for(MEASURE, step)
+}
+
+/// [`measure`] for about `total`.
+fn measure_for(total: Duration, mut step: impl FnMut()) -> Rate {
+    for _ in 0..100 {
         step();
     }
     let allocs0 = ALLOCATIONS.load(Ordering::Relaxed);
     let cpu0 = thread_cpu_ns();
     let start = Instant::now();
     let (mut calls, mut rates) = (0u64, Vec::new());
-    while start.elapsed() < MEASURE {
+    while start.elapsed() < total {
         let w = Instant::now();
         let mut n = 0u64;
         while w.elapsed() < WINDOW {
@@ -162,6 +168,92 @@ fn main() {
         black_box(agent.learn(&batch).expect("learn"));
     });
     println!("sample_and_learn_steps_per_s: {:.0} steps/s", r.best);
+    println!(
+        "sample_and_learn_steps_per_s_median: {:.0} steps/s",
+        r.median
+    );
+    println!(
+        "sample_and_learn_steps_per_cpu_second: {:.0} steps/s",
+        r.per_cpu_s
+    );
+    let sample_learn_cpu = r.per_cpu_s;
+
+    // Each kernel on the same learn step (issue 10: the hand-written kernels against
+    // nalgebra / matrixmultiply, which is what `portable` runs).
+    let mut kernel_rates = Vec::new();
+    for kernel in Kernel::available_kernels() {
+        use_kernel(kernel).expect("available kernel");
+        let mut agent = Agent::new(thesis.clone(), OBS_DIM, N_ACTIONS, &mut rng).expect("agent");
+        let r = measure(|| {
+            black_box(agent.learn(black_box(&batch)).expect("learn"));
+        });
+        let name = kernel.name();
+        println!("learn_steps_per_s_kernel_{name}: {:.0} steps/s", r.median);
+        println!(
+            "learn_steps_per_cpu_second_kernel_{name}: {:.0} steps/s",
+            r.per_cpu_s
+        );
+        kernel_rates.push((kernel, r.per_cpu_s));
+    }
+    use_kernel(Kernel::Auto).expect("auto");
+    let rate_of = |k: Kernel| kernel_rates.iter().find(|(x, _)| *x == k).map(|r| r.1);
+    if let Some(portable) = rate_of(Kernel::Portable) {
+        for k in [Kernel::Avx512, Kernel::Avx2] {
+            if let Some(rate) = rate_of(k) {
+                println!(
+                    "ratio_kernel_{}_vs_nalgebra: {:.2} x",
+                    k.name(),
+                    rate / portable
+                );
+            }
+        }
+    }
+
+    // Arithmetic rate against the core's peak.
+    let flops = learn_flops(&thesis.layer_sizes(OBS_DIM, N_ACTIONS), BATCH);
+    println!("learn_step_flops: {flops:.0} flop");
+    let gflops = sample_learn_cpu * flops * 1e-9;
+    println!("sample_and_learn_gflops_per_cpu_second: {gflops:.1} GFLOP/s");
+    let measured = fma_peak_gflops();
+    let peak = Peak::of_this_cpu(measured);
+    println!("{}", peak.derivation);
+    if peak.gflops > 0.0 {
+        println!(
+            "sample_and_learn_fraction_of_peak: {:.1} %",
+            100.0 * gflops / peak.gflops
+        );
+    }
+    if let Some(measured) = measured {
+        println!("core_fma_rate_measured: {measured:.1} GFLOP/s per cpu second");
+    }
+
+    // train.learner_threads at larger batches: samples learned per second is the
+    // unit that compares batch sizes.
+    for threads in [1usize, 2] {
+        for batch_size in [64usize, 256, 1024] {
+            let config = DqnConfig {
+                batch_size,
+                ..thesis.clone()
+            };
+            let mut agent = Agent::new(config, OBS_DIM, N_ACTIONS, &mut rng).expect("agent");
+            agent.set_learner_threads(threads).expect("threads");
+            let mut b = Batch::default();
+            let r = measure_for(Duration::from_secs(2), || {
+                replay
+                    .sample(&mut sample_rng, batch_size, &mut b)
+                    .expect("sample");
+                black_box(agent.learn(&b).expect("learn"));
+            });
+            println!(
+                "sample_and_learn_steps_per_s_threads_{threads}_batch_{batch_size}: {:.0} steps/s",
+                r.median
+            );
+            println!(
+                "samples_learned_per_s_threads_{threads}_batch_{batch_size}: {:.0} samples/s",
+                r.median * batch_size as f64
+            );
+        }
+    }
 
     // Prioritised replay: stratified sum-tree draws, importance weights, and the
     // priority refresh after every learn step.
@@ -213,4 +305,102 @@ fn main() {
         replay.bytes_per_transition()
     );
     println!("network_params: {} floats", agent.online().num_params());
+}
+
+/// Floating-point operations of one plain learn step (multiply and add counted
+/// apart): the target and online forward passes, the weight gradients, and the
+/// input gradients of every layer but the first.
+fn learn_flops(sizes: &[usize], batch: usize) -> f64 {
+    let macs: Vec<f64> = sizes.windows(2).map(|w| (w[0] * w[1]) as f64).collect();
+    let forward: f64 = macs.iter().sum();
+    let input_grads: f64 = macs[1..].iter().sum();
+    2.0 * batch as f64 * (2.0 * forward + forward + input_grads)
+}
+
+/// The core's peak single-precision rate and how it was derived.
+struct Peak {
+    gflops: f64,
+    derivation: String,
+}
+
+impl Peak {
+    /// FMA units x lanes x 2 flops x clock. Lanes from the /proc/cpuinfo flags, the
+    /// clock from the model name ("@ 2.60GHz", else "cpu MHz"); the number of FMA
+    /// units is in neither (Ice Lake server parts have one or two 512-bit units
+    /// depending on the SKU, and a VM hides which), so it is the measured FMA rate
+    /// divided by lanes x 2 x clock, rounded (two when nothing was measured).
+    fn of_this_cpu(measured_gflops: Option<f64>) -> Self {
+        let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+        let field = |name: &str| {
+            info.lines()
+                .find(|l| l.starts_with(name))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|v| v.trim().to_string())
+                .unwrap_or_default()
+        };
+        let model = field("model name");
+        let flags = field("flags");
+        let has = |f: &str| flags.split_whitespace().any(|x| x == f);
+        let nominal_ghz = model
+            .rsplit('@')
+            .next()
+            .and_then(|s| s.trim().strip_suffix("GHz"))
+            .and_then(|s| s.trim().parse::<f64>().ok());
+        let mhz_ghz = field("cpu MHz").parse::<f64>().ok().map(|m| m / 1000.0);
+        let ghz = nominal_ghz.or(mhz_ghz).unwrap_or(0.0);
+        let (lanes, why) = if has("avx512f") {
+            (16.0, "flag avx512f: 16 f32 lanes")
+        } else if has("avx2") && has("fma") {
+            (8.0, "flags avx2+fma: 8 f32 lanes")
+        } else {
+            (4.0, "sse only: 4 f32 lanes")
+        };
+        let (units, how) = match measured_gflops {
+            Some(m) if ghz > 0.0 => (
+                (m / (lanes * 2.0 * ghz)).round().max(1.0),
+                format!(
+                    "{m:.1} GFLOP/s measured / ({lanes} x 2 x {ghz:.2} GHz) = {:.2}, rounded",
+                    m / (lanes * 2.0 * ghz)
+                ),
+            ),
+            _ => (2.0, "assumed".to_string()),
+        };
+        let gflops = units * lanes * 2.0 * ghz;
+        let derivation = format!(
+            "core_peak_derivation: {model}; {why}; FMA units: {how}; \
+             {units} x {lanes} lanes x 2 flops x {ghz:.2} GHz = {gflops:.1} GFLOP/s\n\
+             core_peak: {gflops:.1} GFLOP/s"
+        );
+        Self { gflops, derivation }
+    }
+}
+
+/// A measured single-core FMA rate: 24 independent vector FMA chains (enough to
+/// cover latency x units on every current core), per CPU second of this thread.
+fn fma_peak_gflops() -> Option<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        let iters = 20_000_000u64;
+        let cpu0 = thread_cpu_ns()?;
+        // SAFETY: AVX-512F checked just above.
+        black_box(unsafe { fma_loop_avx512(iters) });
+        let cpu_s = (thread_cpu_ns()? - cpu0) as f64 * 1e-9;
+        return Some((iters * 24 * 16 * 2) as f64 / cpu_s * 1e-9);
+    }
+    None
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_loop_avx512(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm512_set1_ps(0.0); 24];
+    let a = _mm512_set1_ps(0.999_999);
+    let b = _mm512_set1_ps(1e-7);
+    for _ in 0..iters {
+        for x in acc.iter_mut() {
+            *x = _mm512_fmadd_ps(*x, a, b);
+        }
+    }
+    acc.iter().map(|v| _mm512_reduce_add_ps(*v)).sum()
 }

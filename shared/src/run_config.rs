@@ -37,6 +37,15 @@ pub struct TrainConfig {
     /// action that would leave the sector gives way to the next-best Q-value that stays,
     /// and the transition records the action flown. Default false.
     pub exit_shield: bool,
+    /// Threads one learn step spreads over (the batch is split between them and
+    /// their gradients summed in a fixed order). 1, the default, is bit-identical to
+    /// the single-threaded learner; each other count is deterministic but rounds
+    /// differently.
+    pub learner_threads: usize,
+    /// Product kernel of the networks: `auto` (default: AVX-512, else AVX2, else
+    /// portable), `avx512`, `avx2` or `portable`. AVX-512 and AVX2 give the same
+    /// bits; `portable` (nalgebra) rounds differently.
+    pub kernel: crate::nn::Kernel,
 }
 
 impl Default for TrainConfig {
@@ -52,6 +61,8 @@ impl Default for TrainConfig {
             publish_every: 50,
             learner_timeout_s: 30.0,
             exit_shield: false,
+            learner_threads: 1,
+            kernel: crate::nn::Kernel::Auto,
         }
     }
 }
@@ -192,6 +203,23 @@ impl RunConfig {
         }
         if !(t.learner_timeout_s.is_finite() && t.learner_timeout_s > 0.0) {
             return bad("learner_timeout_s", "a number of seconds > 0");
+        }
+        if t.learner_threads == 0 || t.learner_threads > 256 {
+            return bad("learner_threads", "between 1 and 256");
+        }
+        if !t.kernel.available() {
+            let have: Vec<&str> = crate::nn::Kernel::available_kernels()
+                .iter()
+                .map(|k| k.name())
+                .collect();
+            return bad(
+                "kernel",
+                &format!(
+                    "a kernel this CPU runs: auto, {} (`{}` needs CPU features it lacks)",
+                    have.join(", "),
+                    t.kernel.name()
+                ),
+            );
         }
         Ok(())
     }

@@ -39,6 +39,15 @@ fn sub_rng(run_seed: u64, stream: u64) -> ChaCha8Rng {
     r
 }
 
+/// Applies the `[train]` settings that choose how, not what, the learner computes:
+/// `train.kernel` (process-wide) and `train.learner_threads`.
+fn apply_machine_settings(state: &mut TrainState) -> Result<(), TrainError> {
+    let train = &state.config.train;
+    crate::nn::use_kernel(train.kernel).map_err(DqnError::from)?;
+    state.agent.set_learner_threads(train.learner_threads)?;
+    Ok(())
+}
+
 /// Replay, agent and rate limiter: the learner's state and its one operation.
 #[derive(Debug)]
 pub struct Learner {
@@ -64,7 +73,7 @@ impl Learner {
         } else {
             ReplayBuffer::new(layout.dim(), d.replay_capacity)?
         };
-        let state = TrainState {
+        let mut state = TrainState {
             layout: layout.name().to_string(),
             agent,
             replay,
@@ -79,6 +88,7 @@ impl Learner {
             elapsed_s: 0.0,
             config,
         };
+        apply_machine_settings(&mut state)?;
         Ok(Self {
             state,
             batch: Batch::default(),
@@ -86,7 +96,7 @@ impl Learner {
     }
 
     /// A learner continuing from a checkpointed state.
-    pub fn from_state(state: TrainState) -> Result<Self, TrainError> {
+    pub fn from_state(mut state: TrainState) -> Result<Self, TrainError> {
         let want = state.config.obs_layout();
         if ObsLayout::from_name(&state.layout) != Some(want) {
             return Err(TrainError::Mismatch(format!(
@@ -95,6 +105,7 @@ impl Learner {
                 want.name()
             )));
         }
+        apply_machine_settings(&mut state)?;
         Ok(Self {
             state,
             batch: Batch::default(),

@@ -16,8 +16,11 @@ use std::borrow::Cow;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
+use std::sync::{Mutex, PoisonError};
+
 use super::DqnError;
 use super::config::DqnConfig;
+use super::learn_pool::LearnPool;
 use super::replay::Batch;
 use super::td::{argmax, discount, q_of, taken, td_errors};
 use crate::nn::{Adam, DuelingHead, Mlp, MlpWorkspace, dueling, huber_selected_weighted};
@@ -46,6 +49,9 @@ pub struct Agent {
     head: Option<DuelingHead>,
     #[serde(skip)]
     ws: Workspace,
+    /// Present when `train.learner_threads` > 1: the threads a learn step spreads over.
+    #[serde(skip)]
+    parallel: Option<Parallel>,
 }
 
 /// Unchecked wire form of [`Agent`], validated on deserialisation.
@@ -96,6 +102,7 @@ impl TryFrom<AgentData> for Agent {
             learn_steps: d.learn_steps,
             head,
             ws: Workspace::default(),
+            parallel: None,
         })
     }
 }
@@ -155,6 +162,7 @@ impl Agent {
             learn_steps: 0,
             head,
             ws: Workspace::default(),
+            parallel: None,
         })
     }
 
@@ -259,33 +267,32 @@ impl Agent {
     }
 
     fn compute_targets(&mut self, batch: &Batch) -> Result<(), DqnError> {
-        let n = batch.len();
-        let k = self.n_actions();
-        let gamma = self.config.gamma as f32;
-        let head = self.head;
-        let ws = &mut self.ws;
-        ws.targets.resize(n, 0.0);
-        self.target.forward(batch.next_obs(), n, &mut ws.target)?;
-        let qt = q_of(head, &ws.target, n, &mut ws.q_target)?;
-        let bootstrap = batch
-            .rewards()
-            .iter()
-            .zip(batch.dones())
-            .zip(batch.horizons())
-            .zip(&mut ws.targets);
-        if self.config.double_dqn {
-            self.online.forward(batch.next_obs(), n, &mut ws.online)?;
-            let qo = q_of(head, &ws.online, n, &mut ws.q_next)?;
-            let cols = qo.chunks_exact(k).zip(qt.chunks_exact(k));
-            for ((((&r, &d), &h), y), (co, ct)) in bootstrap.zip(cols) {
-                *y = r + discount(gamma, h) * (1.0 - d) * ct[argmax(co)];
-            }
-        } else {
-            for ((((&r, &d), &h), y), ct) in bootstrap.zip(qt.chunks_exact(k)) {
-                *y = r + discount(gamma, h) * (1.0 - d) * ct[argmax(ct)];
-            }
+        let nets = Nets::of(&self.online, &self.target, self.head, &self.config);
+        compute_targets(&nets, batch, &mut self.ws)
+    }
+
+    /// Spreads every following learn step over `threads` threads (1: on the caller
+    /// alone, as before). Each thread takes a contiguous share of the batch and the
+    /// shares' gradients are summed in thread order, so a given thread count is
+    /// deterministic; more than one thread rounds differently from one.
+    pub fn set_learner_threads(&mut self, threads: usize) -> Result<(), DqnError> {
+        if threads == 0 {
+            return Err(DqnError::Config(
+                "learner_threads must be at least 1".into(),
+            ));
         }
+        self.parallel = match threads {
+            1 => None,
+            _ => Some(Parallel::new(threads).map_err(|e| {
+                DqnError::Config(format!("cannot start {threads} learner threads: {e}"))
+            })?),
+        };
         Ok(())
+    }
+
+    /// Threads a learn step runs on.
+    pub fn learner_threads(&self) -> usize {
+        self.parallel.as_ref().map_or(1, |p| p.pool.threads())
     }
 
     /// One learn step on `batch`: TD targets from the target network, Huber
@@ -311,68 +318,104 @@ impl Agent {
             }
             .into());
         }
-        self.compute_targets(batch)?;
-        let head = self.head;
-        let ws = &mut self.ws;
-        self.online.forward(batch.obs(), n, &mut ws.online)?;
-        let beta = self.config.huber_beta as f32;
-        let (loss, q_taken) = match head {
-            None => {
-                let (q, grad) = ws.online.output_and_grad_mut();
-                let loss = huber_selected_weighted(
-                    q,
-                    k,
-                    batch.actions(),
-                    &ws.targets,
-                    batch.weights(),
-                    beta,
-                    grad,
-                )?;
-                (
-                    loss,
-                    taken(q, k, batch.actions(), &ws.targets, &mut ws.td_abs),
-                )
-            }
-            Some(h) => {
-                h.combine(ws.online.output_slice(), n, &mut ws.q_online)?;
-                ws.grad_q.resize(k * n, 0.0);
-                let loss = huber_selected_weighted(
-                    &ws.q_online,
-                    k,
-                    batch.actions(),
-                    &ws.targets,
-                    batch.weights(),
-                    beta,
-                    &mut ws.grad_q,
-                )?;
-                h.combine_backward(&ws.grad_q, n, ws.online.output_grad_mut())?;
-                let q_taken = taken(
-                    &ws.q_online,
-                    k,
-                    batch.actions(),
-                    &ws.targets,
-                    &mut ws.td_abs,
-                );
-                (loss, q_taken)
-            }
-        };
-        self.online.backward(batch.obs(), &mut ws.online)?;
-        if let Some(h) = head {
-            // The cross-stream weights start at zero; a zero gradient keeps Adam from moving them.
-            h.zero_masked_grads(&self.online, ws.online.grads_mut())?;
+        if self.parallel.is_some() && n > 1 {
+            return self.learn_parallel(batch);
         }
+        let nets = Nets::of(&self.online, &self.target, self.head, &self.config);
+        let (loss, q_taken) = gradient(&nets, batch, n, &mut self.ws)?;
         self.adam
-            .step(self.online.params_mut(), ws.online.grads())?;
+            .step(self.online.params_mut(), self.ws.online.grads())?;
+        Ok(self.finish_step(loss, q_taken, n))
+    }
+
+    /// Counts the step, updates the target network when due, and forms the statistics.
+    fn finish_step(&mut self, loss: f32, q_taken: f64, n: usize) -> LearnStats {
         self.learn_steps += 1;
-        // `%` rather than `is_multiple_of`, which is newer than the crate's MSRV (1.85).
-        #[allow(clippy::manual_is_multiple_of)]
-        if self.learn_steps % self.config.target_update_every == 0 {
+        if self
+            .learn_steps
+            .is_multiple_of(self.config.target_update_every)
+        {
             self.update_target();
         }
-        Ok(LearnStats {
+        LearnStats {
             loss,
             mean_q: (q_taken / n as f64) as f32,
-        })
+        }
+    }
+
+    /// [`Agent::learn`] over the threads of `set_learner_threads`: each thread
+    /// computes the gradient of its share of the batch, then each sums its range of
+    /// the parameters over the shares (in share order) and runs Adam on it.
+    fn learn_parallel(&mut self, batch: &Batch) -> Result<LearnStats, DqnError> {
+        let n = batch.len();
+        let Some(par) = self.parallel.as_mut() else {
+            unreachable!("learn_parallel without threads");
+        };
+        let shares = par.pool.threads().min(n);
+        let nets = Nets::of(&self.online, &self.target, self.head, &self.config);
+        let share_range = |i: usize| i * n / shares..(i + 1) * n / shares;
+        let chunks = &par.chunks;
+        par.pool.run(shares, &|i| {
+            let mut chunk = chunks[i].lock().unwrap_or_else(PoisonError::into_inner);
+            let chunk = &mut *chunk;
+            batch.copy_range_into(share_range(i), &mut chunk.batch);
+            chunk.result = Some(gradient(&nets, &chunk.batch, n, &mut chunk.ws));
+        });
+        let (mut loss, mut q_taken) = (0.0f32, 0.0f64);
+        self.ws.td_abs.clear();
+        for chunk in par.chunks.iter_mut().take(shares) {
+            let chunk = chunk.get_mut().unwrap_or_else(PoisonError::into_inner);
+            let (l, q) = chunk.result.take().unwrap_or(Err(DqnError::Corrupt(
+                "a learner thread produced no gradient".into(),
+            )))?;
+            // Each share's loss is its own mean; weigh it by its share of the batch.
+            loss += l * (chunk.batch.len() as f32 / n as f32);
+            q_taken += q;
+            self.ws.td_abs.extend_from_slice(&chunk.ws.td_abs);
+        }
+        par.grads.clear();
+        for chunk in par.chunks.iter_mut().take(shares) {
+            let grads = chunk
+                .get_mut()
+                .unwrap_or_else(PoisonError::into_inner)
+                .ws
+                .online
+                .grads_mut();
+            par.grads.push(SendPtr(grads.as_mut_ptr()));
+        }
+        let step = self.adam.begin_step();
+        let params = self.online.params_mut();
+        let n_params = params.len();
+        let (m, v) = self.adam.moments_mut();
+        let targets = [
+            SendPtr(params.as_mut_ptr()),
+            SendPtr(m.as_mut_ptr()),
+            SendPtr(v.as_mut_ptr()),
+        ];
+        let threads = par.pool.threads();
+        // Ranges of whole cache lines, one per thread.
+        let per_thread = n_params.div_ceil(threads).div_ceil(16) * 16;
+        let share_grads = &par.grads;
+        par.pool.run(threads, &|i| {
+            let range = (i * per_thread).min(n_params)..((i + 1) * per_thread).min(n_params);
+            if range.is_empty() {
+                return;
+            }
+            // SAFETY: every pointer addresses `n_params` floats that outlive this call
+            // (`run` returns only when every thread is done); each thread touches only
+            // its own `range` of them, so no two threads alias mutably.
+            let part = |p: &SendPtr| unsafe {
+                std::slice::from_raw_parts_mut(p.0.add(range.start), range.len())
+            };
+            let sum = part(&share_grads[0]);
+            for other in &share_grads[1..] {
+                sum.iter_mut()
+                    .zip(part(other).iter())
+                    .for_each(|(s, g)| *s += g);
+            }
+            step.apply(part(&targets[0]), sum, part(&targets[1]), part(&targets[2]));
+        });
+        Ok(self.finish_step(loss, q_taken, n))
     }
 
     /// Moves the target network towards the online one:
@@ -467,6 +510,175 @@ impl Agent {
             }
         }
         Ok(())
+    }
+}
+
+/// What a learn step reads of the agent, shared by every thread of it.
+struct Nets<'a> {
+    online: &'a Mlp,
+    target: &'a Mlp,
+    head: Option<DuelingHead>,
+    n_actions: usize,
+    gamma: f32,
+    huber_beta: f32,
+    double_dqn: bool,
+}
+
+impl<'a> Nets<'a> {
+    fn of(online: &'a Mlp, target: &'a Mlp, head: Option<DuelingHead>, config: &DqnConfig) -> Self {
+        Self {
+            online,
+            target,
+            head,
+            n_actions: online.output_dim() - usize::from(head.is_some()),
+            gamma: config.gamma as f32,
+            huber_beta: config.huber_beta as f32,
+            double_dqn: config.double_dqn,
+        }
+    }
+}
+
+/// TD targets of `batch` into `ws.targets` (see [`Agent::td_targets`]).
+fn compute_targets(nets: &Nets<'_>, batch: &Batch, ws: &mut Workspace) -> Result<(), DqnError> {
+    let n = batch.len();
+    let k = nets.n_actions;
+    let gamma = nets.gamma;
+    let head = nets.head;
+    ws.targets.resize(n, 0.0);
+    nets.target.forward(batch.next_obs(), n, &mut ws.target)?;
+    let qt = q_of(head, &ws.target, n, &mut ws.q_target)?;
+    let bootstrap = batch
+        .rewards()
+        .iter()
+        .zip(batch.dones())
+        .zip(batch.horizons())
+        .zip(&mut ws.targets);
+    if nets.double_dqn {
+        nets.online.forward(batch.next_obs(), n, &mut ws.online)?;
+        let qo = q_of(head, &ws.online, n, &mut ws.q_next)?;
+        let cols = qo.chunks_exact(k).zip(qt.chunks_exact(k));
+        for ((((&r, &d), &h), y), (co, ct)) in bootstrap.zip(cols) {
+            *y = r + discount(gamma, h) * (1.0 - d) * ct[argmax(co)];
+        }
+    } else {
+        for ((((&r, &d), &h), y), ct) in bootstrap.zip(qt.chunks_exact(k)) {
+            *y = r + discount(gamma, h) * (1.0 - d) * ct[argmax(ct)];
+        }
+    }
+    Ok(())
+}
+
+/// TD targets, Huber loss and backpropagation of `batch`, a share of a learn
+/// step's `total` samples: leaves dLoss/dParams of the whole step's mean loss
+/// restricted to these samples in `ws.online.grads()` and their |TD errors| in
+/// `ws.td_abs`. Returns this share's mean loss and its summed Q of taken actions.
+fn gradient(
+    nets: &Nets<'_>,
+    batch: &Batch,
+    total: usize,
+    ws: &mut Workspace,
+) -> Result<(f32, f64), DqnError> {
+    compute_targets(nets, batch, ws)?;
+    let n = batch.len();
+    let k = nets.n_actions;
+    nets.online.forward(batch.obs(), n, &mut ws.online)?;
+    let beta = nets.huber_beta;
+    let (loss, q_taken) = match nets.head {
+        None => {
+            let (q, grad) = ws.online.output_and_grad_mut();
+            let loss = huber_selected_weighted(
+                q,
+                k,
+                batch.actions(),
+                &ws.targets,
+                batch.weights(),
+                beta,
+                grad,
+            )?;
+            (
+                loss,
+                taken(q, k, batch.actions(), &ws.targets, &mut ws.td_abs),
+            )
+        }
+        Some(h) => {
+            h.combine(ws.online.output_slice(), n, &mut ws.q_online)?;
+            ws.grad_q.resize(k * n, 0.0);
+            let loss = huber_selected_weighted(
+                &ws.q_online,
+                k,
+                batch.actions(),
+                &ws.targets,
+                batch.weights(),
+                beta,
+                &mut ws.grad_q,
+            )?;
+            h.combine_backward(&ws.grad_q, n, ws.online.output_grad_mut())?;
+            let q_taken = taken(
+                &ws.q_online,
+                k,
+                batch.actions(),
+                &ws.targets,
+                &mut ws.td_abs,
+            );
+            (loss, q_taken)
+        }
+    };
+    if n != total {
+        // The loss is a mean over this share; the step's is over all `total` samples.
+        let share = n as f32 / total as f32;
+        ws.online
+            .output_grad_mut()
+            .iter_mut()
+            .for_each(|g| *g *= share);
+    }
+    nets.online.backward(batch.obs(), &mut ws.online)?;
+    if let Some(h) = nets.head {
+        // The cross-stream weights start at zero; a zero gradient keeps Adam from moving them.
+        h.zero_masked_grads(nets.online, ws.online.grads_mut())?;
+    }
+    Ok((loss, q_taken))
+}
+
+/// One thread's share of a parallel learn step.
+#[derive(Debug, Default)]
+struct Chunk {
+    batch: Batch,
+    ws: Workspace,
+    result: Option<Result<(f32, f64), DqnError>>,
+}
+
+/// A raw pointer to floats a parallel learn step shares out by disjoint ranges.
+#[derive(Clone, Copy, Debug)]
+struct SendPtr(*mut f32);
+
+// SAFETY: only dereferenced inside `LearnPool::run`, by ranges no two threads share.
+unsafe impl Send for SendPtr {}
+// SAFETY: as above.
+unsafe impl Sync for SendPtr {}
+
+/// The threads of a parallel learn step and their per-thread buffers.
+#[derive(Debug)]
+struct Parallel {
+    pool: LearnPool,
+    chunks: Vec<Mutex<Chunk>>,
+    /// Each share's gradient buffer, refilled every step (kept to avoid allocating).
+    grads: Vec<SendPtr>,
+}
+
+impl Parallel {
+    fn new(threads: usize) -> std::io::Result<Self> {
+        Ok(Self {
+            pool: LearnPool::new(threads)?,
+            chunks: (0..threads).map(|_| Mutex::default()).collect(),
+            grads: Vec::with_capacity(threads),
+        })
+    }
+}
+
+impl Clone for Parallel {
+    /// A clone gets threads of its own: two agents never share a pool's buffers.
+    fn clone(&self) -> Self {
+        Self::new(self.pool.threads()).expect("threads for a cloned agent")
     }
 }
 

@@ -467,3 +467,94 @@ fn the_last_action_q_values_are_those_acted_on() {
         }
     }
 }
+
+/// Learn steps of one agent on fixed random batches; its parameters, losses and
+/// last |TD errors| afterwards.
+fn train_with_threads(config: &DqnConfig, threads: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let mut r = rng(77);
+    let mut agent = Agent::new(config.clone(), 9, 4, &mut r).unwrap();
+    agent.set_learner_threads(threads).unwrap();
+    assert_eq!(agent.learner_threads(), threads);
+    let mut losses = Vec::new();
+    for _ in 0..25 {
+        let batch = random_batch(&mut r, 9, config.batch_size, 4);
+        losses.push(agent.learn(&batch).unwrap().loss);
+    }
+    (
+        agent.online().params(),
+        losses,
+        agent.last_td_errors().to_vec(),
+    )
+}
+
+#[test]
+fn threaded_learning_is_deterministic_and_agrees_with_one_thread() {
+    for (double_dqn, dueling) in [(false, false), (true, true)] {
+        let config = DqnConfig {
+            hidden_sizes: vec![24, 16],
+            lr: 1e-3,
+            batch_size: 37,
+            target_update_every: 5,
+            double_dqn,
+            dueling,
+            ..DqnConfig::default()
+        };
+        let (p1, l1, td1) = train_with_threads(&config, 1);
+        for threads in [2, 3] {
+            let (pa, la, tda) = train_with_threads(&config, threads);
+            let (pb, lb, tdb) = train_with_threads(&config, threads);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(
+                bits(&pa),
+                bits(&pb),
+                "{threads} threads are not deterministic"
+            );
+            assert_eq!(bits(&la), bits(&lb));
+            assert_eq!(bits(&tda), bits(&tdb));
+            assert_eq!(tda.len(), td1.len());
+            // Other summation order, same maths: equal to rounding after 25 steps.
+            let worst = pa
+                .iter()
+                .zip(&p1)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst < 1e-4, "{threads} threads drift {worst} from one");
+            assert!(pa != p1 || threads == 1 || la == l1);
+            for (a, b) in la.iter().zip(&l1).chain(tda.iter().zip(&td1)) {
+                assert!((a - b).abs() <= 1e-4 * (1.0 + b.abs()), "{a} vs {b}");
+            }
+        }
+    }
+}
+
+#[test]
+fn one_learner_thread_is_the_single_threaded_learner_and_zero_is_refused() {
+    let config = DqnConfig {
+        hidden_sizes: vec![16],
+        batch_size: 8,
+        ..DqnConfig::default()
+    };
+    let mut r = rng(5);
+    let mut plain = Agent::new(config.clone(), 9, 4, &mut r).unwrap();
+    let mut one = plain.clone();
+    one.set_learner_threads(3).unwrap();
+    one.set_learner_threads(1).unwrap();
+    assert!(matches!(
+        one.set_learner_threads(0),
+        Err(DqnError::Config(_))
+    ));
+    assert_eq!(one.learner_threads(), 1);
+    for _ in 0..5 {
+        let batch = random_batch(&mut r, 9, 8, 4);
+        plain.learn(&batch).unwrap();
+        one.learn(&batch).unwrap();
+    }
+    let bits = |a: &Agent| {
+        a.online()
+            .params()
+            .iter()
+            .map(|x| x.to_bits())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(bits(&plain), bits(&one));
+}

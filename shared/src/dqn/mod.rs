@@ -5,6 +5,7 @@
 pub mod agent;
 pub mod config;
 pub mod epsilon;
+mod learn_pool;
 pub mod nstep;
 pub mod priority;
 pub mod replay;

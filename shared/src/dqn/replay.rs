@@ -466,6 +466,23 @@ impl Batch {
         self.slots.resize(len, 0);
     }
 
+    /// Copies samples `range` of this batch (weights and slots included) into `out`,
+    /// e.g. one thread's share of a learn step.
+    pub fn copy_range_into(&self, range: std::ops::Range<usize>, out: &mut Batch) {
+        let d = self.obs_dim;
+        out.reshape(d, range.len());
+        out.obs
+            .copy_from_slice(&self.obs[range.start * d..range.end * d]);
+        out.next_obs
+            .copy_from_slice(&self.next_obs[range.start * d..range.end * d]);
+        out.actions.copy_from_slice(&self.actions[range.clone()]);
+        out.rewards.copy_from_slice(&self.rewards[range.clone()]);
+        out.dones.copy_from_slice(&self.dones[range.clone()]);
+        out.horizons.copy_from_slice(&self.horizons[range.clone()]);
+        out.weights.copy_from_slice(&self.weights[range.clone()]);
+        out.slots.copy_from_slice(&self.slots[range]);
+    }
+
     /// Empties the batch, ready for [`Batch::push`].
     pub fn clear(&mut self, obs_dim: usize) {
         self.reshape(obs_dim, 0);

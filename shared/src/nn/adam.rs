@@ -138,6 +138,15 @@ impl Adam {
                 got: grads.len(),
             });
         }
+        let step = self.begin_step();
+        step.apply(params, grads, &mut self.m, &mut self.v);
+        Ok(())
+    }
+
+    /// Starts one Adam step (counts it and fixes its bias corrections) for a caller
+    /// that applies it range by range, e.g. from several threads: applying it to
+    /// every parameter once gives exactly [`Adam::step`].
+    pub fn begin_step(&mut self) -> AdamStep {
         self.t += 1;
         let c = &self.config;
         // Scalars in f64 as PyTorch computes them in Python floats; the
@@ -146,7 +155,7 @@ impl Adam {
         let bc1 = 1.0 - c.beta1.powi(t);
         let bc2_sqrt = (1.0 - c.beta2.powi(t)).sqrt();
         let step_size = (c.lr / bc1) as f32;
-        let k = Coefficients {
+        AdamStep(Coefficients {
             b1: c.beta1 as f32,
             b2: c.beta2 as f32,
             omb1: (1.0 - c.beta1) as f32,
@@ -154,19 +163,47 @@ impl Adam {
             eps: c.eps as f32,
             step_size,
             bc2_sqrt: bc2_sqrt as f32,
-        };
+        })
+    }
+
+    /// The first and second moment estimates, for [`AdamStep::apply`] by range.
+    pub fn moments_mut(&mut self) -> (&mut [f32], &mut [f32]) {
+        (&mut self.m, &mut self.v)
+    }
+}
+
+/// One Adam step's coefficients, from [`Adam::begin_step`].
+#[derive(Clone, Copy, Debug)]
+pub struct AdamStep(Coefficients);
+
+impl AdamStep {
+    /// Updates `params` (and their moments `m`, `v`) from `grads`, all the same
+    /// length: any range of the whole vector, with the same bits as a whole step.
+    pub fn apply(&self, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+        let n = params.len();
+        assert!(
+            grads.len() == n && m.len() == n && v.len() == n,
+            "adam range lengths"
+        );
+        let k = &self.0;
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            unsafe { update_avx512(k, params, grads, m, v) };
+            return;
+        }
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU supports AVX2, checked just above.
-            unsafe { update_avx2(&k, params, grads, &mut self.m, &mut self.v) };
-            return Ok(());
+            unsafe { update_avx2(k, params, grads, m, v) };
+            return;
         }
-        update(&k, params, grads, &mut self.m, &mut self.v);
-        Ok(())
+        update(k, params, grads, m, v);
     }
 }
 
 /// Per-step scalars of the Adam update, in f32.
+#[derive(Clone, Copy, Debug)]
 struct Coefficients {
     b1: f32,
     b2: f32,
@@ -182,11 +219,34 @@ struct Coefficients {
 /// bit-identical parameters.
 #[inline(always)]
 fn update(k: &Coefficients, params: &mut [f32], grads: &[f32], m: &mut [f32], v: &mut [f32]) {
+    // Square root and divisions bound this loop. Once 1 - beta2^t rounds to 1 in f32
+    // (after ~17k steps at beta2 = 0.999), dividing by its root changes no bit, so
+    // that division is skipped: same results, a third less divider work.
+    if k.bc2_sqrt == 1.0 {
+        update_with::<false>(k, params, grads, m, v);
+    } else {
+        update_with::<true>(k, params, grads, m, v);
+    }
+}
+
+#[inline(always)]
+fn update_with<const BIAS2: bool>(
+    k: &Coefficients,
+    params: &mut [f32],
+    grads: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
     for (((p, &g), m), v) in params.iter_mut().zip(grads).zip(m).zip(v) {
         *m = k.b1 * *m + k.omb1 * g;
         *v = k.b2 * *v + k.omb2 * g * g;
         // Same grouping as PyTorch: denom = sqrt(v) / sqrt(bc2) + eps, p -= lr_t * (m / denom).
-        let denom = v.sqrt() / k.bc2_sqrt + k.eps;
+        let root = if BIAS2 {
+            v.sqrt() / k.bc2_sqrt
+        } else {
+            v.sqrt()
+        };
+        let denom = root + k.eps;
         *p -= k.step_size * (*m / denom);
     }
 }
@@ -201,6 +261,24 @@ fn update(k: &Coefficients, params: &mut [f32], grads: &[f32], m: &mut [f32], v:
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn update_avx2(
+    k: &Coefficients,
+    params: &mut [f32],
+    grads: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+) {
+    update(k, params, grads, m, v);
+}
+
+/// [`update`] compiled for AVX-512F: 16 lanes per square root and division. As for
+/// AVX2, no FMA contraction happens (Rust never contracts), so the parameters are
+/// bit-identical to the other builds.
+///
+/// # Safety
+/// The CPU must support AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn update_avx512(
     k: &Coefficients,
     params: &mut [f32],
     grads: &[f32],
@@ -347,5 +425,59 @@ mod tests {
         let mut back = back;
         back.step(&mut p2, &[1.0, 2.0, 3.0, 4.0]).unwrap();
         assert_eq!(p1.map(f32::to_bits), p2.map(f32::to_bits));
+    }
+
+    #[test]
+    fn every_vector_width_gives_the_portable_bits() {
+        let n = 1000;
+        let grads: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 101) as f32 - 50.0) * 1e-3)
+            .collect();
+        let k = Coefficients {
+            b1: 0.9,
+            b2: 0.999,
+            omb1: 0.1,
+            omb2: 0.001,
+            eps: 1e-8,
+            step_size: 1e-3,
+            bc2_sqrt: 0.05,
+        };
+        let run = |f: Update<'_>| -> Bits {
+            let (mut p, mut m, mut v) = (vec![0.5f32; n], vec![0.01f32; n], vec![1e-4f32; n]);
+            for _ in 0..3 {
+                f(&mut p, &mut m, &mut v);
+            }
+            [p, m, v].map(|x| x.iter().map(|y| y.to_bits()).collect::<Vec<_>>())
+        };
+        for bc2_sqrt in [0.05f32, 1.0] {
+            let k = Coefficients { bc2_sqrt, ..k };
+            check_widths(&k, &grads, &run);
+        }
+        // Dividing by a root of exactly 1 is the identity, so skipping it moves no bit.
+        let one = Coefficients { bc2_sqrt: 1.0, ..k };
+        let skipped = run(&|p, m, v| update_with::<false>(&one, p, &grads, m, v));
+        let divided = run(&|p, m, v| update_with::<true>(&one, p, &grads, m, v));
+        assert_eq!(skipped, divided);
+    }
+
+    type Bits = [Vec<u32>; 3];
+    /// One Adam update on (params, m, v).
+    type Update<'a> = &'a dyn Fn(&mut [f32], &mut [f32], &mut [f32]);
+
+    fn check_widths(k: &Coefficients, grads: &[f32], run: &dyn Fn(Update<'_>) -> Bits) {
+        let portable = run(&|p, m, v| update(k, p, grads, m, v));
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: AVX2 checked just above.
+                let avx2 = run(&|p, m, v| unsafe { update_avx2(k, p, grads, m, v) });
+                assert_eq!(avx2, portable);
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: AVX-512F checked just above.
+                let avx512 = run(&|p, m, v| unsafe { update_avx512(k, p, grads, m, v) });
+                assert_eq!(avx512, portable);
+            }
+        }
     }
 }

@@ -5,20 +5,20 @@
 //! published to actors, checkpointed, soft-updated and stepped by Adam as a
 //! single slice.
 //!
-//! The matrix products run on a register-tiled AVX2/FMA kernel when the CPU
-//! has one (detected at run time) and on nalgebra's `gemm` (the
-//! `matrixmultiply` kernels) otherwise. The two agree to rounding, not to the
-//! bit: outputs are bit-reproducible on one machine, not across CPU families.
+//! The matrix products run on the kernels of [`super::kernel`]: AVX-512 or AVX2
+//! register tiles chosen at run time (bit-identical to each other), or nalgebra's
+//! `gemm` on other CPUs, which agrees to rounding, not to the bit.
 //!
 //! Flat layout, layer by layer (`l = 0..sizes.len() - 1`, `in = sizes[l]`,
 //! `out = sizes[l + 1]`): the weight matrix `W_l` (out x in) in column-major
 //! order, then the bias `b_l` (out).
 
-use nalgebra::{DMatrixView, DMatrixViewMut, DVectorView, Dyn};
+use nalgebra::{DMatrixView, DVectorView};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
+use super::kernel::{Epilogue, Kernel, active_kernel, gemm};
 
 /// Multilayer perceptron: `sizes[0]` inputs, ReLU after every hidden layer,
 /// `sizes[last]` linear outputs (Q-values may be negative).
@@ -42,291 +42,6 @@ impl TryFrom<MlpData> for Mlp {
 
     fn try_from(d: MlpData) -> Result<Self, NnError> {
         Mlp::from_params(&d.sizes, d.params).map_err(|e| NnError::Corrupt(e.to_string()))
-    }
-}
-
-/// How the dense products are computed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-enum Backend {
-    /// nalgebra's `gemm` (the `matrixmultiply` kernels) and plain loops: any CPU.
-    Portable,
-    /// The register-tiled AVX2/FMA kernel in [`avx2`], chosen at run time.
-    #[cfg(target_arch = "x86_64")]
-    Avx2,
-}
-
-impl Backend {
-    /// The fastest backend this CPU supports (the detection is cached by std).
-    fn detect() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            return Backend::Avx2;
-        }
-        Backend::Portable
-    }
-}
-
-/// What happens to each product entry before it is stored.
-#[derive(Clone, Copy, Debug)]
-enum Epilogue<'a> {
-    /// Stored as is.
-    Linear,
-    /// ReLU (a NaN stays NaN rather than being hidden as 0).
-    Relu,
-    /// ReLU derivative: zeroed wherever the activation (same layout as the
-    /// output) is not positive.
-    ReluGrad(&'a [f32]),
-}
-
-/// Strided read-only matrix view: a transpose is the same data with the strides swapped.
-type View<'a> = DMatrixView<'a, f32, Dyn, Dyn>;
-
-/// `c = a * b (+ bias[i] on row i)`, then `epi`; `c` (m x n) and `a` (m x k)
-/// are contiguous column-major, `b` (k x n) has entry (p, j) at
-/// `p * rsb + j * csb`, so a transposed operand costs nothing.
-///
-/// The slice checks here are what make the unchecked kernel sound; the
-/// shapes come from a validated network, so a failure is a bug, not bad input.
-#[allow(clippy::too_many_arguments)]
-fn gemm(
-    backend: Backend,
-    (m, n, k): (usize, usize, usize),
-    a: &[f32],
-    (b, rsb, csb): (&[f32], usize, usize),
-    c: &mut [f32],
-    bias: Option<&[f32]>,
-    epi: Epilogue<'_>,
-) {
-    assert!(a.len() == m * k && c.len() == m * n, "gemm operand sizes");
-    if m == 0 || n == 0 {
-        return;
-    }
-    assert!(
-        k > 0 && (k - 1) * rsb + (n - 1) * csb < b.len(),
-        "gemm rhs bounds"
-    );
-    assert!(bias.is_none_or(|x| x.len() == m), "gemm bias length");
-    if let Epilogue::ReluGrad(act) = epi {
-        assert_eq!(act.len(), m * n, "gemm mask length");
-    }
-    match backend {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `Avx2` is only chosen when the CPU reports AVX2 and FMA, and
-        // the assertions above bound every address the kernel reads or writes.
-        Backend::Avx2 => unsafe { avx2::gemm((m, n, k), a, (b, rsb, csb), c, bias, epi) },
-        Backend::Portable => portable_gemm((m, n, k), a, (b, rsb, csb), c, bias, epi),
-    }
-}
-
-/// [`gemm`] through nalgebra, for CPUs without AVX2/FMA.
-fn portable_gemm(
-    (m, n, k): (usize, usize, usize),
-    a: &[f32],
-    (b, rsb, csb): (&[f32], usize, usize),
-    c: &mut [f32],
-    bias: Option<&[f32]>,
-    epi: Epilogue<'_>,
-) {
-    let av = View::from_slice_with_strides(a, m, k, 1, m);
-    let bv = View::from_slice_with_strides(b, k, n, rsb, csb);
-    let mut cv = DMatrixViewMut::from_slice(c, m, n);
-    // nalgebra 0.34's own fallback for products with a dimension of 5 or less
-    // indexes strided operands out of bounds, so those are done here.
-    const NALGEBRA_SMALL_DIM: usize = 5;
-    if m > NALGEBRA_SMALL_DIM && n > NALGEBRA_SMALL_DIM && k > NALGEBRA_SMALL_DIM {
-        cv.gemm(1.0, &av, &bv, 0.0);
-    } else {
-        for j in 0..n {
-            for i in 0..m {
-                cv[(i, j)] = (0..k).map(|p| av[(i, p)] * bv[(p, j)]).sum();
-            }
-        }
-    }
-    for (j, col) in c.chunks_exact_mut(m).enumerate() {
-        if let Some(bias) = bias {
-            col.iter_mut().zip(bias).for_each(|(v, b)| *v += b);
-        }
-        match epi {
-            Epilogue::Linear => {}
-            // `<` rather than `max` so a NaN propagates instead of hiding.
-            Epilogue::Relu => col
-                .iter_mut()
-                .for_each(|v| *v = if *v < 0.0 { 0.0 } else { *v }),
-            // A select, not a branch: activity is data-dependent and mispredicts.
-            Epilogue::ReluGrad(act) => {
-                for (v, &a) in col.iter_mut().zip(&act[j * m..(j + 1) * m]) {
-                    *v = if a > 0.0 { *v } else { 0.0 };
-                }
-            }
-        }
-    }
-}
-
-/// AVX2/FMA product kernel for the small matrices of a DQN (tens of rows and
-/// columns, all resident in L1).
-///
-/// At these sizes a general-purpose GEMM spends as long packing its operands
-/// (scalar copies for every strided one) and allocating packing buffers as
-/// multiplying. Here `a` is already column-major, so each 16-row column slice
-/// is two vector loads, and `b` is only ever read by scalar broadcasts, which
-/// work for any stride: nothing is packed or allocated. Bias, ReLU and ReLU
-/// derivative are applied in registers before the single store.
-#[cfg(target_arch = "x86_64")]
-mod avx2 {
-    use std::arch::x86_64::*;
-
-    use super::Epilogue;
-
-    /// Rows per register tile: two 8-lane vectors.
-    const MR: usize = 16;
-    /// Columns per register tile: 2 x 6 accumulators plus two `a` vectors and
-    /// one broadcast use 15 of the 16 ymm registers.
-    const NR: usize = 6;
-
-    /// One MR x NR (or smaller, at the edges) block of the output.
-    struct Tile {
-        k: usize,
-        a: *const f32,
-        lda: usize,
-        b: *const f32,
-        rsb: usize,
-        csb: usize,
-        c: *mut f32,
-        ldc: usize,
-        rows: usize,
-        bias: *const f32,
-        relu: bool,
-        mask: *const f32,
-    }
-
-    /// Kernel behind [`super::gemm`], same contract.
-    ///
-    /// # Safety
-    /// The CPU must support AVX2 and FMA, and the slices must satisfy the
-    /// bounds [`super::gemm`] asserts.
-    #[target_feature(enable = "avx2,fma")]
-    pub(super) unsafe fn gemm(
-        (m, n, k): (usize, usize, usize),
-        a: &[f32],
-        (b, rsb, csb): (&[f32], usize, usize),
-        c: &mut [f32],
-        bias: Option<&[f32]>,
-        epi: Epilogue<'_>,
-    ) {
-        let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
-        let bias = bias.map_or(std::ptr::null(), <[f32]>::as_ptr);
-        let (relu, mask) = match epi {
-            Epilogue::Linear => (false, std::ptr::null()),
-            Epilogue::Relu => (true, std::ptr::null()),
-            Epilogue::ReluGrad(act) => (false, act.as_ptr()),
-        };
-        let offset = |p: *const f32, by: usize| if p.is_null() { p } else { p.wrapping_add(by) };
-        for j in (0..n).step_by(NR) {
-            let cols = (n - j).min(NR);
-            for i in (0..m).step_by(MR) {
-                let t = Tile {
-                    k,
-                    a: a.wrapping_add(i),
-                    lda: m,
-                    b: b.wrapping_add(j * csb),
-                    rsb,
-                    csb,
-                    c: c.wrapping_add(i + j * m),
-                    ldc: m,
-                    rows: (m - i).min(MR),
-                    bias: offset(bias, i),
-                    relu,
-                    mask: offset(mask, i + j * m),
-                };
-                macro_rules! run {
-                    ($full:literal) => {
-                        match cols {
-                            6 => tile::<6, $full>(&t),
-                            5 => tile::<5, $full>(&t),
-                            4 => tile::<4, $full>(&t),
-                            3 => tile::<3, $full>(&t),
-                            2 => tile::<2, $full>(&t),
-                            _ => tile::<1, $full>(&t),
-                        }
-                    };
-                }
-                // SAFETY: the tile lies inside the operands checked by the caller.
-                unsafe {
-                    if t.rows == MR {
-                        run!(true)
-                    } else {
-                        run!(false)
-                    }
-                }
-            }
-        }
-    }
-
-    /// Computes one tile. `FULL` tiles have all MR rows; edge tiles mask the
-    /// missing rows, whose (possibly out-of-range) addresses are never accessed.
-    ///
-    /// # Safety
-    /// AVX2 and FMA must be available and every unmasked address valid.
-    #[target_feature(enable = "avx2,fma")]
-    unsafe fn tile<const COLS: usize, const FULL: bool>(t: &Tile) {
-        // SAFETY: per the function contract.
-        unsafe {
-            let zero = _mm256_setzero_ps();
-            let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-            let m0 = _mm256_cmpgt_epi32(_mm256_set1_epi32(t.rows.min(8) as i32), lanes);
-            let m1 = _mm256_cmpgt_epi32(_mm256_set1_epi32(t.rows.saturating_sub(8) as i32), lanes);
-            macro_rules! load2 {
-                ($p:expr) => {{
-                    let p: *const f32 = $p;
-                    if FULL {
-                        (_mm256_loadu_ps(p), _mm256_loadu_ps(p.wrapping_add(8)))
-                    } else {
-                        (
-                            _mm256_maskload_ps(p, m0),
-                            _mm256_maskload_ps(p.wrapping_add(8), m1),
-                        )
-                    }
-                }};
-            }
-            let mut acc = [[zero; 2]; COLS];
-            if !t.bias.is_null() {
-                let (b0, b1) = load2!(t.bias);
-                acc = [[b0, b1]; COLS];
-            }
-            let (mut ap, mut bp) = (t.a, t.b);
-            for _ in 0..t.k {
-                let (a0, a1) = load2!(ap);
-                for (col, acc) in acc.iter_mut().enumerate() {
-                    let bv = _mm256_broadcast_ss(&*bp.wrapping_add(col * t.csb));
-                    acc[0] = _mm256_fmadd_ps(a0, bv, acc[0]);
-                    acc[1] = _mm256_fmadd_ps(a1, bv, acc[1]);
-                }
-                ap = ap.wrapping_add(t.lda);
-                bp = bp.wrapping_add(t.rsb);
-            }
-            for (col, acc) in acc.iter().enumerate() {
-                let (mut v0, mut v1) = (acc[0], acc[1]);
-                if t.relu {
-                    // max(0, v) returns v when v is NaN, as the portable path does.
-                    v0 = _mm256_max_ps(zero, v0);
-                    v1 = _mm256_max_ps(zero, v1);
-                }
-                if !t.mask.is_null() {
-                    let (k0, k1) = load2!(t.mask.wrapping_add(col * t.ldc));
-                    v0 = _mm256_and_ps(v0, _mm256_cmp_ps::<_CMP_GT_OQ>(k0, zero));
-                    v1 = _mm256_and_ps(v1, _mm256_cmp_ps::<_CMP_GT_OQ>(k1, zero));
-                }
-                let cp = t.c.wrapping_add(col * t.ldc);
-                if FULL {
-                    _mm256_storeu_ps(cp, v0);
-                    _mm256_storeu_ps(cp.wrapping_add(8), v1);
-                } else {
-                    _mm256_maskstore_ps(cp, m0, v0);
-                    _mm256_maskstore_ps(cp.wrapping_add(8), m1, v1);
-                }
-            }
-        }
     }
 }
 
@@ -498,12 +213,12 @@ impl Mlp {
         n: usize,
         ws: &'w mut MlpWorkspace,
     ) -> Result<DMatrixView<'w, f32>, NnError> {
-        self.forward_with(Backend::detect(), input, n, ws)
+        self.forward_with(active_kernel(), input, n, ws)
     }
 
     fn forward_with<'w>(
         &self,
-        backend: Backend,
+        kernel: Kernel,
         input: &[f32],
         n: usize,
         ws: &'w mut MlpWorkspace,
@@ -525,7 +240,7 @@ impl Mlp {
             };
             // Z = W X + b: X column j is sample j, so X is read with strides (1, cols).
             gemm(
-                backend,
+                kernel,
                 (rows, n, cols),
                 w,
                 (x, 1, cols),
@@ -543,12 +258,12 @@ impl Mlp {
     /// `ws` and leaves dLoss/dParams in [`MlpWorkspace::grads`] (same layout
     /// as the parameters). `input` must be the input of that forward pass.
     pub fn backward(&self, input: &[f32], ws: &mut MlpWorkspace) -> Result<(), NnError> {
-        self.backward_with(Backend::detect(), input, ws)
+        self.backward_with(active_kernel(), input, ws)
     }
 
     fn backward_with(
         &self,
-        backend: Backend,
+        kernel: Kernel,
         input: &[f32],
         ws: &mut MlpWorkspace,
     ) -> Result<(), NnError> {
@@ -577,7 +292,7 @@ impl Mlp {
             let x = if l == 0 { input } else { &acts[l - 1][..] };
             // dW = D X^T; X^T's entry (sample j, input i) sits at i + j * cols.
             gemm(
-                backend,
+                kernel,
                 (rows, cols, n),
                 delta,
                 (x, cols, 1),
@@ -602,7 +317,7 @@ impl Mlp {
                 }
                 let mask = Epilogue::ReluGrad(&acts[l - 1]);
                 gemm(
-                    backend,
+                    kernel,
                     (cols, n, rows),
                     wt,
                     (delta, 1, rows),
@@ -732,13 +447,9 @@ mod tests {
         a
     }
 
-    /// Every backend this machine can run, so both kernels are tested where possible.
-    fn backends() -> Vec<Backend> {
-        let mut b = vec![Backend::Portable];
-        if Backend::detect() != Backend::Portable {
-            b.push(Backend::detect());
-        }
-        b
+    /// Every kernel this machine can run, so each is tested where possible.
+    fn kernels() -> Vec<Kernel> {
+        Kernel::available_kernels()
     }
 
     fn random_input(rng: &mut ChaCha8Rng, len: usize) -> Vec<f32> {
@@ -765,12 +476,12 @@ mod tests {
 
     #[test]
     fn forward_matches_reference_and_outputs_can_be_negative() {
-        for backend in backends() {
-            check_forward(backend);
+        for kernel in kernels() {
+            check_forward(kernel);
         }
     }
 
-    fn check_forward(backend: Backend) {
+    fn check_forward(kernel: Kernel) {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let net = Mlp::new(&[7, 16, 9, 4], &mut rng).unwrap();
         let p64: Vec<f64> = net.params.iter().map(|&p| f64::from(p)).collect();
@@ -779,7 +490,7 @@ mod tests {
         for n in [1usize, 13, 3] {
             let x = random_input(&mut rng, 7 * n);
             let out = net
-                .forward_with(backend, &x, n, &mut ws)
+                .forward_with(kernel, &x, n, &mut ws)
                 .unwrap()
                 .clone_owned();
             assert_eq!(out.shape(), (4, n));
@@ -810,24 +521,24 @@ mod tests {
     fn gradients_agree_with_finite_differences() {
         // The first shape is above nalgebra's small-matrix cut-off, so the strided
         // matrixmultiply kernels are checked; the second runs the small-matrix path.
-        for backend in backends() {
-            check_gradients(backend, &[9, 12, 8, 6], 11);
-            check_gradients(backend, &[3, 4, 2], 3);
+        for kernel in kernels() {
+            check_gradients(kernel, &[9, 12, 8, 6], 11);
+            check_gradients(kernel, &[3, 4, 2], 3);
             // Edge tiles of the AVX2 kernel: row counts around 8 and 16, column counts around 6.
-            check_gradients(backend, &[17, 23, 9, 8], 13);
+            check_gradients(kernel, &[17, 23, 9, 8], 13);
         }
     }
 
-    fn check_gradients(backend: Backend, sizes: &[usize], n: usize) {
+    fn check_gradients(kernel: Kernel, sizes: &[usize], n: usize) {
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let net = Mlp::new(sizes, &mut rng).unwrap();
         let (din, dout) = (sizes[0], sizes[sizes.len() - 1]);
         let x = random_input(&mut rng, din * n);
         let upstream: Vec<f32> = random_input(&mut rng, dout * n);
         let mut ws = MlpWorkspace::new();
-        net.forward_with(backend, &x, n, &mut ws).unwrap();
+        net.forward_with(kernel, &x, n, &mut ws).unwrap();
         ws.output_grad_mut().copy_from_slice(&upstream);
-        net.backward_with(backend, &x, &mut ws).unwrap();
+        net.backward_with(kernel, &x, &mut ws).unwrap();
         let analytic = ws.grads().to_vec();
 
         // Loss = sum(upstream .* output), differentiated in f64 where h can be tiny.
@@ -859,7 +570,7 @@ mod tests {
         }
         assert!(
             worst < 1e-4,
-            "{backend:?} {sizes:?}: worst relative gradient error {worst}"
+            "{kernel:?} {sizes:?}: worst relative gradient error {worst}"
         );
     }
 
@@ -912,46 +623,58 @@ mod tests {
     }
 
     #[test]
-    fn backends_agree_on_the_default_network() {
+    fn kernels_agree_on_the_default_network() {
         let mut rng = ChaCha8Rng::seed_from_u64(21);
         let net = Mlp::new(&[35, 64, 64, 64, 10], &mut rng).unwrap();
         let n = 64;
         let x = random_input(&mut rng, 35 * n);
         let g = random_input(&mut rng, 10 * n);
-        let run = |backend| {
+        let run = |kernel| {
             let mut ws = MlpWorkspace::new();
             let out = net
-                .forward_with(backend, &x, n, &mut ws)
+                .forward_with(kernel, &x, n, &mut ws)
                 .unwrap()
                 .iter()
                 .copied()
                 .collect::<Vec<_>>();
             ws.output_grad_mut().copy_from_slice(&g);
-            net.backward_with(backend, &x, &mut ws).unwrap();
+            net.backward_with(kernel, &x, &mut ws).unwrap();
             (out, ws.grads().to_vec())
         };
-        let (o1, g1) = run(Backend::Portable);
-        let (o2, g2) = run(Backend::detect());
+        let (o1, g1) = run(Kernel::Portable);
         let close = |a: &[f32], b: &[f32]| {
             a.iter()
                 .zip(b)
                 .all(|(x, y)| (x - y).abs() <= 1e-5 * (1.0 + x.abs()))
         };
-        assert!(close(&o1, &o2) && close(&g1, &g2));
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let simd: Vec<_> = kernels()
+            .into_iter()
+            .filter(|&k| k != Kernel::Portable)
+            .map(run)
+            .collect();
+        for (o2, g2) in &simd {
+            assert!(close(&o1, o2) && close(&g1, g2));
+        }
+        // AVX-512 and AVX2 differ in width, not in arithmetic: equal to the bit.
+        for pair in simd.windows(2) {
+            assert_eq!(bits(&pair[0].0), bits(&pair[1].0));
+            assert_eq!(bits(&pair[0].1), bits(&pair[1].1));
+        }
     }
 
     #[test]
     fn relu_keeps_nan_visible() {
         // A NaN input must surface in the outputs rather than be silently clipped to 0.
-        for backend in backends() {
+        for kernel in kernels() {
             let mut rng = ChaCha8Rng::seed_from_u64(4);
             let net = Mlp::new(&[8, 16, 7], &mut rng).unwrap();
             let mut x = random_input(&mut rng, 8 * 7);
             x[3] = f32::NAN;
             let mut ws = MlpWorkspace::new();
-            let out = net.forward_with(backend, &x, 7, &mut ws).unwrap();
-            assert!(out.column(0).iter().all(|v| v.is_nan()), "{backend:?}");
-            assert!(out.column(1).iter().all(|v| v.is_finite()), "{backend:?}");
+            let out = net.forward_with(kernel, &x, 7, &mut ws).unwrap();
+            assert!(out.column(0).iter().all(|v| v.is_nan()), "{kernel:?}");
+            assert!(out.column(1).iter().all(|v| v.is_finite()), "{kernel:?}");
         }
     }
 

@@ -3,15 +3,17 @@
 //!
 //! Activations are stored as (features x batch) column-major matrices, so one
 //! observation is one contiguous column and every layer is a single
-//! `W (out x in) * X (in x batch)` product (see [`mlp`] for the kernels).
+//! `W (out x in) * X (in x batch)` product on one of the [`kernel`]s.
 
 pub mod adam;
 pub mod dueling;
+pub mod kernel;
 pub mod loss;
 pub mod mlp;
 
-pub use adam::{Adam, AdamConfig};
+pub use adam::{Adam, AdamConfig, AdamStep};
 pub use dueling::DuelingHead;
+pub use kernel::{Kernel, active_kernel, use_kernel};
 pub use loss::{huber, huber_grad, huber_selected, huber_selected_weighted};
 pub use mlp::{Mlp, MlpWorkspace};
 

@@ -1,0 +1,168 @@
+//! AVX2/FMA product kernel for the small matrices of a DQN (tens of rows and
+//! columns, all resident in L1).
+//!
+//! At these sizes a general-purpose GEMM spends as long packing its operands
+//! (scalar copies for every strided one) and allocating packing buffers as
+//! multiplying. Here `a` is already column-major, so each 16-row column slice
+//! is two vector loads, and `b` is only ever read by scalar broadcasts, which
+//! work for any stride: nothing is packed or allocated. Bias, ReLU and ReLU
+//! derivative are applied in registers before the single store.
+//!
+//! Each output entry is `bias + sum_p a[i, p] * b[p, j]` accumulated by one FMA per
+//! `p` in increasing `p`, the same sequence the AVX-512 kernel runs, so the two
+//! give bit-identical results.
+
+use std::arch::x86_64::*;
+
+use super::Epilogue;
+
+/// Rows per register tile: two 8-lane vectors.
+const MR: usize = 16;
+/// Columns per register tile: 2 x 6 accumulators plus two `a` vectors and
+/// one broadcast use 15 of the 16 ymm registers.
+const NR: usize = 6;
+
+/// One MR x NR (or smaller, at the edges) block of the output.
+struct Tile {
+    k: usize,
+    a: *const f32,
+    lda: usize,
+    b: *const f32,
+    rsb: usize,
+    csb: usize,
+    c: *mut f32,
+    ldc: usize,
+    rows: usize,
+    bias: *const f32,
+    relu: bool,
+    mask: *const f32,
+}
+
+/// Kernel behind [`super::gemm`], same contract.
+///
+/// # Safety
+/// The CPU must support AVX2 and FMA, and the slices must satisfy the
+/// bounds [`super::gemm`] asserts.
+#[target_feature(enable = "avx2,fma")]
+pub(super) unsafe fn gemm(
+    (m, n, k): (usize, usize, usize),
+    a: &[f32],
+    (b, rsb, csb): (&[f32], usize, usize),
+    c: &mut [f32],
+    bias: Option<&[f32]>,
+    epi: Epilogue<'_>,
+) {
+    let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+    let bias = bias.map_or(std::ptr::null(), <[f32]>::as_ptr);
+    let (relu, mask) = match epi {
+        Epilogue::Linear => (false, std::ptr::null()),
+        Epilogue::Relu => (true, std::ptr::null()),
+        Epilogue::ReluGrad(act) => (false, act.as_ptr()),
+    };
+    let offset = |p: *const f32, by: usize| if p.is_null() { p } else { p.wrapping_add(by) };
+    for j in (0..n).step_by(NR) {
+        let cols = (n - j).min(NR);
+        for i in (0..m).step_by(MR) {
+            let t = Tile {
+                k,
+                a: a.wrapping_add(i),
+                lda: m,
+                b: b.wrapping_add(j * csb),
+                rsb,
+                csb,
+                c: c.wrapping_add(i + j * m),
+                ldc: m,
+                rows: (m - i).min(MR),
+                bias: offset(bias, i),
+                relu,
+                mask: offset(mask, i + j * m),
+            };
+            macro_rules! run {
+                ($full:literal) => {
+                    match cols {
+                        6 => tile::<6, $full>(&t),
+                        5 => tile::<5, $full>(&t),
+                        4 => tile::<4, $full>(&t),
+                        3 => tile::<3, $full>(&t),
+                        2 => tile::<2, $full>(&t),
+                        _ => tile::<1, $full>(&t),
+                    }
+                };
+            }
+            // SAFETY: the tile lies inside the operands checked by the caller.
+            unsafe {
+                if t.rows == MR {
+                    run!(true)
+                } else {
+                    run!(false)
+                }
+            }
+        }
+    }
+}
+
+/// Computes one tile. `FULL` tiles have all MR rows; edge tiles mask the
+/// missing rows, whose (possibly out-of-range) addresses are never accessed.
+///
+/// # Safety
+/// AVX2 and FMA must be available and every unmasked address valid.
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tile<const COLS: usize, const FULL: bool>(t: &Tile) {
+    // SAFETY: per the function contract.
+    unsafe {
+        let zero = _mm256_setzero_ps();
+        let lanes = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let m0 = _mm256_cmpgt_epi32(_mm256_set1_epi32(t.rows.min(8) as i32), lanes);
+        let m1 = _mm256_cmpgt_epi32(_mm256_set1_epi32(t.rows.saturating_sub(8) as i32), lanes);
+        macro_rules! load2 {
+            ($p:expr) => {{
+                let p: *const f32 = $p;
+                if FULL {
+                    (_mm256_loadu_ps(p), _mm256_loadu_ps(p.wrapping_add(8)))
+                } else {
+                    (
+                        _mm256_maskload_ps(p, m0),
+                        _mm256_maskload_ps(p.wrapping_add(8), m1),
+                    )
+                }
+            }};
+        }
+        let mut acc = [[zero; 2]; COLS];
+        if !t.bias.is_null() {
+            let (b0, b1) = load2!(t.bias);
+            acc = [[b0, b1]; COLS];
+        }
+        let (mut ap, mut bp) = (t.a, t.b);
+        for _ in 0..t.k {
+            let (a0, a1) = load2!(ap);
+            for (col, acc) in acc.iter_mut().enumerate() {
+                let bv = _mm256_broadcast_ss(&*bp.wrapping_add(col * t.csb));
+                acc[0] = _mm256_fmadd_ps(a0, bv, acc[0]);
+                acc[1] = _mm256_fmadd_ps(a1, bv, acc[1]);
+            }
+            ap = ap.wrapping_add(t.lda);
+            bp = bp.wrapping_add(t.rsb);
+        }
+        for (col, acc) in acc.iter().enumerate() {
+            let (mut v0, mut v1) = (acc[0], acc[1]);
+            if t.relu {
+                // max(0, v) returns v when v is NaN, as the portable path does.
+                v0 = _mm256_max_ps(zero, v0);
+                v1 = _mm256_max_ps(zero, v1);
+            }
+            if !t.mask.is_null() {
+                let (k0, k1) = load2!(t.mask.wrapping_add(col * t.ldc));
+                v0 = _mm256_and_ps(v0, _mm256_cmp_ps::<_CMP_GT_OQ>(k0, zero));
+                v1 = _mm256_and_ps(v1, _mm256_cmp_ps::<_CMP_GT_OQ>(k1, zero));
+            }
+            let cp = t.c.wrapping_add(col * t.ldc);
+            if FULL {
+                _mm256_storeu_ps(cp, v0);
+                _mm256_storeu_ps(cp.wrapping_add(8), v1);
+            } else {
+                _mm256_maskstore_ps(cp, m0, v0);
+                _mm256_maskstore_ps(cp.wrapping_add(8), m1, v1);
+            }
+        }
+    }
+}

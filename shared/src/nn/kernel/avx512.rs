@@ -1,0 +1,164 @@
+//! AVX-512F product kernel: the AVX2 kernel's scheme (column-major `a` read by
+//! vector loads, `b` by scalar broadcasts at any stride, nothing packed, the
+//! epilogue applied in registers) on 16-lane zmm registers and twice the tile.
+//!
+//! Each output entry is `bias + sum_p a[i, p] * b[p, j]` accumulated by one FMA per
+//! `p` in increasing `p`, exactly as in the AVX2 kernel, so results are
+//! bit-identical to it. Edge rows use mask registers instead of blend masks.
+
+use std::arch::x86_64::*;
+
+use super::Epilogue;
+
+/// Rows per register tile: two 16-lane vectors.
+const MR: usize = 32;
+/// Columns per register tile: 2 x 12 accumulators plus two `a` vectors and a
+/// broadcast use 27 of the 32 zmm registers.
+const NR: usize = 12;
+
+/// One MR x NR (or smaller, at the edges) block of the output.
+struct Tile {
+    k: usize,
+    a: *const f32,
+    lda: usize,
+    b: *const f32,
+    rsb: usize,
+    csb: usize,
+    c: *mut f32,
+    ldc: usize,
+    rows: usize,
+    bias: *const f32,
+    relu: bool,
+    mask: *const f32,
+}
+
+/// Kernel behind [`super::gemm`], same contract.
+///
+/// # Safety
+/// The CPU must support AVX-512F, and the slices must satisfy the bounds
+/// [`super::gemm`] asserts.
+#[target_feature(enable = "avx512f,fma")]
+pub(super) unsafe fn gemm(
+    (m, n, k): (usize, usize, usize),
+    a: &[f32],
+    (b, rsb, csb): (&[f32], usize, usize),
+    c: &mut [f32],
+    bias: Option<&[f32]>,
+    epi: Epilogue<'_>,
+) {
+    let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+    let bias = bias.map_or(std::ptr::null(), <[f32]>::as_ptr);
+    let (relu, mask) = match epi {
+        Epilogue::Linear => (false, std::ptr::null()),
+        Epilogue::Relu => (true, std::ptr::null()),
+        Epilogue::ReluGrad(act) => (false, act.as_ptr()),
+    };
+    let offset = |p: *const f32, by: usize| if p.is_null() { p } else { p.wrapping_add(by) };
+    for j in (0..n).step_by(NR) {
+        let cols = (n - j).min(NR);
+        for i in (0..m).step_by(MR) {
+            let t = Tile {
+                k,
+                a: a.wrapping_add(i),
+                lda: m,
+                b: b.wrapping_add(j * csb),
+                rsb,
+                csb,
+                c: c.wrapping_add(i + j * m),
+                ldc: m,
+                rows: (m - i).min(MR),
+                bias: offset(bias, i),
+                relu,
+                mask: offset(mask, i + j * m),
+            };
+            macro_rules! run {
+                ($v:literal) => {
+                    match cols {
+                        12 => tile::<12, $v>(&t),
+                        11 => tile::<11, $v>(&t),
+                        10 => tile::<10, $v>(&t),
+                        9 => tile::<9, $v>(&t),
+                        8 => tile::<8, $v>(&t),
+                        7 => tile::<7, $v>(&t),
+                        6 => tile::<6, $v>(&t),
+                        5 => tile::<5, $v>(&t),
+                        4 => tile::<4, $v>(&t),
+                        3 => tile::<3, $v>(&t),
+                        2 => tile::<2, $v>(&t),
+                        _ => tile::<1, $v>(&t),
+                    }
+                };
+            }
+            // SAFETY: the tile lies inside the operands checked by the caller.
+            // A tile of 16 rows or fewer (the 10-action output layer) needs one
+            // vector per column, not two.
+            unsafe { if t.rows > 16 { run!(2) } else { run!(1) } }
+        }
+    }
+}
+
+/// Computes one tile of `V` vectors (16 rows each) per column. Rows past
+/// `t.rows` are masked off, so their (possibly out-of-range) addresses are
+/// never accessed.
+///
+/// # Safety
+/// AVX-512F must be available and every unmasked address valid.
+#[target_feature(enable = "avx512f,fma")]
+unsafe fn tile<const COLS: usize, const V: usize>(t: &Tile) {
+    // SAFETY: per the function contract.
+    unsafe {
+        let zero = _mm512_setzero_ps();
+        // Macros rather than closures, so every intrinsic is compiled inside this
+        // AVX-512 function and inlined.
+        let mut masks: [__mmask16; V] = [0; V];
+        for (v, mask) in masks.iter_mut().enumerate() {
+            let rows = t.rows.saturating_sub(16 * v).min(16);
+            *mask = ((1u32 << rows) - 1) as __mmask16;
+        }
+        macro_rules! load {
+            ($p:expr) => {{
+                let p: *const f32 = $p;
+                let mut out = [zero; V];
+                for (v, o) in out.iter_mut().enumerate() {
+                    *o = _mm512_maskz_loadu_ps(masks[v], p.wrapping_add(16 * v));
+                }
+                out
+            }};
+        }
+        let mut acc = [[zero; V]; COLS];
+        if !t.bias.is_null() {
+            acc = [load!(t.bias); COLS];
+        }
+        let (mut ap, mut bp) = (t.a, t.b);
+        for _ in 0..t.k {
+            let av = load!(ap);
+            for (col, acc) in acc.iter_mut().enumerate() {
+                let bv = _mm512_set1_ps(*bp.wrapping_add(col * t.csb));
+                for v in 0..V {
+                    acc[v] = _mm512_fmadd_ps(av[v], bv, acc[v]);
+                }
+            }
+            ap = ap.wrapping_add(t.lda);
+            bp = bp.wrapping_add(t.rsb);
+        }
+        for (col, acc) in acc.iter().enumerate() {
+            let keep = if t.mask.is_null() {
+                None
+            } else {
+                Some(load!(t.mask.wrapping_add(col * t.ldc)))
+            };
+            for v in 0..V {
+                let mut out = acc[v];
+                if t.relu {
+                    // max(0, v) returns v when v is NaN, as the other kernels do.
+                    out = _mm512_max_ps(zero, out);
+                }
+                if let Some(keep) = keep {
+                    let active = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(keep[v], zero);
+                    out = _mm512_maskz_mov_ps(active, out);
+                }
+                _mm512_mask_storeu_ps(t.c.wrapping_add(col * t.ldc + 16 * v), masks[v], out);
+            }
+        }
+    }
+}

@@ -12,10 +12,13 @@
 //! to rounding only.
 //!
 //! Measured side by side on the learn bench (`cargo bench -p airsep --bench learn`,
-//! 2-core Xeon (Ice Lake) VM shared with other work, 2026-12-16, learn steps per CPU
-//! second of the default 35-64-64-64-10 network at batch 64): see
-//! `learn_steps_per_cpu_second_kernel_*` there; AVX2 ran 1.9x nalgebra/matrixmultiply
-//! and AVX-512 2.3x, so the hand-written kernels stay.
+//! `learn_steps_per_cpu_second_kernel_*`: the default 35-64-64-64-10 network at batch
+//! 64, on a 2-core Xeon (Ice Lake) VM loaded by other work, 2026-12-16, five runs):
+//! AVX2 ran 1.24-2.27x nalgebra/matrixmultiply (median 1.54x) and AVX-512 1.41-1.74x
+//! (median 1.55x), so the hand-written kernels stay. AVX-512 gains little over AVX2 on that machine because
+//! it has one 512-bit FMA unit per core (the bench measures it), the same FMA
+//! throughput as two 256-bit units; on a core with two 512-bit units it has twice
+//! AVX2's arithmetic peak.
 
 use std::sync::atomic::{AtomicU8, Ordering};
 

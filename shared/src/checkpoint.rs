@@ -5,9 +5,12 @@
 //! Envelope: magic `AIRSEPCK`, format version (u32 LE), kind (u8), payload length
 //! (u64 LE), CRC-32 of the payload (u32 LE), then the bincode payload.
 
+use std::collections::HashMap;
 use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::SystemTime;
 
 use rand_chacha::ChaCha8Rng;
 use serde::de::DeserializeOwned;
@@ -40,16 +43,35 @@ pub enum Kind {
     Model = 2,
 }
 
+impl Kind {
+    /// The kind in words, for messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Kind::Train => "a training checkpoint",
+            Kind::Model => "a model file",
+        }
+    }
+}
+
+fn kind_name(byte: u8) -> String {
+    match byte {
+        1 => Kind::Train.describe().to_string(),
+        2 => Kind::Model.describe().to_string(),
+        other => format!("an unknown kind of file (kind byte {other})"),
+    }
+}
+
 /// Why a checkpoint cannot be used.
 #[derive(Debug, Error)]
 pub enum CheckpointError {
-    /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    /// The file could not be read or written. The cause is shown in the message and
+    /// not chained as a `source`, so `{:#}` does not print it twice.
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// Not an airsep checkpoint at all.
     #[error("{0}: not an airsep checkpoint (bad magic bytes)")]
@@ -72,11 +94,23 @@ pub enum CheckpointError {
         /// Bytes the header announces.
         expected: usize,
     },
+    /// Longer than its header says: something was appended or two files were joined.
+    #[error("{path}: {extra} bytes too long ({got} bytes, the header announces {expected})")]
+    TooLong {
+        /// The file.
+        path: String,
+        /// Bytes present.
+        got: usize,
+        /// Bytes the header announces.
+        expected: usize,
+        /// Bytes beyond the announced length.
+        extra: usize,
+    },
     /// The payload does not match its checksum.
     #[error("{0}: checksum mismatch (the file is corrupted)")]
     Checksum(String),
     /// A different kind of file than asked for.
-    #[error("{path}: holds a {found:?} file, expected {expected:?}")]
+    #[error("{path}: holds {}, expected {}", kind_name(*found), expected.describe())]
     WrongKind {
         /// The file.
         path: String,
@@ -164,12 +198,9 @@ pub fn encode<T: Serialize>(kind: Kind, value: &T) -> Vec<u8> {
     out
 }
 
-/// Decodes envelope bytes; `origin` names the source in errors.
-pub fn decode<T: DeserializeOwned>(
-    bytes: &[u8],
-    kind: Kind,
-    origin: &str,
-) -> Result<T, CheckpointError> {
+/// Checks envelope bytes (magic, version, kind, length, checksum) without decoding the
+/// payload, and returns the payload; `origin` names the source in errors.
+pub fn verify<'b>(bytes: &'b [u8], kind: Kind, origin: &str) -> Result<&'b [u8], CheckpointError> {
     let p = || origin.to_string();
     if bytes.len() < 8 || &bytes[..8] != MAGIC {
         return Err(CheckpointError::BadMagic(p()));
@@ -199,10 +230,21 @@ pub fn decode<T: DeserializeOwned>(
             expected: kind,
         });
     }
-    let len = u64::from_le_bytes(bytes[13..21].try_into().expect("8 bytes")) as usize;
+    let len = usize::try_from(u64::from_le_bytes(
+        bytes[13..21].try_into().expect("8 bytes"),
+    ))
+    .unwrap_or(usize::MAX);
     let crc = u32::from_le_bytes(bytes[21..25].try_into().expect("4 bytes"));
     let expected = HEADER_LEN.saturating_add(len);
-    if bytes.len() != expected {
+    if bytes.len() > expected {
+        return Err(CheckpointError::TooLong {
+            path: p(),
+            got: bytes.len(),
+            expected,
+            extra: bytes.len() - expected,
+        });
+    }
+    if bytes.len() < expected {
         return Err(CheckpointError::Truncated {
             path: p(),
             got: bytes.len(),
@@ -213,6 +255,17 @@ pub fn decode<T: DeserializeOwned>(
     if crc32fast::hash(payload) != crc {
         return Err(CheckpointError::Checksum(p()));
     }
+    Ok(payload)
+}
+
+/// Decodes envelope bytes; `origin` names the source in errors.
+pub fn decode<T: DeserializeOwned>(
+    bytes: &[u8],
+    kind: Kind,
+    origin: &str,
+) -> Result<T, CheckpointError> {
+    let p = || origin.to_string();
+    let payload = verify(bytes, kind, origin)?;
     let (v, used) = bincode::serde::decode_from_slice(payload, bincode_cfg()).map_err(|e| {
         CheckpointError::Decode {
             path: p(),
@@ -230,34 +283,75 @@ pub fn decode<T: DeserializeOwned>(
 
 /// Writes `bytes` to `path` atomically: a temporary file beside it, fsync, rename, and an
 /// fsync of the directory, so a crash leaves the old file or the new one, never half.
+/// A failed write (a full disk) removes its temporary file; one left by a process killed
+/// mid-write is removed by [`remove_stale_temporaries`].
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |source| CheckpointError::Io {
+    let io = |cause| CheckpointError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     };
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     fs::create_dir_all(dir).map_err(io)?;
-    let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    {
-        let mut f = File::create(&tmp).map_err(io)?;
-        f.write_all(bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
+    let tmp = temporary_path(path);
+    let written = (|| {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        fs::rename(&tmp, path)
+    })();
+    if let Err(e) = written {
+        let _ = fs::remove_file(&tmp);
+        return Err(io(e));
     }
-    fs::rename(&tmp, path).map_err(io)?;
     if let Ok(d) = File::open(dir) {
         let _ = d.sync_all();
     }
     Ok(())
 }
 
+/// The temporary file [`write_atomic`] writes `path` through: `path` with its extension
+/// replaced by `tmp<PID>` of this process.
+fn temporary_path(path: &Path) -> PathBuf {
+    path.with_extension(format!("tmp{}", std::process::id()))
+}
+
+/// The writer's process id of a temporary file of [`write_atomic`] (`NAME.tmp<PID>`).
+fn temporary_owner(path: &Path) -> Option<u32> {
+    path.extension()?
+        .to_str()?
+        .strip_prefix("tmp")?
+        .parse()
+        .ok()
+}
+
+/// True when a process `pid` is alive on this machine (Linux: `/proc/PID` exists).
+fn process_alive(pid: u32) -> bool {
+    pid == std::process::id() || Path::new("/proc").join(pid.to_string()).exists()
+}
+
+/// Removes the temporary files of [`write_atomic`] in `dir` whose writer is no longer
+/// alive (killed mid-write); returns the files removed. A live writer's are left alone.
+pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
+    let mut removed = Vec::new();
+    for entry in fs::read_dir(dir).into_iter().flatten().flatten() {
+        let p = entry.path();
+        let stale =
+            temporary_owner(&p).is_some_and(|pid| pid != std::process::id() && !process_alive(pid));
+        if stale && p.is_file() && fs::remove_file(&p).is_ok() {
+            removed.push(p);
+        }
+    }
+    removed
+}
+
 /// Reads and decodes a file.
 pub fn read<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T, CheckpointError> {
-    let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
+    let bytes = fs::read(path).map_err(|cause| CheckpointError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     })?;
     decode(&bytes, kind, &path.display().to_string())
 }
@@ -270,9 +364,9 @@ pub fn load_policy_net(path: &Path) -> Result<Mlp, CheckpointError> {
 /// The network to evaluate and the observation layout it reads, from a checkpoint or a
 /// model file: a simulator flying it must write that layout (`SimConfig::obs_layout`).
 pub fn load_policy(path: &Path) -> Result<(Mlp, ObsLayout), CheckpointError> {
-    let bytes = fs::read(path).map_err(|source| CheckpointError::Io {
+    let bytes = fs::read(path).map_err(|cause| CheckpointError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     })?;
     let origin = path.display().to_string();
     let check_layout = |layout: &str, net: &Mlp| {
@@ -312,20 +406,52 @@ pub fn load_policy(path: &Path) -> Result<(Mlp, ObsLayout), CheckpointError> {
     Ok((net, l))
 }
 
-/// The checkpoints of one run: `ckpt-<env steps>.bin`, newest few kept.
+/// The checkpoints of one run: `ckpt-<env steps>.bin`, newest few valid ones kept.
 #[derive(Debug, Clone)]
 pub struct CheckpointDir {
     dir: PathBuf,
     keep: usize,
+    // Files already verified, with the length and modification time they had then, so
+    // pruning does not read every kept checkpoint again at each save.
+    verified: Arc<Mutex<HashMap<PathBuf, (u64, Option<SystemTime>)>>>,
 }
 
 impl CheckpointDir {
-    /// The directory `dir`, keeping the newest `keep` files.
+    /// The directory `dir`, keeping the newest `keep` valid files.
     pub fn new(dir: impl Into<PathBuf>, keep: usize) -> Self {
         Self {
             dir: dir.into(),
             keep: keep.max(1),
+            verified: Arc::default(),
         }
+    }
+
+    fn stamp(path: &Path) -> Option<(u64, Option<SystemTime>)> {
+        let meta = fs::metadata(path).ok()?;
+        Some((meta.len(), meta.modified().ok()))
+    }
+
+    /// True when `path` holds a whole training checkpoint (its checksum verifies).
+    fn verifies(&self, path: &Path) -> bool {
+        let Some(stamp) = Self::stamp(path) else {
+            return false;
+        };
+        let mut known = self.verified.lock().unwrap_or_else(|e| e.into_inner());
+        if known.get(path) == Some(&stamp) {
+            return true;
+        }
+        let ok = fs::read(path)
+            .ok()
+            .is_some_and(|b| verify(&b, Kind::Train, &path.display().to_string()).is_ok());
+        if ok {
+            known.insert(path.to_path_buf(), stamp);
+        }
+        ok
+    }
+
+    /// Removes the temporary files a learner killed mid-write left here; returns them.
+    pub fn remove_stale_temporaries(&self) -> Vec<PathBuf> {
+        remove_stale_temporaries(&self.dir)
     }
 
     /// The directory.
@@ -354,17 +480,38 @@ impl CheckpointDir {
         v.into_iter().map(|(_, p)| p).collect()
     }
 
-    /// Writes `state` as checkpoint `seq` and prunes the oldest beyond `keep`.
+    /// Writes `state` as checkpoint `seq` and prunes.
     pub fn save(&self, seq: u64, state: &TrainState) -> Result<PathBuf, CheckpointError> {
         let path = self.dir.join(format!("ckpt-{seq:012}.bin"));
         write_atomic(&path, &encode(Kind::Train, state))?;
-        let all = self.list();
-        if all.len() > self.keep {
-            for old in &all[..all.len() - self.keep] {
-                let _ = fs::remove_file(old);
-            }
+        if let Some(stamp) = Self::stamp(&path) {
+            let mut known = self.verified.lock().unwrap_or_else(|e| e.into_inner());
+            known.insert(path.clone(), stamp);
         }
+        self.prune();
         Ok(path)
+    }
+
+    /// Deletes the valid checkpoints older than the newest `keep` valid ones. Only files
+    /// that verify count: a damaged file (even one named newer) is neither counted nor
+    /// deleted, so the newest valid checkpoint always survives, and the damaged one stays
+    /// for [`CheckpointDir::newest_valid`] to skip with a warning.
+    pub fn prune(&self) -> Vec<PathBuf> {
+        let valid: Vec<PathBuf> = self
+            .list()
+            .into_iter()
+            .filter(|p| self.verifies(p))
+            .collect();
+        let excess = valid.len().saturating_sub(self.keep);
+        let mut removed = Vec::new();
+        for old in &valid[..excess] {
+            if fs::remove_file(old).is_ok() {
+                removed.push(old.clone());
+            }
+            let mut known = self.verified.lock().unwrap_or_else(|e| e.into_inner());
+            known.remove(old);
+        }
+        removed
     }
 
     /// The newest checkpoint that reads back whole; every newer one that does not is
@@ -472,7 +619,7 @@ mod tests {
                 provenance: String::new(),
             },
         );
-        check(&model, "expected Train");
+        check(&model, "holds a model file, expected a training checkpoint");
         // A model file of version 2 is still read (ModelFile is unchanged); a training
         // state of version 2 is not (TrainState changed).
         let mut v2 = model.clone();
@@ -558,6 +705,87 @@ mod tests {
         let p = d.join("ckpt.bin");
         write_atomic(&p, &encode(Kind::Train, &s)).unwrap();
         assert_eq!(load_policy(&p).unwrap().1, ObsLayout::Thesis35);
+        fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn pruning_counts_only_valid_checkpoints_and_keeps_the_newest_valid_one() {
+        let d = tmpdir("prune");
+        let cd = CheckpointDir::new(&d, 1);
+        let s = state();
+        let p2000 = cd.save(2000, &s).unwrap();
+        // A damaged file named newer than anything the run will write.
+        let bytes = fs::read(&p2000).unwrap();
+        let damaged = d.join("ckpt-000000009999.bin");
+        fs::write(&damaged, &bytes[..1000]).unwrap();
+        let p2200 = cd.save(2200, &s).unwrap();
+        assert!(p2200.exists(), "the checkpoint just written survives");
+        assert!(!p2000.exists(), "the older valid one is pruned (keep 1)");
+        assert!(
+            damaged.exists(),
+            "the damaged one is neither counted nor deleted"
+        );
+        let (got, warnings) = cd.newest_valid();
+        assert_eq!(got.unwrap().0, p2200);
+        assert!(
+            warnings[0].contains("ckpt-000000009999.bin"),
+            "{warnings:?}"
+        );
+        fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn length_and_kind_errors_say_what_they_found() {
+        let good = encode(Kind::Train, &state());
+        let mut long = good.clone();
+        long.extend_from_slice(&[0u8; 100]);
+        let e = decode::<TrainState>(&long, Kind::Train, "f.bin")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("100 bytes too long") && !e.contains("truncated"),
+            "{e}"
+        );
+        let mut odd = good.clone();
+        odd[12] = 17;
+        let e = decode::<TrainState>(&odd, Kind::Train, "f.bin")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("unknown kind of file (kind byte 17)")
+                && e.contains("a training checkpoint"),
+            "{e}"
+        );
+        let e = read::<TrainState>(Path::new("/"), Kind::Train).unwrap_err();
+        let chain = format!("{:#}", anyhow_like(&e));
+        assert_eq!(chain.matches("os error 21").count(), 1, "{chain}");
+    }
+
+    /// The whole `source` chain of an error, as `anyhow`'s `{:#}` prints it.
+    fn anyhow_like(e: &dyn std::error::Error) -> String {
+        let mut out = e.to_string();
+        let mut cur = e.source();
+        while let Some(c) = cur {
+            out.push_str(": ");
+            out.push_str(&c.to_string());
+            cur = c.source();
+        }
+        out
+    }
+
+    #[test]
+    fn temporaries_of_dead_writers_are_removed_and_live_ones_kept() {
+        let d = tmpdir("tmp");
+        // A pid far above pid_max is never alive.
+        let dead = d.join("ckpt-000000000010.tmp4294967295");
+        let own = d.join(format!("ckpt-000000000020.tmp{}", std::process::id()));
+        let other = d.join("notes.txt");
+        for f in [&dead, &own, &other] {
+            fs::write(f, b"x").unwrap();
+        }
+        let removed = remove_stale_temporaries(&d);
+        assert_eq!(removed, vec![dead.clone()]);
+        assert!(!dead.exists() && own.exists() && other.exists());
         fs::remove_dir_all(&d).ok();
     }
 }

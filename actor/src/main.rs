@@ -106,6 +106,26 @@ fn wait_for_config(
     }
 }
 
+/// What this actor's `--set` changed in the run's `[sim]`, `[dqn]` or seed, named field by
+/// field (the handshake compares only a digest of them).
+fn local_differences(path: &Path, cfg: &RunConfig) -> String {
+    match RunConfig::load(Some(path), &[]) {
+        Ok(run_cfg) => {
+            let d = run_cfg.shared_differences(cfg);
+            if d.is_empty() {
+                "this actor's configuration equals the run's config.toml".into()
+            } else {
+                format!(
+                    "this actor's --set differs from {} (run's value vs this actor's): {}",
+                    path.display(),
+                    airsep::run_config::describe_differences(&d)
+                )
+            }
+        }
+        Err(e) => format!("cannot compare with the run's configuration: {e}"),
+    }
+}
+
 /// Counts this actor's starts, so a restarted actor flies new scenarios.
 fn next_incarnation(dir: &Path, id: u32) -> Result<u64> {
     std::fs::create_dir_all(dir)?;
@@ -130,6 +150,8 @@ fn report(
         episode,
         env_steps,
         policy_version: version,
+        // Stamped by ActorEndpoint::send_episode.
+        incarnation: 0,
         reward: m.reward,
         min_separation_nm: m.min_separation_nm,
         distance_left_nm: m.distance_left_nm,
@@ -164,11 +186,7 @@ fn run(a: &Args) -> Result<ExitCode> {
     if envs == 0 || envs > 1024 {
         bail!("--envs: expected between 1 and 1024, got {envs}");
     }
-    // Must match the learner's (learner/src/train_ipc.rs): an actor may not exceed them.
-    let limits = IpcLimits {
-        send_timeout: Duration::from_millis(200),
-        ..IpcLimits::default()
-    };
+    let limits = IpcLimits::for_run();
     airsep::ipc::quiet_iceoryx2_logs();
     let mut ep =
         ActorEndpoint::connect(&run, a.id, limits).context("connecting to the run's services")?;
@@ -183,7 +201,11 @@ fn run(a: &Args) -> Result<ExitCode> {
                     return Ok(ExitCode::SUCCESS);
                 }
             }
-            Err(e) => return Err(e).context("handshake with the learner"),
+            Err(e) => {
+                return Err(e)
+                    .context(local_differences(&root.join("config.toml"), &cfg))
+                    .context("handshake with the learner");
+            }
         }
     };
     eprintln!(

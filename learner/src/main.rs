@@ -3,6 +3,7 @@
 //! scenario and trace files).
 
 mod eval_cmd;
+mod exit_code;
 mod export_cmd;
 mod plot_cmd;
 mod plot_common;
@@ -92,7 +93,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            ExitCode::from(exit_code::of(&e))
         }
     }
 }

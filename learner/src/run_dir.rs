@@ -1,50 +1,14 @@
-//! The run directory `runs/NAME/`: configuration, checkpoints, metrics files and logs.
+//! What the learner writes into its run directory: the metrics files and the log. The
+//! directory's layout itself is [`airsep::run_dir::RunDir`].
 
 use std::fs::{self, File, OpenOptions};
 use std::io::{BufWriter, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
 
-use airsep::checkpoint::CheckpointDir;
 use airsep::metrics::EpisodeMetrics;
-
-/// Paths of one run.
-#[derive(Debug, Clone)]
-pub struct RunDir {
-    /// `runs/NAME`.
-    pub root: PathBuf,
-}
-
-impl RunDir {
-    /// The run `name` under `runs_dir`, created if missing.
-    pub fn create(runs_dir: &Path, name: &str) -> Result<Self> {
-        let root = runs_dir.join(name);
-        fs::create_dir_all(root.join("checkpoints"))
-            .with_context(|| format!("creating the run directory {}", root.display()))?;
-        Ok(Self { root })
-    }
-    /// `config.toml`.
-    pub fn config(&self) -> PathBuf {
-        self.root.join("config.toml")
-    }
-    /// The checkpoint directory, keeping `keep` files.
-    pub fn checkpoints(&self, keep: usize) -> CheckpointDir {
-        CheckpointDir::new(self.root.join("checkpoints"), keep)
-    }
-    /// `metrics.csv`: one row per finished episode.
-    pub fn metrics(&self) -> PathBuf {
-        self.root.join("metrics.csv")
-    }
-    /// `learner.csv`: periodic learner rows.
-    pub fn learner_metrics(&self) -> PathBuf {
-        self.root.join("learner.csv")
-    }
-    /// `learner.log`.
-    pub fn log(&self) -> PathBuf {
-        self.root.join("learner.log")
-    }
-}
+pub use airsep::run_dir::RunDir;
 
 /// The columns of `metrics.csv`.
 pub const EPISODE_HEADER: &str = "episode,actor,policy_version,env_steps,reward,simultaneous_conflicts,\
@@ -204,6 +168,11 @@ impl Log {
     /// Writes a line.
     pub fn line(&mut self, msg: &str) {
         eprintln!("{msg}");
+        self.file_only(msg);
+    }
+    /// Writes a line to the log file only (what stderr shows anyway, such as the
+    /// final error).
+    pub fn file_only(&mut self, msg: &str) {
         if let Some(f) = &mut self.file {
             let _ = writeln!(f, "{msg}");
         }

@@ -7,7 +7,7 @@
 //! and, if it stays full, drop and count the slice, as Reverb's rate limiter blocks
 //! inserts when samples per insert fall behind.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -24,10 +24,7 @@ const SLICES_PER_READ: usize = 16;
 
 /// The iceoryx2 limits of a run; actors use the same.
 pub fn limits() -> IpcLimits {
-    IpcLimits {
-        send_timeout: Duration::from_millis(200),
-        ..IpcLimits::default()
-    }
+    IpcLimits::for_run()
 }
 
 fn metrics_of(r: &EpisodeReport) -> EpisodeMetrics {
@@ -54,6 +51,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         mut learner,
         budget,
         mut log,
+        lock: _lock,
     } = s;
     let cfg = learner.state.config.clone();
     let d = cfg.obs_layout().dim();
@@ -80,8 +78,12 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         describe(&budget),
         run.as_str()
     ));
-    // Each actor reports its own cumulative steps; a restarted actor counts from 0.
-    let mut actor_steps: HashMap<u32, u64> = HashMap::new();
+    // Each actor process reports its own cumulative steps; they are credited per
+    // (actor id, incarnation), as the increase over the total already credited, so no
+    // sequence of reports (two processes of one id, a restart) counts a step twice.
+    let mut credited: HashMap<(u32, u64), u64> = HashMap::new();
+    // Incarnations this learner accepted: their every step is this learner's to count.
+    let mut joined: HashSet<(u32, u64)> = HashSet::new();
     let mut steps_this_run = 0u64;
     let mut rejected = 0u64;
     // Transitions whose initial replay priority an actor computed (Ape-X).
@@ -97,7 +99,11 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             last_hello = Instant::now();
             for o in ep.answer_hellos(&own)? {
                 if o.accepted {
-                    log.line(&format!("actor {} joined", o.hello.actor_id));
+                    joined.insert((o.hello.actor_id, o.hello.incarnation));
+                    log.line(&format!(
+                        "actor {} joined (pid {}, incarnation {:016x})",
+                        o.hello.actor_id, o.hello.pid, o.hello.incarnation
+                    ));
                 } else {
                     log.line(&format!("refused actor {}: {}", o.hello.actor_id, o.reason));
                 }
@@ -139,15 +145,17 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         let mut reports = Vec::new();
         ep.recv_episodes(|r| reports.push(*r))?;
         for r in reports {
-            // Reports carry each actor's cumulative steps. An actor first seen with
-            // episodes behind it outlived a learner restart: its steps before this
-            // learner are already in the checkpoint, so count one episode's worth.
-            let delta = match actor_steps.insert(r.actor_id, r.env_steps) {
-                Some(prev) if r.env_steps >= prev => r.env_steps - prev,
-                Some(_) => r.env_steps,
-                None if r.episode == 0 => r.env_steps,
+            // An incarnation this learner did not accept outlived a learner restart:
+            // its steps before this learner are already in the checkpoint, so its first
+            // report counts one episode's worth.
+            let key = (r.actor_id, r.incarnation);
+            let delta = match credited.get(&key) {
+                Some(&prev) => r.env_steps.saturating_sub(prev),
+                None if joined.contains(&key) || r.episode == 0 => r.env_steps,
                 None => r.env_steps / (r.episode + 1),
             };
+            let total = credited.entry(key).or_insert(0);
+            *total = (*total).max(r.env_steps);
             steps_this_run += delta;
             learner.state.env_steps += delta;
             learner.state.episodes += 1;
@@ -171,7 +179,6 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             last_reap = Instant::now();
             for id in ep.reap_dead_actors()? {
                 log.line(&format!("actor {id} died; its shared memory was reclaimed"));
-                actor_steps.remove(&id);
             }
         }
         if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {

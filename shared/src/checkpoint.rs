@@ -186,15 +186,24 @@ fn bincode_cfg() -> bincode::config::Configuration {
 }
 
 /// The envelope bytes of `value`.
+///
+/// The payload is encoded straight after a header whose length and checksum are filled
+/// in afterwards, so a checkpoint costs one copy of the state in memory, not two.
 pub fn encode<T: Serialize>(kind: Kind, value: &T) -> Vec<u8> {
-    let payload = bincode::serde::encode_to_vec(value, bincode_cfg()).expect("state serialises");
-    let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+    // Sized first so the buffer is allocated once, at its final length.
+    let mut size = bincode::enc::write::SizeWriter::default();
+    bincode::serde::encode_into_writer(value, &mut size, bincode_cfg()).expect("state serialises");
+    let mut out = Vec::with_capacity(HEADER_LEN + size.bytes_written);
     out.extend_from_slice(MAGIC);
     out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
     out.push(kind as u8);
-    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
-    out.extend_from_slice(&payload);
+    out.extend_from_slice(&[0u8; 8 + 4]);
+    bincode::serde::encode_into_std_write(value, &mut out, bincode_cfg())
+        .expect("state serialises");
+    let payload_len = (out.len() - HEADER_LEN) as u64;
+    let crc = crc32fast::hash(&out[HEADER_LEN..]);
+    out[13..21].copy_from_slice(&payload_len.to_le_bytes());
+    out[21..25].copy_from_slice(&crc.to_le_bytes());
     out
 }
 

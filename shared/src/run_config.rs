@@ -120,7 +120,7 @@ impl RunConfig {
             let over: toml::Value = toml::from_str(&text).map_err(|e| RunConfigError::Invalid {
                 origin: origin.clone(),
                 field: "(syntax)".into(),
-                message: e.message().to_string(),
+                message: syntax_message(&text, &e),
             })?;
             merge(&mut value, over);
         }
@@ -170,6 +170,25 @@ impl RunConfig {
         self.dqn
             .validate()
             .map_err(|e| ("dqn".to_string(), e.to_string()))?;
+        let d = &self.dqn;
+        if d.replay_capacity < d.batch_size {
+            return Err((
+                "dqn.replay_capacity".into(),
+                format!(
+                    "at least dqn.batch_size ({}): a learn step samples that many records, got {}",
+                    d.batch_size, d.replay_capacity
+                ),
+            ));
+        }
+        if d.learning_starts > d.replay_capacity {
+            return Err((
+                "dqn.learning_starts".into(),
+                format!(
+                    "at most dqn.replay_capacity ({}): replay never holds more, so learning would never start; got {}",
+                    d.replay_capacity, d.learning_starts
+                ),
+            ));
+        }
         let t = &self.train;
         let bad = |f: &str, m: &str| Err((format!("train.{f}"), m.to_string()));
         if !(t.minutes.is_finite() && t.minutes >= 0.0) {
@@ -202,13 +221,15 @@ impl RunConfig {
         let layout = self.obs_layout();
         let n = crate::policy::NUM_ACTIONS;
         let layers: Vec<u32> = self.layer_sizes().iter().map(|&x| x as u32).collect();
-        crate::ipc::Hello::new(
+        let mut hello = crate::ipc::Hello::new(
             actor_id,
             layout.name(),
             layout.dim() as u32,
             n as u32,
             &layers,
-        )
+        )?;
+        hello.config_digest = self.digest();
+        Ok(hello)
     }
 
     /// The observation layout this run's simulators produce and its network reads.
@@ -226,6 +247,122 @@ impl RunConfig {
     /// The configuration as TOML text, as written to `config.toml`.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("RunConfig serialises")
+    }
+
+    /// A digest of what actors and learner must share: `[sim]`, `[dqn]` and the seed
+    /// (FNV-1a over their TOML text). The handshake compares it, so an actor started
+    /// with other dynamics or hyperparameters is refused.
+    pub fn digest(&self) -> u64 {
+        let shared = toml::Value::try_from((self.seed, &self.sim, &self.dqn))
+            .expect("config serialises")
+            .to_string();
+        shared.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+        })
+    }
+
+    /// Every value that differs between `self` and `other` within `[sim]`, `[dqn]` and
+    /// the seed, as dotted field names with both values, in field order.
+    pub fn shared_differences(&self, other: &RunConfig) -> Vec<FieldDifference> {
+        let as_value = |c: &RunConfig| {
+            let mut t = toml::Table::new();
+            let v = toml::Value::try_from(c).expect("config serialises");
+            for key in ["seed", "sim", "dqn"] {
+                if let Some(x) = v.get(key) {
+                    t.insert(key.to_string(), x.clone());
+                }
+            }
+            toml::Value::Table(t)
+        };
+        let mut out = Vec::new();
+        diff_values("", &as_value(self), &as_value(other), &mut out);
+        out
+    }
+}
+
+/// One configuration value that differs between two configurations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FieldDifference {
+    /// Dotted field name, e.g. `sim.dt_s`.
+    pub field: String,
+    /// Its value on the first side (TOML syntax; `(absent)` when missing).
+    pub left: String,
+    /// Its value on the second side.
+    pub right: String,
+}
+
+impl std::fmt::Display for FieldDifference {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} = {} vs {}", self.field, self.left, self.right)
+    }
+}
+
+/// The differences in words: `sim.dt_s = 5.0 vs 1.0; dqn.lr = ...`.
+pub fn describe_differences(d: &[FieldDifference]) -> String {
+    d.iter()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join("; ")
+}
+
+fn diff_values(path: &str, a: &toml::Value, b: &toml::Value, out: &mut Vec<FieldDifference>) {
+    let join = |k: &str| {
+        if path.is_empty() {
+            k.to_string()
+        } else {
+            format!("{path}.{k}")
+        }
+    };
+    match (a, b) {
+        (toml::Value::Table(ta), toml::Value::Table(tb)) => {
+            for (k, va) in ta {
+                match tb.get(k) {
+                    Some(vb) => diff_values(&join(k), va, vb, out),
+                    None => out.push(FieldDifference {
+                        field: join(k),
+                        left: va.to_string(),
+                        right: "(absent)".into(),
+                    }),
+                }
+            }
+            for (k, vb) in tb {
+                if !ta.contains_key(k) {
+                    out.push(FieldDifference {
+                        field: join(k),
+                        left: "(absent)".into(),
+                        right: vb.to_string(),
+                    });
+                }
+            }
+        }
+        _ if a != b => out.push(FieldDifference {
+            field: path.to_string(),
+            left: a.to_string(),
+            right: b.to_string(),
+        }),
+        _ => {}
+    }
+}
+
+/// A TOML syntax error with its line and column and, for a duplicate key, the key: the
+/// parser's own message alone says neither.
+fn syntax_message(text: &str, e: &toml::de::Error) -> String {
+    let message = e.message().trim().to_string();
+    let Some(span) = e.span() else {
+        return message;
+    };
+    let start = span.start.min(text.len());
+    let line = text[..start].matches('\n').count() + 1;
+    let column = start - text[..start].rfind('\n').map_or(0, |i| i + 1) + 1;
+    let snippet: String = text[start..span.end.clamp(start, text.len())]
+        .chars()
+        .take(60)
+        .collect();
+    let snippet = snippet.trim();
+    if snippet.is_empty() || message.contains(snippet) {
+        format!("line {line}, column {column}: {message}")
+    } else {
+        format!("line {line}, column {column}: {message} (`{snippet}`)")
     }
 }
 
@@ -304,5 +441,57 @@ mod tests {
             "{e}"
         );
         std::fs::remove_file(&dir).ok();
+    }
+
+    #[test]
+    fn a_duplicate_key_is_named_with_its_line() {
+        let p = std::env::temp_dir().join(format!("airsep-dup-{}.toml", std::process::id()));
+        std::fs::write(&p, "[sim]\nflights = 10\ndt_s = 5\nflights = 12\n").unwrap();
+        let e = RunConfig::load(Some(&p), &[]).unwrap_err().to_string();
+        assert!(
+            e.contains("duplicate key") && e.contains("line 4") && e.contains("flights"),
+            "{e}"
+        );
+        std::fs::remove_file(&p).ok();
+    }
+
+    #[test]
+    fn replay_smaller_than_a_batch_is_refused() {
+        let e = RunConfig::load(
+            None,
+            &["dqn.replay_capacity=10".into(), "dqn.batch_size=64".into()],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("dqn.replay_capacity") && e.contains("batch_size (64)"),
+            "{e}"
+        );
+        let e = RunConfig::load(
+            None,
+            &[
+                "dqn.replay_capacity=100".into(),
+                "dqn.learning_starts=500".into(),
+            ],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("dqn.learning_starts"), "{e}");
+    }
+
+    #[test]
+    fn digest_and_differences_follow_sim_dqn_and_seed_only() {
+        let base = RunConfig::default();
+        let mut dt = base.clone();
+        dt.sim.dt_s = 1.0;
+        let mut budget = base.clone();
+        budget.train.minutes = 3.0;
+        assert_ne!(base.digest(), dt.digest());
+        assert_eq!(base.digest(), budget.digest());
+        let d = base.shared_differences(&dt);
+        assert_eq!(d.len(), 1, "{d:?}");
+        assert_eq!(d[0].field, "sim.dt_s");
+        assert!(describe_differences(&d).contains("sim.dt_s = 5"), "{d:?}");
+        assert!(base.shared_differences(&budget).is_empty());
     }
 }

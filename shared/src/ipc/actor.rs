@@ -99,6 +99,7 @@ pub struct ActorStats {
 pub struct ActorEndpoint {
     run: RunName,
     actor_id: u32,
+    incarnation: u64,
     limits: IpcLimits,
     names: ServiceNames,
     transitions_pub: Publisher<Ipc, [TransitionRecord], TransitionHeader>,
@@ -187,6 +188,7 @@ impl ActorEndpoint {
         Ok(Self {
             run: run.clone(),
             actor_id,
+            incarnation: new_incarnation(),
             limits,
             names,
             transitions_pub,
@@ -219,6 +221,11 @@ impl ActorEndpoint {
         self.actor_id
     }
 
+    /// This process's incarnation, stamped on its handshake and everything it sends.
+    pub fn incarnation(&self) -> u64 {
+        self.incarnation
+    }
+
     /// Counters of what was sent and dropped so far.
     pub fn stats(&self) -> ActorStats {
         self.stats
@@ -236,6 +243,8 @@ impl ActorEndpoint {
         let name = &self.names.hello;
         let mut hello = *hello;
         hello.actor_id = self.actor_id;
+        hello.pid = std::process::id();
+        hello.incarnation = self.incarnation;
         let start = Instant::now();
         loop {
             let pending = self
@@ -365,6 +374,7 @@ impl ActorEndpoint {
         let name = &self.names.transitions;
         *sample.user_header_mut() = TransitionHeader {
             actor_id: self.actor_id,
+            incarnation: self.incarnation,
             count: len as u32,
             policy_version,
             sequence: self.sequence,
@@ -431,9 +441,14 @@ impl ActorEndpoint {
 
     /// Sends one episode report; false when it was dropped (and counted).
     pub fn send_episode(&mut self, report: &EpisodeReport) -> Result<bool, IpcError> {
+        let report = EpisodeReport {
+            actor_id: self.actor_id,
+            incarnation: self.incarnation,
+            ..*report
+        };
         let receivers = self
             .episodes_pub
-            .send_copy(*report)
+            .send_copy(report)
             .map_err(|e| IpcError::service(&self.names.episodes, "sending a report", e))?;
         if receivers == 0 {
             self.stats.dropped_episodes += 1;
@@ -505,4 +520,14 @@ impl ActorEndpoint {
             .map_err(|e| IpcError::service(&self.names.control, "listing its nodes", e))?;
         Ok(alive)
     }
+}
+
+/// An incarnation no other process of this machine has: the process id in the high
+/// half, the clock's nanoseconds in the low half (a restart gets a new pid or a new
+/// time). Identifies a process, it draws nothing, so it need not be seeded.
+fn new_incarnation() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() ^ (d.as_secs() as u32));
+    (u64::from(std::process::id()) << 32) | u64::from(nanos)
 }

@@ -52,7 +52,7 @@ pub enum IpcError {
         waited: Duration,
     },
     /// Another learner of the same run is alive.
-    #[error("run `{run}`: a learner is already running (pid {pid:?}, node `{node}`)")]
+    #[error("run `{run}`: a learner is already running ({}, node `{node}`)", pid.map_or_else(|| "pid unknown".to_string(), |p| format!("pid {p}")))]
     LearnerAlreadyRunning {
         /// The run.
         run: String,

@@ -61,7 +61,7 @@ pub struct LearnerEndpoint {
     hello_server: Server<Ipc, Hello, (), HelloAnswer, ()>,
     status: LearnerStatus,
     stats: LearnerStats,
-    last_sequence: HashMap<u32, u64>,
+    last_sequence: HashMap<(u32, u64), u64>,
     // Ports keep their service alive themselves; the factories are held so that the
     // services' settings stay inspectable and ports can be added later.
     _transitions: TransitionsFactory,
@@ -204,7 +204,8 @@ impl LearnerEndpoint {
         // Only gaps between slices this learner received count: what an actor sent
         // before this learner existed was never meant for it. A lower number means
         // the actor restarted and counts from 0 again.
-        if let Some(last) = self.last_sequence.insert(header.actor_id, header.sequence)
+        let sender = (header.actor_id, header.incarnation);
+        if let Some(last) = self.last_sequence.insert(sender, header.sequence)
             && header.sequence > last
         {
             self.stats.missed_batches += header.sequence - last - 1;
@@ -276,7 +277,7 @@ impl LearnerEndpoint {
     }
 
     /// Answers every pending handshake: accepted when [`check_compat`] finds `own` and
-    /// the actor's [`Hello`] compatible.
+    /// the actor's [`Hello`] compatible and no other live process has the actor's id.
     pub fn answer_hellos(&mut self, own: &Hello) -> Result<Vec<HelloOutcome>, IpcError> {
         self.answer_hellos_with(own, |_| Ok(()))
     }
@@ -289,6 +290,7 @@ impl LearnerEndpoint {
         mut decide: impl FnMut(&Hello) -> Result<(), String>,
     ) -> Result<Vec<HelloOutcome>, IpcError> {
         let mut outcomes = Vec::new();
+        let mut live: Vec<(u32, Option<i32>)> = Vec::new();
         loop {
             let Some(request) = self
                 .hello_server
@@ -301,10 +303,19 @@ impl LearnerEndpoint {
                 // The actor subscribed before it asked: delivering history now means it
                 // holds the newest weights and status by the time it reads the answer.
                 self.update_connections()?;
+                live = list_run_nodes(&self.run)?
+                    .into_iter()
+                    .filter(|n| n.alive)
+                    .filter_map(|n| match n.role() {
+                        Some(NodeRole::Actor(id)) => Some((id, n.pid)),
+                        _ => None,
+                    })
+                    .collect();
             }
             let hello = *request.payload();
             let verdict = check_compat(own, &hello)
                 .map_err(|m| m.to_string())
+                .and_then(|()| refuse_duplicate_id(&hello, &live))
                 .and_then(|()| decide(&hello));
             let version = self.status.weights_version;
             let answer = match &verdict {
@@ -374,10 +385,36 @@ impl LearnerEndpoint {
                 _ => None,
             })
             .collect();
-        for id in &ids {
-            self.last_sequence.remove(id);
-        }
+        self.last_sequence.retain(|(id, _), _| !ids.contains(id));
         Ok(ids)
+    }
+}
+
+/// Refuses `hello` when another live actor process of the run has its id (`live`: id
+/// and pid of every live actor node, the asking one included): two processes of one id
+/// would mix their reports and step counts.
+fn refuse_duplicate_id(hello: &Hello, live: &[(u32, Option<i32>)]) -> Result<(), String> {
+    let same_id: Vec<Option<i32>> = live
+        .iter()
+        .filter(|(id, _)| *id == hello.actor_id)
+        .map(|&(_, pid)| pid)
+        .collect();
+    let others: Vec<Option<i32>> = if hello.pid == 0 {
+        // Unknown sender pid: only a second node of the id tells.
+        same_id.into_iter().skip(1).collect()
+    } else {
+        same_id
+            .into_iter()
+            .filter(|&p| p != i32::try_from(hello.pid).ok())
+            .collect()
+    };
+    match others.first() {
+        None => Ok(()),
+        Some(pid) => Err(format!(
+            "actor id {} is already in use by a live actor process ({}); give every actor of a run its own --id",
+            hello.actor_id,
+            pid.map_or_else(|| "pid unknown".to_string(), |p| format!("pid {p}"))
+        )),
     }
 }
 

@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 pub const MAX_OBS_DIM: usize = 40;
 
 /// Version of the message formats in this module; part of the [`Hello`] handshake.
-pub const IPC_FORMAT_VERSION: u32 = 2;
+pub const IPC_FORMAT_VERSION: u32 = 3;
 
 /// Longest observation layout name a [`Hello`] can carry, in bytes.
 pub const MAX_LAYOUT_NAME: usize = 16;
@@ -137,7 +137,7 @@ impl TransitionRecord {
 /// User header of one slice of transitions.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("airsep::TransitionHeader/v1")]
+#[type_name("airsep::TransitionHeader/v2")]
 pub struct TransitionHeader {
     /// Actor that flew the transitions.
     pub actor_id: u32,
@@ -148,6 +148,8 @@ pub struct TransitionHeader {
     /// Per-actor batch counter, incremented for every batch the actor tried to send
     /// (dropped ones included), so the learner sees gaps.
     pub sequence: u64,
+    /// The sending actor process's incarnation (see [`Hello::incarnation`]).
+    pub incarnation: u64,
 }
 
 /// User header of the latest weights slice.
@@ -166,7 +168,7 @@ pub struct WeightsHeader {
 /// Metrics of one finished episode, from an actor to the learner.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, ZeroCopySend, Serialize, Deserialize)]
-#[type_name("airsep::EpisodeReport/v1")]
+#[type_name("airsep::EpisodeReport/v2")]
 pub struct EpisodeReport {
     /// Episode counter of the actor.
     pub episode: u64,
@@ -174,6 +176,10 @@ pub struct EpisodeReport {
     pub env_steps: u64,
     /// Weights version that flew the episode.
     pub policy_version: u64,
+    /// The sending actor process's incarnation (see [`Hello::incarnation`]): the
+    /// learner credits `env_steps` per (actor id, incarnation), so two processes (or
+    /// two lives) of one id never have their running totals mixed.
+    pub incarnation: u64,
     /// Total reward of the episode.
     pub reward: f64,
     /// Smallest separation seen between two flights, NM.
@@ -220,7 +226,7 @@ pub struct LearnerStatus {
 /// Description of one side of the actor/learner handshake.
 #[repr(C)]
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("airsep::Hello/v1")]
+#[type_name("airsep::Hello/v2")]
 pub struct Hello {
     /// [`IPC_FORMAT_VERSION`] of the sender.
     pub format_version: u32,
@@ -236,6 +242,15 @@ pub struct Hello {
     pub layer_count: u32,
     /// Network layer sizes, input first, output last.
     pub layers: [u32; MAX_LAYERS],
+    /// Process id of the sender (0: unknown), so the learner can tell this actor from
+    /// another live process of the same id.
+    pub pid: u32,
+    /// The actor process's incarnation: chosen at connection, different for every
+    /// process and every restart; stamped on all it sends.
+    pub incarnation: u64,
+    /// [`crate::run_config::RunConfig::digest`] of the sender's effective `[sim]`,
+    /// `[dqn]` and seed (0 when not from a run configuration).
+    pub config_digest: u64,
 }
 
 /// Why a [`Hello`] could not be built.
@@ -378,6 +393,11 @@ pub fn check_compat(expected: &Hello, found: &Hello) -> Result<(), Mismatch> {
         format!("{:?}", expected.layers()),
         format!("{:?}", found.layers()),
     );
+    cmp(
+        "config_digest (of [sim], [dqn] and seed: the actor's configuration differs from the run's config.toml)",
+        format!("{:016x}", expected.config_digest),
+        format!("{:016x}", found.config_digest),
+    );
     if differences.is_empty() {
         Ok(())
     } else {
@@ -388,7 +408,7 @@ pub fn check_compat(expected: &Hello, found: &Hello) -> Result<(), Mismatch> {
 /// The learner's answer to a [`Hello`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
-#[type_name("airsep::HelloAnswer/v1")]
+#[type_name("airsep::HelloAnswer/v2")]
 pub struct HelloAnswer {
     /// Newest weights version the learner has published (0: none yet).
     pub weights_version: u64,
@@ -401,7 +421,7 @@ pub struct HelloAnswer {
     /// Refusal reason, UTF-8 (cut at a character boundary when too long).
     pub reason: [u8; MAX_REASON],
     /// Explicit padding so the layout has no hidden bytes.
-    pub _pad: [u8; 4],
+    pub _pad: [u8; 8],
 }
 
 impl HelloAnswer {
@@ -413,7 +433,7 @@ impl HelloAnswer {
             reason_len: 0,
             learner,
             reason: [0; MAX_REASON],
-            _pad: [0; 4],
+            _pad: [0; 8],
         }
     }
 
@@ -458,17 +478,17 @@ mod tests {
             std::mem::size_of::<TransitionRecord>(),
             2 * 4 * MAX_OBS_DIM + 16
         );
-        assert_eq!(std::mem::size_of::<TransitionHeader>(), 24);
+        assert_eq!(std::mem::size_of::<TransitionHeader>(), 32);
         assert_eq!(std::mem::size_of::<WeightsHeader>(), 16);
-        assert_eq!(std::mem::size_of::<EpisodeReport>(), 7 * 8 + 8 * 4);
+        assert_eq!(std::mem::size_of::<EpisodeReport>(), 8 * 8 + 8 * 4);
         assert_eq!(std::mem::size_of::<LearnerStatus>(), 32);
         assert_eq!(
             std::mem::size_of::<Hello>(),
-            4 * 5 + MAX_LAYOUT_NAME + 4 * MAX_LAYERS
+            4 * 6 + MAX_LAYOUT_NAME + 4 * MAX_LAYERS + 2 * 8
         );
         assert_eq!(
             std::mem::size_of::<HelloAnswer>(),
-            16 + std::mem::size_of::<Hello>() + MAX_REASON + 4
+            16 + std::mem::size_of::<Hello>() + MAX_REASON + 8
         );
     }
 

@@ -307,6 +307,15 @@ impl fmt::Display for MemoryBill {
 }
 
 impl IpcLimits {
+    /// The limits every process of a training run opens its services with: the learner
+    /// and its actors must agree, so both take them from here.
+    pub fn for_run() -> Self {
+        Self {
+            send_timeout: Duration::from_millis(200),
+            ..Self::default()
+        }
+    }
+
     /// Checks the ranges: 1..=1024 actors, buffers 1..=4096, slices 1..=65536, timeout at
     /// most 1 s.
     pub fn validate(&self) -> Result<(), IpcError> {

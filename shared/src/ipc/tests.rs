@@ -74,6 +74,7 @@ fn transitions_arrive_with_their_headers() {
         100
     );
 
+    let incarnation = actor.incarnation();
     let mut got = Vec::new();
     let mut n = 0;
     // One pass takes at most the borrow limit (2 slices) from one actor.
@@ -95,19 +96,22 @@ fn transitions_arrive_with_their_headers() {
                 actor_id: 3,
                 count: 10,
                 policy_version: 7,
-                sequence: 0
+                sequence: 0,
+                incarnation,
             },
             TransitionHeader {
                 actor_id: 3,
                 count: 64,
                 policy_version: 8,
-                sequence: 1
+                sequence: 1,
+                incarnation,
             },
             TransitionHeader {
                 actor_id: 3,
                 count: 36,
                 policy_version: 8,
-                sequence: 2
+                sequence: 2,
+                incarnation,
             },
         ]
     );
@@ -137,6 +141,7 @@ fn episodes_arrive_intact() {
         episode: 42,
         env_steps: 12_345,
         policy_version: 9,
+        incarnation: actor.incarnation(),
         reward: -3.5,
         simultaneous_conflicts: 4,
         aircraft_conflicts: 2,

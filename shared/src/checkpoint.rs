@@ -415,6 +415,9 @@ pub fn load_policy(path: &Path) -> Result<(Mlp, ObsLayout), CheckpointError> {
     Ok((net, l))
 }
 
+/// A file's length and modification time: unchanged means still verified.
+type FileStamp = (u64, Option<SystemTime>);
+
 /// The checkpoints of one run: `ckpt-<env steps>.bin`, newest few valid ones kept.
 #[derive(Debug, Clone)]
 pub struct CheckpointDir {
@@ -422,7 +425,7 @@ pub struct CheckpointDir {
     keep: usize,
     // Files already verified, with the length and modification time they had then, so
     // pruning does not read every kept checkpoint again at each save.
-    verified: Arc<Mutex<HashMap<PathBuf, (u64, Option<SystemTime>)>>>,
+    verified: Arc<Mutex<HashMap<PathBuf, FileStamp>>>,
 }
 
 impl CheckpointDir {
@@ -435,7 +438,7 @@ impl CheckpointDir {
         }
     }
 
-    fn stamp(path: &Path) -> Option<(u64, Option<SystemTime>)> {
+    fn stamp(path: &Path) -> Option<FileStamp> {
         let meta = fs::metadata(path).ok()?;
         Some((meta.len(), meta.modified().ok()))
     }

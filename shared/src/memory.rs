@@ -52,7 +52,7 @@ pub struct MemoryNeed {
 )]
 pub struct MemoryError {
     /// The need.
-    pub need: MemoryNeed,
+    pub need: Box<MemoryNeed>,
     /// `dqn.replay_capacity`.
     pub capacity: usize,
     /// The limit, bytes.
@@ -120,7 +120,7 @@ impl MemoryNeed {
     ) -> Result<Self, MemoryError> {
         if self.total_bytes > u128::from(limit) {
             return Err(MemoryError {
-                need: self,
+                need: Box::new(self),
                 capacity: cfg.dqn.replay_capacity,
                 limit,
                 limit_origin: limit_origin.to_string(),

@@ -73,13 +73,14 @@ pub struct RunConfig {
 /// A configuration file or override that cannot be used.
 #[derive(Debug, Error)]
 pub enum RunConfigError {
-    /// The file could not be read.
-    #[error("{path}: {source}")]
+    /// The file could not be read (the cause is in the message, not chained, so it is
+    /// printed once).
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The TOML does not parse or does not fit the schema.
     #[error("{origin}: field `{field}`: {message}")]
@@ -113,9 +114,9 @@ impl RunConfig {
         let mut origin = "defaults".to_string();
         if let Some(path) = file {
             origin = path.display().to_string();
-            let text = std::fs::read_to_string(path).map_err(|source| RunConfigError::Io {
+            let text = std::fs::read_to_string(path).map_err(|cause| RunConfigError::Io {
                 path: origin.clone(),
-                source,
+                cause,
             })?;
             let over: toml::Value = toml::from_str(&text).map_err(|e| RunConfigError::Invalid {
                 origin: origin.clone(),

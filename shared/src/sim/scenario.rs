@@ -62,13 +62,14 @@ pub enum ScenarioError {
         /// Tries spent on that flight.
         tries: u32,
     },
-    /// The file could not be read.
-    #[error("{path}: {source}")]
+    /// The file could not be read (the cause is in the message, not chained as a
+    /// `source`, so `{:#}` prints it once).
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The file's content is wrong; `field` names where.
     #[error("{path}: field `{field}`: {message}")]
@@ -141,9 +142,9 @@ impl Scenario {
     /// overlaid with the file's `"config"` and its flight count).
     pub fn load(path: &Path, base: &SimConfig) -> Result<(Self, SimConfig), ScenarioError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
+        let text = std::fs::read_to_string(path).map_err(|cause| ScenarioError::Io {
             path: p.clone(),
-            source,
+            cause,
         })?;
         Self::parse(&text, &p, base)
     }

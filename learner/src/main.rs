@@ -4,6 +4,7 @@
 
 mod csv_log;
 mod eval_cmd;
+mod exit_code;
 mod export_cmd;
 mod plot_cmd;
 mod plot_common;
@@ -95,7 +96,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            ExitCode::from(exit_code::of(&e))
         }
     }
 }

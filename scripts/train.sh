@@ -18,6 +18,7 @@ usage: scripts/train.sh [--run NAME] [--actors N | --actors-per-core K] [--confi
   --actors N            actor processes (default: one per core beside the learner's, >= 1)
   --actors-per-core K   K actors per core instead (N = K x cores)
   --config FILE         TOML configuration ([sim], [dqn], [train]); see README
+  --preset NAME         named configuration: thesis, realistic-10/25/50 [+noise][+delay]
   --resume              continue the run from its newest valid checkpoint
   --runs-dir DIR        where runs live (default: runs)
   --envs-per-actor K    simulators per actor process (default: train.envs_per_actor)
@@ -31,6 +32,7 @@ RUN="run-$(date +%Y%m%d-%H%M%S)"
 ACTORS=""
 PER_CORE=""
 CONFIG=""
+PRESET=""
 RESUME=0
 RUNS_DIR="runs"
 ENVS=""
@@ -41,6 +43,7 @@ while [ $# -gt 0 ]; do
     --actors) ACTORS="${2:?--actors needs a number}"; shift 2 ;;
     --actors-per-core) PER_CORE="${2:?--actors-per-core needs a number}"; shift 2 ;;
     --config) CONFIG="$(abspath "${2:?--config needs a FILE}")"; shift 2 ;;
+    --preset) PRESET="${2:?--preset needs a NAME}"; shift 2 ;;
     --resume) RESUME=1; shift ;;
     --runs-dir) RUNS_DIR="$(abspath "${2:?--runs-dir needs a DIR}")"; shift 2 ;;
     --envs-per-actor) ENVS="${2:?--envs-per-actor needs a number}"; shift 2 ;;
@@ -80,6 +83,7 @@ echo $$ > "$DIR/train.pid"
 
 learner_cmd=("$BIN/airsep-learner" train --run "$RUN" --runs-dir "$RUNS_DIR")
 [ -n "$CONFIG" ] && learner_cmd+=(--config "$CONFIG")
+[ -n "$PRESET" ] && learner_cmd+=(--preset "$PRESET")
 log() { echo "train.sh: $*" | tee -a "$DIR/train.log" >&2; }
 
 LPID=""

@@ -62,12 +62,20 @@ pub struct ConfigArgs {
     /// Override any configuration value, e.g. --set sim.dt_s=2 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Named configuration (files under configs/): thesis, realistic-10, realistic-25,
+    /// realistic-50, each optionally with +noise and/or +delay; --config and --set apply on top.
+    #[arg(long, value_name = "NAME")]
+    pub preset: Option<String>,
 }
 
 impl ConfigArgs {
     /// The configuration these flags select, with extra overrides applied last.
     pub fn load(&self, extra: &[String]) -> anyhow::Result<airsep::run_config::RunConfig> {
-        let mut sets = self.set.clone();
+        let mut sets = match &self.preset {
+            Some(name) => airsep::preset::overrides(name)?,
+            None => Vec::new(),
+        };
+        sets.extend_from_slice(&self.set);
         sets.extend_from_slice(extra);
         Ok(airsep::run_config::RunConfig::load(
             self.config.as_deref(),

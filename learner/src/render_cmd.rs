@@ -42,6 +42,8 @@ enum State {
     Conflict,
     Arrived,
     Exited,
+    /// Not yet entered (continuous traffic): not drawn.
+    Pending,
 }
 
 impl State {
@@ -52,6 +54,7 @@ impl State {
             State::Conflict => "conflict",
             State::Arrived => "arrived",
             State::Exited => "exited",
+            State::Pending => "pending",
         }
     }
     fn colour(self) -> Rgb {
@@ -59,7 +62,7 @@ impl State {
             State::Clear => GREEN,
             State::Alert => ORANGE,
             State::Conflict => RED,
-            State::Arrived | State::Exited => GREY,
+            State::Arrived | State::Exited | State::Pending => GREY,
         }
     }
 }
@@ -107,6 +110,7 @@ fn snapshot(env: &Env) -> Snap {
             let state = match f.status {
                 FlightStatus::Arrived => State::Arrived,
                 FlightStatus::Exited => State::Exited,
+                FlightStatus::Pending => State::Pending,
                 FlightStatus::Active if in_conflict[i] => State::Conflict,
                 FlightStatus::Active if env.d_closest_m(i) < si.d_alert_m => State::Alert,
                 FlightStatus::Active => State::Clear,
@@ -243,9 +247,16 @@ fn scene(l: &Layout, snaps: &[Snap], k: usize) -> Scene {
         }],
     });
     for (i, f) in now.flights.iter().enumerate() {
+        if f.state == State::Pending {
+            continue;
+        }
         let colour = f.state.colour();
         let mut shapes = Vec::new();
-        let trail: Vec<(f64, f64)> = snaps[..=k].iter().map(|s| v.px(s.flights[i].pos)).collect();
+        let trail: Vec<(f64, f64)> = snaps[..=k]
+            .iter()
+            .filter(|s| s.flights[i].state != State::Pending)
+            .map(|s| v.px(s.flights[i].pos))
+            .collect();
         if trail.len() > 1 {
             shapes.push(Shape::Line {
                 class: "trail",

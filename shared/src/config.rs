@@ -139,6 +139,60 @@ pub struct SimConfig {
     /// convex sector). Training with it on teaches the DQN what its actions do behind
     /// the shield; `eval --policy NAME+shield` is the evaluation-side equivalent. Default false.
     pub exit_shield: bool,
+    /// Turn dynamics (docs/model.md, Realistic traffic): `"instant"` (the thesis, default)
+    /// or `"bank"` (commands flown at a bank-angle turn rate and an acceleration).
+    pub dynamics: Option<Dynamics>,
+    /// Bank angle of "bank" turns, degrees (default 25): turn rate g tan(bank) / V.
+    pub bank_deg: Option<f64>,
+    /// Speed change rate toward the commanded speed under "bank", kt/s (default 1).
+    pub accel_kt_s: Option<f64>,
+    /// Delay between an action and its effect, s (default 0; a multiple of dt_s).
+    pub response_delay_s: Option<f64>,
+    /// Traffic: `"snapshot"` (all flights at step 0, the thesis, default) or
+    /// `"continuous"` (Poisson entries on the boundary at a steady density).
+    pub traffic: Option<Traffic>,
+    /// Continuous traffic density, flights per 10,000 NM^2 (default 10).
+    pub density: Option<f64>,
+    /// Continuous traffic episode length, simulated minutes (default 60).
+    pub duration_min: Option<f64>,
+    /// An entering flight closer than this to an active one waits a step, NM (default 2 x d_min).
+    pub entry_sep_nm: Option<f64>,
+    /// Standard deviation of the observed position error of other flights, NM per axis (default 0).
+    pub noise_pos_nm: Option<f64>,
+    /// Standard deviation of the observed velocity error of other flights, kt per axis (default 0).
+    pub noise_vel_kt: Option<f64>,
+    /// Share of flights that fly direct and ignore every policy (default 0).
+    pub non_responding: Option<f64>,
+    /// MVP's conflict look-ahead, s (default: 300, the policy's own default).
+    pub mvp_lookahead_s: Option<f64>,
+    /// MVP's resolution zone radius, NM (default: d_alert, the thesis mapping).
+    pub mvp_rpz_nm: Option<f64>,
+    /// MVP's resolution margin on the zone (default 1.05).
+    pub mvp_margin: Option<f64>,
+    /// MVP holds a resolution until the pair is past CPA, then flies direct (default false).
+    pub mvp_hold_until_cpa: Option<bool>,
+}
+
+/// How commands become motion (docs/model.md, Realistic traffic).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Dynamics {
+    /// Turns and speed changes take effect at once (the thesis).
+    #[default]
+    Instant,
+    /// Actions set commanded track and speed, flown at a bank-angle turn rate and an acceleration.
+    Bank,
+}
+
+/// How flights come into the sector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Traffic {
+    /// Every flight exists at step 0 (the thesis).
+    #[default]
+    Snapshot,
+    /// A steady density held by Poisson entries on the boundary, for a fixed duration.
+    Continuous,
 }
 
 impl Default for SimConfig {
@@ -163,6 +217,21 @@ impl Default for SimConfig {
             reward: RewardConfig::default(),
             obs_layout: crate::obs::ObsLayout::default(),
             exit_shield: false,
+            dynamics: None,
+            bank_deg: None,
+            accel_kt_s: None,
+            response_delay_s: None,
+            traffic: None,
+            density: None,
+            duration_min: None,
+            entry_sep_nm: None,
+            noise_pos_nm: None,
+            noise_vel_kt: None,
+            non_responding: None,
+            mvp_lookahead_s: None,
+            mvp_rpz_nm: None,
+            mvp_margin: None,
+            mvp_hold_until_cpa: None,
         }
     }
 }
@@ -176,8 +245,68 @@ impl SimConfig {
         }
     }
 
-    /// The sector area range for this flight count, NM^2 (density held constant).
+    /// The turn dynamics in force.
+    pub fn dynamics(&self) -> Dynamics {
+        self.dynamics.unwrap_or_default()
+    }
+    /// Bank angle, degrees.
+    pub fn bank_deg(&self) -> f64 {
+        self.bank_deg.unwrap_or(25.0)
+    }
+    /// Acceleration toward the commanded speed, kt/s.
+    pub fn accel_kt_s(&self) -> f64 {
+        self.accel_kt_s.unwrap_or(1.0)
+    }
+    /// Response delay, s.
+    pub fn response_delay_s(&self) -> f64 {
+        self.response_delay_s.unwrap_or(0.0)
+    }
+    /// Response delay in whole steps.
+    pub fn response_delay_steps(&self) -> usize {
+        (self.response_delay_s() / self.dt_s).round() as usize
+    }
+    /// The traffic mode in force.
+    pub fn traffic(&self) -> Traffic {
+        self.traffic.unwrap_or_default()
+    }
+    /// Continuous traffic density, flights per 10,000 NM^2.
+    pub fn density(&self) -> f64 {
+        self.density.unwrap_or(10.0)
+    }
+    /// Continuous episode length, minutes.
+    pub fn duration_min(&self) -> f64 {
+        self.duration_min.unwrap_or(60.0)
+    }
+    /// Entry separation, NM.
+    pub fn entry_sep_nm(&self) -> f64 {
+        self.entry_sep_nm.unwrap_or(2.0 * self.min_separation_nm)
+    }
+    /// Observed position error, NM per axis.
+    pub fn noise_pos_nm(&self) -> f64 {
+        self.noise_pos_nm.unwrap_or(0.0)
+    }
+    /// Observed velocity error, kt per axis.
+    pub fn noise_vel_kt(&self) -> f64 {
+        self.noise_vel_kt.unwrap_or(0.0)
+    }
+    /// Share of non-responding flights.
+    pub fn non_responding(&self) -> f64 {
+        self.non_responding.unwrap_or(0.0)
+    }
+    /// The episode's step limit: `max_steps`, or the duration under continuous traffic.
+    pub fn episode_steps(&self) -> u32 {
+        match self.traffic() {
+            Traffic::Snapshot => self.max_steps,
+            Traffic::Continuous => (self.duration_min() * 60.0 / self.dt_s).ceil() as u32,
+        }
+    }
+
+    /// The sector area range for this flight count, NM^2 (density held constant). Under
+    /// continuous traffic the density sets the count, so the range is not scaled.
     pub fn area_range_nm2(&self) -> (f64, f64) {
+        if self.traffic() == Traffic::Continuous {
+            return (self.min_area_nm2, self.max_area_nm2);
+        }
         let k = self.flights as f64 / 10.0;
         (self.min_area_nm2 * k, self.max_area_nm2 * k)
     }
@@ -274,6 +403,81 @@ impl SimConfig {
         nonneg("reward.k_arrive", self.reward.k_arrive)?;
         nonneg("reward.k_exit", self.reward.k_exit)?;
         nonneg("reward.k_workload", self.reward.k_workload)?;
+        self.validate_realistic()
+    }
+
+    /// The realistic-traffic fields (docs/model.md, Realistic traffic).
+    fn validate_realistic(&self) -> Result<(), ConfigError> {
+        // Coordinates and steps far beyond any airspace overflow the geometry into NaN
+        // rewards that would still read as "conflict-free": bound them here.
+        if self.dt_s > 600.0 {
+            return Err(ConfigError::new("dt_s", "at most 600 s", self.dt_s));
+        }
+        if self.max_area_nm2 > 1e8 {
+            return Err(ConfigError::new(
+                "max_area_nm2",
+                "at most 1e8 NM^2",
+                self.max_area_nm2,
+            ));
+        }
+        if self.max_speed_kt > 5000.0 {
+            return Err(ConfigError::new(
+                "max_speed_kt",
+                "at most 5000 kt",
+                self.max_speed_kt,
+            ));
+        }
+        let opt = |field: &str, v: Option<f64>, ok: fn(f64) -> bool, expected: &str| match v {
+            Some(x) if !(x.is_finite() && ok(x)) => Err(ConfigError::new(field, expected, x)),
+            _ => Ok(()),
+        };
+        opt("bank_deg", self.bank_deg, |x| x > 0.0 && x < 60.0, "in (0, 60) degrees")?;
+        opt("accel_kt_s", self.accel_kt_s, |x| x > 0.0, "a finite number > 0")?;
+        opt(
+            "response_delay_s",
+            self.response_delay_s,
+            |x| (0.0..=3600.0).contains(&x),
+            "in [0, 3600] s",
+        )?;
+        let steps = self.response_delay_s() / self.dt_s;
+        if (steps - steps.round()).abs() > 1e-9 {
+            return Err(ConfigError::new(
+                "response_delay_s",
+                &format!("a multiple of dt_s = {}", self.dt_s),
+                self.response_delay_s(),
+            ));
+        }
+        opt(
+            "density",
+            self.density,
+            |x| x > 0.0 && x <= 1000.0,
+            "flights per 10,000 NM^2 in (0, 1000]",
+        )?;
+        opt(
+            "duration_min",
+            self.duration_min,
+            |x| x > 0.0 && x <= 10_000.0,
+            "minutes in (0, 10000]",
+        )?;
+        if self.traffic() == Traffic::Continuous && self.duration_min() * 60.0 < self.dt_s {
+            return Err(ConfigError::new(
+                "duration_min",
+                "at least one step (dt_s)",
+                self.duration_min(),
+            ));
+        }
+        opt("entry_sep_nm", self.entry_sep_nm, |x| x >= 0.0, "a finite number >= 0")?;
+        opt("noise_pos_nm", self.noise_pos_nm, |x| x >= 0.0, "a finite number >= 0")?;
+        opt("noise_vel_kt", self.noise_vel_kt, |x| x >= 0.0, "a finite number >= 0")?;
+        opt(
+            "non_responding",
+            self.non_responding,
+            |x| (0.0..=1.0).contains(&x),
+            "a fraction in [0, 1]",
+        )?;
+        opt("mvp_lookahead_s", self.mvp_lookahead_s, |x| x > 0.0, "a finite number > 0")?;
+        opt("mvp_rpz_nm", self.mvp_rpz_nm, |x| x > 0.0, "a finite number > 0")?;
+        opt("mvp_margin", self.mvp_margin, |x| x >= 1.0 && x <= 10.0, "in [1, 10]")?;
         Ok(())
     }
 }

@@ -15,6 +15,7 @@ pub mod metrics;
 pub mod nn;
 pub mod obs;
 pub mod policy;
+pub mod preset;
 pub mod reward;
 pub mod rollout;
 pub mod run_config;

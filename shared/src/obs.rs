@@ -177,6 +177,88 @@ pub fn write_own_row(
     out[4] = ((sc.v_max_mps - v_mps) / (sc.v_max_mps - sc.v_min_mps)) as f32;
 }
 
+/// What an ownship perceives of the closest intruder in one sector.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Contact {
+    /// Intruder position relative to the ownship, m.
+    pub rel_pos: Vec2,
+    /// Intruder velocity relative to the ownship, m/s.
+    pub rel_vel: Vec2,
+    /// Relative bearing, rad in (-pi, pi].
+    pub theta_rad: f64,
+    /// Distance, m.
+    pub d_m: f64,
+    /// The intruder's speed, m/s.
+    pub speed_mps: f64,
+}
+
+/// The ownship's own state, as its observation row needs it.
+#[derive(Debug, Clone, Copy)]
+pub struct OwnView<'a> {
+    /// Position, m.
+    pub pos: Vec2,
+    /// Distance to target, m.
+    pub d_target_m: f64,
+    /// Bearing to target, rad.
+    pub bearing_rad: f64,
+    /// Flown track, rad.
+    pub track_rad: f64,
+    /// Flown speed, m/s.
+    pub speed_mps: f64,
+    /// Distance to the closest intruder as perceived, m.
+    pub d_closest_m: f64,
+    /// The sector's vertices (for "boundary40").
+    pub vertices: &'a [Vec2],
+}
+
+/// Writes one flight's whole observation in `layout`: the sector rows (a contact or the
+/// empty filler), the ownship row, and the layout's extra rows.
+pub fn write_observation(
+    row: &mut [f32],
+    layout: ObsLayout,
+    sc: &ObsScales,
+    own: &OwnView,
+    contacts: &[Option<Contact>; NUM_SECTORS],
+) {
+    for (s, c) in contacts.iter().enumerate() {
+        let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
+        match c {
+            None => write_empty_row(out, sc, s),
+            Some(c) => write_sector_row(
+                out,
+                sc,
+                c.rel_pos,
+                c.rel_vel,
+                c.theta_rad,
+                c.d_m,
+                own.speed_mps,
+                c.speed_mps,
+            ),
+        }
+    }
+    write_own_row(
+        &mut row[NUM_SECTORS * SECTOR_FEATURES..THESIS35_DIM],
+        sc,
+        own.d_target_m,
+        own.d_closest_m,
+        own.track_rad,
+        own.bearing_rad,
+        own.speed_mps,
+    );
+    if layout == ObsLayout::Boundary40 {
+        let (d_exit, d_edge) =
+            boundary_distances(own.vertices, own.pos, Vec2::from_compass(own.track_rad));
+        write_boundary_row(
+            &mut row[THESIS35_DIM..],
+            sc,
+            crate::units::wrap_pi(own.track_rad - own.bearing_rad),
+            d_exit,
+            own.d_target_m,
+            d_edge,
+        );
+    }
+}
+
 /// Where a ray from `p` (inside the convex polygon `vertices`, either orientation) along
 /// the unit vector `u` leaves it, and how far `p` is from the nearest edge, both m:
 /// `(along-ray distance to the boundary, perpendicular distance to the nearest edge)`.

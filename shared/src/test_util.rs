@@ -33,6 +33,8 @@ pub fn flight(x: f64, y: f64, track_deg: f64, kt: f64) -> FlightInit {
         target: pos + Vec2::from_compass(t) * (150.0 * M_PER_NM),
         speed_mps: kt_to_mps(kt),
         track_rad: t,
+        entry_step: 0,
+        responding: true,
     }
 }
 
@@ -49,10 +51,7 @@ pub fn flight_off_course(x: f64, y: f64, track_deg: f64, target_deg: f64, kt: f6
 /// A simulator (default configuration) reset to these flights in the big square.
 pub fn env_with(flights: Vec<FlightInit>) -> Env {
     let mut env = Env::new(SimConfig::with_flights(flights.len())).unwrap();
-    env.reset_to(&Scenario {
-        airspace: big_square(),
-        flights,
-    });
+    env.reset_to(&Scenario::new(big_square(), flights));
     env
 }
 

@@ -34,10 +34,26 @@ const MIN_MISS_M: f64 = 10.0;
 
 /// Modified Voltage Potential: the summed resolution velocity of every predicted conflict,
 /// flown as the nearest action; back to target once the direct course is clear.
+///
+/// The simulator configuration may set BlueSky's settings (docs/model.md, Realistic
+/// traffic): `mvp_lookahead_s`, a protected zone `mvp_rpz_nm` (conflicts are predicted
+/// against it and resolved to `mvp_rpz_nm x mvp_margin`; without it, against d_alert and
+/// to d_alert x the resolution factor, the thesis mapping) and `mvp_hold_until_cpa`.
 #[derive(Debug, Default, Clone)]
 pub struct MvpPolicy {
     cfg: MvpConfig,
     nb: Neighbours,
+    /// Per flight: intruders it is resolving against and holds course for until past CPA.
+    held: Vec<Vec<u32>>,
+}
+
+/// The settings one episode flies with: the policy's tuning overlaid with the config's.
+#[derive(Debug, Clone, Copy)]
+struct Effective {
+    look_ahead_s: f64,
+    detect_m: f64,
+    resolve_m: f64,
+    hold: bool,
 }
 
 impl MvpPolicy {
@@ -50,7 +66,7 @@ impl MvpPolicy {
     pub fn with_config(cfg: MvpConfig) -> Self {
         Self {
             cfg,
-            nb: Neighbours::default(),
+            ..Self::default()
         }
     }
 
@@ -59,25 +75,59 @@ impl MvpPolicy {
         &self.cfg
     }
 
-    fn decide(&self, env: &Env, i: usize) -> u8 {
-        let flights = env.flights();
+    fn effective(&self, env: &Env) -> Effective {
+        let c = env.config();
         let si = env.si();
-        let f = &flights[i];
+        let (detect_m, resolve_m) = match c.mvp_rpz_nm {
+            Some(rpz) => {
+                let rpz_m = crate::units::nm_to_m(rpz);
+                (rpz_m, rpz_m * c.mvp_margin.unwrap_or(self.cfg.resolution_factor))
+            }
+            None => (
+                si.d_alert_m,
+                si.d_alert_m * c.mvp_margin.unwrap_or(self.cfg.resolution_factor),
+            ),
+        };
+        Effective {
+            look_ahead_s: c.mvp_lookahead_s.unwrap_or(self.cfg.look_ahead_s),
+            detect_m,
+            resolve_m,
+            hold: c.mvp_hold_until_cpa.unwrap_or(false),
+        }
+    }
+
+    fn decide(&mut self, env: &Env, i: usize, e: &Effective) -> u8 {
+        // The ownship knows its own state; intruders are as surveillance shows them.
+        let flights = env.seen_flights();
+        let f = &env.flights()[i];
         let intruders = self.nb.of(i);
-        let r_res = si.d_alert_m * self.cfg.resolution_factor;
         let mut dv = Vec2::default();
         let mut in_conflict = false;
         for &j in intruders {
             let g = &flights[j as usize];
             let (r, w) = (g.pos - f.pos, g.vel - f.vel);
-            if !predicts_conflict(r, w, si.d_alert_m, self.cfg.look_ahead_s) {
+            if !predicts_conflict(r, w, e.detect_m, e.look_ahead_s) {
                 continue;
             }
             in_conflict = true;
-            dv = dv + resolution(r, w, r_res) * self.cfg.share;
+            dv = dv + resolution(r, w, e.resolve_m) * self.cfg.share;
+            if e.hold && !self.held[i].contains(&j) {
+                self.held[i].push(j);
+            }
         }
         if in_conflict {
             return nearest_action(f, f.vel + dv, env);
+        }
+        if e.hold {
+            // BlueSky keeps the resolution until the pair is past CPA, then goes direct.
+            let env_flights = env.flights();
+            self.held[i].retain(|&j| {
+                let g = &env_flights[j as usize];
+                g.is_active() && (g.pos - f.pos).dot(g.vel - f.vel) < 0.0
+            });
+            if !self.held[i].is_empty() {
+                return Action::Keep.index();
+            }
         }
         if on_direct_track(f) {
             return Action::Keep.index();
@@ -85,12 +135,7 @@ impl MvpPolicy {
         let clear = |vel: Vec2| {
             intruders.iter().all(|&j| {
                 let g = &flights[j as usize];
-                !predicts_conflict(
-                    g.pos - f.pos,
-                    g.vel - vel,
-                    si.d_alert_m,
-                    self.cfg.look_ahead_s,
-                )
+                !predicts_conflict(g.pos - f.pos, g.vel - vel, e.detect_m, e.look_ahead_s)
             })
         };
         // Turning back while the direct course is still in conflict would undo the
@@ -147,7 +192,19 @@ impl Policy for MvpPolicy {
     }
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.nb.build(env);
-        super::act_each_active(env, actions, |i| self.decide(env, i));
+        let e = self.effective(env);
+        let n = env.flights().len();
+        if env.step_count() == 0 || self.held.len() != n {
+            self.held.iter_mut().for_each(Vec::clear);
+            self.held.resize_with(n, Vec::new);
+        }
+        for (i, f) in env.flights().iter().enumerate() {
+            actions[i] = if f.is_active() {
+                self.decide(env, i, &e)
+            } else {
+                0
+            };
+        }
     }
 }
 

@@ -153,9 +153,10 @@ impl RoaPolicy {
     }
 
     fn decide(&self, env: &Env, i: usize) -> u8 {
-        let flights = env.flights();
+        // The ownship knows its own state; intruders are as surveillance shows them.
+        let flights = env.seen_flights();
         let si = env.si();
-        let f = &flights[i];
+        let f = &env.flights()[i];
         let intruders = self.nb.of(i);
         let clear = |vel: Vec2| {
             intruders.iter().all(|&j| {

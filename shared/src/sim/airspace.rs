@@ -19,6 +19,9 @@ pub enum AirspaceError {
     /// The vertices do not make a convex polygon in order.
     #[error("the polygon is not convex (vertex {0} turns the other way)")]
     NotConvex(usize),
+    /// The vertices wind around more than once (a star such as a pentagram).
+    #[error("the polygon crosses itself (its edges wind around more than once)")]
+    SelfIntersecting,
     /// The hull never reached the minimum area.
     #[error("no hull reached the minimum area after {0} points")]
     AreaNotReached(usize),
@@ -52,13 +55,21 @@ impl Airspace {
             v.reverse();
         }
         let n = v.len();
+        // Left turns everywhere are not enough: a pentagram turns left at every vertex
+        // but twice around. A simple convex polygon turns exactly once.
+        let mut turning_rad = 0.0;
         for i in 0..n {
             let a = v[i];
             let b = v[(i + 1) % n];
             let c = v[(i + 2) % n];
-            if (b - a).cross(c - b) < 0.0 {
+            let (e1, e2) = (b - a, c - b);
+            if e1.cross(e2) < 0.0 {
                 return Err(AirspaceError::NotConvex((i + 1) % n));
             }
+            turning_rad += e1.cross(e2).atan2(e1.dot(e2));
+        }
+        if (turning_rad - std::f64::consts::TAU).abs() > 1e-6 {
+            return Err(AirspaceError::SelfIntersecting);
         }
         let mut cum_len = Vec::with_capacity(n + 1);
         let mut acc = 0.0;
@@ -147,14 +158,34 @@ impl Airspace {
         true
     }
 
+    /// How far `p` lies outside the sector, m (0 inside): the largest outward distance
+    /// to an edge's line, exact enough to tell "on the boundary" from "outside".
+    pub fn distance_outside_m(&self, p: Vec2) -> f64 {
+        let n = self.vertices.len();
+        let mut worst: f64 = 0.0;
+        for i in 0..n {
+            let (a, b) = (self.vertices[i], self.vertices[(i + 1) % n]);
+            let e = b - a;
+            // Counter-clockwise: the inside is to the left, so outward is a negative cross.
+            worst = worst.max(-e.cross(p - a) / e.norm());
+        }
+        worst
+    }
+
+    /// The edge (from vertex i to i+1) holding arc length `s` from vertex 0 (wrapping).
+    pub fn edge_at_arc(&self, s: f64) -> usize {
+        let s = s.rem_euclid(self.perimeter_m());
+        match self.cum_len.binary_search_by(|c| c.total_cmp(&s)) {
+            Ok(i) => i.min(self.vertices.len() - 1),
+            Err(i) => i - 1,
+        }
+    }
+
     /// The boundary point at arc length `s` from vertex 0 (wrapping).
     pub fn point_at_arc(&self, s: f64) -> Vec2 {
         let per = self.perimeter_m();
         let s = s.rem_euclid(per);
-        let i = match self.cum_len.binary_search_by(|c| c.total_cmp(&s)) {
-            Ok(i) => i.min(self.vertices.len() - 1),
-            Err(i) => i - 1,
-        };
+        let i = self.edge_at_arc(s);
         let a = self.vertices[i];
         let b = self.vertices[(i + 1) % self.vertices.len()];
         let len = self.cum_len[i + 1] - self.cum_len[i];

@@ -1,15 +1,21 @@
-//! One episode of the simulator: the step of SPEC 3, with observation, reward and metrics.
+//! One episode of the simulator: the step of SPEC 3, with observation, reward and
+//! metrics, and the realistic-traffic mechanics (docs/model.md, Realistic traffic):
+//! bank dynamics, response delay, continuous entries, surveillance noise, non-responding
+//! flights and loss-of-separation events.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use super::airspace::Airspace;
+use super::dynamics::{Bank, G_MPS2, Steps, steer};
+use super::los::TrafficStats;
+use super::noise::Surveillance;
 use super::scenario::{Scenario, ScenarioError};
 use super::spatial::{NeighbourGrid, Pair};
-use crate::config::{ConfigError, SimConfig};
+use crate::config::{ConfigError, Dynamics, SimConfig, Traffic};
 use crate::geometry::{Vec2, bearing_rad, velocity};
 use crate::metrics::EpisodeMetrics;
-use crate::obs::{
-    NUM_SECTORS, ObsLayout, ObsScales, SECTOR_FEATURES, THESIS35_DIM, boundary_distances,
-    sector_of, write_boundary_row, write_empty_row, write_own_row, write_sector_row,
-};
+use crate::obs::{Contact, NUM_SECTORS, ObsLayout, ObsScales, OwnView, sector_of, write_observation};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::sim::action::{Action, NUM_ACTIONS};
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi, wrap_pi};
@@ -24,6 +30,8 @@ pub enum FlightStatus {
     Arrived,
     /// Left the sector elsewhere.
     Exited,
+    /// Not yet entered (continuous traffic): takes no part until its entry step.
+    Pending,
 }
 
 /// A flight's state, SI.
@@ -45,6 +53,14 @@ pub struct Flight {
     pub flown_m: f64,
     /// Straight-line distance from start to target, m.
     pub planned_m: f64,
+    /// Commanded track under bank dynamics, rad (the flown track under instant ones).
+    pub cmd_track_rad: f64,
+    /// Commanded speed under bank dynamics, m/s.
+    pub cmd_speed_mps: f64,
+    /// The step the flight is due to enter (0: present at reset).
+    pub entry_step: u32,
+    /// False for a non-responding flight (flies direct, ignores every policy).
+    pub responding: bool,
 }
 
 impl Flight {
@@ -78,6 +94,10 @@ pub struct SiConfig {
     pub tol_m: f64,
     /// Observation scales.
     pub scales: ObsScales,
+    /// Bank dynamics, when in force.
+    pub bank: Option<Bank>,
+    /// Entry separation of continuous traffic, m.
+    pub entry_sep_m: f64,
 }
 
 impl SiConfig {
@@ -90,6 +110,10 @@ impl SiConfig {
             v_max_mps: kt_to_mps(c.max_speed_kt),
             tcpa_cap_s: c.tcpa_cap_min * 60.0,
         };
+        let bank = (c.dynamics() == Dynamics::Bank).then(|| Bank {
+            g_tan_bank_mps2: G_MPS2 * c.bank_deg().to_radians().tan(),
+            accel_mps2: kt_to_mps(c.accel_kt_s()),
+        });
         Self {
             dt_s: c.dt_s,
             d_min_m: scales.d_min_m,
@@ -101,6 +125,18 @@ impl SiConfig {
             speed_step_mps: kt_to_mps(c.speed_step_kt),
             tol_m: nm_to_m(c.arrival_tolerance_nm()),
             scales,
+            bank,
+            entry_sep_m: nm_to_m(c.entry_sep_nm()),
+        }
+    }
+
+    /// The steering increments of the actions.
+    pub fn steps(&self) -> Steps {
+        Steps {
+            turn_rad: self.turn_step_rad,
+            speed_mps: self.speed_step_mps,
+            v_min_mps: self.v_min_mps,
+            v_max_mps: self.v_max_mps,
         }
     }
 }
@@ -108,21 +144,38 @@ impl SiConfig {
 /// A track change below this (rad) is float noise, not a turn.
 const TURN_EPS_RAD: f64 = 1e-6;
 
-/// The simulator: one episode at a time, reused across resets without reallocating.
-/// Track and speed of flight `f` after action `a` (turns and speed changes are
-/// instantaneous, SPEC 5).
-fn steer(f: &Flight, a: Action, si: &SiConfig) -> (f64, f64) {
-    let (track, speed) = (f.track_rad, f.speed_mps);
-    match a {
-        Action::Keep => (track, speed),
-        Action::Direct => (bearing_rad(f.pos, f.target), speed),
-        Action::Right(k) => (wrap_2pi(track + k as f64 * si.turn_step_rad), speed),
-        Action::Left(k) => (wrap_2pi(track - k as f64 * si.turn_step_rad), speed),
-        Action::Faster => (track, (speed + si.speed_step_mps).min(si.v_max_mps)),
-        Action::Slower => (track, (speed - si.speed_step_mps).max(si.v_min_mps)),
+/// Flight `f`'s motion over one step under action `a`: new (position, track, speed,
+/// commanded track, commanded speed, distance flown).
+fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f64) {
+    let st = si.steps();
+    match si.bank {
+        None => {
+            // Turns and speed changes are instantaneous (SPEC 5).
+            let (track, speed) = steer(f.track_rad, f.speed_mps, f.pos, f.target, a, &st);
+            let vel = if track != f.track_rad || speed != f.speed_mps {
+                velocity(speed, track)
+            } else {
+                f.vel
+            };
+            (f.pos + vel * si.dt_s, track, speed, track, speed, speed * si.dt_s)
+        }
+        Some(bank) => {
+            // Turns relative to the flown track, speed steps relative to the command;
+            // "keep" leaves the commands in force so a turn in progress completes.
+            let (cmd_track, _) = steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
+            let cmd_track = if a == Action::Keep || matches!(a, Action::Faster | Action::Slower) {
+                f.cmd_track_rad
+            } else {
+                cmd_track
+            };
+            let (_, cmd_speed) = steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
+            let m = bank.fly(f.pos, f.track_rad, f.speed_mps, cmd_track, cmd_speed, si.dt_s);
+            (m.pos, m.track_rad, m.speed_mps, cmd_track, cmd_speed, m.flown_m)
+        }
     }
 }
 
+/// The simulator: one episode at a time, reused across resets without reallocating.
 #[derive(Debug, Clone)]
 pub struct Env {
     cfg: SimConfig,
@@ -133,25 +186,38 @@ pub struct Env {
     step: u32,
     over: bool,
     positions: Vec<Vec2>,
+    /// Active flights, ascending; only they (and those just done) cost work per step.
     active_ids: Vec<u32>,
+    /// Flights that acted in the last step, ascending.
+    acted_ids: Vec<u32>,
     grid: NeighbourGrid,
     pairs: Vec<Pair>,
     d_closest_m: Vec<f64>,
-    /// Per flight and sector: (distance, intruder, theta) of the closest intruder.
+    /// Per flight and sector: (distance, intruder, theta) of the closest intruder, as seen.
     best: Vec<[(f64, u32, f64); NUM_SECTORS]>,
+    /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
+    d_closest_seen_m: Vec<f64>,
     obs: Vec<f32>,
     rewards: Vec<f32>,
     acted: Vec<bool>,
     terminal: Vec<bool>,
-    /// The actions flown in the last step: as given, or "direct" where the exit shield
-    /// (`SimConfig::exit_shield`) replaced one.
+    /// The actions flown in the last step: as given (after the response delay), "direct"
+    /// for non-responding flights, or "direct" where the exit shield replaced one.
     flown: Vec<u8>,
-    /// Whether flight i's last action changed its track or speed.
+    /// Actions given but not yet in effect (response delay), oldest first.
+    delayed: std::collections::VecDeque<Vec<u8>>,
+    /// Whether flight i's last action changed its track or speed (or their commands).
     changed: Vec<bool>,
     /// Each flight's distance-to-target reduction in the last step, m.
     progress_m: Vec<f64>,
     conflict_pairs: Vec<(u32, u32)>,
+    /// This step's conflict pairs with their distances, for LoS events.
+    conflict_d: Vec<((u32, u32), f64)>,
     ever_in_conflict: Vec<u64>,
+    /// The first flight not yet entered (flights are in order of entry step).
+    next_entry: usize,
+    surveillance: Surveillance,
+    traffic: TrafficStats,
     metrics: EpisodeMetrics,
 }
 
@@ -161,6 +227,10 @@ impl Env {
         cfg.validate()?;
         let si = SiConfig::from_config(&cfg);
         let layout = cfg.obs_layout;
+        let surveillance = Surveillance::new(
+            nm_to_m(cfg.noise_pos_nm()),
+            kt_to_mps(cfg.noise_vel_kt()),
+        );
         Ok(Self {
             cfg,
             si,
@@ -171,19 +241,26 @@ impl Env {
             over: true,
             positions: Vec::new(),
             active_ids: Vec::new(),
+            acted_ids: Vec::new(),
             grid: NeighbourGrid::default(),
             pairs: Vec::new(),
             d_closest_m: Vec::new(),
             best: Vec::new(),
+            d_closest_seen_m: Vec::new(),
             obs: Vec::new(),
             rewards: Vec::new(),
             acted: Vec::new(),
             terminal: Vec::new(),
             flown: Vec::new(),
+            delayed: std::collections::VecDeque::new(),
             changed: Vec::new(),
             progress_m: Vec::new(),
             conflict_pairs: Vec::new(),
+            conflict_d: Vec::new(),
             ever_in_conflict: Vec::new(),
+            next_entry: 0,
+            surveillance,
+            traffic: TrafficStats::default(),
             metrics: EpisodeMetrics::default(),
         })
     }
@@ -206,15 +283,34 @@ impl Env {
             speed_mps: f.speed_mps,
             track_rad: wrap_2pi(f.track_rad),
             target: f.target,
-            status: FlightStatus::Active,
+            status: if f.entry_step == 0 {
+                FlightStatus::Active
+            } else {
+                FlightStatus::Pending
+            },
             flown_m: 0.0,
             planned_m: (f.target - f.position).norm(),
+            cmd_track_rad: wrap_2pi(f.track_rad),
+            cmd_speed_mps: f.speed_mps,
+            entry_step: f.entry_step,
+            responding: f.responding,
         }));
+        self.next_entry = self
+            .flights
+            .iter()
+            .position(|f| f.status == FlightStatus::Pending)
+            .unwrap_or(n);
         self.airspace = Some(s.airspace.clone());
         self.step = 0;
         self.over = false;
-        self.positions.resize(n, Vec2::default());
+        self.positions.clear();
+        self.positions.extend(self.flights.iter().map(|f| f.pos));
+        self.active_ids.clear();
+        self.active_ids
+            .extend((0..n as u32).filter(|&i| self.flights[i as usize].is_active()));
+        self.acted_ids.clear();
         self.d_closest_m.resize(n, 0.0);
+        self.d_closest_seen_m.resize(n, 0.0);
         self.best.resize(n, [(0.0, 0, 0.0); NUM_SECTORS]);
         self.obs.clear();
         self.obs.resize(n * self.layout.dim(), 0.0);
@@ -230,14 +326,60 @@ impl Env {
         self.progress_m.resize(n, 0.0);
         self.ever_in_conflict.clear();
         self.ever_in_conflict.resize((n * n).div_ceil(64), 0);
+        self.delayed.clear();
+        self.surveillance.reset(ChaCha8Rng::seed_from_u64(s.noise_seed), n);
+        self.traffic.clear();
+        self.traffic.flights = (self.next_entry) as u32;
+        self.traffic.responding_flights =
+            self.flights[..self.next_entry].iter().filter(|f| f.responding).count() as u32;
         self.metrics = EpisodeMetrics {
             min_separation_nm: self.cfg.detection_radius_nm,
             ..Default::default()
         };
+        self.surveillance.observe(&self.flights, &self.active_ids);
         self.observe();
-        self.over = self.flights.iter().all(|f| !f.is_active());
+        self.over = self.active_ids.is_empty() && self.next_entry == n;
         if self.over {
             self.finish();
+        }
+    }
+
+    /// The actions that take effect this step: `actions` after the response delay (none
+    /// yet in effect means "keep"), "direct" for non-responding flights, then the exit
+    /// shield.
+    fn flown_actions_of(&mut self, actions: &[u8]) {
+        let n = self.flights.len();
+        self.flown.clear();
+        let delay = self.cfg.response_delay_steps();
+        if delay == 0 {
+            self.flown.extend_from_slice(&actions[..n]);
+        } else {
+            let mut buf = if self.delayed.len() > delay {
+                self.delayed.pop_front().expect("non-empty")
+            } else {
+                Vec::with_capacity(n)
+            };
+            buf.clear();
+            buf.extend_from_slice(&actions[..n]);
+            self.delayed.push_back(buf);
+            if self.delayed.len() > delay {
+                self.flown.extend_from_slice(&self.delayed[0]);
+            } else {
+                self.flown.resize(n, Action::Keep.index());
+            }
+        }
+        for &i in &self.active_ids {
+            if !self.flights[i as usize].responding {
+                self.flown[i as usize] = Action::Direct.index();
+            }
+        }
+        if self.cfg.exit_shield {
+            for k in 0..self.active_ids.len() {
+                let i = self.active_ids[k] as usize;
+                if self.would_exit(i, self.flown[i]) {
+                    self.flown[i] = Action::Direct.index();
+                }
+            }
         }
     }
 
@@ -251,82 +393,135 @@ impl Env {
         assert!(actions.len() >= self.flights.len(), "one action per flight");
         let si = self.si;
         let mut acted_count = 0usize;
-        self.flown.clear();
-        self.flown.extend_from_slice(&actions[..self.flights.len()]);
-        if self.cfg.exit_shield {
-            for i in 0..self.flights.len() {
-                let a = self.flown[i];
-                if self.flights[i].is_active() && self.would_exit(i, a) {
-                    self.flown[i] = Action::Direct.index();
-                }
-            }
-        }
-        for (i, f) in self.flights.iter_mut().enumerate() {
-            self.acted[i] = f.is_active();
+        self.flown_actions_of(actions);
+        // Flights that acted last step return to "did not act" unless they act again.
+        for &i in &self.acted_ids {
+            let i = i as usize;
+            self.acted[i] = false;
             self.terminal[i] = false;
             self.changed[i] = false;
             self.rewards[i] = 0.0;
-            if !f.is_active() {
-                continue;
-            }
+        }
+        std::mem::swap(&mut self.acted_ids, &mut self.active_ids);
+        for &id in &self.acted_ids {
+            let i = id as usize;
+            let f = &mut self.flights[i];
+            self.acted[i] = true;
             acted_count += 1;
             let a = self.flown[i];
             assert!((a as usize) < NUM_ACTIONS, "action {a} out of range");
-            self.metrics.action_counts[a as usize] += 1;
             let old_track = f.track_rad;
             let old_speed = f.speed_mps;
-            (f.track_rad, f.speed_mps) = steer(f, Action::from_index(a), &si);
-            let turned = wrap_pi(f.track_rad - old_track).abs() > TURN_EPS_RAD;
-            if turned {
-                self.metrics.turns += 1;
+            let (old_cmd_track, old_cmd_speed) = (f.cmd_track_rad, f.cmd_speed_mps);
+            let (pos, track, speed, cmd_track, cmd_speed, flown) =
+                advance(f, Action::from_index(a), &si);
+            // Under bank dynamics a turn is a command that changes the commanded track;
+            // under instant ones the two are the same thing.
+            let turned = wrap_pi(cmd_track - old_cmd_track).abs() > TURN_EPS_RAD;
+            if f.responding {
+                self.metrics.action_counts[a as usize] += 1;
+                if turned {
+                    self.metrics.turns += 1;
+                    self.traffic.turns += 1;
+                }
             }
-            self.changed[i] = turned || f.speed_mps != old_speed;
+            self.changed[i] = turned || cmd_speed != old_cmd_speed;
+            (f.track_rad, f.speed_mps) = (track, speed);
+            (f.cmd_track_rad, f.cmd_speed_mps) = (cmd_track, cmd_speed);
             if f.track_rad != old_track || f.speed_mps != old_speed {
                 f.vel = velocity(f.speed_mps, f.track_rad);
             }
             let before = (f.target - f.pos).norm();
-            f.pos = f.pos + f.vel * si.dt_s;
+            f.pos = pos;
             self.progress_m[i] = before - (f.target - f.pos).norm();
-            f.flown_m += f.speed_mps * si.dt_s;
+            f.flown_m += flown;
         }
         let airspace = self.airspace.as_ref().expect("reset before step");
-        for (i, f) in self.flights.iter_mut().enumerate() {
-            if !self.acted[i] {
-                continue;
-            }
+        self.active_ids.clear();
+        for &id in &self.acted_ids {
+            let i = id as usize;
+            let f = &mut self.flights[i];
+            self.positions[i] = f.pos;
             if (f.target - f.pos).norm2() <= si.tol_m * si.tol_m {
                 f.status = FlightStatus::Arrived;
                 self.terminal[i] = true;
             } else if !airspace.contains(f.pos) {
                 f.status = FlightStatus::Exited;
                 self.terminal[i] = true;
+            } else {
+                self.active_ids.push(id);
             }
         }
+        self.traffic.flight_s += acted_count as f64 * si.dt_s;
+        self.traffic.responding_flight_s += self
+            .acted_ids
+            .iter()
+            .filter(|&&i| self.flights[i as usize].responding)
+            .count() as f64
+            * si.dt_s;
         self.step += 1;
+        self.enter_due();
+        self.surveillance.observe(&self.flights, &self.active_ids);
         self.observe();
         if acted_count > 0 {
-            let sum: f64 = self.rewards.iter().map(|&r| r as f64).sum();
+            // In id order, as a sum over every flight (the others hold 0) would be.
+            let sum: f64 = self.acted_ids.iter().map(|&i| self.rewards[i as usize] as f64).sum();
             self.metrics.reward += sum / acted_count as f64;
         }
         self.metrics.steps = self.step;
-        let all_done = self.flights.iter().all(|f| !f.is_active());
-        if all_done || self.step >= self.cfg.max_steps {
+        let all_done = self.active_ids.is_empty();
+        let ended = match self.cfg.traffic() {
+            Traffic::Snapshot => all_done || self.step >= self.cfg.max_steps,
+            Traffic::Continuous => self.step >= self.cfg.episode_steps(),
+        };
+        if ended {
             self.over = true;
             self.finish();
         }
     }
 
-    /// SPEC 3 steps 4-5: separation, conflicts, observation and reward.
+    /// Continuous traffic: flights due by this step enter unless an active flight is
+    /// within the entry separation, in which case they wait a step (counted).
+    fn enter_due(&mut self) {
+        let sep2 = self.si.entry_sep_m * self.si.entry_sep_m;
+        let mut entered = false;
+        let mut i = self.next_entry;
+        while i < self.flights.len() && self.flights[i].entry_step <= self.step {
+            if self.flights[i].status == FlightStatus::Pending {
+                let p = self.flights[i].pos;
+                let clear = self
+                    .active_ids
+                    .iter()
+                    .all(|&g| (self.flights[g as usize].pos - p).norm2() >= sep2);
+                if clear {
+                    self.flights[i].status = FlightStatus::Active;
+                    self.active_ids.push(i as u32);
+                    self.positions[i] = p;
+                    entered = true;
+                    self.traffic.flights += 1;
+                    self.traffic.responding_flights += u32::from(self.flights[i].responding);
+                } else {
+                    self.traffic.entry_waits += 1;
+                }
+            }
+            i += 1;
+        }
+        while self.next_entry < self.flights.len()
+            && self.flights[self.next_entry].status != FlightStatus::Pending
+        {
+            self.next_entry += 1;
+        }
+        if entered {
+            // A flight held back by the entry separation can enter after a later one.
+            self.active_ids.sort_unstable();
+        }
+    }
+
+    /// SPEC 3 steps 4-5: separation, conflicts and reward from the true state; the
+    /// observation from what each flight perceives of the others.
     fn observe(&mut self) {
         let si = self.si;
         let n = self.flights.len();
-        self.active_ids.clear();
-        for (i, f) in self.flights.iter().enumerate() {
-            self.positions[i] = f.pos;
-            if f.is_active() {
-                self.active_ids.push(i as u32);
-            }
-        }
         self.grid.pairs_within(
             &self.positions,
             &self.active_ids,
@@ -334,11 +529,14 @@ impl Env {
             &mut self.pairs,
         );
         self.conflict_pairs.clear();
+        self.conflict_d.clear();
         const EMPTY: (f64, u32, f64) = (f64::INFINITY, u32::MAX, 0.0);
         for &i in &self.active_ids {
             self.d_closest_m[i as usize] = si.d_det_m;
+            self.d_closest_seen_m[i as usize] = si.d_det_m;
             self.best[i as usize] = [EMPTY; NUM_SECTORS];
         }
+        let noisy = self.surveillance.is_on();
         let mut min_sep_m = f64::INFINITY;
         for p in &self.pairs {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
@@ -347,93 +545,99 @@ impl Env {
             self.d_closest_m[j] = self.d_closest_m[j].min(d);
             if d < si.d_min_m {
                 self.conflict_pairs.push((p.i, p.j));
+                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
                 let bit = i * n + j;
                 self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
             for (own, other) in [(i, j), (j, i)] {
                 let fo = &self.flights[own];
-                let theta = wrap_pi(bearing_rad(fo.pos, self.flights[other].pos) - fo.track_rad);
+                let seen = if noisy {
+                    self.surveillance.seen(other).pos
+                } else {
+                    self.flights[other].pos
+                };
+                let d_seen = if noisy { (seen - fo.pos).norm() } else { d };
+                self.d_closest_seen_m[own] = self.d_closest_seen_m[own].min(d_seen);
+                let theta = wrap_pi(bearing_rad(fo.pos, seen) - fo.track_rad);
                 let slot = &mut self.best[own][sector_of(theta)];
                 // Ties broken by id so the grid's pair order cannot change the result.
-                if d < slot.0 || (d == slot.0 && (other as u32) < slot.1) {
-                    *slot = (d, other as u32, theta);
+                if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
+                    *slot = (d_seen, other as u32, theta);
                 }
             }
         }
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
+        self.traffic.update_los(&self.conflict_d, self.step);
+        self.rewards_and_observations();
+    }
 
+    /// Each acting flight's reward and each active flight's observation row.
+    fn rewards_and_observations(&mut self) {
+        let si = self.si;
         let dim = self.layout.dim();
-        let k = self.cfg.reward.clone();
-        for i in 0..n {
+        let k = &self.cfg.reward;
+        let airspace = self.airspace.as_ref().expect("reset before observe");
+        let noisy = self.surveillance.is_on();
+        for &id in &self.acted_ids {
+            let i = id as usize;
+            let f = &self.flights[i];
+            let bearing = bearing_rad(f.pos, f.target);
+            let err = wrap_pi(f.track_rad - bearing).abs();
+            let r = step_reward(
+                k,
+                err,
+                self.d_closest_m[i],
+                si.d_min_m,
+                si.d_alert_m,
+                self.terminal[i],
+            ) + shaping_reward(
+                k,
+                self.progress_m[i] / (si.v_max_mps * si.dt_s),
+                f.status == FlightStatus::Arrived,
+                f.status == FlightStatus::Exited,
+            ) - workload_penalty(k, self.changed[i]);
+            self.rewards[i] = r as f32;
+            if !f.is_active() {
+                self.obs[i * dim..(i + 1) * dim].fill(0.0);
+            }
+        }
+        for &id in &self.active_ids {
+            let i = id as usize;
             let f = self.flights[i];
             let row = &mut self.obs[i * dim..(i + 1) * dim];
             let bearing = bearing_rad(f.pos, f.target);
-            if self.acted[i] {
-                let err = wrap_pi(f.track_rad - bearing).abs();
-                let r = step_reward(
-                    &k,
-                    err,
-                    self.d_closest_m[i],
-                    si.d_min_m,
-                    si.d_alert_m,
-                    self.terminal[i],
-                ) + shaping_reward(
-                    &k,
-                    self.progress_m[i] / (si.v_max_mps * si.dt_s),
-                    f.status == FlightStatus::Arrived,
-                    f.status == FlightStatus::Exited,
-                ) - workload_penalty(&k, self.changed[i]);
-                self.rewards[i] = r as f32;
-            }
-            if !f.is_active() {
-                row.fill(0.0);
-                continue;
-            }
-            for (s, &(d, j, theta)) in self.best[i].iter().enumerate() {
-                let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
-                if j == u32::MAX {
-                    write_empty_row(out, &si.scales, s);
-                } else {
-                    let g = &self.flights[j as usize];
-                    write_sector_row(
-                        out,
-                        &si.scales,
-                        g.pos - f.pos,
-                        g.vel - f.vel,
-                        theta,
-                        d,
-                        f.speed_mps,
-                        g.speed_mps,
-                    );
+            let mut contacts = [None; NUM_SECTORS];
+            for (c, &(d, j, theta)) in contacts.iter_mut().zip(&self.best[i]) {
+                if j != u32::MAX {
+                    let g = if noisy {
+                        self.surveillance.seen(j as usize)
+                    } else {
+                        &self.flights[j as usize]
+                    };
+                    *c = Some(Contact {
+                        rel_pos: g.pos - f.pos,
+                        rel_vel: g.vel - f.vel,
+                        theta_rad: theta,
+                        d_m: d,
+                        speed_mps: g.speed_mps,
+                    });
                 }
             }
-            let d_target = (f.target - f.pos).norm();
-            write_own_row(
-                &mut row[NUM_SECTORS * SECTOR_FEATURES..THESIS35_DIM],
-                &si.scales,
-                d_target,
-                self.d_closest_m[i],
-                f.track_rad,
-                bearing,
-                f.speed_mps,
-            );
-            if self.layout == ObsLayout::Boundary40 {
-                let airspace = self.airspace.as_ref().expect("reset before observe");
-                let (d_exit, d_edge) = boundary_distances(
-                    airspace.vertices(),
-                    f.pos,
-                    crate::geometry::Vec2::from_compass(f.track_rad),
-                );
-                write_boundary_row(
-                    &mut row[THESIS35_DIM..],
-                    &si.scales,
-                    wrap_pi(f.track_rad - bearing),
-                    d_exit,
-                    d_target,
-                    d_edge,
-                );
-            }
+            let own = OwnView {
+                pos: f.pos,
+                d_target_m: (f.target - f.pos).norm(),
+                bearing_rad: bearing,
+                track_rad: f.track_rad,
+                speed_mps: f.speed_mps,
+                d_closest_m: if noisy {
+                    self.d_closest_seen_m[i]
+                } else {
+                    self.d_closest_m[i]
+                },
+                vertices: airspace.vertices(),
+            };
+            write_observation(row, self.layout, &si.scales, &own, &contacts);
         }
     }
 
@@ -446,6 +650,8 @@ impl Env {
         m.arrived = 0;
         m.exited = 0;
         m.unfinished = 0;
+        let t = &mut self.traffic;
+        (t.arrived, t.arrived_all, t.exited, t.extra_nm) = (0, 0, 0, 0.0);
         for f in &self.flights {
             match f.status {
                 FlightStatus::Active => {
@@ -454,12 +660,22 @@ impl Env {
                 }
                 FlightStatus::Arrived => {
                     m.arrived += 1;
+                    t.arrived_all += 1;
                     // The last leg inside the tolerance counts as flown, so a straight
                     // flight shows zero extra distance rather than minus the tolerance.
                     let flown = f.flown_m + (f.target - f.pos).norm();
-                    m.extra_distance_nm += m_to_nm(flown - f.planned_m);
+                    let extra = m_to_nm(flown - f.planned_m);
+                    m.extra_distance_nm += extra;
+                    if f.responding {
+                        t.arrived += 1;
+                        t.extra_nm += extra;
+                    }
                 }
-                FlightStatus::Exited => m.exited += 1,
+                FlightStatus::Exited => {
+                    m.exited += 1;
+                    t.exited += 1;
+                }
+                FlightStatus::Pending => {}
             }
         }
     }
@@ -488,14 +704,27 @@ impl Env {
     /// next step (without arriving first): the one-step look-ahead of an exit shield.
     pub fn would_exit(&self, i: usize, a: u8) -> bool {
         let f = &self.flights[i];
-        let (track, speed) = steer(f, Action::from_index(a), &self.si);
-        let pos = f.pos + velocity(speed, track) * self.si.dt_s;
+        let (pos, ..) = advance(f, Action::from_index(a), &self.si);
         let tol = self.si.tol_m;
         (f.target - pos).norm2() > tol * tol && !self.airspace().contains(pos)
     }
-    /// All flights, by id.
+    /// All flights, by id (the true state).
     pub fn flights(&self) -> &[Flight] {
         &self.flights
+    }
+    /// All flights as the others perceive them (the true state plus surveillance noise;
+    /// the true state itself when there is none). Policies read intruders from here.
+    pub fn seen_flights(&self) -> &[Flight] {
+        if self.surveillance.is_on() {
+            self.surveillance.seen_all()
+        } else {
+            &self.flights
+        }
+    }
+    /// The episode's loss-of-separation events and per-flight traffic figures so far
+    /// (final once `is_over`).
+    pub fn traffic_stats(&self) -> &TrafficStats {
+        &self.traffic
     }
     /// Steps taken in this episode.
     pub fn step_count(&self) -> u32 {
@@ -552,3 +781,7 @@ impl Env {
 #[cfg(test)]
 #[path = "env_tests.rs"]
 mod tests;
+
+#[cfg(test)]
+#[path = "realistic_tests.rs"]
+mod realistic_tests;

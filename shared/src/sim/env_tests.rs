@@ -280,10 +280,7 @@ fn shaped_reward_pays_progress_arrival_and_charges_exit() {
         cfg.reward.k_arrive = 2.0;
         cfg.reward.k_exit = 4.0;
         let mut env = Env::new(cfg).unwrap();
-        env.reset_to(&Scenario {
-            airspace: big_square(),
-            flights,
-        });
+        env.reset_to(&Scenario::new(big_square(), flights));
         env
     };
     // Straight at the target at 500 kt: full progress, plus the on-track bonus.
@@ -327,10 +324,7 @@ fn shaped_reward_pays_progress_arrival_and_charges_exit() {
     let mut cfg = SimConfig::with_flights(1);
     cfg.reward = crate::config::RewardConfig::thesis();
     let mut env = Env::new(cfg).unwrap();
-    env.reset_to(&Scenario {
-        airspace: big_square(),
-        flights: vec![flight(0.0, 0.0, 90.0, 500.0)],
-    });
+    env.reset_to(&Scenario::new(big_square(), vec![flight(0.0, 0.0, 90.0, 500.0)],));
     env.step(&[0]);
     assert!((env.rewards()[0] as f64 - 0.1).abs() < 1e-6);
 }
@@ -342,10 +336,7 @@ fn workload_penalty_charges_track_and_speed_changes_only() {
     cfg.reward.k_workload = 0.3;
     let run = |kt: f64, actions: &[u8]| {
         let mut env = Env::new(cfg.clone()).unwrap();
-        env.reset_to(&Scenario {
-            airspace: big_square(),
-            flights: vec![flight(0.0, 0.0, 90.0, kt)],
-        });
+        env.reset_to(&Scenario::new(big_square(), vec![flight(0.0, 0.0, 90.0, kt)],));
         for &a in actions {
             env.step(&[a]);
         }
@@ -383,10 +374,7 @@ fn boundary40_extends_thesis35_with_boundary_features() {
     let mut cfg = SimConfig::with_flights(2);
     cfg.obs_layout = ObsLayout::Boundary40;
     let mut env = Env::new(cfg).unwrap();
-    env.reset_to(&Scenario {
-        airspace: big_square(),
-        flights: fl(),
-    });
+    env.reset_to(&Scenario::new(big_square(), fl(),));
     assert_eq!(env.obs_dim(), 40);
     assert_eq!(env.layout(), ObsLayout::Boundary40);
     assert_eq!(env.obs_all().len(), 80);

@@ -1,12 +1,17 @@
-//! The 2D airspace simulator (SPEC 2-7): sector, spawn, step, observation, reward, metrics.
+//! The 2D airspace simulator (SPEC 2-7): sector, spawn, step, observation, reward, metrics,
+//! and the realistic-traffic mechanics (docs/model.md, Realistic traffic).
 
 pub mod action;
 pub mod airspace;
+pub mod dynamics;
 pub mod env;
+pub mod los;
+pub mod noise;
 pub mod scenario;
 pub mod spatial;
 
 pub use action::{Action, NUM_ACTIONS};
 pub use airspace::{Airspace, AirspaceError};
 pub use env::{Env, Flight, FlightStatus};
+pub use los::{LosEvent, TrafficStats};
 pub use scenario::{FlightInit, Scenario, ScenarioError};

@@ -33,6 +33,27 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
     (steps as f64 / elapsed, flight_steps as f64 / elapsed)
 }
 
+/// Realistic traffic (`preset`, e.g. "realistic-50"): (cost per active aircraft-step in
+/// ns, mean seconds per 60-minute episode), flying `episodes` episodes with action 0.
+fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
+    let sets = airsep::preset::overrides(preset).expect("shipped preset");
+    let cfg = airsep::run_config::RunConfig::load(None, &sets).expect("preset loads");
+    let mut env = Env::new(cfg.sim.clone()).expect("valid config");
+    let (mut elapsed, mut flight_steps) = (0.0, 0.0);
+    for e in 0..episodes {
+        env.reset(seed0 + e).expect("scenario");
+        let actions = vec![0u8; env.flights().len()];
+        let t = Instant::now();
+        while !env.is_over() {
+            env.step(&actions);
+        }
+        elapsed += t.elapsed().as_secs_f64();
+        flight_steps += env.traffic_stats().flight_s / cfg.sim.dt_s;
+        std::hint::black_box(env.obs_all());
+    }
+    (1e9 * elapsed / flight_steps, elapsed / episodes as f64)
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -54,4 +75,17 @@ fn main() {
         "aircraft_step_cost_ratio_200_vs_10: {:.2} x",
         per_flight[2] / per_flight[0]
     );
+    // Realistic traffic: bank turns, continuous entries, 60 simulated minutes.
+    for preset in ["realistic-50", "realistic-50+noise"] {
+        let runs: Vec<(f64, f64)> = (0..reps).map(|k| realistic(preset, 4, k * 100)).collect();
+        let ns = median(runs.iter().map(|r| r.0).collect());
+        let ep_s = median(runs.iter().map(|r| r.1).collect());
+        let tag = preset.replace(['-', '+'], "_");
+        println!("aircraft_step_cost_{tag}: {ns:.1} ns");
+        println!("episode_60min_s_{tag}: {ep_s:.4} s");
+        println!(
+            "aircraft_step_cost_ratio_{tag}_vs_thesis_n10: {:.2} x",
+            ns / per_flight[0]
+        );
+    }
 }

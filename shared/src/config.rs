@@ -431,8 +431,18 @@ impl SimConfig {
             Some(x) if !(x.is_finite() && ok(x)) => Err(ConfigError::new(field, expected, x)),
             _ => Ok(()),
         };
-        opt("bank_deg", self.bank_deg, |x| x > 0.0 && x < 60.0, "in (0, 60) degrees")?;
-        opt("accel_kt_s", self.accel_kt_s, |x| x > 0.0, "a finite number > 0")?;
+        opt(
+            "bank_deg",
+            self.bank_deg,
+            |x| x > 0.0 && x < 60.0,
+            "in (0, 60) degrees",
+        )?;
+        opt(
+            "accel_kt_s",
+            self.accel_kt_s,
+            |x| x > 0.0,
+            "a finite number > 0",
+        )?;
         opt(
             "response_delay_s",
             self.response_delay_s,
@@ -466,18 +476,48 @@ impl SimConfig {
                 self.duration_min(),
             ));
         }
-        opt("entry_sep_nm", self.entry_sep_nm, |x| x >= 0.0, "a finite number >= 0")?;
-        opt("noise_pos_nm", self.noise_pos_nm, |x| x >= 0.0, "a finite number >= 0")?;
-        opt("noise_vel_kt", self.noise_vel_kt, |x| x >= 0.0, "a finite number >= 0")?;
+        opt(
+            "entry_sep_nm",
+            self.entry_sep_nm,
+            |x| x >= 0.0,
+            "a finite number >= 0",
+        )?;
+        opt(
+            "noise_pos_nm",
+            self.noise_pos_nm,
+            |x| x >= 0.0,
+            "a finite number >= 0",
+        )?;
+        opt(
+            "noise_vel_kt",
+            self.noise_vel_kt,
+            |x| x >= 0.0,
+            "a finite number >= 0",
+        )?;
         opt(
             "non_responding",
             self.non_responding,
             |x| (0.0..=1.0).contains(&x),
             "a fraction in [0, 1]",
         )?;
-        opt("mvp_lookahead_s", self.mvp_lookahead_s, |x| x > 0.0, "a finite number > 0")?;
-        opt("mvp_rpz_nm", self.mvp_rpz_nm, |x| x > 0.0, "a finite number > 0")?;
-        opt("mvp_margin", self.mvp_margin, |x| x >= 1.0 && x <= 10.0, "in [1, 10]")?;
+        opt(
+            "mvp_lookahead_s",
+            self.mvp_lookahead_s,
+            |x| x > 0.0,
+            "a finite number > 0",
+        )?;
+        opt(
+            "mvp_rpz_nm",
+            self.mvp_rpz_nm,
+            |x| x > 0.0,
+            "a finite number > 0",
+        )?;
+        opt(
+            "mvp_margin",
+            self.mvp_margin,
+            |x| x >= 1.0 && x <= 10.0,
+            "in [1, 10]",
+        )?;
         Ok(())
     }
 }

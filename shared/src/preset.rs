@@ -8,9 +8,18 @@ use thiserror::Error;
 /// The base presets and their files.
 const BASES: [(&str, &str); 4] = [
     ("thesis", include_str!("../../configs/thesis.toml")),
-    ("realistic-10", include_str!("../../configs/realistic-10.toml")),
-    ("realistic-25", include_str!("../../configs/realistic-25.toml")),
-    ("realistic-50", include_str!("../../configs/realistic-50.toml")),
+    (
+        "realistic-10",
+        include_str!("../../configs/realistic-10.toml"),
+    ),
+    (
+        "realistic-25",
+        include_str!("../../configs/realistic-25.toml"),
+    ),
+    (
+        "realistic-50",
+        include_str!("../../configs/realistic-50.toml"),
+    ),
 ];
 
 /// The modifiers and their files.
@@ -98,7 +107,11 @@ mod tests {
                 assert_eq!(c.sim.dynamics(), Dynamics::Bank, "{name}");
                 assert_eq!(c.sim.traffic(), Traffic::Continuous, "{name}");
                 assert_eq!(c.sim.noise_pos_nm() > 0.0, m.contains("noise"), "{name}");
-                assert_eq!(c.sim.response_delay_s() == 5.0, m.contains("delay"), "{name}");
+                assert_eq!(
+                    c.sim.response_delay_s() == 5.0,
+                    m.contains("delay"),
+                    "{name}"
+                );
             }
         }
         let c = RunConfig::load(None, &overrides("realistic-50").unwrap()).unwrap();

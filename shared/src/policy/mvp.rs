@@ -81,7 +81,10 @@ impl MvpPolicy {
         let (detect_m, resolve_m) = match c.mvp_rpz_nm {
             Some(rpz) => {
                 let rpz_m = crate::units::nm_to_m(rpz);
-                (rpz_m, rpz_m * c.mvp_margin.unwrap_or(self.cfg.resolution_factor))
+                (
+                    rpz_m,
+                    rpz_m * c.mvp_margin.unwrap_or(self.cfg.resolution_factor),
+                )
             }
             None => (
                 si.d_alert_m,

@@ -30,15 +30,19 @@ pub fn predicts_conflict(r: Vec2, w: Vec2, d_m: f64, look_ahead_s: f64) -> bool 
 
 /// The track and speed a flight would have after action `a`, exactly as `Env::step`
 /// applies it.
+///
+/// Under bank dynamics this is the commanded track and speed the action leaves in
+/// force (turns from the flown track, "keep" keeps a turn in progress); under instant
+/// dynamics commands and flown values are the same.
 pub fn action_outcome(f: &Flight, a: u8, si: &SiConfig) -> (f64, f64) {
-    let (t, v) = (f.track_rad, f.speed_mps);
+    let (t, ct, cv) = (f.track_rad, f.cmd_track_rad, f.cmd_speed_mps);
     match Action::from_index(a) {
-        Action::Keep => (t, v),
-        Action::Direct => (bearing_rad(f.pos, f.target), v),
-        Action::Right(k) => (wrap_2pi(t + k as f64 * si.turn_step_rad), v),
-        Action::Left(k) => (wrap_2pi(t - k as f64 * si.turn_step_rad), v),
-        Action::Faster => (t, (v + si.speed_step_mps).min(si.v_max_mps)),
-        Action::Slower => (t, (v - si.speed_step_mps).max(si.v_min_mps)),
+        Action::Keep => (ct, cv),
+        Action::Direct => (bearing_rad(f.pos, f.target), cv),
+        Action::Right(k) => (wrap_2pi(t + k as f64 * si.turn_step_rad), cv),
+        Action::Left(k) => (wrap_2pi(t - k as f64 * si.turn_step_rad), cv),
+        Action::Faster => (ct, (cv + si.speed_step_mps).min(si.v_max_mps)),
+        Action::Slower => (ct, (cv - si.speed_step_mps).max(si.v_min_mps)),
     }
 }
 
@@ -174,6 +178,12 @@ impl RoaPolicy {
             }
         }
         if give_way {
+            // Under bank dynamics a give-way turn already commanded is still being
+            // flown: commanding it again from the flown track would keep turning.
+            let turning = wrap_pi(f.cmd_track_rad - f.track_rad).abs() > 1e-9;
+            if si.bank.is_some() && turning && clear(velocity(f.cmd_speed_mps, f.cmd_track_rad)) {
+                return Action::Keep.index();
+            }
             return give_way_turn(f, si, clear);
         }
         if in_conflict || on_direct_track(f) {

@@ -7,139 +7,21 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::airspace::Airspace;
-use super::dynamics::{Bank, G_MPS2, Steps, steer};
+use super::dynamics::steer;
 use super::los::TrafficStats;
 use super::noise::Surveillance;
 use super::scenario::{Scenario, ScenarioError};
 use super::spatial::{NeighbourGrid, Pair};
-use crate::config::{ConfigError, Dynamics, SimConfig, Traffic};
+use crate::config::{ConfigError, SimConfig, Traffic};
 use crate::geometry::{Vec2, bearing_rad, velocity};
 use crate::metrics::EpisodeMetrics;
-use crate::obs::{Contact, NUM_SECTORS, ObsLayout, ObsScales, OwnView, sector_of, write_observation};
+use crate::obs::{Contact, NUM_SECTORS, ObsLayout, OwnView, sector_of, write_observation};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::sim::action::{Action, NUM_ACTIONS};
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi, wrap_pi};
 
-/// Where a flight is in its life.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum FlightStatus {
-    /// Flying in the sector.
-    Active,
-    /// Reached its target within the tolerance.
-    Arrived,
-    /// Left the sector elsewhere.
-    Exited,
-    /// Not yet entered (continuous traffic): takes no part until its entry step.
-    Pending,
-}
-
-/// A flight's state, SI.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Flight {
-    /// Position, m.
-    pub pos: Vec2,
-    /// Velocity, m/s (kept in step with speed and track).
-    pub vel: Vec2,
-    /// Speed, m/s.
-    pub speed_mps: f64,
-    /// Compass track, rad in [0, 2pi).
-    pub track_rad: f64,
-    /// Exit point, m.
-    pub target: Vec2,
-    /// Life state.
-    pub status: FlightStatus,
-    /// Distance flown so far, m.
-    pub flown_m: f64,
-    /// Straight-line distance from start to target, m.
-    pub planned_m: f64,
-    /// Commanded track under bank dynamics, rad (the flown track under instant ones).
-    pub cmd_track_rad: f64,
-    /// Commanded speed under bank dynamics, m/s.
-    pub cmd_speed_mps: f64,
-    /// The step the flight is due to enter (0: present at reset).
-    pub entry_step: u32,
-    /// False for a non-responding flight (flies direct, ignores every policy).
-    pub responding: bool,
-}
-
-impl Flight {
-    /// Whether the flight still takes part.
-    #[inline]
-    pub fn is_active(&self) -> bool {
-        self.status == FlightStatus::Active
-    }
-}
-
-/// The configuration in SI, converted once.
-#[derive(Debug, Clone, Copy)]
-pub struct SiConfig {
-    /// Time step, s.
-    pub dt_s: f64,
-    /// Minimum separation, m.
-    pub d_min_m: f64,
-    /// Alert distance, m.
-    pub d_alert_m: f64,
-    /// Detection radius, m.
-    pub d_det_m: f64,
-    /// Slowest speed, m/s.
-    pub v_min_mps: f64,
-    /// Fastest speed, m/s.
-    pub v_max_mps: f64,
-    /// Turn increment, rad.
-    pub turn_step_rad: f64,
-    /// Speed increment, m/s.
-    pub speed_step_mps: f64,
-    /// Arrival tolerance, m.
-    pub tol_m: f64,
-    /// Observation scales.
-    pub scales: ObsScales,
-    /// Bank dynamics, when in force.
-    pub bank: Option<Bank>,
-    /// Entry separation of continuous traffic, m.
-    pub entry_sep_m: f64,
-}
-
-impl SiConfig {
-    /// The SI form of a configuration.
-    pub fn from_config(c: &SimConfig) -> Self {
-        let scales = ObsScales {
-            d_min_m: nm_to_m(c.min_separation_nm),
-            d_det_m: nm_to_m(c.detection_radius_nm),
-            v_min_mps: kt_to_mps(c.min_speed_kt),
-            v_max_mps: kt_to_mps(c.max_speed_kt),
-            tcpa_cap_s: c.tcpa_cap_min * 60.0,
-        };
-        let bank = (c.dynamics() == Dynamics::Bank).then(|| Bank {
-            g_tan_bank_mps2: G_MPS2 * c.bank_deg().to_radians().tan(),
-            accel_mps2: kt_to_mps(c.accel_kt_s()),
-        });
-        Self {
-            dt_s: c.dt_s,
-            d_min_m: scales.d_min_m,
-            d_alert_m: nm_to_m(c.alert_distance_nm),
-            d_det_m: scales.d_det_m,
-            v_min_mps: scales.v_min_mps,
-            v_max_mps: scales.v_max_mps,
-            turn_step_rad: c.turn_step_deg.to_radians(),
-            speed_step_mps: kt_to_mps(c.speed_step_kt),
-            tol_m: nm_to_m(c.arrival_tolerance_nm()),
-            scales,
-            bank,
-            entry_sep_m: nm_to_m(c.entry_sep_nm()),
-        }
-    }
-
-    /// The steering increments of the actions.
-    pub fn steps(&self) -> Steps {
-        Steps {
-            turn_rad: self.turn_step_rad,
-            speed_mps: self.speed_step_mps,
-            v_min_mps: self.v_min_mps,
-            v_max_mps: self.v_max_mps,
-        }
-    }
-}
+pub use super::flight::{Flight, FlightStatus};
+pub use super::si_config::SiConfig;
 
 /// A track change below this (rad) is float noise, not a turn.
 const TURN_EPS_RAD: f64 = 1e-6;
@@ -157,7 +39,14 @@ fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f
             } else {
                 f.vel
             };
-            (f.pos + vel * si.dt_s, track, speed, track, speed, speed * si.dt_s)
+            (
+                f.pos + vel * si.dt_s,
+                track,
+                speed,
+                track,
+                speed,
+                speed * si.dt_s,
+            )
         }
         Some(bank) => {
             // Turns relative to the flown track, speed steps relative to the command;
@@ -169,8 +58,22 @@ fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f
                 cmd_track
             };
             let (_, cmd_speed) = steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
-            let m = bank.fly(f.pos, f.track_rad, f.speed_mps, cmd_track, cmd_speed, si.dt_s);
-            (m.pos, m.track_rad, m.speed_mps, cmd_track, cmd_speed, m.flown_m)
+            let m = bank.fly(
+                f.pos,
+                f.track_rad,
+                f.speed_mps,
+                cmd_track,
+                cmd_speed,
+                si.dt_s,
+            );
+            (
+                m.pos,
+                m.track_rad,
+                m.speed_mps,
+                cmd_track,
+                cmd_speed,
+                m.flown_m,
+            )
         }
     }
 }
@@ -227,10 +130,8 @@ impl Env {
         cfg.validate()?;
         let si = SiConfig::from_config(&cfg);
         let layout = cfg.obs_layout;
-        let surveillance = Surveillance::new(
-            nm_to_m(cfg.noise_pos_nm()),
-            kt_to_mps(cfg.noise_vel_kt()),
-        );
+        let surveillance =
+            Surveillance::new(nm_to_m(cfg.noise_pos_nm()), kt_to_mps(cfg.noise_vel_kt()));
         Ok(Self {
             cfg,
             si,
@@ -327,11 +228,14 @@ impl Env {
         self.ever_in_conflict.clear();
         self.ever_in_conflict.resize((n * n).div_ceil(64), 0);
         self.delayed.clear();
-        self.surveillance.reset(ChaCha8Rng::seed_from_u64(s.noise_seed), n);
+        self.surveillance
+            .reset(ChaCha8Rng::seed_from_u64(s.noise_seed), n);
         self.traffic.clear();
         self.traffic.flights = (self.next_entry) as u32;
-        self.traffic.responding_flights =
-            self.flights[..self.next_entry].iter().filter(|f| f.responding).count() as u32;
+        self.traffic.responding_flights = self.flights[..self.next_entry]
+            .iter()
+            .filter(|f| f.responding)
+            .count() as u32;
         self.metrics = EpisodeMetrics {
             min_separation_nm: self.cfg.detection_radius_nm,
             ..Default::default()
@@ -465,7 +369,11 @@ impl Env {
         self.observe();
         if acted_count > 0 {
             // In id order, as a sum over every flight (the others hold 0) would be.
-            let sum: f64 = self.acted_ids.iter().map(|&i| self.rewards[i as usize] as f64).sum();
+            let sum: f64 = self
+                .acted_ids
+                .iter()
+                .map(|&i| self.rewards[i as usize] as f64)
+                .sum();
             self.metrics.reward += sum / acted_count as f64;
         }
         self.metrics.steps = self.step;

@@ -324,7 +324,10 @@ fn shaped_reward_pays_progress_arrival_and_charges_exit() {
     let mut cfg = SimConfig::with_flights(1);
     cfg.reward = crate::config::RewardConfig::thesis();
     let mut env = Env::new(cfg).unwrap();
-    env.reset_to(&Scenario::new(big_square(), vec![flight(0.0, 0.0, 90.0, 500.0)],));
+    env.reset_to(&Scenario::new(
+        big_square(),
+        vec![flight(0.0, 0.0, 90.0, 500.0)],
+    ));
     env.step(&[0]);
     assert!((env.rewards()[0] as f64 - 0.1).abs() < 1e-6);
 }
@@ -336,7 +339,10 @@ fn workload_penalty_charges_track_and_speed_changes_only() {
     cfg.reward.k_workload = 0.3;
     let run = |kt: f64, actions: &[u8]| {
         let mut env = Env::new(cfg.clone()).unwrap();
-        env.reset_to(&Scenario::new(big_square(), vec![flight(0.0, 0.0, 90.0, kt)],));
+        env.reset_to(&Scenario::new(
+            big_square(),
+            vec![flight(0.0, 0.0, 90.0, kt)],
+        ));
         for &a in actions {
             env.step(&[a]);
         }
@@ -374,7 +380,7 @@ fn boundary40_extends_thesis35_with_boundary_features() {
     let mut cfg = SimConfig::with_flights(2);
     cfg.obs_layout = ObsLayout::Boundary40;
     let mut env = Env::new(cfg).unwrap();
-    env.reset_to(&Scenario::new(big_square(), fl(),));
+    env.reset_to(&Scenario::new(big_square(), fl()));
     assert_eq!(env.obs_dim(), 40);
     assert_eq!(env.layout(), ObsLayout::Boundary40);
     assert_eq!(env.obs_all().len(), 80);

@@ -5,9 +5,11 @@ pub mod action;
 pub mod airspace;
 pub mod dynamics;
 pub mod env;
+pub mod flight;
 pub mod los;
 pub mod noise;
 pub mod scenario;
+pub mod si_config;
 pub mod spatial;
 
 pub use action::{Action, NUM_ACTIONS};

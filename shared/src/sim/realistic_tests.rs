@@ -18,7 +18,10 @@ fn bank_cfg() -> SimConfig {
 
 fn one_flight(cfg: SimConfig, kt: f64) -> Env {
     let mut env = Env::new(cfg).unwrap();
-    env.reset_to(&Scenario::new(big_square(), vec![flight(0.0, 0.0, 0.0, kt)]));
+    env.reset_to(&Scenario::new(
+        big_square(),
+        vec![flight(0.0, 0.0, 0.0, kt)],
+    ));
     env
 }
 
@@ -140,7 +143,10 @@ fn continuous_traffic_holds_its_density_and_enters_as_a_poisson_process() {
         assert!((t.flight_hours() - sum_hours(&env)).abs() < 1e-6);
     }
     let ratio = ratio_sum / runs as f64;
-    assert!((ratio - 1.0).abs() < 0.05, "mean count / (rho A / 10^4) = {ratio}");
+    assert!(
+        (ratio - 1.0).abs() < 0.05,
+        "mean count / (rho A / 10^4) = {ratio}"
+    );
     let mean = counts.iter().map(|&c| c as f64).sum::<f64>() / total_steps as f64;
     let var = counts
         .iter()

@@ -423,7 +423,10 @@ fn entry_and_target(airspace: &Airspace, rng: &mut impl Rng) -> (Vec2, Vec2) {
         let s_entry = rng.random::<f64>() * per;
         let s_target = s_entry + per / 3.0 + rng.random::<f64>() * per / 3.0;
         if airspace.edge_at_arc(s_entry) != airspace.edge_at_arc(s_target) {
-            return (airspace.point_at_arc(s_entry), airspace.point_at_arc(s_target));
+            return (
+                airspace.point_at_arc(s_entry),
+                airspace.point_at_arc(s_target),
+            );
         }
     }
 }

@@ -1,0 +1,119 @@
+//! The realistic-traffic baseline table (docs/results-realistic.md): none / roa / mvp on
+//! the same seeds at each preset, with the loss-of-separation figures the simulator
+//! accumulates (`Env::traffic_stats`) and DEP against `none` on the same scenario.
+//!
+//! `cargo run --release -p airsep --example realistic_table -- EPISODES PRESET...`
+//! (defaults: 100 episodes; realistic-10/25/50, each plain, +noise and +delay). Extra
+//! `--set`-style overrides after `--set`, e.g. `--set sim.mvp_lookahead_s=120`.
+
+use airsep::policy::Policy;
+use airsep::policy::mvp::MvpPolicy;
+use airsep::policy::none::NonePolicy;
+use airsep::policy::roa::RoaPolicy;
+use airsep::run_config::RunConfig;
+use airsep::sim::{Env, LosEvent, los};
+
+#[derive(Default)]
+struct Totals {
+    episodes: u32,
+    free: u32,
+    events: u64,
+    new_vs_none: u64,
+    none_events: u64,
+    severity: f64,
+    hours: f64,
+    resp_hours: f64,
+    flights: u64,
+    arrived: u64,
+    resp_arrived: u64,
+    exited: u64,
+    extra_nm: f64,
+    turns: u64,
+}
+
+fn fly(env: &mut Env, p: &mut dyn Policy, seed: u64) -> Vec<LosEvent> {
+    env.reset(seed).expect("scenario");
+    let mut a = vec![0u8; env.flights().len()];
+    while !env.is_over() {
+        p.act(env, &mut a);
+        env.step(&a);
+    }
+    env.traffic_stats().events.clone()
+}
+
+fn main() {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let mut sets = Vec::new();
+    if let Some(k) = args.iter().position(|a| a == "--set") {
+        sets = args.split_off(k)[1..].to_vec();
+    }
+    let episodes: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(100);
+    let mut presets: Vec<String> = args.iter().skip(1).cloned().collect();
+    if presets.is_empty() {
+        for d in [10, 25, 50] {
+            for m in ["", "+noise", "+delay"] {
+                presets.push(format!("realistic-{d}{m}"));
+            }
+        }
+    }
+    println!(
+        "| preset | policy | LoS / flight-h | conflict-free % | severity | DEP | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    for preset in &presets {
+        let mut all = airsep::preset::overrides(preset).expect("preset");
+        all.extend(sets.iter().cloned());
+        let cfg = RunConfig::load(None, &all).expect("config");
+        let d_min_m = cfg.sim.min_separation_nm * 1852.0;
+        let mut env = Env::new(cfg.sim.clone()).expect("config");
+        let names = ["none", "roa", "mvp"];
+        let mut totals: Vec<Totals> = names.iter().map(|_| Totals::default()).collect();
+        for e in 0..episodes {
+            let seed = 1 + e;
+            let none_events = fly(&mut env, &mut NonePolicy, seed);
+            for (k, t) in totals.iter_mut().enumerate() {
+                let events = match k {
+                    0 => fly(&mut env, &mut NonePolicy, seed),
+                    1 => fly(&mut env, &mut RoaPolicy::new(), seed),
+                    _ => fly(&mut env, &mut MvpPolicy::new(), seed),
+                };
+                let s = env.traffic_stats();
+                t.episodes += 1;
+                t.free += u32::from(events.is_empty());
+                t.events += events.len() as u64;
+                t.new_vs_none += los::new_events(&events, &none_events) as u64;
+                t.none_events += none_events.len() as u64;
+                t.severity += s.severity_sum(d_min_m);
+                t.hours += s.flight_hours();
+                t.resp_hours += s.responding_flight_s / 3600.0;
+                t.flights += s.flights as u64;
+                t.arrived += s.arrived_all as u64;
+                t.resp_arrived += s.arrived as u64;
+                t.exited += s.exited as u64;
+                t.extra_nm += s.extra_nm;
+                t.turns += s.turns;
+            }
+        }
+        for (name, t) in names.iter().zip(&totals) {
+            println!(
+                "| {preset} | {name} | {:.3} | {:.1} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
+                t.events as f64 / t.hours,
+                100.0 * t.free as f64 / t.episodes as f64,
+                if t.events > 0 {
+                    t.severity / t.events as f64
+                } else {
+                    0.0
+                },
+                if t.none_events > 0 {
+                    t.new_vs_none as f64 / t.none_events as f64
+                } else {
+                    0.0
+                },
+                t.arrived as f64 / t.flights as f64,
+                t.exited as f64 / t.flights as f64,
+                t.extra_nm / (t.resp_arrived.max(1)) as f64,
+                t.turns as f64 / t.resp_hours.max(1e-9),
+            );
+        }
+    }
+}

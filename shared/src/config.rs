@@ -515,7 +515,7 @@ impl SimConfig {
         opt(
             "mvp_margin",
             self.mvp_margin,
-            |x| x >= 1.0 && x <= 10.0,
+            |x| (1.0..=10.0).contains(&x),
             "in [1, 10]",
         )?;
         Ok(())

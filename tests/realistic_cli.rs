@@ -34,7 +34,36 @@ fn a_recorded_continuous_scenario_replays_to_the_same_trace() {
     );
     // 10 minutes of 5 s steps, plus the line right after reset.
     assert_eq!(a.lines().count(), 121);
-    assert_eq!(a, b);
+    assert_eq!(b.lines().count(), 121);
+    // The file holds NM and degrees, so positions agree to rounding; the entry
+    // schedule, waits, noise draws, statuses and conflicts replay exactly.
+    for (la, lb) in a.lines().zip(b.lines()) {
+        let (va, vb): (serde_json::Value, serde_json::Value) = (
+            serde_json::from_str(la).unwrap(),
+            serde_json::from_str(lb).unwrap(),
+        );
+        assert_eq!(va["conflict_pairs"], vb["conflict_pairs"], "{la}");
+        let (fa, fb) = (
+            va["flights"].as_array().unwrap(),
+            vb["flights"].as_array().unwrap(),
+        );
+        assert_eq!(fa.len(), fb.len());
+        for (x, y) in fa.iter().zip(fb) {
+            assert_eq!(x["status"], y["status"], "step {}", va["step"]);
+            assert_eq!(x["action"], y["action"], "step {}", va["step"]);
+            let d = (x["x_nm"].as_f64().unwrap() - y["x_nm"].as_f64().unwrap()).abs();
+            assert!(d < 1e-6, "step {} flight {}: {d}", va["step"], x["id"]);
+        }
+    }
+    // Replaying the file again is exact.
+    let t3 = d.join("t3.jsonl");
+    ok(bin("airsep-learner")
+        .args(common)
+        .arg("--scenario")
+        .arg(&scen)
+        .arg("--trace")
+        .arg(&t3));
+    assert_eq!(b, std::fs::read_to_string(&t3).unwrap());
     let s = std::fs::read_to_string(&scen).unwrap();
     assert!(
         s.contains("entry_step") && s.contains("\"continuous\""),
@@ -76,10 +105,13 @@ fn eval_and_render_fly_every_preset_and_refuse_unknown_ones() {
         .args(["--set", "sim.duration_min=5", "--out"])
         .arg(&svg));
     assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
-    let e = fails(bin("airsep-learner").args(["eval", "--preset", "realistic-30"]));
+    let e =
+        fails(bin("airsep-learner").args(["eval", "--policy", "none", "--preset", "realistic-30"]));
     assert!(e.contains("--preset") && e.contains("realistic-30"), "{e}");
     let e = fails(bin("airsep-learner").args([
         "eval",
+        "--policy",
+        "none",
         "--preset",
         "realistic-25",
         "--set",

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use airsep::eval::{EvalReport, evaluate, format_table};
+use airsep::eval::{EvalReport, evaluate, format_extra_table, format_table};
 use airsep::metrics::MetricsSummary;
 
 use crate::ConfigArgs;
@@ -74,9 +74,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
         .with_context(|| format!("evaluating {name}"))?;
         prog.finish();
         let s = MetricsSummary::from_episodes(&eps);
-        reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, &s));
+        reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, s));
     }
     print!("{}", format_table(&reports));
+    // The thesis table stays as it is; other modes add their own figures after it.
+    if cfg.sim.is_realistic() {
+        print!("{}", format_extra_table(&reports));
+    }
     if let Some(path) = &a.json {
         let v = if reports.len() == 1 {
             serde_json::to_value(&reports[0])?

@@ -293,6 +293,15 @@ impl SimConfig {
     pub fn non_responding(&self) -> f64 {
         self.non_responding.unwrap_or(0.0)
     }
+    /// Whether any realistic-traffic mechanic is on (docs/model.md, Realistic traffic).
+    pub fn is_realistic(&self) -> bool {
+        self.dynamics() != Dynamics::Instant
+            || self.traffic() != Traffic::Snapshot
+            || self.noise_pos_nm() > 0.0
+            || self.noise_vel_kt() > 0.0
+            || self.response_delay_s() > 0.0
+            || self.non_responding() > 0.0
+    }
     /// The episode's step limit: `max_steps`, or the duration under continuous traffic.
     pub fn episode_steps(&self) -> u32 {
         match self.traffic() {

@@ -559,6 +559,10 @@ impl Env {
         m.exited = 0;
         m.unfinished = 0;
         let t = &mut self.traffic;
+        m.los_events = t.events.len() as u32;
+        m.los_severity_sum = t.severity_sum(self.si.d_min_m);
+        m.flight_hours = t.flight_hours();
+        m.flights = t.flights;
         (t.arrived, t.arrived_all, t.exited, t.extra_nm) = (0, 0, 0, 0.0);
         for f in &self.flights {
             match f.status {

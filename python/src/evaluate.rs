@@ -57,7 +57,7 @@ pub fn evaluate(
         (label, eps)
     };
     let s = MetricsSummary::from_episodes(&eps);
-    let report = EvalReport::new(&label, seed, cfg.sim.flights, &s);
+    let report = EvalReport::new(&label, seed, cfg.sim.flights, s);
     Ok(serde_json::to_string(&report).expect("report serialises"))
 }
 

@@ -170,6 +170,7 @@ impl Simulator {
                 Active => "active",
                 Arrived => "arrived",
                 Exited => "exited",
+                Pending => "pending",
             })
             .collect()
     }

@@ -180,7 +180,7 @@ mod tests {
                 unfinished: 1,
                 steps: 140,
                 action_counts: [5, 0, 1, 0, 0, 0, 0, 0, 2, 0],
-                _pad: 0,
+                ..Default::default()
             },
             epsilon: 0.5,
         };

@@ -150,7 +150,9 @@ macro_rules! ratio_column {
             unit: $unit,
             decimals: 4,
             episode: |m| {
-                let (n, d): (f64, f64) = ($num(m), $den(m));
+                let num: fn(&EpisodeMetrics) -> f64 = $num;
+                let den: fn(&EpisodeMetrics) -> f64 = $den;
+                let (n, d) = (num(m), den(m));
                 if d > 0.0 { n / d } else { 0.0 }
             },
             aggregate: Aggregate::RatioOfTotals {

@@ -148,7 +148,7 @@ macro_rules! ratio_column {
             summary_name: $name,
             label: $label,
             unit: $unit,
-            decimals: 4,
+            decimals: 6,
             episode: |m| {
                 let num: fn(&EpisodeMetrics) -> f64 = $num;
                 let den: fn(&EpisodeMetrics) -> f64 = $den;
@@ -237,6 +237,19 @@ pub const COLUMNS: &[Column] = &[
     Column {
         report: Report::Extra,
         ..mean_column!(flights, "flights", "flights", 0)
+    },
+    // The raw totals behind the ratios, so that every field reaches metrics.csv.
+    Column {
+        report: Report::EpisodeOnly,
+        ..mean_column!(los_severity_sum, "LoS severity sum", "", 6)
+    },
+    Column {
+        report: Report::EpisodeOnly,
+        ..mean_column!(dep_new_events, "DEP new events", "events", 0)
+    },
+    Column {
+        report: Report::EpisodeOnly,
+        ..mean_column!(dep_none_events, "DEP none events", "events", 0)
     },
     ratio_column!(
         "arrived_per_flight",

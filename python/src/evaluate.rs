@@ -149,7 +149,7 @@ fn fly_callable(
             }
             env.step(&actions);
         }
-        out.push(env.metrics().clone());
+        out.push(*env.metrics());
     }
     Ok(out)
 }

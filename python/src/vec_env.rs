@@ -264,7 +264,7 @@ impl VecEnv {
                     }
                     *bufs.done.add(k) = over;
                     if over {
-                        finished.push((*bufs.seeds.add(k), env.metrics().clone()));
+                        finished.push((*bufs.seeds.add(k), *env.metrics()));
                         write_obs(env, bufs.final_obs.add(k * f * d), f, d);
                         start(env, k, f, d, next, &bufs)?;
                     } else {

@@ -209,7 +209,7 @@ fn a_recorded_continuous_scenario_replays_exactly() {
             p.act(&env, &mut a);
             env.step(&a);
         }
-        (env.metrics().clone(), env.traffic_stats().los_events())
+        (*env.metrics(), env.traffic_stats().los_events())
     };
     let (m1, e1) = fly(&s, &cfg);
     let (m2, e2) = fly(&back, &cfg2);

@@ -30,11 +30,27 @@ pub fn evaluate(
 ) -> Result<Vec<EpisodeMetrics>, ScenarioError> {
     let mut env = Env::new(cfg.clone())?;
     let mut out = Vec::with_capacity(episodes);
+    let paired = policy.name() != "none";
     for e in 0..episodes {
-        env.reset(seed.wrapping_add(e as u64))?;
+        let s = seed.wrapping_add(e as u64);
+        // DEP needs the LoS events of `none` on the same scenario (docs/model.md,
+        // Realistic traffic); `none` is its own reference.
+        let none_events = if paired {
+            env.reset(s)?;
+            fly_episode(&mut env, &mut crate::policy::none::NonePolicy, |_, _| {});
+            Some(env.traffic_stats().events.clone())
+        } else {
+            None
+        };
+        env.reset(s)?;
         fly_episode(&mut env, policy, |_, _| {});
-        out.push(*env.metrics());
-        progress(e + 1, env.metrics());
+        let mut m = *env.metrics();
+        let own = &env.traffic_stats().events;
+        let reference = none_events.as_deref().unwrap_or(own);
+        m.dep_new_events = crate::sim::los::new_events(own, reference) as u32;
+        m.dep_none_events = reference.len() as u32;
+        out.push(m);
+        progress(e + 1, &m);
     }
     Ok(out)
 }
@@ -156,6 +172,31 @@ pub fn format_table(reports: &[EvalReport]) -> String {
             if k > 0 {
                 let _ = write!(s, "{:>12}", "");
             }
+        }
+        s.push('\n');
+    }
+    s
+}
+
+/// The realistic-traffic figures (`Report::Extra` columns) as a block printed after the
+/// thesis table, one column per policy; `eval` prints it outside the thesis mode.
+pub fn format_extra_table(reports: &[EvalReport]) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    if reports.is_empty() {
+        return s;
+    }
+    let _ = writeln!(
+        s,
+        "realistic-traffic metrics (ratios of totals over all episodes)"
+    );
+    for (row, c) in COLUMNS.iter().enumerate() {
+        if c.report != Report::Extra {
+            continue;
+        }
+        let _ = write!(s, "  {:<22}", c.label);
+        for r in reports {
+            let _ = write!(s, "{:>12.3}", r.summary.values()[row]);
         }
         s.push('\n');
     }

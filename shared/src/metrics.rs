@@ -24,7 +24,7 @@ pub use columns::{Aggregate, COLUMNS, Column, MEAN, Report, column};
 /// of `_pad`, or a second 4-byte field comes with it.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default, ZeroCopySend)]
-#[type_name("airsep::EpisodeMetrics/v1")]
+#[type_name("airsep::EpisodeMetrics/v2")]
 pub struct EpisodeMetrics {
     /// Sum over steps of the mean reward of the flights that acted in the step.
     pub reward: f64,
@@ -34,6 +34,10 @@ pub struct EpisodeMetrics {
     pub distance_left_nm: f64,
     /// Flown (to the target) minus planned straight-line NM, summed over arrived flights.
     pub extra_distance_nm: f64,
+    /// Flight-hours flown (active flights x dt).
+    pub flight_hours: f64,
+    /// Sum over loss-of-separation events of 1 - (the event's smallest distance) / d_min.
+    pub los_severity_sum: f64,
     /// Flight-steps per action taken.
     pub action_counts: [u64; NUM_ACTIONS],
     /// Sum over steps of the pairs in conflict (pair-steps).
@@ -50,6 +54,15 @@ pub struct EpisodeMetrics {
     pub unfinished: u32,
     /// Steps flown.
     pub steps: u32,
+    /// Loss-of-separation events: a pair entering LoS (again after it separated).
+    pub los_events: u32,
+    /// Flights that took part (entered the sector).
+    pub flights: u32,
+    /// LoS events between pairs that had none under `none` on the same scenario (set by
+    /// paired evaluation; 0 otherwise).
+    pub dep_new_events: u32,
+    /// LoS events under `none` on the same scenario (set by paired evaluation).
+    pub dep_none_events: u32,
     /// Explicit padding so the layout has no hidden bytes; always 0.
     #[serde(skip)]
     pub _pad: u32,

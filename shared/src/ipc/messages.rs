@@ -466,10 +466,10 @@ mod tests {
         );
         assert_eq!(std::mem::size_of::<TransitionHeader>(), 32);
         assert_eq!(std::mem::size_of::<WeightsHeader>(), 16);
-        // The record carried as it is: 4 f64, NUM_ACTIONS u64, 8 u32 (padding included).
+        // The record carried as it is: 6 f64, NUM_ACTIONS u64, 12 u32 (padding included).
         assert_eq!(
             std::mem::size_of::<EpisodeMetrics>(),
-            4 * 8 + 8 * crate::sim::NUM_ACTIONS + 8 * 4
+            6 * 8 + 8 * crate::sim::NUM_ACTIONS + 12 * 4
         );
         assert_eq!(
             std::mem::size_of::<EpisodeReport>(),

@@ -157,7 +157,7 @@ fn episodes_arrive_intact() {
             unfinished: 1,
             steps: 150,
             action_counts: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10],
-            _pad: 0,
+            ..Default::default()
         },
     };
     assert!(actor.send_episode(&report).expect("send"));

@@ -139,6 +139,32 @@ macro_rules! action_column {
     };
 }
 
+/// A rate summarised as the ratio of its totals over all episodes (realistic-traffic
+/// figures, docs/model.md, Realistic traffic), kept out of the thesis table.
+macro_rules! ratio_column {
+    ($name:literal, $label:literal, $unit:literal, $num:expr, $den:expr) => {
+        Column {
+            name: $name,
+            summary_name: $name,
+            label: $label,
+            unit: $unit,
+            decimals: 6,
+            episode: |m| {
+                let num: fn(&EpisodeMetrics) -> f64 = $num;
+                let den: fn(&EpisodeMetrics) -> f64 = $den;
+                let (n, d) = (num(m), den(m));
+                if d > 0.0 { n / d } else { 0.0 }
+            },
+            aggregate: Aggregate::RatioOfTotals {
+                numerator: $num,
+                denominator: $den,
+                scale: 1.0,
+            },
+            report: Report::Extra,
+        }
+    };
+}
+
 const _: () = assert!(NUM_ACTIONS == 10, "one action column per action");
 
 /// Every metric, in the order of the thesis table (Table 4.4) and of metrics.csv.
@@ -179,6 +205,80 @@ pub const COLUMNS: &[Column] = &[
         report: Report::EpisodeOnly,
         ..mean_column!(steps, "steps", "steps", 0)
     },
+    Column {
+        report: Report::Extra,
+        ..mean_column!(los_events, "LoS events", "events", 0)
+    },
+    ratio_column!(
+        "los_per_flight_hour",
+        "LoS / flight-hour",
+        "events/h",
+        |m| m.los_events as f64,
+        |m| m.flight_hours
+    ),
+    ratio_column!(
+        "los_severity",
+        "LoS severity",
+        "",
+        |m| m.los_severity_sum,
+        |m| m.los_events as f64
+    ),
+    ratio_column!(
+        "dep",
+        "DEP",
+        "",
+        |m| m.dep_new_events as f64,
+        |m| m.dep_none_events as f64
+    ),
+    Column {
+        report: Report::Extra,
+        ..mean_column!(flight_hours, "flight-hours", "h", 4)
+    },
+    Column {
+        report: Report::Extra,
+        ..mean_column!(flights, "flights", "flights", 0)
+    },
+    // The raw totals behind the ratios, so that every field reaches metrics.csv.
+    Column {
+        report: Report::EpisodeOnly,
+        ..mean_column!(los_severity_sum, "LoS severity sum", "", 6)
+    },
+    Column {
+        report: Report::EpisodeOnly,
+        ..mean_column!(dep_new_events, "DEP new events", "events", 0)
+    },
+    Column {
+        report: Report::EpisodeOnly,
+        ..mean_column!(dep_none_events, "DEP none events", "events", 0)
+    },
+    ratio_column!(
+        "arrived_per_flight",
+        "arrived / flight",
+        "",
+        |m| m.arrived as f64,
+        |m| m.flights as f64
+    ),
+    ratio_column!(
+        "exited_per_flight",
+        "exited / flight",
+        "",
+        |m| m.exited as f64,
+        |m| m.flights as f64
+    ),
+    ratio_column!(
+        "extra_nm_per_flight",
+        "extra NM / arrived",
+        "NM",
+        |m| m.extra_distance_nm,
+        |m| m.arrived as f64
+    ),
+    ratio_column!(
+        "turns_per_flight_hour",
+        "turns / flight-hour",
+        "turns/h",
+        |m| m.turns as f64,
+        |m| m.flight_hours
+    ),
     action_column!(0, "action_keep", "0 keep"),
     action_column!(1, "action_direct", "1 direct"),
     action_column!(2, "action_right_15", "2 right 15"),

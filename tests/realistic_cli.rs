@@ -1,0 +1,121 @@
+//! The realistic presets through the command line: eval, simulate (scenario file and
+//! trace) and render work in continuous traffic, and a recorded continuous scenario
+//! replays to the same trace.
+
+use airsep_tests::{bin, fails, ok, scratch};
+
+#[test]
+fn a_recorded_continuous_scenario_replays_to_the_same_trace() {
+    let d = scratch("realistic-sim");
+    let (scen, t1, t2) = (d.join("s.json"), d.join("t1.jsonl"), d.join("t2.jsonl"));
+    let common = [
+        "simulate",
+        "--preset",
+        "realistic-10+noise+delay",
+        "--policy",
+        "mvp",
+    ];
+    ok(bin("airsep-learner")
+        .args(common)
+        .args(["--seed", "5", "--set", "sim.duration_min=10"])
+        .arg("--export-scenario")
+        .arg(&scen)
+        .arg("--trace")
+        .arg(&t1));
+    ok(bin("airsep-learner")
+        .args(common)
+        .arg("--scenario")
+        .arg(&scen)
+        .arg("--trace")
+        .arg(&t2));
+    let (a, b) = (
+        std::fs::read_to_string(&t1).unwrap(),
+        std::fs::read_to_string(&t2).unwrap(),
+    );
+    // 10 minutes of 5 s steps, plus the line right after reset.
+    assert_eq!(a.lines().count(), 121);
+    assert_eq!(b.lines().count(), 121);
+    // The file holds NM and degrees, so positions agree to rounding; the entry
+    // schedule, waits, noise draws, statuses and conflicts replay exactly.
+    for (la, lb) in a.lines().zip(b.lines()) {
+        let (va, vb): (serde_json::Value, serde_json::Value) = (
+            serde_json::from_str(la).unwrap(),
+            serde_json::from_str(lb).unwrap(),
+        );
+        assert_eq!(va["conflict_pairs"], vb["conflict_pairs"], "{la}");
+        let (fa, fb) = (
+            va["flights"].as_array().unwrap(),
+            vb["flights"].as_array().unwrap(),
+        );
+        assert_eq!(fa.len(), fb.len());
+        for (x, y) in fa.iter().zip(fb) {
+            assert_eq!(x["status"], y["status"], "step {}", va["step"]);
+            assert_eq!(x["action"], y["action"], "step {}", va["step"]);
+            let d = (x["x_nm"].as_f64().unwrap() - y["x_nm"].as_f64().unwrap()).abs();
+            assert!(d < 1e-6, "step {} flight {}: {d}", va["step"], x["id"]);
+        }
+    }
+    // Replaying the file again is exact.
+    let t3 = d.join("t3.jsonl");
+    ok(bin("airsep-learner")
+        .args(common)
+        .arg("--scenario")
+        .arg(&scen)
+        .arg("--trace")
+        .arg(&t3));
+    assert_eq!(b, std::fs::read_to_string(&t3).unwrap());
+    let s = std::fs::read_to_string(&scen).unwrap();
+    assert!(
+        s.contains("entry_step") && s.contains("\"continuous\""),
+        "{s}"
+    );
+    assert!(a.contains("\"pending\""));
+}
+
+#[test]
+fn eval_and_render_fly_every_preset_and_refuse_unknown_ones() {
+    let d = scratch("realistic-eval");
+    for preset in ["thesis", "realistic-25", "realistic-50+delay"] {
+        let out = ok(bin("airsep-learner").args([
+            "eval",
+            "--preset",
+            preset,
+            "--policy",
+            "none,mvp",
+            "--episodes",
+            "1",
+            "--seed",
+            "1",
+            "--set",
+            "sim.duration_min=5",
+        ]));
+        assert!(out.contains("success rate (%)"), "{out}");
+    }
+    let svg = d.join("r.svg");
+    ok(bin("airsep-learner")
+        .args([
+            "render",
+            "--preset",
+            "realistic-25",
+            "--seed",
+            "2",
+            "--policy",
+            "mvp",
+        ])
+        .args(["--set", "sim.duration_min=5", "--out"])
+        .arg(&svg));
+    assert!(std::fs::read_to_string(&svg).unwrap().contains("<svg"));
+    let e =
+        fails(bin("airsep-learner").args(["eval", "--policy", "none", "--preset", "realistic-30"]));
+    assert!(e.contains("--preset") && e.contains("realistic-30"), "{e}");
+    let e = fails(bin("airsep-learner").args([
+        "eval",
+        "--policy",
+        "none",
+        "--preset",
+        "realistic-25",
+        "--set",
+        "sim.bank_deg=75",
+    ]));
+    assert!(e.contains("bank_deg"), "{e}");
+}

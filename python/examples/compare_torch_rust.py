@@ -97,14 +97,15 @@ def evaluate(args, model: Path, out: Path, name: str) -> dict:
 
 def table(rows) -> str:
     lines = [
-        "| trainer | success % | arrived | turns | env steps | env steps/s | "
-        "learn steps | learn steps/s | load avg |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| trainer | success % | arrived | exited | turns | reward | env steps | "
+        "env steps/s | learn steps | learn steps/s | load avg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, fig, met in rows:
         lines.append(
             f"| {name} | {met['success_rate_pct']:.1f} | {met['arrived']:.2f} | "
-            f"{met['turns']:.1f} | {fig['env_steps']:,} | {fig['env_steps_per_s']:,.0f} | "
+            f"{met['exited']:.2f} | {met['turns']:.1f} | {met['reward']:.2f} | "
+            f"{fig['env_steps']:,} | {fig['env_steps_per_s']:,.0f} | "
             f"{fig['learn_steps']:,} | {fig['learn_steps_per_s']:,.0f} | {fig['load']:.1f} |"
         )
     return "\n".join(lines)
@@ -121,7 +122,14 @@ def main() -> None:
         "--learner", default=str(REPO / "target" / "release" / "airsep-learner")
     )
     parser.add_argument("--out", default=str(REPO / "target" / "compare-torch"))
+    parser.add_argument(
+        "--table", metavar="SUMMARY", help="only reprint the table of a summary.json this wrote"
+    )
     args = parser.parse_args()
+    if args.table:
+        summary = json.loads(Path(args.table).read_text())
+        print(table([(name, r["train"], r["eval"]) for name, r in summary.items()]))
+        return
     out = Path(args.out)
     if (out / "runs" / "rust").exists():
         sys.exit(f"{out / 'runs' / 'rust'} exists: remove it or give another --out")
@@ -131,9 +139,11 @@ def main() -> None:
 
     torch_fig = train_torch(args, out)
     rust_fig = train_rust(args, out)
+    torch_eval = evaluate(args, torch_fig["model"], out, "torch")
+    rust_eval = evaluate(args, rust_fig["model"], out, "rust")
     rows = [
-        ("PyTorch (examples/dqn_torch.py)", torch_fig, evaluate(args, torch_fig["model"], out, "torch")),
-        ("Rust (airsep-learner train --inline)", rust_fig, evaluate(args, rust_fig["model"], out, "rust")),
+        ("PyTorch (examples/dqn_torch.py)", torch_fig, torch_eval),
+        ("Rust (airsep-learner train --inline)", rust_fig, rust_eval),
     ]
     print(table(rows))
     summary = {name: {"train": fig, "eval": met} for name, fig, met in rows}

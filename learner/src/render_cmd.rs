@@ -9,6 +9,8 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 
 use airsep::eval::fly_episode;
+
+use crate::progress::Progress;
 use airsep::sim::Env;
 
 use crate::plot_scene::write_gif;
@@ -99,10 +101,14 @@ pub fn run(a: RenderArgs) -> Result<()> {
             std::fs::write(&a.out, svg).with_context(|| format!("--out {}", a.out.display()))?;
         }
         Kind::Gif => {
+            // Thousands of flights make each frame slow to draw: show how far it is.
+            let mut progress = Progress::new("render frames", snaps.len() as u64);
             let mut frames = Vec::with_capacity(snaps.len());
             for k in 0..snaps.len() {
                 frames.push(scene(&l, &snaps, k).rasterise()?);
+                progress.set(k as u64 + 1, String::new);
             }
+            progress.finish();
             let delay_cs = (a.frame_ms / 10).clamp(2, u16::MAX as u32) as u16;
             write_gif(&a.out, &frames, l.width, l.height, delay_cs)?;
         }

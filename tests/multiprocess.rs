@@ -3,83 +3,11 @@
 //! learner resumes; a mismatched actor is refused; killed processes leave no shared
 //! memory behind.
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::path::Path;
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use airsep_tests::{bin, scratch};
-
-fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_default()
-}
-
-/// Waits until `cond` holds, up to `secs`; panics with `what` and `dump` otherwise.
-fn wait_for(secs: f64, what: &str, dump: impl Fn() -> String, mut cond: impl FnMut() -> bool) {
-    let end = Instant::now() + Duration::from_secs_f64(secs);
-    while Instant::now() < end {
-        if cond() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("timed out waiting for {what}\n{}", dump());
-}
-
-/// Kills the process when the test ends, passed or not, so a failure leaves nothing
-/// running.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-impl std::ops::Deref for Guard {
-    type Target = Child;
-    fn deref(&self) -> &Child {
-        &self.0
-    }
-}
-
-impl std::ops::DerefMut for Guard {
-    fn deref_mut(&mut self) -> &mut Child {
-        &mut self.0
-    }
-}
-
-fn sigterm(pid: u32) {
-    Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status()
-        .unwrap();
-}
-
-fn sigkill(pid: u32) {
-    Command::new("kill")
-        .args(["-KILL", &pid.to_string()])
-        .status()
-        .unwrap();
-}
-
-fn wait_exit(child: &mut Child, secs: u64) -> i32 {
-    let end = Instant::now() + Duration::from_secs(secs);
-    loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            return st.code().unwrap_or(-1);
-        }
-        if Instant::now() > end {
-            let _ = child.kill();
-            panic!("process {} did not exit within {secs} s", child.id());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
+use airsep_tests::{Guard, bin, read, scratch, sigkill, sigterm, wait_exit, wait_for, workspace};
 
 /// (actor id, policy version, env_steps) of every episode row.
 fn episode_rows(run: &Path) -> Vec<(u32, u64, u64)> {

@@ -4,62 +4,15 @@
 //! learner killed mid-write, and a failure while training that must reach the log.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Output, Stdio};
+use std::time::Duration;
 
-use airsep_tests::{bin, scratch, text};
+use airsep_tests::{Guard, bin, read, scratch, sigterm, text, wait_exit, wait_for};
 
 /// Exit code of a configuration the learner refuses (learner/src/exit_code.rs).
 const EXIT_CONFIG: i32 = 3;
 /// Exit code of a run locked by another learner.
 const EXIT_LOCKED: i32 = 4;
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_default()
-}
-
-fn wait_for(secs: f64, what: &str, dump: impl Fn() -> String, mut cond: impl FnMut() -> bool) {
-    let end = Instant::now() + Duration::from_secs_f64(secs);
-    while Instant::now() < end {
-        if cond() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    panic!("timed out waiting for {what}\n{}", dump());
-}
-
-/// Kills the process when the test ends, passed or not.
-struct Guard(Child);
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn sigterm(pid: u32) {
-    Command::new("kill")
-        .args(["-TERM", &pid.to_string()])
-        .status()
-        .unwrap();
-}
-
-fn wait_exit(child: &mut Child, secs: u64) -> i32 {
-    let end = Instant::now() + Duration::from_secs(secs);
-    loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            return st.code().unwrap_or(-1);
-        }
-        assert!(
-            Instant::now() < end,
-            "process {} did not exit within {secs} s",
-            child.id()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
 
 fn learner_cmd(runs: &Path, run: &str, extra: &[&str]) -> Command {
     let mut c = bin("airsep-learner");

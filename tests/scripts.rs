@@ -7,29 +7,9 @@
 use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use airsep_tests::{bin_dir, scratch};
-
-fn workspace() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn read(p: &Path) -> String {
-    std::fs::read_to_string(p).unwrap_or_default()
-}
-
-/// Waits until `cond` holds, up to `secs`; panics with `what` and `dump` otherwise.
-fn wait_for(secs: f64, what: &str, dump: impl Fn() -> String, mut cond: impl FnMut() -> bool) {
-    let end = Instant::now() + Duration::from_secs_f64(secs);
-    while Instant::now() < end {
-        if cond() {
-            return;
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    panic!("timed out waiting for {what}\n{}", dump());
-}
+use airsep_tests::{bin_dir, read, scratch, sigkill, wait_exit, wait_for, workspace};
 
 /// Every process whose command line names `--run NAME`, by id.
 fn run_pids(name: &str) -> Vec<u32> {
@@ -50,10 +30,6 @@ fn learners(name: &str) -> usize {
         .output()
         .expect("pgrep");
     String::from_utf8_lossy(&out.stdout).lines().count()
-}
-
-fn signal(sig: &str, pid: u32) {
-    let _ = Command::new("kill").args([sig, &pid.to_string()]).status();
 }
 
 /// A scratch runs directory and a unique run name; when the test ends, passed or not,
@@ -140,7 +116,7 @@ impl Run {
 impl Drop for Run {
     fn drop(&mut self) {
         for pid in run_pids(&self.name) {
-            signal("-KILL", pid);
+            sigkill(pid);
         }
         for c in &mut self.children {
             let _ = c.kill();
@@ -157,20 +133,6 @@ fn dump(dir: &Path) -> String {
         read(&dir.join("learner.log")),
         read(&dir.join("learner-stderr.log"))
     )
-}
-
-fn wait_exit(child: &mut Child, secs: u64) -> i32 {
-    let end = Instant::now() + Duration::from_secs(secs);
-    loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            return st.code().unwrap_or(-1);
-        }
-        if Instant::now() > end {
-            let _ = child.kill();
-            panic!("process {} did not exit within {secs} s", child.id());
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
 }
 
 /// Learner flags that keep checkpoints small and frequent.
@@ -272,7 +234,7 @@ fn one_supervisor_owns_a_run_and_a_refused_start_changes_nothing() {
 
     // train.sh SIGKILLed: its learner and actor live on and keep the run; a resume
     // is refused with them named instead of starting a second learner.
-    signal("-KILL", supervisor);
+    sigkill(supervisor);
     wait_exit(&mut run.children[won], 30);
     let (code, err) = run.run_script("train", "fourth", &train_args(&["--resume"], &learner));
     assert_eq!(code, 75, "{err}");
@@ -312,7 +274,7 @@ fn learner_crashes_far_apart_are_resumed_however_many() {
     // Seven crashes, more than the six the supervisor allows within its window, each
     // after the resumed learner has run a while (2 s apart at least).
     for kill in 1..=7 {
-        signal("-KILL", pid);
+        sigkill(pid);
         pid = run.next_learner(Some(pid));
         wait_for(
             60.0,
@@ -343,7 +305,7 @@ fn learner_crashes_in_quick_succession_make_the_supervisor_give_up() {
     let t = run.spawn_train("train", &train_args(&[], &["--minutes", "5"]));
     let mut pid = run.next_learner(None);
     for kill in 1..=6 {
-        signal("-KILL", pid);
+        sigkill(pid);
         if kill < 6 {
             pid = run.next_learner(Some(pid));
         }

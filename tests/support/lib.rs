@@ -1,6 +1,10 @@
 //! Helpers for the workspace-level integration tests: finding the built binaries,
 //! scratch directories, and running commands with their output kept for assertions.
 
+mod procs;
+
+pub use procs::{Guard, read, sigkill, sigterm, wait_exit, wait_for, workspace};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -72,4 +76,33 @@ pub fn fails(cmd: &mut Command) -> String {
         text(&o)
     );
     err
+}
+
+/// Runs `airsep-learner eval --policy POLICY --episodes N --seed SEED --json OUT` and
+/// asserts it succeeded; returns its stdout and the JSON it wrote.
+pub fn eval_json(
+    policy: &str,
+    episodes: u32,
+    seed: u64,
+    out: &Path,
+) -> (String, serde_json::Value) {
+    let stdout = ok(bin("airsep-learner")
+        .args([
+            "eval",
+            "--policy",
+            policy,
+            "--episodes",
+            &episodes.to_string(),
+            "--seed",
+            &seed.to_string(),
+            "--json",
+        ])
+        .arg(out));
+    (stdout, read_json(out))
+}
+
+/// A JSON file's value, panicking with the path when it is missing or malformed.
+pub fn read_json(p: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }

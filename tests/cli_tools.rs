@@ -1,30 +1,17 @@
 //! The offline tools from the outside: `eval` and `simulate` as a user runs them,
 //! including every way a scenario file can be wrong.
 
-use airsep_tests::{bin, fails, ok, scratch};
+use airsep_tests::{bin, eval_json, fails, ok, scratch};
 
 #[test]
 fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
     let d = scratch("eval");
     let json = d.join("e.json");
-    let out = ok(bin("airsep-learner")
-        .args([
-            "eval",
-            "--policy",
-            "none,roa,mvp",
-            "--episodes",
-            "20",
-            "--seed",
-            "1",
-            "--json",
-        ])
-        .arg(&json));
+    let (out, v) = eval_json("none,roa,mvp", 20, 1, &json);
     assert!(
         out.contains("success rate (%)") && out.contains("d(none)"),
         "{out}"
     );
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let arr = v.as_array().expect("several policies give an array");
     assert_eq!(arr.len(), 3);
     for (k, name) in ["none", "roa", "mvp"].iter().enumerate() {
@@ -52,20 +39,7 @@ fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
     assert!(s(1) > s(0) && s(2) > s(0));
     // One policy gives one object; the same seeds give the same numbers.
     let one = d.join("one.json");
-    ok(bin("airsep-learner")
-        .args([
-            "eval",
-            "--policy",
-            "none",
-            "--episodes",
-            "20",
-            "--seed",
-            "1",
-            "--json",
-        ])
-        .arg(&one));
-    let v1: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&one).unwrap()).unwrap();
+    let (_, v1) = eval_json("none", 20, 1, &one);
     assert_eq!(v1["metrics"], arr[0]["metrics"]);
 }
 
@@ -75,20 +49,7 @@ fn eval_compares_policies_on_identical_scenarios_and_writes_json() {
 fn the_exit_shield_keeps_flights_in_the_sector() {
     let d = scratch("shield");
     let json = d.join("s.json");
-    ok(bin("airsep-learner")
-        .args([
-            "eval",
-            "--policy",
-            "roa,roa+shield",
-            "--episodes",
-            "30",
-            "--seed",
-            "1",
-            "--json",
-        ])
-        .arg(&json));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, v) = eval_json("roa,roa+shield", 30, 1, &json);
     let m = |k: usize, key: &str| v[k]["metrics"][key].as_f64().unwrap();
     assert_eq!(v[1]["policy"], "roa+shield");
     assert!(

@@ -44,6 +44,20 @@ fn actor_cmd(runs: &Path, run: &str, id: u32, extra: &[&str], log: &Path) -> Com
     c
 }
 
+/// Starts actor `id` (its log in `<runs>/actor-<tag>.log`), which the learner must refuse:
+/// asserts it exits non-zero and returns its log.
+fn refused_actor(runs: &Path, run: &str, id: u32, extra: &[&str], tag: &str) -> String {
+    let log = runs.join(format!("actor-{tag}.log"));
+    let mut actor = actor_cmd(runs, run, id, extra, &log).spawn().unwrap();
+    assert_ne!(wait_exit(&mut actor, 90), 0, "{}", read(&log));
+    read(&log)
+}
+
+/// Waits up to 10 s for `line` in the learner's log `log`.
+fn wait_logged(log: &Path, what: &str, line: &str) {
+    wait_for(10.0, what, || read(log), || read(log).contains(line));
+}
+
 /// The learner's count of env steps in its closing line (`N env steps (...`).
 fn learner_env_steps(log: &str) -> u64 {
     let line = log
@@ -93,37 +107,27 @@ fn a_second_actor_with_a_live_id_and_an_actor_with_other_dynamics_are_refused() 
     );
 
     // The same id while the first is alive: refused, and both sides say why.
-    let dup_log = runs.join("actor-dup.log");
-    let mut dup = actor_cmd(&runs, &run, 0, &[], &dup_log).spawn().unwrap();
-    assert_ne!(wait_exit(&mut dup, 90), 0, "{}", read(&dup_log));
-    let dup_err = read(&dup_log);
+    let dup_err = refused_actor(&runs, &run, 0, &[], "dup");
     assert!(
         dup_err.contains("actor id 0 is already in use") && dup_err.contains("pid"),
         "duplicate actor's log: {dup_err}"
     );
-    wait_for(
-        10.0,
+    wait_logged(
+        &log,
         "the duplicate's refusal in the learner log",
-        || read(&log),
-        || read(&log).contains("refused actor 0: actor id 0 is already in use"),
+        "refused actor 0: actor id 0 is already in use",
     );
 
     // Other dynamics: refused on the configuration digest; the actor names the field.
-    let dt_log = runs.join("actor-dt.log");
-    let mut dt = actor_cmd(&runs, &run, 1, &["--set", "sim.dt_s=1"], &dt_log)
-        .spawn()
-        .unwrap();
-    assert_ne!(wait_exit(&mut dt, 90), 0, "{}", read(&dt_log));
-    let dt_err = read(&dt_log);
+    let dt_err = refused_actor(&runs, &run, 1, &["--set", "sim.dt_s=1"], "dt");
     assert!(
         dt_err.contains("config_digest") && dt_err.contains("sim.dt_s = 5"),
         "actor with other dynamics: {dt_err}"
     );
-    wait_for(
-        10.0,
+    wait_logged(
+        &log,
         "the digest refusal in the learner log",
-        || read(&log),
-        || read(&log).contains("refused actor 1: incompatible peer: config_digest"),
+        "refused actor 1: incompatible peer: config_digest",
     );
 
     // The learner counted no more steps than the one accepted actor flew.

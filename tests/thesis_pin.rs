@@ -2,7 +2,7 @@
 //! shipped model's 1,000-episode table (seeds 1..1000) for none, roa, mvp and dqn, to
 //! the precision `eval` prints, as measured before the realistic-traffic mechanics.
 
-use airsep_tests::{bin, ok, scratch};
+use airsep_tests::{eval_json, scratch};
 
 /// (policy, [(metric, printed value)]) as `eval --episodes 1000 --seed 1` printed them.
 const PINNED: [(&str, [(&str, &str); 8]); 4] = [
@@ -64,20 +64,7 @@ const PINNED: [(&str, [(&str, &str); 8]); 4] = [
 fn thesis_table_of_the_shipped_model_is_pinned() {
     let d = scratch("thesis-pin");
     let json = d.join("e.json");
-    ok(bin("airsep-learner")
-        .args([
-            "eval",
-            "--policy",
-            "none,roa,mvp,dqn",
-            "--episodes",
-            "1000",
-            "--seed",
-            "1",
-            "--json",
-        ])
-        .arg(&json));
-    let v: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (_, v) = eval_json("none,roa,mvp,dqn", 1000, 1, &json);
     let arr = v.as_array().expect("an array, one object per policy");
     for (k, (policy, metrics)) in PINNED.iter().enumerate() {
         assert_eq!(arr[k]["policy"], *policy);

@@ -2,7 +2,6 @@
 //! offline tools: `eval` (paired evaluation of policies) and `simulate` (one episode,
 //! scenario and trace files).
 
-mod csv_log;
 mod eval_cmd;
 mod exit_code;
 mod export_cmd;
@@ -14,14 +13,12 @@ mod policies;
 mod progress;
 mod render_cmd;
 mod render_scene;
-mod reporter;
 mod rows;
 mod run_dir;
 mod simulate_cmd;
 mod sweep_cmd;
 mod tensorboard;
-mod train_cmd;
-mod train_ipc;
+mod train;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -39,7 +36,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Train the shared DQN until a budget (env steps or minutes) is spent.
-    Train(train_cmd::TrainArgs),
+    Train(train::TrainArgs),
     /// Fly policies on identical scenarios (seeds S, S+1, ...) and print the metrics table.
     Eval(eval_cmd::EvalArgs),
     /// Write a checkpoint's network as a small model file (the form shipped in models/).
@@ -83,7 +80,7 @@ impl ConfigArgs {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Train(a) => train_cmd::run(a),
+        Command::Train(a) => train::run(a),
         Command::Eval(a) => eval_cmd::run(a),
         Command::Export(a) => export_cmd::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),

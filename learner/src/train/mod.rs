@@ -1,6 +1,10 @@
 //! `airsep-learner train`: trains the shared DQN until a budget is spent, inline (the
 //! simulator in this process) or fed by actor processes over iceoryx2.
 
+mod csv_log;
+mod ipc;
+mod reporter;
+
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -18,8 +22,8 @@ use airsep::training::{InlineTrainer, Learner};
 
 use crate::ConfigArgs;
 use crate::exit_code::{self, Refusal};
-use crate::reporter::Reporter;
 use crate::run_dir::{Log, RunDir};
+use reporter::Reporter;
 
 /// Flags of `train`.
 #[derive(Args, Debug, Clone)]
@@ -289,7 +293,7 @@ fn run_logged(a: &TrainArgs) -> Result<()> {
     if a.inline {
         run_inline(s, &stop)
     } else {
-        crate::train_ipc::run(s, &stop)
+        ipc::run(s, &stop)
     }
 }
 

@@ -10,12 +10,12 @@ use serde::Deserialize;
 use airsep::checkpoint::TrainState;
 use airsep::metrics::EpisodeMetrics;
 
-use crate::csv_log::{CsvLog, Resumed};
+use super::Budget;
+use super::csv_log::{CsvLog, Resumed};
 use crate::progress::Progress;
 use crate::rows::{EpisodeRow, LearnerRow};
 use crate::run_dir::RunDir;
 use crate::tensorboard::EventWriter;
-use crate::train_cmd::Budget;
 
 /// Seconds between learner rows and progress updates.
 const ROW_EVERY_S: f64 = 2.0;

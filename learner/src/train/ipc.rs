@@ -15,8 +15,8 @@ use anyhow::{Context, Result};
 
 use airsep::ipc::{IpcLimits, LearnerEndpoint};
 
-use crate::reporter::Reporter;
-use crate::train_cmd::{Setup, describe};
+use super::reporter::Reporter;
+use super::{Setup, describe};
 
 /// Transition slices read per pass between learn steps (at most two per actor).
 const SLICES_PER_READ: usize = 16;

@@ -16,7 +16,7 @@ use anyhow::{Context, Result};
 use airsep::ipc::{IpcLimits, LearnerEndpoint};
 
 use super::reporter::Reporter;
-use super::{Setup, describe};
+use super::setup::{Setup, describe};
 
 /// Transition slices read per pass between learn steps (at most two per actor).
 const SLICES_PER_READ: usize = 16;

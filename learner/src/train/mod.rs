@@ -2,13 +2,12 @@
 //! simulator in this process) or fed by actor processes over iceoryx2.
 
 mod csv_log;
+mod inline;
 mod ipc;
 mod reporter;
+mod setup;
 
 use std::path::PathBuf;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Instant;
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -17,13 +16,12 @@ use airsep::checkpoint::TrainState;
 use airsep::ipc::RunName;
 use airsep::memory::MemoryNeed;
 use airsep::run_config::{RunConfig, describe_differences};
-use airsep::run_dir::RunLock;
-use airsep::training::{InlineTrainer, Learner};
+use airsep::training::Learner;
 
 use crate::ConfigArgs;
 use crate::exit_code::{self, Refusal};
 use crate::run_dir::{Log, RunDir};
-use reporter::Reporter;
+use setup::{Budget, Setup, stop_flag};
 
 /// Flags of `train`.
 #[derive(Args, Debug, Clone)]
@@ -55,56 +53,6 @@ pub struct TrainArgs {
     pub max_memory_mb: Option<u64>,
     #[command(flatten)]
     pub cfg: ConfigArgs,
-}
-
-/// Set by Ctrl-C or SIGTERM: finish the step, checkpoint, exit 0.
-pub fn stop_flag() -> Result<Arc<AtomicBool>> {
-    let flag = Arc::new(AtomicBool::new(false));
-    let f = flag.clone();
-    ctrlc::set_handler(move || f.store(true, Ordering::SeqCst))
-        .context("installing the signal handler")?;
-    Ok(flag)
-}
-
-/// Budgets of one invocation.
-#[derive(Debug, Clone, Copy)]
-pub struct Budget {
-    /// Environment steps (0: none).
-    pub env_steps: u64,
-    /// Seconds (0: none).
-    pub seconds: f64,
-}
-
-impl Budget {
-    /// Whether the budget is spent after `steps` steps and `secs` seconds.
-    pub fn spent(&self, steps: u64, secs: f64) -> bool {
-        (self.env_steps > 0 && steps >= self.env_steps)
-            || (self.seconds > 0.0 && secs >= self.seconds)
-    }
-    /// Progress units: steps if budgeted, else seconds.
-    pub fn total(&self) -> u64 {
-        if self.env_steps > 0 {
-            self.env_steps
-        } else {
-            self.seconds as u64
-        }
-    }
-}
-
-/// What `train` resolved before training starts.
-pub struct Setup {
-    /// Run name (validated).
-    pub run: RunName,
-    /// The run directory.
-    pub dir: RunDir,
-    /// Fresh or resumed learner.
-    pub learner: Learner,
-    /// This invocation's budget.
-    pub budget: Budget,
-    /// Log.
-    pub log: Log,
-    /// The run directory's lock, held until training ends.
-    pub lock: RunLock,
 }
 
 /// Resolves the run: configuration, resume, directory, budget.
@@ -291,90 +239,8 @@ fn run_logged(a: &TrainArgs) -> Result<()> {
     let stop = stop_flag()?;
     let s = setup(a)?;
     if a.inline {
-        run_inline(s, &stop)
+        inline::run(s, &stop)
     } else {
         ipc::run(s, &stop)
-    }
-}
-
-fn run_inline(s: Setup, stop: &AtomicBool) -> Result<()> {
-    let Setup {
-        run,
-        dir,
-        learner,
-        budget,
-        mut log,
-        lock: _lock,
-    } = s;
-    let cfg = learner.state.config.clone();
-    let resume_steps = learner.state.env_steps;
-    let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
-    let mut rep = Reporter::open(
-        &dir,
-        &learner.state,
-        budget,
-        &format!("train {}", run.as_str()),
-    )?;
-    let mut t = InlineTrainer::new(learner)?;
-    log.line(&format!(
-        "training {} inline: seed {}, {} flights, budget {}",
-        run.as_str(),
-        cfg.seed,
-        cfg.sim.flights,
-        describe(&budget)
-    ));
-    let mut last_ckpt = Instant::now();
-    let mut steps = 0u64;
-    while !budget.spent(steps, rep.secs()) && !stop.load(Ordering::Relaxed) {
-        let out = t.step()?;
-        steps += 1;
-        if let Some(l) = out.learn {
-            rep.loss = l.loss as f64;
-            rep.mean_q = l.mean_q as f64;
-        }
-        let eps = t.learner.epsilon();
-        let st = t.state();
-        if let Some(m) = &out.episode {
-            rep.episode(
-                st.episodes - 1,
-                0,
-                st.agent.learn_steps(),
-                st.env_steps,
-                m,
-                eps,
-            )?;
-        }
-        rep.tick(st, eps, steps)?;
-        if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
-            t.state_mut().elapsed_s = rep.total_secs();
-            let seq = t.state().env_steps;
-            ckpts.save(seq, t.checkpoint_state())?;
-            last_ckpt = Instant::now();
-        }
-    }
-    rep.finish()?;
-    t.state_mut().elapsed_s = rep.total_secs();
-    let seq = t.state().env_steps;
-    let path = ckpts.save(seq, t.checkpoint_state())?;
-    let st = t.state();
-    log.line(&format!(
-        "{}: {} env steps ({} this run), {} episodes, {} learn steps, success(last 100) {:.1}%, checkpoint {}",
-        if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
-        st.env_steps,
-        st.env_steps - resume_steps,
-        st.episodes,
-        st.agent.learn_steps(),
-        rep.recent.pct(),
-        path.display()
-    ));
-    Ok(())
-}
-
-/// The budget in words.
-pub fn describe(b: &Budget) -> String {
-    match (b.env_steps, b.seconds) {
-        (0, s) => format!("{:.1} min", s / 60.0),
-        (n, 0.0) => format!("{n} env steps"),
-        (n, s) => format!("{n} env steps or {:.1} min", s / 60.0),
     }
 }

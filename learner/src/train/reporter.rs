@@ -10,8 +10,8 @@ use serde::Deserialize;
 use airsep::checkpoint::TrainState;
 use airsep::metrics::EpisodeMetrics;
 
-use super::Budget;
 use super::csv_log::{CsvLog, Resumed};
+use super::setup::Budget;
 use crate::progress::Progress;
 use crate::rows::{EpisodeRow, LearnerRow};
 use crate::run_dir::RunDir;

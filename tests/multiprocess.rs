@@ -212,7 +212,8 @@ fn learner_and_two_actors_learn_stop_and_resume() {
 /// receives, its n-step transitions and priorities reach the learner's replay.
 #[test]
 fn every_lever_travels_from_the_actor_to_the_learner() {
-    use airsep::checkpoint::{CheckpointDir, TrainState};
+    use airsep::checkpoint::CheckpointDir;
+    use airsep::training::TrainState;
     let runs = scratch("mp-levers");
     let run = format!("levers{}", std::process::id());
     let dir = runs.join(&run);

@@ -136,7 +136,8 @@ fn next_incarnation(dir: &Path, id: u32) -> Result<u64> {
         .ok()
         .and_then(|s| s.trim().parse::<u64>().ok())
         .unwrap_or(0);
-    airsep::checkpoint::write_atomic(&f, format!("{}\n", n + 1).as_bytes())?;
+    airsep::atomic_file::write_atomic(&f, format!("{}\n", n + 1).as_bytes())
+        .with_context(|| format!("writing {}", f.display()))?;
     Ok(n)
 }
 

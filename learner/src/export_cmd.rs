@@ -6,7 +6,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
-use airsep::checkpoint::{self, Kind, ModelFile, TrainState};
+use airsep::checkpoint::{self, Kind, ModelFile};
+use airsep::training::TrainState;
 
 /// Flags of `export`.
 #[derive(Args, Debug)]

@@ -7,6 +7,7 @@
 //! `acting::PolicyNet` (the actor flies them).
 
 pub mod acting;
+pub mod atomic_file;
 pub mod checkpoint;
 pub mod config;
 pub mod dqn;

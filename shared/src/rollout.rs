@@ -3,11 +3,11 @@
 //! per flight once n steps of it are known). Used the same way by the inline trainer
 //! and by every actor process.
 
-use crate::checkpoint::EpisodeInFlight;
 use crate::config::SimConfig;
 use crate::dqn::{DqnConfig, NStep, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::sim::{Env, ScenarioError};
+use crate::training::EpisodeInFlight;
 
 /// How transitions accumulate rewards: over `n_step` steps discounted by `gamma`.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -19,7 +19,8 @@ use std::path::{Path, PathBuf};
 use fs4::fs_std::FileExt;
 use thiserror::Error;
 
-use crate::checkpoint::{CheckpointDir, remove_stale_temporaries};
+use crate::atomic_file::remove_stale_temporaries;
+use crate::checkpoint::CheckpointDir;
 
 /// Why a run directory cannot be used.
 #[derive(Debug, Error)]

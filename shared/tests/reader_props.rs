@@ -7,10 +7,11 @@ use std::path::PathBuf;
 
 use proptest::prelude::*;
 
-use airsep::checkpoint::{self, Kind, ModelFile, TrainState};
+use airsep::checkpoint::{self, Kind, ModelFile};
 use airsep::config::SimConfig;
 use airsep::run_config::RunConfig;
 use airsep::sim::Scenario;
+use airsep::training::TrainState;
 
 fn config() -> ProptestConfig {
     ProptestConfig {

@@ -51,7 +51,8 @@ impl<R: Row> CsvLog<R> {
             Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
         }
         let text = out.into_inner().context("buffering the kept rows")?;
-        airsep::checkpoint::write_atomic(path, &text)?;
+        airsep::atomic_file::write_atomic(path, &text)
+            .with_context(|| format!("writing {}", path.display()))?;
         let f = OpenOptions::new()
             .append(true)
             .open(path)

@@ -12,11 +12,11 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 
-use airsep::checkpoint::TrainState;
 use airsep::ipc::RunName;
 use airsep::memory::MemoryNeed;
 use airsep::run_config::{RunConfig, describe_differences};
 use airsep::training::Learner;
+use airsep::training::TrainState;
 
 use crate::ConfigArgs;
 use crate::exit_code::{self, Refusal};
@@ -140,7 +140,8 @@ pub fn setup(a: &TrainArgs) -> Result<Setup> {
         )
         .into());
     }
-    airsep::checkpoint::write_atomic(&dir.config(), learner.state.config.to_toml().as_bytes())?;
+    airsep::atomic_file::write_atomic(&dir.config(), learner.state.config.to_toml().as_bytes())
+        .with_context(|| format!("writing {}", dir.config().display()))?;
     Ok(Setup {
         run,
         dir,

@@ -7,8 +7,8 @@ use std::time::Instant;
 use anyhow::Result;
 use serde::Deserialize;
 
-use airsep::checkpoint::TrainState;
 use airsep::metrics::EpisodeMetrics;
+use airsep::training::TrainState;
 
 use super::csv_log::{CsvLog, Resumed};
 use super::setup::Budget;

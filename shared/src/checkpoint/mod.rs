@@ -5,22 +5,18 @@
 //! Envelope: magic `AIRSEPCK`, format version (u32 LE), kind (u8), payload length
 //! (u64 LE), CRC-32 of the payload (u32 LE), then the bincode payload.
 
-use std::collections::HashMap;
-use std::fs::{self, File};
-use std::io::Write;
-use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
-use std::time::SystemTime;
+mod dir;
+mod model;
 
-use rand_chacha::ChaCha8Rng;
+pub use dir::CheckpointDir;
+pub use model::{ModelFile, load_policy, load_policy_net};
+
+use std::fs;
+use std::path::Path;
+
+use serde::Serialize;
 use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
 use thiserror::Error;
-
-use crate::dqn::{Agent, ReplayBuffer};
-use crate::nn::Mlp;
-use crate::obs::ObsLayout;
-use crate::run_config::RunConfig;
 
 const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version of the envelope and payload layout; bump on any change to `TrainState`.
@@ -128,58 +124,6 @@ pub enum CheckpointError {
         /// The decoder's message.
         message: String,
     },
-}
-
-/// The episode the inline trainer was flying when the checkpoint was taken: its seed and
-/// the actions so far, replayed on resume to restore the simulator exactly.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
-pub struct EpisodeInFlight {
-    /// Scenario seed.
-    pub seed: u64,
-    /// Actions of every step so far, flights x steps, step-major.
-    pub actions: Vec<u8>,
-}
-
-/// Everything training needs to continue as if it had never stopped.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainState {
-    /// The run's resolved configuration.
-    pub config: RunConfig,
-    /// Observation layout name the network reads.
-    pub layout: String,
-    /// Online and target networks, Adam moments and step, learn-step count.
-    pub agent: Agent,
-    /// The replay buffer's whole contents.
-    pub replay: ReplayBuffer,
-    /// Environment steps taken (drives epsilon).
-    pub env_steps: u64,
-    /// Episodes finished.
-    pub episodes: u64,
-    /// Transitions inserted into replay.
-    pub transitions: u64,
-    /// Rate limiter: learn steps owed but not yet taken (fractional).
-    pub learn_credit: f64,
-    /// Weight version last published.
-    pub weights_version: u64,
-    /// Exploration draws.
-    pub explore_rng: ChaCha8Rng,
-    /// Replay sampling draws.
-    pub sample_rng: ChaCha8Rng,
-    /// Inline mode: the episode in flight.
-    pub episode: Option<EpisodeInFlight>,
-    /// Training wall-clock seconds so far.
-    pub elapsed_s: f64,
-}
-
-/// A trained network for evaluation, small enough to ship.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct ModelFile {
-    /// Observation layout name.
-    pub layout: String,
-    /// The Q-network.
-    pub net: Mlp,
-    /// How it was made (free text: command, steps).
-    pub provenance: String,
 }
 
 fn bincode_cfg() -> bincode::config::Configuration {
@@ -291,70 +235,13 @@ pub fn decode<T: DeserializeOwned>(
     Ok(v)
 }
 
-/// Writes `bytes` to `path` atomically: a temporary file beside it, fsync, rename, and an
-/// fsync of the directory, so a crash leaves the old file or the new one, never half.
-/// A failed write (a full disk) removes its temporary file; one left by a process killed
-/// mid-write is removed by [`remove_stale_temporaries`].
+/// Writes `bytes` to `path` atomically (see [`crate::atomic_file::write_atomic`]), an
+/// I/O failure reported as a [`CheckpointError`] naming the file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
-    let io = |cause| CheckpointError::Io {
+    crate::atomic_file::write_atomic(path, bytes).map_err(|cause| CheckpointError::Io {
         path: path.display().to_string(),
         cause,
-    };
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    fs::create_dir_all(dir).map_err(io)?;
-    let tmp = temporary_path(path);
-    let written = (|| {
-        let mut f = File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        fs::rename(&tmp, path)
-    })();
-    if let Err(e) = written {
-        let _ = fs::remove_file(&tmp);
-        return Err(io(e));
-    }
-    if let Ok(d) = File::open(dir) {
-        let _ = d.sync_all();
-    }
-    Ok(())
-}
-
-/// The temporary file [`write_atomic`] writes `path` through: `path` with its extension
-/// replaced by `tmp<PID>` of this process.
-fn temporary_path(path: &Path) -> PathBuf {
-    path.with_extension(format!("tmp{}", std::process::id()))
-}
-
-/// The writer's process id of a temporary file of [`write_atomic`] (`NAME.tmp<PID>`).
-fn temporary_owner(path: &Path) -> Option<u32> {
-    path.extension()?
-        .to_str()?
-        .strip_prefix("tmp")?
-        .parse()
-        .ok()
-}
-
-/// True when a process `pid` is alive on this machine (Linux: `/proc/PID` exists).
-fn process_alive(pid: u32) -> bool {
-    pid == std::process::id() || Path::new("/proc").join(pid.to_string()).exists()
-}
-
-/// Removes the temporary files of [`write_atomic`] in `dir` whose writer is no longer
-/// alive (killed mid-write); returns the files removed. A live writer's are left alone.
-pub fn remove_stale_temporaries(dir: &Path) -> Vec<PathBuf> {
-    let mut removed = Vec::new();
-    for entry in fs::read_dir(dir).into_iter().flatten().flatten() {
-        let p = entry.path();
-        let stale =
-            temporary_owner(&p).is_some_and(|pid| pid != std::process::id() && !process_alive(pid));
-        if stale && p.is_file() && fs::remove_file(&p).is_ok() {
-            removed.push(p);
-        }
-    }
-    removed
+    })
 }
 
 /// Reads and decodes a file.
@@ -366,185 +253,16 @@ pub fn read<T: DeserializeOwned>(path: &Path, kind: Kind) -> Result<T, Checkpoin
     decode(&bytes, kind, &path.display().to_string())
 }
 
-/// The network to evaluate from a checkpoint or a model file, whichever `path` is.
-pub fn load_policy_net(path: &Path) -> Result<Mlp, CheckpointError> {
-    load_policy(path).map(|(net, _)| net)
-}
-
-/// The network to evaluate and the observation layout it reads, from a checkpoint or a
-/// model file: a simulator flying it must write that layout (`SimConfig::obs_layout`).
-pub fn load_policy(path: &Path) -> Result<(Mlp, ObsLayout), CheckpointError> {
-    let bytes = fs::read(path).map_err(|cause| CheckpointError::Io {
-        path: path.display().to_string(),
-        cause,
-    })?;
-    let origin = path.display().to_string();
-    let check_layout = |layout: &str, net: &Mlp| {
-        let Some(l) = ObsLayout::from_name(layout) else {
-            return Err(CheckpointError::Decode {
-                path: origin.clone(),
-                message: format!("unknown observation layout `{layout}`"),
-            });
-        };
-        if net.input_dim() != l.dim() {
-            return Err(CheckpointError::Decode {
-                path: origin.clone(),
-                message: format!(
-                    "the network reads {} inputs, its layout `{layout}` has {}",
-                    net.input_dim(),
-                    l.dim()
-                ),
-            });
-        }
-        Ok(l)
-    };
-    if bytes.len() > 12 && bytes[12] == Kind::Model as u8 {
-        let m: ModelFile = decode(&bytes, Kind::Model, &origin)?;
-        let l = check_layout(&m.layout, &m.net)?;
-        return Ok((m.net, l));
-    }
-    let s: TrainState = decode(&bytes, Kind::Train, &origin)?;
-    let net = s
-        .agent
-        .policy_net()
-        .map_err(|e| CheckpointError::Decode {
-            path: origin.clone(),
-            message: e.to_string(),
-        })?
-        .into_owned();
-    let l = check_layout(&s.layout, &net)?;
-    Ok((net, l))
-}
-
-/// A file's length and modification time: unchanged means still verified.
-type FileStamp = (u64, Option<SystemTime>);
-
-/// The checkpoints of one run: `ckpt-<env steps>.bin`, newest few valid ones kept.
-#[derive(Debug, Clone)]
-pub struct CheckpointDir {
-    dir: PathBuf,
-    keep: usize,
-    // Files already verified, with the length and modification time they had then, so
-    // pruning does not read every kept checkpoint again at each save.
-    verified: Arc<Mutex<HashMap<PathBuf, FileStamp>>>,
-}
-
-impl CheckpointDir {
-    /// The directory `dir`, keeping the newest `keep` valid files.
-    pub fn new(dir: impl Into<PathBuf>, keep: usize) -> Self {
-        Self {
-            dir: dir.into(),
-            keep: keep.max(1),
-            verified: Arc::default(),
-        }
-    }
-
-    fn stamp(path: &Path) -> Option<FileStamp> {
-        let meta = fs::metadata(path).ok()?;
-        Some((meta.len(), meta.modified().ok()))
-    }
-
-    /// True when `path` holds a whole training checkpoint (its checksum verifies).
-    fn verifies(&self, path: &Path) -> bool {
-        let Some(stamp) = Self::stamp(path) else {
-            return false;
-        };
-        let mut known = self.verified.lock().unwrap_or_else(|e| e.into_inner());
-        if known.get(path) == Some(&stamp) {
-            return true;
-        }
-        let ok = fs::read(path)
-            .ok()
-            .is_some_and(|b| verify(&b, Kind::Train, &path.display().to_string()).is_ok());
-        if ok {
-            known.insert(path.to_path_buf(), stamp);
-        }
-        ok
-    }
-
-    /// Removes the temporary files a learner killed mid-write left here; returns them.
-    pub fn remove_stale_temporaries(&self) -> Vec<PathBuf> {
-        remove_stale_temporaries(&self.dir)
-    }
-
-    /// The directory.
-    pub fn path(&self) -> &Path {
-        &self.dir
-    }
-
-    /// Checkpoint files, oldest first (by the sequence number in the name).
-    pub fn list(&self) -> Vec<PathBuf> {
-        let mut v: Vec<(u64, PathBuf)> = fs::read_dir(&self.dir)
-            .into_iter()
-            .flatten()
-            .flatten()
-            .filter_map(|e| {
-                let p = e.path();
-                let name = p.file_name()?.to_str()?;
-                let n = name
-                    .strip_prefix("ckpt-")?
-                    .strip_suffix(".bin")?
-                    .parse()
-                    .ok()?;
-                Some((n, p))
-            })
-            .collect();
-        v.sort();
-        v.into_iter().map(|(_, p)| p).collect()
-    }
-
-    /// Writes `state` as checkpoint `seq` and prunes.
-    pub fn save(&self, seq: u64, state: &TrainState) -> Result<PathBuf, CheckpointError> {
-        let path = self.dir.join(format!("ckpt-{seq:012}.bin"));
-        write_atomic(&path, &encode(Kind::Train, state))?;
-        if let Some(stamp) = Self::stamp(&path) {
-            let mut known = self.verified.lock().unwrap_or_else(|e| e.into_inner());
-            known.insert(path.clone(), stamp);
-        }
-        self.prune();
-        Ok(path)
-    }
-
-    /// Deletes the valid checkpoints older than the newest `keep` valid ones. Only files
-    /// that verify count: a damaged file (even one named newer) is neither counted nor
-    /// deleted, so the newest valid checkpoint always survives, and the damaged one stays
-    /// for [`CheckpointDir::newest_valid`] to skip with a warning.
-    pub fn prune(&self) -> Vec<PathBuf> {
-        let valid: Vec<PathBuf> = self
-            .list()
-            .into_iter()
-            .filter(|p| self.verifies(p))
-            .collect();
-        let excess = valid.len().saturating_sub(self.keep);
-        let mut removed = Vec::new();
-        for old in &valid[..excess] {
-            if fs::remove_file(old).is_ok() {
-                removed.push(old.clone());
-            }
-            let mut known = self.verified.lock().unwrap_or_else(|e| e.into_inner());
-            known.remove(old);
-        }
-        removed
-    }
-
-    /// The newest checkpoint that reads back whole; every newer one that does not is
-    /// reported in the returned warnings and skipped.
-    pub fn newest_valid(&self) -> (Option<(PathBuf, TrainState)>, Vec<String>) {
-        let mut warnings = Vec::new();
-        for p in self.list().into_iter().rev() {
-            match read::<TrainState>(&p, Kind::Train) {
-                Ok(s) => return (Some((p, s)), warnings),
-                Err(e) => warnings.push(format!("skipping invalid checkpoint: {e}")),
-            }
-        }
-        (None, warnings)
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::training::Learner;
+    use crate::atomic_file::remove_stale_temporaries;
+    use crate::nn::Mlp;
+    use crate::obs::ObsLayout;
+    use crate::run_config::RunConfig;
+    use crate::training::{Learner, TrainState};
+    use rand_chacha::ChaCha8Rng;
+    use std::path::PathBuf;
 
     fn state() -> TrainState {
         state_of(RunConfig::default())

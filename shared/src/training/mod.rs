@@ -5,12 +5,15 @@
 //! flown by the network being trained: the deterministic reference the multi-process
 //! system is compared with, acting through the same code as an actor process.
 
+mod state;
+
+pub use state::{EpisodeInFlight, TrainState};
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
 
 use crate::acting::{Actor, Behaviour, EpisodeEnd, TransitionSink};
-use crate::checkpoint::TrainState;
 use crate::dqn::{Agent, Batch, DqnError, LearnStats, Prioritization, ReplayBuffer, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::ObsLayout;

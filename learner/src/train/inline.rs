@@ -21,12 +21,12 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         mut log,
         lock: _lock,
     } = s;
-    let cfg = learner.state.config.clone();
-    let resume_steps = learner.state.env_steps;
+    let cfg = learner.config().clone();
+    let resume_steps = learner.env_steps();
     let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
     let mut rep = Reporter::open(
         &dir,
-        &learner.state,
+        learner.state(),
         budget,
         &format!("train {}", run.as_str()),
     )?;
@@ -61,16 +61,14 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         }
         rep.tick(st, eps, steps)?;
         if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
-            t.state_mut().elapsed_s = rep.total_secs();
             let seq = t.state().env_steps;
-            ckpts.save(seq, t.checkpoint_state())?;
+            ckpts.save(seq, t.checkpoint_state(rep.total_secs()))?;
             last_ckpt = Instant::now();
         }
     }
     rep.finish()?;
-    t.state_mut().elapsed_s = rep.total_secs();
     let seq = t.state().env_steps;
-    let path = ckpts.save(seq, t.checkpoint_state())?;
+    let path = ckpts.save(seq, t.checkpoint_state(rep.total_secs()))?;
     let st = t.state();
     log.line(&format!(
         "{}: {} env steps ({} this run), {} episodes, {} learn steps, success(last 100) {:.1}%, checkpoint {}",

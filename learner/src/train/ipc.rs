@@ -36,7 +36,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         mut log,
         lock: _lock,
     } = s;
-    let cfg = learner.state.config.clone();
+    let cfg = learner.config().clone();
     let d = cfg.obs_layout().dim();
     let own = cfg.hello(0)?;
     airsep::ipc::quiet_iceoryx2_logs();
@@ -45,14 +45,13 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
     let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
     let mut rep = Reporter::open(
         &dir,
-        &learner.state,
+        learner.state(),
         budget,
         &format!("train {}", run.as_str()),
     )?;
-    let resume_steps = learner.state.env_steps;
-    let mut version = learner.state.weights_version + 1;
-    ep.publish_weights(version, learner.state.agent.policy_net()?.params_slice())?;
-    learner.state.weights_version = version;
+    let resume_steps = learner.env_steps();
+    let mut version = learner.weights_version() + 1;
+    ep.publish_weights(version, learner.publish(version)?.params_slice())?;
     log.line(&format!(
         "training {} with actors: seed {}, {} flights, budget {}; waiting for actors (airsep-actor --run {} --id K)",
         run.as_str(),
@@ -98,10 +97,9 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             rep.loss = st.loss as f64;
             rep.mean_q = st.mean_q as f64;
             worked = true;
-            if learner.state.agent.learn_steps() % cfg.train.publish_every == 0 {
+            if learner.learn_steps() % cfg.train.publish_every == 0 {
                 version += 1;
-                ep.publish_weights(version, learner.state.agent.policy_net()?.params_slice())?;
-                learner.state.weights_version = version;
+                ep.publish_weights(version, learner.publish(version)?.params_slice())?;
             }
         } else {
             let mut lag = (0.0f64, 0u64);
@@ -140,13 +138,12 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             let total = credited.entry(key).or_insert(0);
             *total = (*total).max(r.env_steps);
             steps_this_run += delta;
-            learner.state.env_steps += delta;
-            learner.state.episodes += 1;
+            learner.episode_finished(delta);
             rep.episode(
-                learner.state.episodes - 1,
+                learner.episodes() - 1,
                 r.actor_id,
                 r.policy_version,
-                learner.state.env_steps,
+                learner.env_steps(),
                 &r.metrics,
                 f64::from(r.epsilon),
             )?;
@@ -156,7 +153,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             ep.heartbeat()?;
             let st = ep.stats();
             rep.dropped = st.missed_batches * limits().max_slice_len as u64 + rejected;
-            rep.tick(&learner.state, eps, steps_this_run)?;
+            rep.tick(learner.state(), eps, steps_this_run)?;
         }
         if last_reap.elapsed() >= Duration::from_secs(1) {
             last_reap = Instant::now();
@@ -165,8 +162,8 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
             }
         }
         if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
-            learner.state.elapsed_s = rep.total_secs();
-            ckpts.save(learner.state.env_steps, &learner.state)?;
+            let seq = learner.env_steps();
+            ckpts.save(seq, learner.checkpoint_state(rep.total_secs()))?;
             last_ckpt = Instant::now();
         }
         if !worked {
@@ -175,17 +172,16 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
     }
     ep.send_stop()?;
     rep.finish()?;
-    learner.state.elapsed_s = rep.total_secs();
-    learner.state.episode = None;
-    let path = ckpts.save(learner.state.env_steps, &learner.state)?;
+    let seq = learner.env_steps();
+    let path = ckpts.save(seq, learner.checkpoint_state(rep.total_secs()))?;
     let s = ep.stats();
     log.line(&format!(
         "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received ({} with actor priorities), {} slices missed, success(last 100) {:.1}%, checkpoint {}",
         if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
-        learner.state.env_steps,
-        learner.state.env_steps - resume_steps,
-        learner.state.episodes,
-        learner.state.agent.learn_steps(),
+        learner.env_steps(),
+        learner.env_steps() - resume_steps,
+        learner.episodes(),
+        learner.learn_steps(),
         s.transitions,
         actor_prioritized,
         s.missed_batches,

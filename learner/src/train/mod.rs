@@ -128,7 +128,7 @@ pub fn setup(a: &TrainArgs) -> Result<Setup> {
         check_memory(a, &cfg)?;
         Learner::new(cfg).map_err(|e| Refusal(e.to_string()))?
     };
-    let t = &learner.state.config.train;
+    let t = &learner.config().train;
     let budget = Budget {
         env_steps: t.env_steps,
         seconds: t.minutes * 60.0,
@@ -140,7 +140,7 @@ pub fn setup(a: &TrainArgs) -> Result<Setup> {
         )
         .into());
     }
-    airsep::atomic_file::write_atomic(&dir.config(), learner.state.config.to_toml().as_bytes())
+    airsep::atomic_file::write_atomic(&dir.config(), learner.config().to_toml().as_bytes())
         .with_context(|| format!("writing {}", dir.config().display()))?;
     Ok(Setup {
         run,

@@ -9,6 +9,8 @@ mod state;
 
 pub use state::{EpisodeInFlight, TrainState};
 
+use std::borrow::Cow;
+
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use thiserror::Error;
@@ -16,6 +18,7 @@ use thiserror::Error;
 use crate::acting::{Actor, Behaviour, EpisodeEnd, TransitionSink};
 use crate::dqn::{Agent, Batch, DqnError, LearnStats, Prioritization, ReplayBuffer, Transition};
 use crate::metrics::EpisodeMetrics;
+use crate::nn::Mlp;
 use crate::obs::ObsLayout;
 use crate::policy::NUM_ACTIONS;
 use crate::rollout::{Returns, Rollout};
@@ -171,6 +174,57 @@ impl Learner {
     pub fn epsilon(&self) -> f64 {
         self.state.agent.epsilon(self.state.env_steps)
     }
+
+    /// The run's resolved configuration.
+    pub fn config(&self) -> &RunConfig {
+        &self.state.config
+    }
+
+    /// Environment steps taken so far (over every incarnation).
+    pub fn env_steps(&self) -> u64 {
+        self.state.env_steps
+    }
+
+    /// Episodes finished so far.
+    pub fn episodes(&self) -> u64 {
+        self.state.episodes
+    }
+
+    /// Learn steps taken so far.
+    pub fn learn_steps(&self) -> u64 {
+        self.state.agent.learn_steps()
+    }
+
+    /// Version of the weights last published.
+    pub fn weights_version(&self) -> u64 {
+        self.state.weights_version
+    }
+
+    /// The network actors fly (the online one), to publish as version `version`; the
+    /// version is recorded as published.
+    pub fn publish(&mut self, version: u64) -> Result<Cow<'_, Mlp>, TrainError> {
+        self.state.weights_version = version;
+        Ok(self.state.agent.policy_net()?)
+    }
+
+    /// Counts an episode that an actor finished after `env_steps` steps of its own.
+    pub fn episode_finished(&mut self, env_steps: u64) {
+        self.state.env_steps += env_steps;
+        self.state.episodes += 1;
+    }
+
+    /// The state to checkpoint after `elapsed_s` seconds of training, with no episode in
+    /// flight (actors' episodes are not resumed).
+    pub fn checkpoint_state(&mut self, elapsed_s: f64) -> &TrainState {
+        self.state.elapsed_s = elapsed_s;
+        self.state.episode = None;
+        &self.state
+    }
+
+    /// The whole state (read only).
+    pub fn state(&self) -> &TrainState {
+        &self.state
+    }
 }
 
 /// What one inline step produced.
@@ -303,15 +357,12 @@ impl InlineTrainer {
         &self.learner.state
     }
 
-    /// The state to checkpoint, with the episode in flight recorded.
-    pub fn checkpoint_state(&mut self) -> &TrainState {
+    /// The state to checkpoint after `elapsed_s` seconds of training, with the episode in
+    /// flight recorded.
+    pub fn checkpoint_state(&mut self, elapsed_s: f64) -> &TrainState {
+        self.learner.state.elapsed_s = elapsed_s;
         self.learner.state.episode = Some(self.actor.rollouts()[0].in_flight().clone());
         &self.learner.state
-    }
-
-    /// The state, mutable (for the clock).
-    pub fn state_mut(&mut self) -> &mut TrainState {
-        &mut self.learner.state
     }
 }
 
@@ -334,7 +385,8 @@ mod tests {
         for _ in 0..steps {
             t.step().unwrap();
         }
-        t.checkpoint_state().clone()
+        let elapsed_s = t.state().elapsed_s;
+        t.checkpoint_state(elapsed_s).clone()
     }
 
     #[test]

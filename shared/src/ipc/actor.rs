@@ -17,10 +17,11 @@ use super::messages::{
     EpisodeReport, Hello, HelloAnswer, LearnerStatus, TransitionHeader, TransitionRecord,
     WeightsHeader,
 };
+use super::run_name::RunName;
 use super::services::{
-    ControlFactory, EpisodesFactory, HelloFactory, Ipc, IpcLimits, PUBLISHER_LOANED, RunName,
-    ServiceNames, TransitionsFactory, WeightsFactory, actor_node_name, create_node,
-    learner_node_name, open_control, open_episodes, open_hello, open_transitions, open_weights,
+    ControlFactory, EpisodesFactory, HelloFactory, Ipc, IpcLimits, PUBLISHER_LOANED, ServiceNames,
+    TransitionsFactory, WeightsFactory, actor_node_name, create_node, learner_node_name,
+    open_control, open_episodes, open_hello, open_transitions, open_weights,
 };
 
 type UninitSlice = iceoryx2::sample_mut_uninit::SampleMutUninit<

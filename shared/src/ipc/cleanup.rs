@@ -13,7 +13,8 @@ use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
 use super::error::IpcError;
-use super::services::{Ipc, NodeRole, RunName, parse_node_name};
+use super::run_name::RunName;
+use super::services::{Ipc, NodeRole, parse_node_name};
 
 /// How long a cleanup waits for another process that is already cleaning the same
 /// dead node before reporting it as not done.

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use super::services::RunNameError;
+use super::run_name::RunNameError;
 
 /// What went wrong in the shared-memory layer.
 #[derive(Debug, thiserror::Error)]

@@ -16,10 +16,11 @@ use super::messages::{
     EpisodeReport, Hello, HelloAnswer, LearnerStatus, TransitionHeader, TransitionRecord,
     WeightsHeader, check_compat,
 };
+use super::run_name::RunName;
 use super::services::{
     ControlFactory, EpisodesFactory, HelloFactory, Ipc, IpcLimits, NodeRole, PUBLISHER_LOANED,
-    RunName, ServiceNames, TransitionsFactory, WeightsFactory, create_node, learner_node_name,
-    open_control, open_episodes, open_hello, open_transitions, open_weights,
+    ServiceNames, TransitionsFactory, WeightsFactory, create_node, learner_node_name, open_control,
+    open_episodes, open_hello, open_transitions, open_weights,
 };
 
 /// Counters of what the learner received.

@@ -32,6 +32,7 @@ mod cleanup;
 mod error;
 mod learner;
 mod messages;
+mod run_name;
 mod services;
 
 #[cfg(test)]
@@ -55,7 +56,8 @@ pub use messages::{
     MAX_LAYERS, MAX_LAYOUT_NAME, MAX_OBS_DIM, MAX_REASON, Mismatch, TransitionHeader,
     TransitionRecord, WeightsHeader, check_compat,
 };
+pub use run_name::{MAX_RUN_NAME_LEN, RunName, RunNameError};
 pub use services::{
-    Ipc, IpcLimits, MAX_RUN_NAME_LEN, MemoryBill, NAME_PREFIX, NodeRole, RunName, RunNameError,
-    SPARE_PORTS, ServiceKind, actor_node_name, learner_node_name, parse_node_name, service_name,
+    Ipc, IpcLimits, MemoryBill, NAME_PREFIX, NodeRole, SPARE_PORTS, ServiceKind, actor_node_name,
+    learner_node_name, parse_node_name, service_name,
 };

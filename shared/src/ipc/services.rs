@@ -1,8 +1,7 @@
-//! Run names, service names, capacity limits and the one place where every service's
+//! Service names, capacity limits and the one place where every service's
 //! iceoryx2 settings are chosen, so that both sides always open identical services.
 
 use std::fmt;
-use std::str::FromStr;
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
@@ -13,6 +12,7 @@ use super::messages::{
     EpisodeReport, Hello, HelloAnswer, LearnerStatus, TransitionHeader, TransitionRecord,
     WeightsHeader,
 };
+use super::run_name::RunName;
 
 /// The iceoryx2 service flavour used everywhere: inter-process, POSIX shared memory.
 pub type Ipc = ipc::Service;
@@ -26,9 +26,6 @@ pub(crate) type HelloFactory = request_response::PortFactory<Ipc, Hello, (), Hel
 
 /// Prefix of every service and node name of this project.
 pub const NAME_PREFIX: &str = "airsep";
-
-/// Longest accepted run name.
-pub const MAX_RUN_NAME_LEN: usize = 64;
 
 /// Ports beyond the actors and the learner that each service admits, for tools that
 /// watch a run (a metrics tap, a weights dumper) and for a restarted learner whose dead
@@ -46,93 +43,6 @@ const SUBSCRIBER_BORROWED: usize = 2;
 const LATEST_BORROWED: usize = 1;
 /// One sample is loaned at a time; the second covers a fill that is abandoned mid-way.
 pub(crate) const PUBLISHER_LOANED: usize = 2;
-
-/// Why a run name was refused.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum RunNameError {
-    /// The name is empty.
-    #[error("run name is empty")]
-    Empty,
-    /// The name is longer than [`MAX_RUN_NAME_LEN`].
-    #[error("run name `{name}` is {len} characters long, at most {MAX_RUN_NAME_LEN} are allowed")]
-    TooLong {
-        /// The refused name.
-        name: String,
-        /// Its length in bytes.
-        len: usize,
-    },
-    /// The name holds a character outside `[A-Za-z0-9_-]`.
-    #[error(
-        "run name `{name}` has {ch:?} at position {position}; only A-Z, a-z, 0-9, `_` and `-` are allowed"
-    )]
-    BadChar {
-        /// The refused name.
-        name: String,
-        /// The first bad character.
-        ch: char,
-        /// Its character index.
-        position: usize,
-    },
-}
-
-/// A validated run name: 1 to 64 characters from `[A-Za-z0-9_-]`.
-///
-/// The character set keeps `/` (the separator of service names) and anything a shell or
-/// file system would treat specially out of names, so runs can never alias each other.
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
-pub struct RunName(String);
-
-impl RunName {
-    /// Validates `name`.
-    pub fn new(name: &str) -> Result<Self, RunNameError> {
-        if name.is_empty() {
-            return Err(RunNameError::Empty);
-        }
-        if let Some((position, ch)) = name
-            .chars()
-            .enumerate()
-            .find(|(_, c)| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
-        {
-            return Err(RunNameError::BadChar {
-                name: name.to_owned(),
-                ch,
-                position,
-            });
-        }
-        if name.len() > MAX_RUN_NAME_LEN {
-            return Err(RunNameError::TooLong {
-                name: name.to_owned(),
-                len: name.len(),
-            });
-        }
-        Ok(Self(name.to_owned()))
-    }
-
-    /// The name as text.
-    pub fn as_str(&self) -> &str {
-        &self.0
-    }
-}
-
-impl fmt::Display for RunName {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl FromStr for RunName {
-    type Err = RunNameError;
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        Self::new(s)
-    }
-}
-
-impl TryFrom<&str> for RunName {
-    type Error = RunNameError;
-    fn try_from(s: &str) -> Result<Self, Self::Error> {
-        Self::new(s)
-    }
-}
 
 /// The services of one run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -237,9 +147,9 @@ impl ServiceNames {
 ///
 /// The shared-memory bill is dominated by the transitions: every actor's publisher
 /// preallocates, for the single learner subscriber, `transition_buffer + 2` queued or
-/// borrowed slices plus 2 loans, each `max_slice_len` records of 332 bytes. With the
-/// defaults (buffer 16, 256 records) that is about 1.5 MB per actor, so 64 actors
-/// reserve about 100 MB of `/dev/shm` (tmpfs pages are only committed when first written). See
+/// borrowed slices plus 2 loans, each `max_slice_len` records of 336 bytes. With the
+/// defaults (buffer 16, 256 records) that is about 1.7 MB per actor, so 64 actors
+/// reserve about 110 MB of `/dev/shm` (tmpfs pages are only committed when first written). See
 /// [`IpcLimits::memory_bill`].
 ///
 /// 256-record slices already amortise the per-slice cost (`cargo bench -p airsep
@@ -515,6 +425,7 @@ pub(crate) fn open_hello(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ipc::run_name::{MAX_RUN_NAME_LEN, RunNameError};
 
     #[test]
     fn run_names_are_validated() {

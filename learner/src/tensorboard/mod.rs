@@ -64,7 +64,7 @@ impl EventWriter {
     }
 
     /// Writes one scalar `tag` at `step`.
-    #[allow(dead_code)] // API for live logging; the training loop is wired separately.
+    #[cfg(test)]
     pub fn scalar(&mut self, tag: &str, step: u64, value: f64) -> Result<()> {
         self.scalars(step, &[(tag.to_string(), value)])
     }

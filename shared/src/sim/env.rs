@@ -108,7 +108,6 @@ impl SiConfig {
 /// A track change below this (rad) is float noise, not a turn.
 const TURN_EPS_RAD: f64 = 1e-6;
 
-/// The simulator: one episode at a time, reused across resets without reallocating.
 /// Track and speed of flight `f` after action `a` (turns and speed changes are
 /// instantaneous, SPEC 5).
 fn steer(f: &Flight, a: Action, si: &SiConfig) -> (f64, f64) {
@@ -123,6 +122,7 @@ fn steer(f: &Flight, a: Action, si: &SiConfig) -> (f64, f64) {
     }
 }
 
+/// The simulator: one episode at a time, reused across resets without reallocating.
 #[derive(Debug, Clone)]
 pub struct Env {
     cfg: SimConfig,

@@ -30,7 +30,7 @@ use airsep::run_config::RunConfig;
 /// How an actor explores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum EpsilonMode {
-    /// SPEC 9's decaying schedule on the run's environment steps (this actor's steps
+    /// docs/model.md#learning's decaying schedule on the run's env steps (this actor's steps
     /// times --num-actors).
     Spec,
     /// Ape-X: a fixed epsilon per actor, 0.4^(1 + 7 i / (N - 1)).

@@ -1,4 +1,4 @@
-//! The scenario and reward configuration (SPEC 2 and 6), with the thesis' defaults.
+//! The scenario and reward configuration (docs/model.md), with the thesis' defaults.
 //!
 //! Values are kept in the users' units (NM, kt, deg, s) so that `config.toml` reads
 //! like the thesis' tables; the simulator converts them once at construction.
@@ -29,7 +29,7 @@ impl ConfigError {
     }
 }
 
-/// Reward constants (SPEC 6, thesis eq. 3.10).
+/// Reward constants (docs/model.md#reward, thesis eq. 3.10).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RewardConfig {
@@ -79,7 +79,7 @@ impl RewardConfig {
         }
     }
 
-    /// The thesis' eq. 3.10 (SPEC 6): no progress, arrival or exit terms.
+    /// The thesis' eq. 3.10 (docs/model.md#reward): no progress, arrival or exit terms.
     pub fn thesis() -> Self {
         Self {
             k_track: 0.1,
@@ -94,7 +94,7 @@ impl RewardConfig {
     }
 }
 
-/// Everything that defines a scenario and its dynamics (SPEC 2, thesis Table 4.1).
+/// Everything that defines a scenario and its dynamics (docs/model.md#scenario, thesis Table 4.1).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SimConfig {
@@ -132,7 +132,7 @@ pub struct SimConfig {
     pub spawn_max_tries: u32,
     /// Reward constants.
     pub reward: RewardConfig,
-    /// Observation layout the simulator writes (`"thesis35"` or `"boundary40"`, SPEC 4).
+    /// Observation layout written (`"thesis35"` or `"boundary40"`, docs/model.md#observation).
     pub obs_layout: crate::obs::ObsLayout,
     /// Shielded dynamics (not in the thesis): an action that would carry its flight out
     /// of the sector on this step is flown as "direct" instead (which never leaves a

@@ -1,4 +1,4 @@
-//! The observation (SPEC 4): 6 intruder sectors of 5 features, then 5 ownship features.
+//! The observation (docs/model.md#observation): 6 intruder sectors of 5 features, 5 ownship.
 //!
 //! Layouts are versioned by name; actors and learner compare names before they talk.
 
@@ -25,7 +25,7 @@ pub const BOUNDARY40_DIM: usize = THESIS35_DIM + BOUNDARY_FEATURES;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum ObsLayout {
-    /// The thesis' 35 floats (SPEC 4).
+    /// The thesis' 35 floats (docs/model.md#thesis35).
     #[default]
     Thesis35,
     /// thesis35, then 5 floats of where the ownship stands against the sector boundary

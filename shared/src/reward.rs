@@ -1,4 +1,4 @@
-//! The per-flight step reward (SPEC 6, thesis eq. 3.10), continuous in the separation.
+//! The per-flight step reward (docs/model.md#reward, thesis eq. 3.10), continuous in d.
 
 use crate::config::RewardConfig;
 
@@ -58,7 +58,7 @@ pub fn shaping_reward(k: &RewardConfig, progress: f64, arrived: bool, exited: bo
     r
 }
 
-/// The workload penalty of a flight's step (SPEC 6 extension, 0 under the thesis reward):
+/// The workload penalty of a flight's step (docs/model.md#reward; 0 under the thesis reward):
 /// `k_workload` when the step's action changed its track or speed.
 #[inline]
 pub fn workload_penalty(k: &RewardConfig, changed: bool) -> f64 {

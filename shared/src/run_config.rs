@@ -25,7 +25,7 @@ pub struct TrainConfig {
     pub checkpoint_every_s: f64,
     /// Checkpoints kept in `runs/NAME/checkpoints` (oldest deleted first).
     pub keep_checkpoints: usize,
-    /// DRLT warm-up (SPEC 9): the first this many episodes are flown by the roa policy.
+    /// DRLT warm-up (docs/model.md#learning): the first this many episodes fly roa.
     pub drlt_episodes: u64,
     /// Simulators per actor process.
     pub envs_per_actor: usize,

@@ -1,4 +1,4 @@
-//! Trace files (INTERFACES "Trace file"): one JSON line per step, the first right after reset.
+//! Trace files (docs/architecture.md#tool-file-formats): a JSON line per step, the first at reset.
 
 use std::io::Write;
 

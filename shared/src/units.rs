@@ -1,4 +1,4 @@
-//! Units and angle conventions (SPEC 1): SI inside, NM/kt/deg at the edges.
+//! Units and angles (docs/model.md#units-and-conventions): SI inside, NM/kt/deg at the edges.
 
 use std::f64::consts::{PI, TAU};
 

@@ -1,5 +1,5 @@
 //! Every DQN learning hyperparameter in one serde struct, each documented with
-//! its meaning and default, and the thesis preset (SPEC section 9, thesis
+//! its meaning and default, and the thesis preset (docs/model.md#learning, thesis
 //! Table 4.3).
 
 use serde::{Deserialize, Serialize};
@@ -83,7 +83,7 @@ impl Default for DqnConfig {
 }
 
 impl DqnConfig {
-    /// The thesis' own values (SPEC section 9).
+    /// The thesis' own values (docs/model.md#learning).
     pub fn thesis() -> Self {
         let adam = AdamConfig::default();
         Self {

@@ -1,6 +1,6 @@
 //! Deep Q-Network learning: the replay buffer, the exploration schedule, the
 //! hyperparameters and the agent whose learn step trains the one Q-network
-//! shared by every aircraft (SPEC section 9).
+//! shared by every aircraft (docs/model.md#learning).
 
 pub mod agent;
 pub mod config;

@@ -1,4 +1,4 @@
-//! The policies that choose each flight's action (SPEC 8); the actions themselves
+//! The policies that choose each flight's action (docs/model.md#policies); the actions themselves
 //! belong to the simulator (`sim::action`).
 
 pub mod dqn;

@@ -1,4 +1,4 @@
-//! The Modified Voltage Potential policy (SPEC 8): BlueSky's state-based resolution,
+//! The Modified Voltage Potential policy (docs/model.md#mvp): BlueSky's state-based resolution,
 //! each conflict pushing the ownship's velocity away from the intruder along the CPA miss
 //! vector, mapped to the nearest of the ten discrete actions.
 

@@ -1,4 +1,4 @@
-//! The Rules of the Air policy (SPEC 8, thesis 3.2.6, SERA.3210): right-of-way rules
+//! The Rules of the Air policy (docs/model.md#roa, thesis 3.2.6, SERA.3210): right-of-way rules
 //! decide who manoeuvres, a searched right turn decides by how much. The conflict
 //! prediction and neighbour helpers here are shared with the MVP policy.
 
@@ -8,7 +8,7 @@ use crate::sim::Env;
 use crate::sim::env::{Flight, SiConfig};
 use crate::units::{wrap_2pi, wrap_pi};
 
-/// Look-ahead of the RoA conflict prediction, s (SPEC 8).
+/// Look-ahead of the RoA conflict prediction, s (docs/model.md#roa).
 pub const ROA_LOOK_AHEAD_S: f64 = 120.0;
 /// Half-width of the head-on cone around a flight's nose, deg.
 pub const HEAD_ON_DEG: f64 = 15.0;
@@ -151,7 +151,7 @@ pub struct RoaPolicy {
 }
 
 impl RoaPolicy {
-    /// A policy with the SPEC 8 settings.
+    /// A policy with the settings of docs/model.md#roa.
     pub fn new() -> Self {
         Self::default()
     }

@@ -1,9 +1,9 @@
-//! The ten discrete actions of a flight (SPEC 5): the simulator's input vocabulary.
+//! The ten discrete actions of a flight (docs/model.md#actions): the simulator's input vocabulary.
 
 /// Number of discrete actions.
 pub const NUM_ACTIONS: usize = 10;
 
-/// One of the ten actions of SPEC 5.
+/// One of the ten actions (docs/model.md#actions).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Action {
     /// 0: keep track and speed.

@@ -1,4 +1,4 @@
-//! The sector: a random convex polygon (SPEC 2), and the tests flights make against it.
+//! The sector, a random convex polygon (docs/model.md#scenario), and the tests flights make of it.
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -85,7 +85,7 @@ impl Airspace {
         })
     }
 
-    /// SPEC 2: the hull of points uniform in the disk of area `max_area`, grown one point
+    /// docs/model.md#scenario: the hull of uniform points in a disk of `max_area`, grown one point
     /// at a time until it covers `min_area` (square metres).
     pub fn generate(
         rng: &mut impl Rng,

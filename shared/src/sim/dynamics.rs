@@ -1,4 +1,4 @@
-//! How an action becomes motion: the thesis' instant turns (SPEC 5) and the bank-angle
+//! How an action becomes motion: the thesis' instant turns (docs/model.md#actions) and the bank-angle
 //! dynamics of realistic traffic (docs/model.md, Realistic traffic), where actions set
 //! commanded track and speed that the flight reaches at a turn rate and an acceleration.
 

@@ -1,4 +1,4 @@
-//! One episode of the simulator: the step of SPEC 3, with observation, reward and
+//! One episode of the simulator: the step of docs/model.md#step, with observation, reward and
 //! metrics, and the realistic-traffic mechanics (docs/model.md, Realistic traffic):
 //! bank dynamics, response delay, continuous entries, surveillance noise, non-responding
 //! flights and loss-of-separation events.
@@ -32,7 +32,7 @@ fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f
     let st = si.steps();
     match si.bank {
         None => {
-            // Turns and speed changes are instantaneous (SPEC 5).
+            // Turns and speed changes are instantaneous (docs/model.md#actions).
             let (track, speed) = steer(f.track_rad, f.speed_mps, f.pos, f.target, a, &st);
             let vel = if track != f.track_rad || speed != f.speed_mps {
                 velocity(speed, track)
@@ -425,7 +425,7 @@ impl Env {
         }
     }
 
-    /// SPEC 3 steps 4-5: separation, conflicts and reward from the true state; the
+    /// docs/model.md#step, steps 4-5: separation, conflicts and reward from the true state; the
     /// observation from what each flight perceives of the others.
     fn observe(&mut self) {
         let si = self.si;

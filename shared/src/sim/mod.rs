@@ -1,4 +1,4 @@
-//! The 2D airspace simulator (SPEC 2-7): sector, spawn, step, observation, reward, metrics,
+//! The 2D airspace simulator (docs/model.md): sector, spawn, step, observation, reward, metrics,
 //! and the realistic-traffic mechanics (docs/model.md, Realistic traffic).
 
 pub mod action;

@@ -1,5 +1,5 @@
 //! Scenarios: the sector and the flights' initial states, drawn from (seed, config)
-//! (SPEC 2) or read from a JSON file (INTERFACES "Scenario file").
+//! (docs/model.md#scenario) or read from a JSON file (docs/architecture.md#tool-file-formats).
 
 use std::path::Path;
 
@@ -175,7 +175,7 @@ impl Scenario {
         }
     }
 
-    /// SPEC 2's spawn of `n` flights inside `airspace`.
+    /// The spawn of `n` flights inside `airspace` (docs/model.md#scenario).
     fn spawn(
         cfg: &SimConfig,
         rng: &mut ChaCha8Rng,

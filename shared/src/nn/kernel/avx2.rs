@@ -14,7 +14,8 @@
 
 use std::arch::x86_64::*;
 
-use super::Epilogue;
+use super::Operands;
+use super::tiles::{Tile, for_each_tile};
 
 /// Rows per register tile: two 8-lane vectors.
 const MR: usize = 16;
@@ -22,83 +23,35 @@ const MR: usize = 16;
 /// one broadcast use 15 of the 16 ymm registers.
 const NR: usize = 6;
 
-/// One MR x NR (or smaller, at the edges) block of the output.
-struct Tile {
-    k: usize,
-    a: *const f32,
-    lda: usize,
-    b: *const f32,
-    rsb: usize,
-    csb: usize,
-    c: *mut f32,
-    ldc: usize,
-    rows: usize,
-    bias: *const f32,
-    relu: bool,
-    mask: *const f32,
-}
-
 /// Kernel behind [`super::gemm`], same contract.
 ///
 /// # Safety
 /// The CPU must support AVX2 and FMA, and the slices must satisfy the
 /// bounds [`super::gemm`] asserts.
 #[target_feature(enable = "avx2,fma")]
-pub(super) unsafe fn gemm(
-    (m, n, k): (usize, usize, usize),
-    a: &[f32],
-    (b, rsb, csb): (&[f32], usize, usize),
-    c: &mut [f32],
-    bias: Option<&[f32]>,
-    epi: Epilogue<'_>,
-) {
-    let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
-    let bias = bias.map_or(std::ptr::null(), <[f32]>::as_ptr);
-    let (relu, mask) = match epi {
-        Epilogue::Linear => (false, std::ptr::null()),
-        Epilogue::Relu => (true, std::ptr::null()),
-        Epilogue::ReluGrad(act) => (false, act.as_ptr()),
-    };
-    let offset = |p: *const f32, by: usize| if p.is_null() { p } else { p.wrapping_add(by) };
-    for j in (0..n).step_by(NR) {
-        let cols = (n - j).min(NR);
-        for i in (0..m).step_by(MR) {
-            let t = Tile {
-                k,
-                a: a.wrapping_add(i),
-                lda: m,
-                b: b.wrapping_add(j * csb),
-                rsb,
-                csb,
-                c: c.wrapping_add(i + j * m),
-                ldc: m,
-                rows: (m - i).min(MR),
-                bias: offset(bias, i),
-                relu,
-                mask: offset(mask, i + j * m),
-            };
-            macro_rules! run {
-                ($full:literal) => {
-                    match cols {
-                        6 => tile::<6, $full>(&t),
-                        5 => tile::<5, $full>(&t),
-                        4 => tile::<4, $full>(&t),
-                        3 => tile::<3, $full>(&t),
-                        2 => tile::<2, $full>(&t),
-                        _ => tile::<1, $full>(&t),
-                    }
-                };
-            }
-            // SAFETY: the tile lies inside the operands checked by the caller.
-            unsafe {
-                if t.rows == MR {
-                    run!(true)
-                } else {
-                    run!(false)
+pub(super) unsafe fn gemm(ops: Operands<'_>, c: &mut [f32]) {
+    for_each_tile::<MR, NR>(ops, c, |t, cols| {
+        macro_rules! run {
+            ($full:literal) => {
+                match cols {
+                    6 => tile_of::<6, $full>(t),
+                    5 => tile_of::<5, $full>(t),
+                    4 => tile_of::<4, $full>(t),
+                    3 => tile_of::<3, $full>(t),
+                    2 => tile_of::<2, $full>(t),
+                    _ => tile_of::<1, $full>(t),
                 }
+            };
+        }
+        // SAFETY: the tile lies inside the operands checked by the caller.
+        unsafe {
+            if t.rows == MR {
+                run!(true)
+            } else {
+                run!(false)
             }
         }
-    }
+    });
 }
 
 /// Computes one tile. `FULL` tiles have all MR rows; edge tiles mask the
@@ -107,7 +60,7 @@ pub(super) unsafe fn gemm(
 /// # Safety
 /// AVX2 and FMA must be available and every unmasked address valid.
 #[target_feature(enable = "avx2,fma")]
-unsafe fn tile<const COLS: usize, const FULL: bool>(t: &Tile) {
+unsafe fn tile_of<const COLS: usize, const FULL: bool>(t: &Tile) {
     // SAFETY: per the function contract.
     unsafe {
         let zero = _mm256_setzero_ps();

@@ -8,7 +8,8 @@
 
 use std::arch::x86_64::*;
 
-use super::Epilogue;
+use super::Operands;
+use super::tiles::{Tile, for_each_tile};
 
 /// Rows per register tile: two 16-lane vectors.
 const MR: usize = 32;
@@ -16,85 +17,37 @@ const MR: usize = 32;
 /// broadcast use 27 of the 32 zmm registers.
 const NR: usize = 12;
 
-/// One MR x NR (or smaller, at the edges) block of the output.
-struct Tile {
-    k: usize,
-    a: *const f32,
-    lda: usize,
-    b: *const f32,
-    rsb: usize,
-    csb: usize,
-    c: *mut f32,
-    ldc: usize,
-    rows: usize,
-    bias: *const f32,
-    relu: bool,
-    mask: *const f32,
-}
-
 /// Kernel behind [`super::gemm`], same contract.
 ///
 /// # Safety
 /// The CPU must support AVX-512F, and the slices must satisfy the bounds
 /// [`super::gemm`] asserts.
 #[target_feature(enable = "avx512f,fma")]
-pub(super) unsafe fn gemm(
-    (m, n, k): (usize, usize, usize),
-    a: &[f32],
-    (b, rsb, csb): (&[f32], usize, usize),
-    c: &mut [f32],
-    bias: Option<&[f32]>,
-    epi: Epilogue<'_>,
-) {
-    let (a, b, c) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
-    let bias = bias.map_or(std::ptr::null(), <[f32]>::as_ptr);
-    let (relu, mask) = match epi {
-        Epilogue::Linear => (false, std::ptr::null()),
-        Epilogue::Relu => (true, std::ptr::null()),
-        Epilogue::ReluGrad(act) => (false, act.as_ptr()),
-    };
-    let offset = |p: *const f32, by: usize| if p.is_null() { p } else { p.wrapping_add(by) };
-    for j in (0..n).step_by(NR) {
-        let cols = (n - j).min(NR);
-        for i in (0..m).step_by(MR) {
-            let t = Tile {
-                k,
-                a: a.wrapping_add(i),
-                lda: m,
-                b: b.wrapping_add(j * csb),
-                rsb,
-                csb,
-                c: c.wrapping_add(i + j * m),
-                ldc: m,
-                rows: (m - i).min(MR),
-                bias: offset(bias, i),
-                relu,
-                mask: offset(mask, i + j * m),
+pub(super) unsafe fn gemm(ops: Operands<'_>, c: &mut [f32]) {
+    for_each_tile::<MR, NR>(ops, c, |t, cols| {
+        macro_rules! run {
+            ($v:literal) => {
+                match cols {
+                    12 => tile_of::<12, $v>(t),
+                    11 => tile_of::<11, $v>(t),
+                    10 => tile_of::<10, $v>(t),
+                    9 => tile_of::<9, $v>(t),
+                    8 => tile_of::<8, $v>(t),
+                    7 => tile_of::<7, $v>(t),
+                    6 => tile_of::<6, $v>(t),
+                    5 => tile_of::<5, $v>(t),
+                    4 => tile_of::<4, $v>(t),
+                    3 => tile_of::<3, $v>(t),
+                    2 => tile_of::<2, $v>(t),
+                    _ => tile_of::<1, $v>(t),
+                }
             };
-            macro_rules! run {
-                ($v:literal) => {
-                    match cols {
-                        12 => tile::<12, $v>(&t),
-                        11 => tile::<11, $v>(&t),
-                        10 => tile::<10, $v>(&t),
-                        9 => tile::<9, $v>(&t),
-                        8 => tile::<8, $v>(&t),
-                        7 => tile::<7, $v>(&t),
-                        6 => tile::<6, $v>(&t),
-                        5 => tile::<5, $v>(&t),
-                        4 => tile::<4, $v>(&t),
-                        3 => tile::<3, $v>(&t),
-                        2 => tile::<2, $v>(&t),
-                        _ => tile::<1, $v>(&t),
-                    }
-                };
-            }
-            // SAFETY: the tile lies inside the operands checked by the caller.
-            // A tile of 16 rows or fewer (the 10-action output layer) needs one
-            // vector per column, not two.
-            unsafe { if t.rows > 16 { run!(2) } else { run!(1) } }
         }
-    }
+        // SAFETY: the tile lies inside the operands checked by the caller.
+        // A tile of 16 rows or fewer (the 10-action output layer) needs one
+        // vector per column, not two.
+        unsafe { if t.rows > 16 { run!(2) } else { run!(1) } }
+    });
 }
 
 /// Computes one tile of `V` vectors (16 rows each) per column. Rows past
@@ -104,7 +57,7 @@ pub(super) unsafe fn gemm(
 /// # Safety
 /// AVX-512F must be available and every unmasked address valid.
 #[target_feature(enable = "avx512f,fma")]
-unsafe fn tile<const COLS: usize, const V: usize>(t: &Tile) {
+unsafe fn tile_of<const COLS: usize, const V: usize>(t: &Tile) {
     // SAFETY: per the function contract.
     unsafe {
         let zero = _mm512_setzero_ps();

@@ -31,6 +31,8 @@ mod avx2;
 #[cfg(target_arch = "x86_64")]
 mod avx512;
 mod portable;
+#[cfg(target_arch = "x86_64")]
+mod tiles;
 
 /// Which product kernel the networks use (`train.kernel` of a run's configuration).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -147,6 +149,21 @@ pub(crate) enum Epilogue<'a> {
     ReluGrad(&'a [f32]),
 }
 
+/// The operands of one product, as [`gemm`] takes them, handed to a kernel whole.
+#[derive(Clone, Copy)]
+struct Operands<'a> {
+    /// (m, n, k): `c` is m x n, `a` m x k.
+    dims: (usize, usize, usize),
+    /// Column-major m x k.
+    a: &'a [f32],
+    /// k x n, entry (p, j) at `p * rsb + j * csb`: (data, rsb, csb).
+    b: (&'a [f32], usize, usize),
+    /// Added to row i, when present.
+    bias: Option<&'a [f32]>,
+    /// Applied before the store.
+    epi: Epilogue<'a>,
+}
+
 /// `c = a * b (+ bias[i] on row i)`, then `epi`, on `kernel`; `c` (m x n) and `a`
 /// (m x k) are contiguous column-major, `b` (k x n) has entry (p, j) at
 /// `p * rsb + j * csb`, so a transposed operand costs nothing.
@@ -177,15 +194,22 @@ pub(crate) fn gemm(
     }
     let kernel = kernel.resolve();
     assert!(kernel.available(), "gemm on a kernel this CPU lacks");
+    let ops = Operands {
+        dims: (m, n, k),
+        a,
+        b: (b, rsb, csb),
+        bias,
+        epi,
+    };
     match kernel {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512F (asserted above), and the assertions above
         // bound every address the kernel reads or writes.
-        Kernel::Avx512 => unsafe { avx512::gemm((m, n, k), a, (b, rsb, csb), c, bias, epi) },
+        Kernel::Avx512 => unsafe { avx512::gemm(ops, c) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, with AVX2 and FMA.
-        Kernel::Avx2 => unsafe { avx2::gemm((m, n, k), a, (b, rsb, csb), c, bias, epi) },
-        _ => portable::gemm((m, n, k), a, (b, rsb, csb), c, bias, epi),
+        Kernel::Avx2 => unsafe { avx2::gemm(ops, c) },
+        _ => portable::gemm(ops, c),
     }
 }
 

@@ -4,20 +4,20 @@
 
 use nalgebra::{DMatrixView, DMatrixViewMut, Dyn};
 
-use super::Epilogue;
+use super::{Epilogue, Operands};
 
 /// Strided read-only matrix view: a transpose is the same data with the strides swapped.
 type View<'a> = DMatrixView<'a, f32, Dyn, Dyn>;
 
 /// [`super::gemm`] through nalgebra, same contract.
-pub(super) fn gemm(
-    (m, n, k): (usize, usize, usize),
-    a: &[f32],
-    (b, rsb, csb): (&[f32], usize, usize),
-    c: &mut [f32],
-    bias: Option<&[f32]>,
-    epi: Epilogue<'_>,
-) {
+pub(super) fn gemm(ops: Operands<'_>, c: &mut [f32]) {
+    let Operands {
+        dims: (m, n, k),
+        a,
+        b: (b, rsb, csb),
+        bias,
+        epi,
+    } = ops;
     let av = View::from_slice_with_strides(a, m, k, 1, m);
     let bv = View::from_slice_with_strides(b, k, n, rsb, csb);
     let mut cv = DMatrixViewMut::from_slice(c, m, n);

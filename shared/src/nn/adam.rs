@@ -251,42 +251,48 @@ fn update_with<const BIAS2: bool>(
     }
 }
 
-/// [`update`] compiled for AVX2: the square roots and divisions dominate, and
-/// 8-lane vectors do them at twice the SSE2 rate. No FMA is enabled, so the
-/// results match the portable build exactly.
-///
-/// # Safety
-/// The CPU must support AVX2. (An `unsafe fn` because safe `#[target_feature]`
-/// functions need Rust 1.86, newer than the crate's MSRV.)
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn update_avx2(
-    k: &Coefficients,
-    params: &mut [f32],
-    grads: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    update(k, params, grads, m, v);
+/// Defines `$name`: [`update`] compiled with the CPU features `$features`, so the
+/// square roots and divisions that dominate run on wider vectors. One body for every
+/// build, so the parameters stay bit-identical across them.
+macro_rules! update_with_features {
+    ($(#[$doc:meta])* $name:ident, $features:literal) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        unsafe fn $name(
+            k: &Coefficients,
+            params: &mut [f32],
+            grads: &[f32],
+            m: &mut [f32],
+            v: &mut [f32],
+        ) {
+            update(k, params, grads, m, v);
+        }
+    };
 }
 
-/// [`update`] compiled for AVX-512F: 16 lanes per square root and division. As for
-/// AVX2, no FMA contraction happens (Rust never contracts), so the parameters are
-/// bit-identical to the other builds.
-///
-/// # Safety
-/// The CPU must support AVX-512F.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn update_avx512(
-    k: &Coefficients,
-    params: &mut [f32],
-    grads: &[f32],
-    m: &mut [f32],
-    v: &mut [f32],
-) {
-    update(k, params, grads, m, v);
-}
+update_with_features!(
+    /// [`update`] compiled for AVX2: 8-lane vectors do the square roots and divisions
+    /// at twice the SSE2 rate. No FMA is enabled, so the results match the portable
+    /// build exactly.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2. (An `unsafe fn` because safe `#[target_feature]`
+    /// functions need Rust 1.86, newer than the crate's MSRV.)
+    update_avx2,
+    "avx2"
+);
+
+update_with_features!(
+    /// [`update`] compiled for AVX-512F: 16 lanes per square root and division. As for
+    /// AVX2, no FMA contraction happens (Rust never contracts), so the parameters are
+    /// bit-identical to the other builds.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    update_avx512,
+    "avx512f"
+);
 
 #[cfg(test)]
 mod tests {

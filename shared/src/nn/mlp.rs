@@ -425,6 +425,18 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// d loss / d p[k] by a central difference of step 1e-6 (p[k] is restored).
+    fn central_difference(loss: &impl Fn(&[f64]) -> f64, p: &mut [f64], k: usize) -> f64 {
+        let h = 1e-6;
+        let orig = p[k];
+        p[k] = orig + h;
+        let up = loss(p);
+        p[k] = orig - h;
+        let down = loss(p);
+        p[k] = orig;
+        (up - down) / (2.0 * h)
+    }
+
     /// Straightforward f64 forward pass, written independently of the batched one.
     fn reference_forward(net: &Mlp, params: &[f64], x: &[f64]) -> Vec<f64> {
         let mut a = x.to_vec();
@@ -555,17 +567,10 @@ mod tests {
                 .sum()
         };
         let mut p: Vec<f64> = net.params.iter().map(|&v| f64::from(v)).collect();
-        let h = 1e-6;
         let mut worst = 0.0f64;
-        for k in 0..p.len() {
-            let orig = p[k];
-            p[k] = orig + h;
-            let up = loss(&p);
-            p[k] = orig - h;
-            let down = loss(&p);
-            p[k] = orig;
-            let numeric = (up - down) / (2.0 * h);
-            let err = (f64::from(analytic[k]) - numeric).abs() / (1.0 + numeric.abs());
+        for (k, &grad) in analytic.iter().enumerate() {
+            let numeric = central_difference(&loss, &mut p, k);
+            let err = (f64::from(grad) - numeric).abs() / (1.0 + numeric.abs());
             worst = worst.max(err);
         }
         assert!(
@@ -606,17 +611,10 @@ mod tests {
                 / n as f64
         };
         let mut p: Vec<f64> = net.params.iter().map(|&v| f64::from(v)).collect();
-        let h = 1e-6;
-        for k in 0..p.len() {
-            let orig = p[k];
-            p[k] = orig + h;
-            let up = loss(&p);
-            p[k] = orig - h;
-            let down = loss(&p);
-            p[k] = orig;
-            let numeric = (up - down) / (2.0 * h);
+        for (k, &grad) in analytic.iter().enumerate() {
+            let numeric = central_difference(&loss, &mut p, k);
             assert!(
-                (f64::from(analytic[k]) - numeric).abs() < 1e-4 * (1.0 + numeric.abs()),
+                (f64::from(grad) - numeric).abs() < 1e-4 * (1.0 + numeric.abs()),
                 "param {k}"
             );
         }

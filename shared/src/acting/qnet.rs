@@ -3,7 +3,6 @@
 
 use crate::dqn::{Agent, Batch, DqnError, td_errors};
 use crate::nn::{Mlp, MlpWorkspace, NnError};
-use crate::policy::NUM_ACTIONS;
 use crate::policy::dqn::ShapeMismatch;
 
 /// Q-values for acting and |TD errors| for initial replay priorities.
@@ -42,13 +41,7 @@ impl PolicyNet {
     /// A network mapping `obs_dim` inputs to the actions; `gamma` discounts the TD
     /// errors it estimates.
     pub fn new(net: Mlp, obs_dim: usize, gamma: f32) -> Result<Self, ShapeMismatch> {
-        if net.output_dim() != NUM_ACTIONS || net.input_dim() != obs_dim {
-            return Err(ShapeMismatch {
-                inputs: net.input_dim(),
-                outputs: net.output_dim(),
-                obs_dim,
-            });
-        }
+        ShapeMismatch::check(&net, obs_dim)?;
         Ok(Self {
             net,
             gamma,

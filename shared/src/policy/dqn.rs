@@ -22,6 +22,20 @@ pub struct ShapeMismatch {
     pub obs_dim: usize,
 }
 
+impl ShapeMismatch {
+    /// `Ok` when `net` maps `obs_dim` inputs to the [`NUM_ACTIONS`] actions.
+    pub fn check(net: &Mlp, obs_dim: usize) -> Result<(), ShapeMismatch> {
+        if net.output_dim() != NUM_ACTIONS || net.input_dim() != obs_dim {
+            return Err(ShapeMismatch {
+                inputs: net.input_dim(),
+                outputs: net.output_dim(),
+                obs_dim,
+            });
+        }
+        Ok(())
+    }
+}
+
 /// Acts with a Q-network; `epsilon` 0 (evaluation) is purely greedy.
 #[derive(Debug, Clone)]
 pub struct DqnPolicy {
@@ -37,13 +51,7 @@ pub struct DqnPolicy {
 impl DqnPolicy {
     /// A greedy policy from a network that maps `obs_dim` inputs to the 10 actions.
     pub fn new(net: Mlp, obs_dim: usize) -> Result<Self, ShapeMismatch> {
-        if net.output_dim() != NUM_ACTIONS || net.input_dim() != obs_dim {
-            return Err(ShapeMismatch {
-                inputs: net.input_dim(),
-                outputs: net.output_dim(),
-                obs_dim,
-            });
-        }
+        ShapeMismatch::check(&net, obs_dim)?;
         Ok(Self {
             net,
             ws: MlpWorkspace::new(),

@@ -3,16 +3,10 @@
 use std::path::{Path, PathBuf};
 
 use airsep::obs::ObsLayout;
-use airsep::policy::shield::Shielded;
-use airsep::policy::{Policy, dqn::DqnPolicy, mvp::MvpPolicy, none::NonePolicy, roa::RoaPolicy};
+use airsep::policy::{Named, Policy, by_name, dqn::DqnPolicy};
 use anyhow::{Context, Result, bail};
 
-/// The names `--policy` accepts; each may carry a `+shield` suffix (the exit shield,
-/// `airsep::policy::shield`).
-pub const POLICY_NAMES: [&str; 4] = ["none", "roa", "mvp", "dqn"];
-
-/// The suffix that puts a policy behind the exit shield.
-pub const SHIELD_SUFFIX: &str = "+shield";
+pub use airsep::policy::{POLICY_NAMES, SHIELD_SUFFIX};
 
 /// File name of the shipped model in the workspace's `models/` directory.
 pub const SHIPPED_MODEL: &str = "airsep-dqn.bin";
@@ -46,18 +40,9 @@ pub fn make_for_model(
     checkpoint: Option<&Path>,
 ) -> Result<(Box<dyn Policy>, Option<ObsLayout>)> {
     let mut layout = None;
-    let (base, shield) = match name.strip_suffix(SHIELD_SUFFIX) {
-        Some(b) => (b, true),
-        None => (name, false),
-    };
-    let p: Box<dyn Policy> = match (base, shield) {
-        ("none", false) => Box::new(NonePolicy),
-        ("none", true) => Box::new(Shielded::new(NonePolicy)),
-        ("roa", false) => Box::new(RoaPolicy::new()),
-        ("roa", true) => Box::new(Shielded::new(RoaPolicy::new())),
-        ("mvp", false) => Box::new(MvpPolicy::new()),
-        ("mvp", true) => Box::new(Shielded::new(MvpPolicy::new())),
-        ("dqn", _) => {
+    let p: Box<dyn Policy> = match by_name(name) {
+        Some(Named::Rule(p)) => p,
+        Some(Named::Dqn { shield }) => {
             let shipped = shipped_model();
             let path = checkpoint.or(shipped.as_deref()).context(
                 "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner train` or a \
@@ -69,7 +54,7 @@ pub fn make_for_model(
             let p = DqnPolicy::new(net, l.dim()).with_context(|| path.display().to_string())?;
             Box::new(if shield { p.with_exit_shield() } else { p })
         }
-        _ => bail!(
+        None => bail!(
             "--policy `{name}`: expected one of {}, each optionally with `{SHIELD_SUFFIX}`",
             POLICY_NAMES.join(", ")
         ),

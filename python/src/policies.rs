@@ -6,16 +6,11 @@ use std::path::Path;
 use airsep::checkpoint::{Kind, ModelFile, decode, load_policy};
 use airsep::nn::Mlp;
 use airsep::obs::ObsLayout;
-use airsep::policy::shield::Shielded;
-use airsep::policy::{Policy, dqn::DqnPolicy, mvp::MvpPolicy, none::NonePolicy, roa::RoaPolicy};
+use airsep::policy::{Named, Policy, SHIELD_SUFFIX, dqn::DqnPolicy};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
-/// The names a policy may have; each may carry `+shield`.
-pub const POLICY_NAMES: [&str; 4] = ["none", "roa", "mvp", "dqn"];
-
-/// The suffix that puts a policy behind the exit shield.
-const SHIELD_SUFFIX: &str = "+shield";
+pub use airsep::policy::POLICY_NAMES;
 
 /// The shipped model (`models/airsep-dqn.bin`), compiled in so the wheel carries it.
 pub const SHIPPED_MODEL: &[u8] = include_bytes!("../../models/airsep-dqn.bin");
@@ -47,25 +42,16 @@ pub fn by_name(
     name: &str,
     checkpoint: Option<&Path>,
 ) -> PyResult<(BoxedPolicy, Option<ObsLayout>)> {
-    let (base, shield) = match name.strip_suffix(SHIELD_SUFFIX) {
-        Some(b) => (b, true),
-        None => (name, false),
-    };
-    let p: BoxedPolicy = match (base, shield) {
-        ("none", false) => Box::new(NonePolicy),
-        ("none", true) => Box::new(Shielded::new(NonePolicy)),
-        ("roa", false) => Box::new(RoaPolicy::new()),
-        ("roa", true) => Box::new(Shielded::new(RoaPolicy::new())),
-        ("mvp", false) => Box::new(MvpPolicy::new()),
-        ("mvp", true) => Box::new(Shielded::new(MvpPolicy::new())),
-        ("dqn", _) => {
+    let p: BoxedPolicy = match airsep::policy::by_name(name) {
+        Some(Named::Rule(p)) => p,
+        Some(Named::Dqn { shield }) => {
             let (net, layout) = match checkpoint {
                 Some(p) => model_net(p)?,
                 None => shipped_net()?,
             };
             return Ok((dqn(net, layout, shield)?, Some(layout)));
         }
-        _ => {
+        None => {
             return Err(PyValueError::new_err(format!(
                 "policy `{name}`: expected one of {}, each optionally with `{SHIELD_SUFFIX}`, \
                  a model file path, or a callable obs[N, obs_dim] -> actions[N]",

@@ -1,4 +1,4 @@
-//! The policies that choose each flight's action (SPEC 8); the actions themselves
+//! The policies that choose each flight's action (see docs/model.md); the actions themselves
 //! belong to the simulator (`sim::action`).
 
 pub mod dqn;
@@ -24,4 +24,42 @@ pub trait Policy {
     fn name(&self) -> &str;
     /// Writes an action for each flight into `actions` (entries of done flights are ignored).
     fn act(&mut self, env: &Env, actions: &mut [u8]);
+}
+
+/// The names of the built-in policies; each may carry [`SHIELD_SUFFIX`].
+pub const POLICY_NAMES: [&str; 4] = ["none", "roa", "mvp", "dqn"];
+
+/// The suffix that puts a policy behind the exit shield ([`shield`]).
+pub const SHIELD_SUFFIX: &str = "+shield";
+
+/// What a built-in policy name stands for.
+pub enum Named {
+    /// A rule-based policy, ready to fly.
+    Rule(Box<dyn Policy + Send + Sync>),
+    /// The learned policy, whose network the caller loads; `shield` asks for
+    /// [`dqn::DqnPolicy::with_exit_shield`].
+    Dqn {
+        /// Whether the name carried [`SHIELD_SUFFIX`].
+        shield: bool,
+    },
+}
+
+/// The built-in policy called `name` (one of [`POLICY_NAMES`], optionally with
+/// [`SHIELD_SUFFIX`]); `None` for any other name.
+pub fn by_name(name: &str) -> Option<Named> {
+    let (base, shield) = match name.strip_suffix(SHIELD_SUFFIX) {
+        Some(b) => (b, true),
+        None => (name, false),
+    };
+    let rule: Box<dyn Policy + Send + Sync> = match (base, shield) {
+        ("none", false) => Box::new(none::NonePolicy),
+        ("none", true) => Box::new(shield::Shielded::new(none::NonePolicy)),
+        ("roa", false) => Box::new(roa::RoaPolicy::new()),
+        ("roa", true) => Box::new(shield::Shielded::new(roa::RoaPolicy::new())),
+        ("mvp", false) => Box::new(mvp::MvpPolicy::new()),
+        ("mvp", true) => Box::new(shield::Shielded::new(mvp::MvpPolicy::new())),
+        ("dqn", _) => return Some(Named::Dqn { shield }),
+        _ => return None,
+    };
+    Some(Named::Rule(rule))
 }

@@ -6,7 +6,7 @@ use std::collections::HashSet;
 use std::fs::File;
 use std::path::Path;
 
-use airsep_tests::{bin, fails, ok, scratch};
+use airsep_tests::{bin, fails, ok, output, scratch, text};
 
 /// Decodes a PNG into (width, height, distinct RGB colours).
 fn png_colours(path: &Path) -> (u32, u32, HashSet<[u8; 3]>) {
@@ -238,20 +238,33 @@ fn render_gif_has_a_frame_per_step_plus_the_start() {
     assert!(lines > 10, "{lines} trace lines");
 
     let gif_path = d.join("e.gif");
-    ok(bin("airsep-learner")
-        .args([
-            "render",
-            "--policy",
-            "mvp",
-            "--seed",
-            "4",
-            "--flights",
-            "6",
-            "--size",
-            "400",
-            "--out",
-        ])
-        .arg(&gif_path));
+    let rendered = output(
+        bin("airsep-learner")
+            .args([
+                "render",
+                "--policy",
+                "mvp",
+                "--seed",
+                "4",
+                "--flights",
+                "6",
+                "--size",
+                "400",
+                "--out",
+            ])
+            .arg(&gif_path),
+    );
+    assert!(
+        rendered.status.success(),
+        "render failed: {}",
+        text(&rendered)
+    );
+    // Drawing the frames is the slow part with thousands of flights: it shows progress.
+    let stderr = String::from_utf8_lossy(&rendered.stderr);
+    assert!(
+        stderr.contains(&format!("render frames: {lines}/{lines}")),
+        "no frame progress on stderr: {stderr}"
+    );
     let mut opts = gif::DecodeOptions::new();
     opts.set_color_output(gif::ColorOutput::RGBA);
     let mut dec = opts

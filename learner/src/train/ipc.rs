@@ -21,13 +21,8 @@ use super::setup::{Setup, describe};
 /// Transition slices read per pass between learn steps (at most two per actor).
 const SLICES_PER_READ: usize = 16;
 
-/// The iceoryx2 limits of a run; actors use the same.
-pub fn limits() -> IpcLimits {
-    IpcLimits::for_run()
-}
-
 /// Trains from actors until the budget is spent or a stop is asked for.
-pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
+pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     let Setup {
         run,
         dir,
@@ -35,13 +30,13 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         budget,
         mut log,
         lock: _lock,
-    } = s;
+    } = setup;
     let cfg = learner.config().clone();
-    let d = cfg.obs_layout().dim();
+    let obs_dim = cfg.obs_layout().dim();
     let own = cfg.hello(0)?;
     airsep::ipc::quiet_iceoryx2_logs();
-    let mut ep =
-        LearnerEndpoint::create(&run, limits()).context("opening the run's iceoryx2 services")?;
+    let mut ep = LearnerEndpoint::create(&run, IpcLimits::for_run())
+        .context("opening the run's iceoryx2 services")?;
     let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
     let mut rep = Reporter::open(
         &dir,
@@ -93,9 +88,9 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         }
         let mut worked = false;
         if learner.learn_due() {
-            let st = learner.learn_once()?;
-            rep.loss = st.loss as f64;
-            rep.mean_q = st.mean_q as f64;
+            let learned = learner.learn_once()?;
+            rep.loss = learned.loss as f64;
+            rep.mean_q = learned.mean_q as f64;
             worked = true;
             if learner.learn_steps() % cfg.train.publish_every == 0 {
                 version += 1;
@@ -112,7 +107,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
                     // A priority of 0 means the actor did not estimate one.
                     let td = (r.priority > 0.0).then_some(r.priority);
                     actor_prioritized += u64::from(td.is_some());
-                    if learner.insert(&r.transition(d), td).is_err() {
+                    if learner.insert(&r.transition(obs_dim), td).is_err() {
                         rejected += 1;
                     }
                 }
@@ -151,8 +146,9 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         if last_beat.elapsed() >= Duration::from_millis(100) {
             last_beat = Instant::now();
             ep.heartbeat()?;
-            let st = ep.stats();
-            rep.dropped = st.missed_batches * limits().max_slice_len as u64 + rejected;
+            let received = ep.stats();
+            rep.dropped =
+                received.missed_batches * IpcLimits::for_run().max_slice_len as u64 + rejected;
             rep.tick(learner.state(), eps, steps_this_run)?;
         }
         if last_reap.elapsed() >= Duration::from_secs(1) {
@@ -174,7 +170,7 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
     rep.finish()?;
     let seq = learner.env_steps();
     let path = ckpts.save(seq, learner.checkpoint_state(rep.total_secs()))?;
-    let s = ep.stats();
+    let received = ep.stats();
     log.line(&format!(
         "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received ({} with actor priorities), {} slices missed, success(last 100) {:.1}%, checkpoint {}",
         if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
@@ -182,9 +178,9 @@ pub fn run(s: Setup, stop: &AtomicBool) -> Result<()> {
         learner.env_steps() - resume_steps,
         learner.episodes(),
         learner.learn_steps(),
-        s.transitions,
+        received.transitions,
         actor_prioritized,
-        s.missed_batches,
+        received.missed_batches,
         rep.recent.pct(),
         path.display()
     ));

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use airsep::eval::{EvalReport, evaluate, format_extra_table, format_table};
+use airsep::eval::{EvalReport, evaluate_parallel, format_extra_table, format_table};
 use airsep::metrics::MetricsSummary;
 
 use crate::ConfigArgs;
@@ -31,6 +31,10 @@ pub struct EvalArgs {
     /// Flights per episode (the sector area scales with it).
     #[arg(long)]
     pub flights: Option<usize>,
+    /// Worker threads flying episodes (default: every core); the table is the same for
+    /// any number.
+    #[arg(long, value_name = "N")]
+    pub threads: Option<usize>,
     /// Also write the results as JSON (an object, or an array for several policies).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -43,6 +47,12 @@ pub fn run(a: EvalArgs) -> Result<()> {
     if a.episodes == 0 {
         bail!("--episodes: expected at least 1");
     }
+    let threads = match a.threads {
+        Some(0) => bail!("--threads: expected at least 1"),
+        Some(t) => t,
+        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+    }
+    .min(a.episodes);
     let extra: Vec<String> = a
         .flights
         .map(|n| format!("sim.flights={n}"))
@@ -50,22 +60,27 @@ pub fn run(a: EvalArgs) -> Result<()> {
         .collect();
     let mut cfg = a.cfg.load(&extra)?;
     // Build every policy first so a bad name or checkpoint fails before any flying.
+    // One copy of each policy per worker thread.
     let mut pols = Vec::new();
     let mut layouts = Vec::new();
     for name in &a.policy {
-        let (p, l) = policies::make_for_model(name, a.checkpoint.as_deref())?;
-        pols.push(p);
-        layouts.push(l);
+        let mut copies = Vec::with_capacity(threads);
+        for _ in 0..threads {
+            let (p, l) = policies::make_for_model(name, a.checkpoint.as_deref())?;
+            copies.push(p);
+            layouts.push(l);
+        }
+        pols.push(copies);
     }
     // The simulator writes the observation the model reads (the other policies do not
     // read it, so their flights are the same whatever the layout).
     cfg.sim.obs_layout = policies::layout_for(cfg.sim.obs_layout, layouts)?;
     let mut reports = Vec::new();
-    for pol in pols.iter_mut() {
-        let name = pol.name().to_string();
+    for copies in pols.iter_mut() {
+        let name = copies[0].name().to_string();
         let mut prog = Progress::new(&format!("eval {name}"), a.episodes as u64);
         let mut ok = 0usize;
-        let eps = evaluate(&cfg.sim, pol.as_mut(), a.seed, a.episodes, |done, m| {
+        let eps = evaluate_parallel(&cfg.sim, copies, a.seed, a.episodes, |done, m| {
             ok += m.success() as usize;
             prog.set(done as u64, || {
                 format!("success {:.1}%", 100.0 * ok as f64 / done as f64)

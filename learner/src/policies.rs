@@ -38,9 +38,9 @@ pub fn shipped_model() -> Option<PathBuf> {
 pub fn make_for_model(
     name: &str,
     checkpoint: Option<&Path>,
-) -> Result<(Box<dyn Policy>, Option<ObsLayout>)> {
+) -> Result<(Box<dyn Policy + Send>, Option<ObsLayout>)> {
     let mut layout = None;
-    let p: Box<dyn Policy> = match by_name(name) {
+    let p: Box<dyn Policy + Send> = match by_name(name) {
         Some(Named::Rule(p)) => p,
         Some(Named::Dqn { shield }) => {
             let shipped = shipped_model();

@@ -2,6 +2,9 @@
 //! summaries, the thesis-style comparison table and the JSON report of `eval --json`,
 //! both drawn from [`crate::metrics::COLUMNS`].
 
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::mpsc;
+
 use serde::ser::{Serialize, SerializeMap, SerializeStruct, Serializer};
 
 use crate::config::SimConfig;
@@ -30,29 +33,94 @@ pub fn evaluate(
 ) -> Result<Vec<EpisodeMetrics>, ScenarioError> {
     let mut env = Env::new(cfg.clone())?;
     let mut out = Vec::with_capacity(episodes);
-    let paired = policy.name() != "none";
     for e in 0..episodes {
-        let s = seed.wrapping_add(e as u64);
-        // DEP needs the LoS events of `none` on the same scenario (docs/model.md,
-        // Realistic traffic); `none` is its own reference.
-        let none_events = if paired {
-            env.reset(s)?;
-            fly_episode(&mut env, &mut crate::policy::none::NonePolicy, |_, _| {});
-            Some(env.traffic_stats().events.clone())
-        } else {
-            None
-        };
-        env.reset(s)?;
-        fly_episode(&mut env, policy, |_, _| {});
-        let mut m = *env.metrics();
-        let own = &env.traffic_stats().events;
-        let reference = none_events.as_deref().unwrap_or(own);
-        m.dep_new_events = crate::sim::los::new_events(own, reference) as u32;
-        m.dep_none_events = reference.len() as u32;
+        let m = fly_paired(&mut env, policy, seed.wrapping_add(e as u64))?;
         out.push(m);
         progress(e + 1, &m);
     }
     Ok(out)
+}
+
+/// [`evaluate`] spread over one worker thread per entry of `policies` (copies of one
+/// policy): every episode starts from its own seed and a policy forgets its flights at an
+/// episode's first step, so the metrics, in seed order, are the same for any number of
+/// copies. `progress` is told, on the calling thread, as episodes finish.
+pub fn evaluate_parallel(
+    cfg: &SimConfig,
+    policies: &mut [Box<dyn Policy + Send>],
+    seed: u64,
+    episodes: usize,
+    mut progress: impl FnMut(usize, &EpisodeMetrics),
+) -> Result<Vec<EpisodeMetrics>, ScenarioError> {
+    if policies.len() <= 1 {
+        return match policies.first_mut() {
+            Some(p) => evaluate(cfg, p.as_mut(), seed, episodes, progress),
+            None => Ok(Vec::new()),
+        };
+    }
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let (tx, rx) = mpsc::channel::<(usize, Result<EpisodeMetrics, ScenarioError>)>();
+    std::thread::scope(|scope| {
+        for policy in policies.iter_mut() {
+            let (tx, next, failed) = (tx.clone(), &next, &failed);
+            scope.spawn(move || {
+                let mut env = match Env::new(cfg.clone()) {
+                    Ok(env) => env,
+                    Err(e) => {
+                        failed.store(true, Ordering::Relaxed);
+                        let _ = tx.send((0, Err(ScenarioError::from(e))));
+                        return;
+                    }
+                };
+                loop {
+                    let e = next.fetch_add(1, Ordering::Relaxed);
+                    if e >= episodes || failed.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    let m = fly_paired(&mut env, policy.as_mut(), seed.wrapping_add(e as u64));
+                    failed.fetch_or(m.is_err(), Ordering::Relaxed);
+                    if tx.send((e, m)).is_err() {
+                        return;
+                    }
+                }
+            });
+        }
+        drop(tx);
+        let mut out: Vec<Option<EpisodeMetrics>> = vec![None; episodes];
+        let mut done = 0;
+        for (e, m) in rx {
+            let m = m?;
+            done += 1;
+            progress(done, &m);
+            out[e] = Some(m);
+        }
+        Ok(out.into_iter().flatten().collect())
+    })
+}
+
+/// One episode of `policy` on seed `s`, with the DEP reference of `none` on the same
+/// scenario (docs/model.md, Realistic traffic); `none` is its own reference.
+fn fly_paired(
+    env: &mut Env,
+    policy: &mut dyn Policy,
+    s: u64,
+) -> Result<EpisodeMetrics, ScenarioError> {
+    let none_events = if policy.name() != "none" {
+        env.reset(s)?;
+        fly_episode(env, &mut crate::policy::none::NonePolicy, |_, _| {});
+        Some(env.traffic_stats().events.clone())
+    } else {
+        None
+    };
+    env.reset(s)?;
+    fly_episode(env, policy, |_, _| {});
+    let mut m = *env.metrics();
+    let own = &env.traffic_stats().events;
+    let reference = none_events.as_deref().unwrap_or(own);
+    m.dep_new_events = crate::sim::los::new_events(own, reference) as u32;
+    m.dep_none_events = reference.len() as u32;
+    Ok(m)
 }
 
 /// One policy's evaluation; serialises to the JSON report of `eval --json`:
@@ -224,6 +292,28 @@ mod tests {
         let t = format_table(&[r.clone(), r]);
         assert!(t.contains("success rate"));
         assert!(t.contains("d(none)"));
+    }
+
+    /// Worker threads change how fast, not what: MVP (which holds resolutions across steps)
+    /// in continuous traffic gives the same episodes, in seed order, over 1 or 3 copies.
+    #[test]
+    fn parallel_evaluation_gives_the_sequential_metrics_in_seed_order() {
+        let sets = crate::preset::overrides("realistic-10").unwrap();
+        let mut cfg = crate::run_config::RunConfig::load(None, &sets).unwrap().sim;
+        cfg.duration_min = Some(10.0);
+        let mut one = crate::policy::mvp::MvpPolicy::new();
+        let seq = evaluate(&cfg, &mut one, 3, 5, |_, _| {}).unwrap();
+        let mut copies: Vec<Box<dyn Policy + Send>> = (0..3)
+            .map(|_| Box::new(crate::policy::mvp::MvpPolicy::new()) as Box<dyn Policy + Send>)
+            .collect();
+        let mut seen = 0;
+        let par = evaluate_parallel(&cfg, &mut copies, 3, 5, |done, _| seen = done).unwrap();
+        assert_eq!(seen, 5);
+        assert_eq!(par, seq);
+        assert!(
+            seq.windows(2).any(|w| w[0] != w[1]),
+            "episodes differ by seed"
+        );
     }
 
     /// The JSON report and the table show what the column table says, by construction:

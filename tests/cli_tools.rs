@@ -190,3 +190,67 @@ fn malformed_scenarios_are_refused_naming_the_field() {
     let e = fails(bin("airsep-learner").args(["simulate", "--scenario", "/nonexistent/s.json"]));
     assert!(e.contains("/nonexistent/s.json"), "{e}");
 }
+
+/// `curve` flies every checkpoint of a run on the same validation seeds, after the
+/// baselines, in training order, and refuses a run without checkpoints by name.
+#[test]
+fn curve_flies_each_checkpoint_on_the_validation_set() {
+    let d = scratch("curve");
+    let runs = d.join("runs");
+    ok(bin("airsep-learner").args([
+        "train",
+        "--inline",
+        "--run",
+        "c",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+        "--preset",
+        "realistic-10",
+        "--set",
+        "sim.duration_min=5",
+        "--env-steps",
+        "600",
+        // Two checkpoints: the periodic one is never due, the budget's one and a resume's.
+    ]));
+    ok(bin("airsep-learner").args([
+        "train",
+        "--inline",
+        "--resume",
+        "--run",
+        "c",
+        "--runs-dir",
+        runs.to_str().unwrap(),
+        "--env-steps",
+        "300",
+        "--set",
+        "train.keep_checkpoints=5",
+    ]));
+    let run = runs.join("c");
+    let out = ok(bin("airsep-learner").args([
+        "curve",
+        "--run",
+        run.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--baseline",
+        "none,mvp",
+        "--threads",
+        "2",
+    ]));
+    assert!(out.contains("LoS/fh"), "{out}");
+    let csv = std::fs::read_to_string(run.join("curve.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let policies: Vec<&str> = rows.iter().map(|r| r[0]).collect();
+    assert_eq!(policies, ["none", "mvp", "dqn", "dqn"], "{csv}");
+    let steps: Vec<u64> = rows[2..].iter().map(|r| r[3].parse().unwrap()).collect();
+    assert_eq!(steps, [600, 900], "{csv}");
+    // The baselines fly the validation set as eval does: none loses separation, mvp less so.
+    let los = |r: &Vec<&str>| r[5].parse::<f64>().unwrap();
+    assert!(los(&rows[0]) > los(&rows[1]), "{csv}");
+    let e = fails(bin("airsep-learner").args(["curve", "--run", d.to_str().unwrap()]));
+    assert!(e.contains("--run") && e.contains("no checkpoints"), "{e}");
+}

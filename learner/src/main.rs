@@ -2,6 +2,7 @@
 //! offline tools: `eval` (paired evaluation of policies) and `simulate` (one episode,
 //! scenario and trace files).
 
+mod curve_cmd;
 mod eval_cmd;
 mod exit_code;
 mod export_cmd;
@@ -49,6 +50,9 @@ enum Command {
     Render(render_cmd::RenderArgs),
     /// Train and evaluate a grid of settings; write a results table and a parallel-coordinates plot.
     Sweep(sweep_cmd::SweepArgs),
+    /// A run's learning curve: every checkpoint flown on a fixed validation set, beside the
+    /// baselines, against training wall time.
+    Curve(curve_cmd::CurveArgs),
     /// Write a TensorBoard event file from a run's metrics.csv and learner.csv.
     #[command(hide = true)]
     TbExport(tensorboard::TbExportArgs),
@@ -95,6 +99,7 @@ fn main() -> ExitCode {
         Command::Plot(a) => plot_cmd::run(a),
         Command::Render(a) => render_cmd::run(a),
         Command::Sweep(a) => sweep_cmd::run(a),
+        Command::Curve(a) => curve_cmd::run(a),
         Command::TbExport(a) => tensorboard::run_export(a),
     };
     match result {

@@ -1,16 +1,20 @@
 //! Simulator throughput: `env_steps_per_s` at 10 flights on one core (observation and
-//! reward included), and the cost per aircraft-step at 10, 50 and 200 flights at the
-//! same density. Prints `name: value unit` lines; medians of repeated runs.
+//! reward included), the cost per aircraft-step at 10, 50 and 200 flights at the same
+//! density, and the same cost under the realistic-traffic presets with its ratio to the
+//! thesis mode at 10 flights. Prints `name: value unit` lines; medians of repeated runs.
+//!
+//! `AIRSEP_SIM_BENCH_ONLY=realistic-50` runs one case (`thesis-N` or a preset name) once,
+//! for a profiler; `AIRSEP_SIM_BENCH_REPS` sets the repetitions (default 7).
 
 use std::time::Instant;
 
 use airsep::config::SimConfig;
 use airsep::sim::Env;
 
-/// Runs roughly `min_steps` steps; returns (steps per second, active aircraft-steps per
-/// second). Episodes reset inside; flights that are done cost nothing, so the
-/// per-aircraft figure counts only the flights that acted.
-fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
+/// Runs roughly `min_steps` steps; returns (steps, active aircraft-steps, seconds).
+/// Episodes reset inside; flights that are done cost nothing, so the per-aircraft
+/// figure counts only the flights that acted.
+fn run(n: usize, min_steps: u64, seed0: u64) -> (u64, u64, f64) {
     let mut env = Env::new(SimConfig::with_flights(n)).expect("valid config");
     let actions = vec![0u8; n];
     let mut seed = seed0;
@@ -30,6 +34,12 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
         flight_steps += env.metrics().action_counts.iter().sum::<u64>();
         std::hint::black_box(env.obs_all());
     }
+    (steps, flight_steps, elapsed)
+}
+
+/// (steps per second, active aircraft-steps per second) of `run`.
+fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
+    let (steps, flight_steps, elapsed) = run(n, min_steps, seed0);
     (steps as f64 / elapsed, flight_steps as f64 / elapsed)
 }
 
@@ -59,8 +69,33 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// The figure's name for a preset: "realistic-50+noise" -> "realistic_50_noise".
+fn tag(preset: &str) -> String {
+    preset.replace(['-', '+'], "_")
+}
+
 fn main() {
-    let reps = 7;
+    let reps: u64 = std::env::var("AIRSEP_SIM_BENCH_REPS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(7);
+    if let Ok(only) = std::env::var("AIRSEP_SIM_BENCH_ONLY") {
+        // One case, one repetition: for callgrind / perf, not for figures.
+        if let Some(n) = only.strip_prefix("thesis-") {
+            let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
+            let (_, flight_steps, elapsed) = run(n, 400_000 / n as u64, 0);
+            println!(
+                "aircraft_step_cost_n{n}: {:.1} ns",
+                1e9 * elapsed / flight_steps as f64
+            );
+            println!("aircraft_steps: {flight_steps}");
+        } else {
+            let (ns, ep_s) = realistic(&only, 1, 0);
+            println!("aircraft_step_cost_{}: {ns:.1} ns", tag(&only));
+            println!("aircraft_steps: {:.0}", 1e9 * ep_s / ns);
+        }
+        return;
+    }
     let r10 = median((0..reps).map(|k| rates(10, 400_000, k * 1000).0).collect());
     println!("env_steps_per_s: {r10:.0} steps/s");
     let mut per_flight = Vec::new();
@@ -76,11 +111,16 @@ fn main() {
         per_flight[2] / per_flight[0]
     );
     // Realistic traffic: bank turns, continuous entries, 60 simulated minutes.
-    for preset in ["realistic-50", "realistic-50+noise"] {
+    for preset in [
+        "realistic-10",
+        "realistic-25",
+        "realistic-50",
+        "realistic-50+noise",
+    ] {
         let runs: Vec<(f64, f64)> = (0..reps).map(|k| realistic(preset, 4, k * 100)).collect();
         let ns = median(runs.iter().map(|r| r.0).collect());
         let ep_s = median(runs.iter().map(|r| r.1).collect());
-        let tag = preset.replace(['-', '+'], "_");
+        let tag = tag(preset);
         println!("aircraft_step_cost_{tag}: {ns:.1} ns");
         println!("episode_60min_s_{tag}: {ep_s:.4} s");
         println!(

@@ -98,6 +98,37 @@ pub fn sector_of(theta_rad: f64) -> usize {
     }
 }
 
+/// How close (as the sine of the angle) an offset may come to a sector boundary before
+/// `sector_of_offset` declines to classify it: far above the ~1e-14 rad by which the
+/// atan2 route can differ from the exact angle, plus `BOUNDARY_SNAP_RAD`.
+const OFFSET_MARGIN: f64 = 1e-7;
+
+/// The sector of an intruder at offset `rel` from an ownship heading along `heading`
+/// (any length; `scale` is `|rel| |heading|`), without atan2: the same answer as
+/// `sector_of` on the atan2 angle, or `None` within `OFFSET_MARGIN` of a boundary (or
+/// for a zero offset), where the caller must take the atan2 route to agree with it.
+#[inline]
+pub fn sector_of_offset(rel: Vec2, heading: Vec2, scale: f64) -> Option<usize> {
+    // The relative bearing theta (clockwise from the heading) in components: ahead
+    // |rel||h| cos(theta) and to the right |rel||h| sin(theta).
+    let ahead = rel.dot(heading);
+    let right = rel.cross(heading);
+    let m = OFFSET_MARGIN * scale;
+    let side = right.abs();
+    // |r||h| sin(|theta| - 15 deg) and sin(|theta| - 110 deg): each changes sign only at
+    // its boundary while |theta| is in (0, pi).
+    let (s15, c15) = 15f64.to_radians().sin_cos();
+    let (s110, c110) = 110f64.to_radians().sin_cos();
+    let past15 = c15 * side - s15 * ahead;
+    let past110 = c110 * side - s110 * ahead;
+    // Negated so that NaN falls back as well.
+    if !(side > m && past15.abs() > m && past110.abs() > m) {
+        return None;
+    }
+    let k = usize::from(past15 > 0.0) + usize::from(past110 > 0.0);
+    Some(if right > 0.0 { k } else { 5 - k })
+}
+
 /// The middle angle of sector `k`, radians: the theta of an empty sector's filler.
 pub fn sector_middle_rad(k: usize) -> f64 {
     const MID_DEG: [f64; NUM_SECTORS] = [7.5, 62.5, 145.0, -145.0, -62.5, -7.5];
@@ -352,6 +383,81 @@ mod tests {
         // atan2 noise around a boundary does not move the sector.
         assert_eq!(sector_of(d(15.0) + 1e-12), 0);
         assert_eq!(sector_of(-1e-13), 0);
+    }
+
+    /// The sector the simulator took before `sector_of_offset`: atan2, then `sector_of`.
+    fn by_atan2(rel: Vec2, track_rad: f64) -> usize {
+        let theta =
+            crate::units::wrap_pi(crate::geometry::bearing_rad(Vec2::default(), rel) - track_rad);
+        sector_of(theta)
+    }
+
+    #[test]
+    fn offset_classification_agrees_with_atan2_on_random_offsets() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(12);
+        let (mut checked, mut declined) = (0u32, 0u32);
+        for _ in 0..2_000_000 {
+            let track = rng.random_range(0.0..std::f64::consts::TAU);
+            let scale = 10f64.powf(rng.random_range(-3.0..6.0));
+            let rel = Vec2::new(
+                rng.random_range(-1.0..1.0) * scale,
+                rng.random_range(-1.0..1.0) * scale,
+            );
+            let h = Vec2::from_compass(track) * rng.random_range(100.0..300.0);
+            match sector_of_offset(rel, h, rel.norm() * h.norm()) {
+                Some(k) => {
+                    assert_eq!(k, by_atan2(rel, track), "{rel:?} track {track}");
+                    checked += 1;
+                }
+                None => declined += 1,
+            }
+        }
+        // Only offsets within 1e-7 rad of one of 7 boundaries are left to atan2.
+        assert!(declined < 100, "{declined} of {checked}");
+    }
+
+    #[test]
+    fn offset_classification_agrees_with_atan2_at_the_boundaries() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let bounds: [f64; 7] = [0.0, 15.0, -15.0, 110.0, -110.0, 180.0, -180.0];
+        let nudges = [
+            0.0, 1e-15, 1e-12, 1e-9, 2e-9, 1e-8, 1e-7, 1.1e-7, 2e-7, 1e-6, 1e-4,
+        ];
+        let (mut checked, mut declined) = (0u32, 0u32);
+        for _ in 0..20_000 {
+            let track = rng.random_range(0.0..std::f64::consts::TAU);
+            let dist = rng.random_range(1.0..100_000.0);
+            for b in bounds {
+                for nudge in nudges {
+                    for sign in [-1.0, 1.0] {
+                        let dir = track + b.to_radians() + sign * nudge;
+                        let rel = Vec2::from_compass(dir) * dist;
+                        let h = Vec2::from_compass(track) * 230.0;
+                        match sector_of_offset(rel, h, rel.norm() * h.norm()) {
+                            Some(k) => {
+                                let want = by_atan2(rel, track);
+                                assert_eq!(k, want, "bound {b} nudge {sign}{nudge:e}");
+                                checked += 1;
+                            }
+                            None => {
+                                // The band left to atan2 is narrow: 1e-7 rad.
+                                assert!(nudge < 2e-7, "bound {b} nudge {sign}{nudge:e}");
+                                declined += 1;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(
+            checked > 0 && declined > 0,
+            "{checked} checked, {declined} declined"
+        );
+        // A zero offset has no bearing: always the atan2 route.
+        let h = Vec2::from_compass(1.0);
+        assert_eq!(sector_of_offset(Vec2::default(), h, 0.0), None);
     }
 
     #[test]

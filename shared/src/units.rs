@@ -34,7 +34,16 @@ pub fn mps_to_kt(mps: f64) -> f64 {
 /// Wraps an angle to [0, 2pi): the range of stored tracks and bearings.
 #[inline]
 pub fn wrap_2pi(a_rad: f64) -> f64 {
-    let w = a_rad.rem_euclid(TAU);
+    // Within one turn, rem_euclid's fmod returns its input unchanged: skip the call
+    // (the result is the same to the bit; `wrap_matches_rem_euclid` checks it).
+    if (0.0..TAU).contains(&a_rad) {
+        return a_rad;
+    }
+    let w = if a_rad < 0.0 && a_rad > -TAU {
+        a_rad + TAU
+    } else {
+        a_rad.rem_euclid(TAU)
+    };
     // rem_euclid can round up to exactly TAU for tiny negative inputs.
     if w >= TAU { 0.0 } else { w }
 }
@@ -59,6 +68,26 @@ mod tests {
         assert_eq!(wrap_pi(PI), PI);
         assert_eq!(wrap_pi(-PI), PI);
         assert!((wrap_pi(1.5 * PI) + 0.5 * PI).abs() < 1e-12);
+    }
+
+    #[test]
+    fn wrap_matches_rem_euclid() {
+        let reference = |a: f64| {
+            let w = a.rem_euclid(TAU);
+            if w >= TAU { 0.0 } else { w }
+        };
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut cases = vec![0.0, -0.0, TAU, -TAU, PI, -PI, -1e-300, 1e-300, 3.0 * TAU];
+        cases.extend([TAU.next_down(), (-TAU).next_up(), f64::NAN, f64::INFINITY]);
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            cases.push(((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 6.0 * TAU);
+        }
+        for a in cases {
+            assert_eq!(wrap_2pi(a).to_bits(), reference(a).to_bits(), "{a:e}");
+        }
     }
 
     #[test]

@@ -15,7 +15,9 @@ use super::spatial::{NeighbourGrid, Pair};
 use crate::config::{ConfigError, SimConfig, Traffic};
 use crate::geometry::{Vec2, bearing_rad, velocity};
 use crate::metrics::EpisodeMetrics;
-use crate::obs::{Contact, NUM_SECTORS, ObsLayout, OwnView, sector_of, write_observation};
+use crate::obs::{
+    Contact, NUM_SECTORS, ObsLayout, OwnView, sector_of, sector_of_offset, write_observation,
+};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::sim::action::{Action, NUM_ACTIONS};
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi, wrap_pi};
@@ -78,6 +80,12 @@ fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f
     }
 }
 
+/// The relative bearing of a flight seen at `seen` from ownship `own`, rad in (-pi, pi].
+#[inline]
+fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
+    wrap_pi(bearing_rad(own.pos, seen) - own.track_rad)
+}
+
 /// The simulator: one episode at a time, reused across resets without reallocating.
 #[derive(Debug, Clone)]
 pub struct Env {
@@ -100,6 +108,8 @@ pub struct Env {
     best: Vec<[(f64, u32, f64); NUM_SECTORS]>,
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,
+    /// Per flight: the bearing to its target as of its last reward, rad.
+    bearing_tgt_rad: Vec<f64>,
     obs: Vec<f32>,
     rewards: Vec<f32>,
     acted: Vec<bool>,
@@ -148,6 +158,7 @@ impl Env {
             d_closest_m: Vec::new(),
             best: Vec::new(),
             d_closest_seen_m: Vec::new(),
+            bearing_tgt_rad: Vec::new(),
             obs: Vec::new(),
             rewards: Vec::new(),
             acted: Vec::new(),
@@ -212,6 +223,7 @@ impl Env {
         self.acted_ids.clear();
         self.d_closest_m.resize(n, 0.0);
         self.d_closest_seen_m.resize(n, 0.0);
+        self.bearing_tgt_rad.resize(n, 0.0);
         self.best.resize(n, [(0.0, 0, 0.0); NUM_SECTORS]);
         self.obs.clear();
         self.obs.resize(n * self.layout.dim(), 0.0);
@@ -464,13 +476,35 @@ impl Env {
                 } else {
                     self.flights[other].pos
                 };
-                let d_seen = if noisy { (seen - fo.pos).norm() } else { d };
+                let rel = seen - fo.pos;
+                let d_seen = if noisy { rel.norm() } else { d };
                 self.d_closest_seen_m[own] = self.d_closest_seen_m[own].min(d_seen);
-                let theta = wrap_pi(bearing_rad(fo.pos, seen) - fo.track_rad);
-                let slot = &mut self.best[own][sector_of(theta)];
+                // The sector from products with the velocity; atan2 only on a boundary.
+                let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
+                    .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
+                let slot = &mut self.best[own][sector];
                 // Ties broken by id so the grid's pair order cannot change the result.
                 if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
-                    *slot = (d_seen, other as u32, theta);
+                    *slot = (d_seen, other as u32, 0.0);
+                }
+            }
+        }
+        // The relative bearing of each sector's closest intruder, by the same expression
+        // a boundary case classifies with.
+        for &id in &self.active_ids {
+            let fo = &self.flights[id as usize];
+            debug_assert!(
+                (fo.vel - velocity(fo.speed_mps, fo.track_rad)).norm() <= 1e-9 * fo.speed_mps,
+                "velocity out of step with track and speed: sectors would be misread"
+            );
+            for slot in self.best[id as usize].iter_mut() {
+                if slot.1 != u32::MAX {
+                    let seen = if noisy {
+                        self.surveillance.seen(slot.1 as usize).pos
+                    } else {
+                        self.flights[slot.1 as usize].pos
+                    };
+                    slot.2 = theta_rad(fo, seen);
                 }
             }
         }
@@ -491,6 +525,7 @@ impl Env {
             let i = id as usize;
             let f = &self.flights[i];
             let bearing = bearing_rad(f.pos, f.target);
+            self.bearing_tgt_rad[i] = bearing;
             let err = wrap_pi(f.track_rad - bearing).abs();
             let r = step_reward(
                 k,
@@ -514,7 +549,12 @@ impl Env {
             let i = id as usize;
             let f = self.flights[i];
             let row = &mut self.obs[i * dim..(i + 1) * dim];
-            let bearing = bearing_rad(f.pos, f.target);
+            // A flight that acted has not moved since its reward took the bearing.
+            let bearing = if self.acted[i] {
+                self.bearing_tgt_rad[i]
+            } else {
+                bearing_rad(f.pos, f.target)
+            };
             let mut contacts = [None; NUM_SECTORS];
             for (c, &(d, j, theta)) in contacts.iter_mut().zip(&self.best[i]) {
                 if j != u32::MAX {

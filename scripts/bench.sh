@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Prints the benchmark figures, one `name: value unit` per line: simulator, learn step,
-# IPC, and the end-to-end system with 1 and 2 actors. Medians where repeated. Nothing
-# here asserts a time: absolute rates vary 3x between machines and days, so compare
-# ratios against a peer measured in the same run.
+# Prints the benchmark figures, one `name: value unit` per line: simulator (ns per
+# aircraft-step at thesis-10/50/200 and realistic-10/25/50, with ratios to thesis-10),
+# learn step, IPC, and the end-to-end system with 1 and 2 actors. Medians where
+# repeated. Nothing here asserts a time: absolute rates vary 3x between machines and
+# days, so compare ratios against a peer measured in the same run.
 #
 #   scripts/bench.sh                 the project's figures
 #   scripts/bench.sh --peers         + the same DQN update in JAX + optax (jit, lax.scan

@@ -24,32 +24,56 @@ const BRUTE_FORCE_MAX: usize = 24;
 pub struct NeighbourGrid {
     cell_of: Vec<u32>,
     cell_start: Vec<u32>,
-    sorted: Vec<u32>,
     fill: Vec<u32>,
+    /// Flight ids in cell order, and their coordinates beside them: the pair loop reads
+    /// contiguous memory instead of gathering from the flight array.
+    sorted: Vec<u32>,
+    sorted_x: Vec<f64>,
+    sorted_y: Vec<f64>,
+}
+
+/// Pushes the pair of `i` (at `x`, `y`) and each flight of `ids` (at `xs`, `ys`) within
+/// `r2` (squared radius), lower id first.
+#[inline]
+fn push_within(
+    out: &mut Vec<Pair>,
+    (i, x, y): (u32, f64, f64),
+    ids: &[u32],
+    xs: &[f64],
+    ys: &[f64],
+    r2: f64,
+) {
+    for ((&j, &xj), &yj) in ids.iter().zip(xs).zip(ys) {
+        let (dx, dy) = (xj - x, yj - y);
+        // The same squares whichever flight is subtracted: the distance does not
+        // depend on the order the pair is met in.
+        let d2 = dx * dx + dy * dy;
+        if d2 <= r2 {
+            out.push(Pair {
+                i: i.min(j),
+                j: i.max(j),
+                d_m: d2.sqrt(),
+            });
+        }
+    }
 }
 
 impl NeighbourGrid {
     /// Writes into `out` every pair among `ids` (ascending flight ids) whose distance is
-    /// at most `radius_m`.
+    /// at most `radius_m`, in the order of the cells (row-major), each cell's own pairs
+    /// first, then those with its four forward neighbours.
     pub fn pairs_within(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Vec<Pair>) {
         out.clear();
         let r2 = radius_m * radius_m;
-        let mut push = |i: u32, j: u32| {
-            let (a, b) = if i < j { (i, j) } else { (j, i) };
-            let d2 = (pos[a as usize] - pos[b as usize]).norm2();
-            if d2 <= r2 {
-                out.push(Pair {
-                    i: a,
-                    j: b,
-                    d_m: d2.sqrt(),
-                });
-            }
-        };
         if ids.len() <= BRUTE_FORCE_MAX {
+            self.sorted_x.clear();
+            self.sorted_x.extend(ids.iter().map(|&i| pos[i as usize].x));
+            self.sorted_y.clear();
+            self.sorted_y.extend(ids.iter().map(|&i| pos[i as usize].y));
+            let (xs, ys) = (&self.sorted_x, &self.sorted_y);
             for (k, &i) in ids.iter().enumerate() {
-                for &j in &ids[k + 1..] {
-                    push(i, j);
-                }
+                let me = (i, xs[k], ys[k]);
+                push_within(out, me, &ids[k + 1..], &xs[k + 1..], &ys[k + 1..], r2);
             }
             return;
         }
@@ -69,7 +93,7 @@ impl NeighbourGrid {
             let cy = (((p.y - lo_y) / radius_m) as usize).min(gy - 1);
             (cx, cy)
         };
-        // Counting sort of the flights by cell.
+        // Counting sort of the flights by cell (stable: ascending ids within a cell).
         self.cell_start.clear();
         self.cell_start.resize(cells + 1, 0);
         self.cell_of.clear();
@@ -84,24 +108,30 @@ impl NeighbourGrid {
         }
         self.sorted.clear();
         self.sorted.resize(ids.len(), 0);
+        self.sorted_x.clear();
+        self.sorted_x.resize(ids.len(), 0.0);
+        self.sorted_y.clear();
+        self.sorted_y.resize(ids.len(), 0.0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.cell_start);
         for (k, &i) in ids.iter().enumerate() {
             let c = self.cell_of[k] as usize;
-            self.sorted[self.fill[c] as usize] = i;
+            let slot = self.fill[c] as usize;
+            self.sorted[slot] = i;
+            self.sorted_x[slot] = pos[i as usize].x;
+            self.sorted_y[slot] = pos[i as usize].y;
             self.fill[c] += 1;
         }
         // Each pair once: same cell (k < l), then the four forward neighbours.
         const FORWARD: [(isize, isize); 4] = [(1, 0), (-1, 1), (0, 1), (1, 1)];
+        let (ids_s, xs, ys) = (&self.sorted, &self.sorted_x, &self.sorted_y);
         for cy in 0..gy {
             for cx in 0..gx {
                 let c = cy * gx + cx;
-                let here =
-                    &self.sorted[self.cell_start[c] as usize..self.cell_start[c + 1] as usize];
-                for (k, &i) in here.iter().enumerate() {
-                    for &j in &here[k + 1..] {
-                        push(i, j);
-                    }
+                let (a, b) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
+                for k in a..b {
+                    let me = (ids_s[k], xs[k], ys[k]);
+                    push_within(out, me, &ids_s[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
                 }
                 for (dx, dy) in FORWARD {
                     let nx = cx as isize + dx;
@@ -110,12 +140,13 @@ impl NeighbourGrid {
                         continue;
                     }
                     let n = ny as usize * gx + nx as usize;
-                    let there =
-                        &self.sorted[self.cell_start[n] as usize..self.cell_start[n + 1] as usize];
-                    for &i in here {
-                        for &j in there {
-                            push(i, j);
-                        }
+                    let (na, nb) = (self.cell_start[n] as usize, self.cell_start[n + 1] as usize);
+                    if na == nb {
+                        continue;
+                    }
+                    for k in a..b {
+                        let me = (ids_s[k], xs[k], ys[k]);
+                        push_within(out, me, &ids_s[na..nb], &xs[na..nb], &ys[na..nb], r2);
                     }
                 }
             }

@@ -26,6 +26,7 @@ use airsep::ipc::{
 };
 use airsep::nn::Mlp;
 use airsep::run_config::RunConfig;
+use airsep::run_dir::RunDir;
 
 /// How an actor explores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -129,9 +130,9 @@ fn local_differences(path: &Path, cfg: &RunConfig) -> String {
 }
 
 /// Counts this actor's starts, so a restarted actor flies new scenarios.
-fn next_incarnation(dir: &Path, id: u32) -> Result<u64> {
-    std::fs::create_dir_all(dir)?;
-    let f = dir.join(format!("actor-{id}.starts"));
+fn next_incarnation(dir: &RunDir, id: u32) -> Result<u64> {
+    std::fs::create_dir_all(dir.actors_dir())?;
+    let f = dir.actor_starts(id);
     let n = std::fs::read_to_string(&f)
         .ok()
         .and_then(|s| s.trim().parse::<u64>().ok())
@@ -224,8 +225,8 @@ fn run(args: &Args) -> Result<ExitCode> {
         bail!("--num-actors: expected at least 1");
     }
     let timeout = Duration::from_secs_f64(args.connect_timeout_s);
-    let root = args.runs_dir.join(run.as_str());
-    let cfg = wait_for_config(&root.join("config.toml"), &args.set, timeout, &stop)?;
+    let dir = RunDir::at(&args.runs_dir, run.as_str());
+    let cfg = wait_for_config(&dir.config(), &args.set, timeout, &stop)?;
     let envs = args.envs.unwrap_or(cfg.train.envs_per_actor);
     if envs == 0 || envs > 1024 {
         bail!("--envs: expected between 1 and 1024, got {envs}");
@@ -247,7 +248,7 @@ fn run(args: &Args) -> Result<ExitCode> {
             }
             Err(e) => {
                 return Err(e)
-                    .context(local_differences(&root.join("config.toml"), &cfg))
+                    .context(local_differences(&dir.config(), &cfg))
                     .context("handshake with the learner");
             }
         }
@@ -273,7 +274,7 @@ fn run(args: &Args) -> Result<ExitCode> {
         .context("the learner's weights do not fit the network")?;
     let mut net = PolicyNet::new(net, cfg.obs_layout().dim(), cfg.dqn.gamma as f32)?;
 
-    let incarnation = next_incarnation(&root.join("actors"), args.id)?;
+    let incarnation = next_incarnation(&dir, args.id)?;
     let mut actor = Actor::for_run(&cfg, args.id, envs, incarnation << 40)?;
     let mut rng = ChaCha8Rng::seed_from_u64(
         cfg.seed ^ (u64::from(args.id) << 32) ^ incarnation.rotate_left(17),

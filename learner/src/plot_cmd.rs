@@ -10,6 +10,8 @@ use clap::{Args, ValueEnum};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use airsep::run_dir::RunDir;
+
 use crate::plot_common::{FONT, draw_err, ema, init_font, run_colour, write_png};
 
 /// Flags of `plot`.
@@ -227,13 +229,13 @@ pub fn run(a: PlotArgs) -> Result<()> {
     }
     let mut runs = Vec::new();
     for name in &a.run {
-        let root = a.runs_dir.join(name);
-        let metrics = root.join("metrics.csv");
+        let dir = RunDir::at(&a.runs_dir, name);
+        let metrics = dir.metrics();
         if !metrics.exists() {
             bail!("--run {name}: no {} (has it trained?)", metrics.display());
         }
         let episodes = Table::read(&metrics)?;
-        let learner_path = root.join("learner.csv");
+        let learner_path = dir.learner_metrics();
         let learner = if learner_path.exists() {
             Some(Table::read(&learner_path)?)
         } else {
@@ -254,7 +256,7 @@ pub fn run(a: PlotArgs) -> Result<()> {
     let out = a
         .out
         .clone()
-        .unwrap_or_else(|| a.runs_dir.join(&a.run[0]).join("plots"));
+        .unwrap_or_else(|| RunDir::at(&a.runs_dir, &a.run[0]).plots_dir());
     fs::create_dir_all(&out).with_context(|| format!("--out {}", out.display()))?;
     init_font();
 

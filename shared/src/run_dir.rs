@@ -9,7 +9,9 @@
 //!   learner.csv        periodic learner rows
 //!   learner.log        the learner's log lines (errors included)
 //!   learner.lock       advisory lock held by the one learner training the run
-//!   actors/            per-actor start counters
+//!   actors/            actor-<id>.starts: how often each actor has started
+//!   plots/             `plot`'s default output
+//!   eval.json          `sweep`'s evaluation of the run's newest checkpoint
 //! ```
 
 use std::fs::{File, OpenOptions};
@@ -108,6 +110,18 @@ impl RunDir {
     pub fn actors_dir(&self) -> PathBuf {
         self.root.join("actors")
     }
+    /// `actors/actor-<id>.starts`: how many times actor `actor_id` has started.
+    pub fn actor_starts(&self, actor_id: u32) -> PathBuf {
+        self.actors_dir().join(format!("actor-{actor_id}.starts"))
+    }
+    /// `plots/`: where `plot` writes when no `--out` is given.
+    pub fn plots_dir(&self) -> PathBuf {
+        self.root.join("plots")
+    }
+    /// `eval.json`: the evaluation `sweep` writes of the run's newest checkpoint.
+    pub fn eval_report(&self) -> PathBuf {
+        self.root.join("eval.json")
+    }
 
     /// Takes the run's advisory lock (`flock` on `learner.lock`, released by the kernel
     /// when the process ends however it ends), refusing when another process holds it
@@ -196,5 +210,12 @@ mod tests {
         assert_eq!(dir.metrics(), Path::new("runs/x/metrics.csv"));
         assert_eq!(dir.learner_metrics(), Path::new("runs/x/learner.csv"));
         assert_eq!(dir.log(), Path::new("runs/x/learner.log"));
+        assert_eq!(dir.lock_path(), Path::new("runs/x/learner.lock"));
+        assert_eq!(
+            dir.actor_starts(3),
+            Path::new("runs/x/actors/actor-3.starts")
+        );
+        assert_eq!(dir.plots_dir(), Path::new("runs/x/plots"));
+        assert_eq!(dir.eval_report(), Path::new("runs/x/eval.json"));
     }
 }

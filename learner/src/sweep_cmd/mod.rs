@@ -17,10 +17,10 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{ArgGroup, Args};
 
-use airsep::checkpoint::CheckpointDir;
 use airsep::eval::{EvalReport, evaluate};
 use airsep::metrics::MetricsSummary;
 use airsep::run_config::RunConfig;
+use airsep::run_dir::RunDir;
 
 use crate::ConfigArgs;
 use crate::policies;
@@ -264,19 +264,16 @@ fn run_setting(
             tail.join("\n    ")
         );
     }
-    let dir = runs_dir.join(&run);
-    let cfg_path = dir.join("config.toml");
+    let dir = RunDir::at(runs_dir, &run);
+    let cfg_path = dir.config();
     let cfg = RunConfig::load(Some(&cfg_path), &[])
         .with_context(|| format!("reading {}", cfg_path.display()))?;
-    let ckpt = CheckpointDir::new(dir.join("checkpoints"), usize::MAX)
-        .list()
-        .pop()
-        .with_context(|| {
-            format!(
-                "training {run} left no checkpoint in {}",
-                dir.join("checkpoints").display()
-            )
-        })?;
+    let ckpt = dir.checkpoints(usize::MAX).list().pop().with_context(|| {
+        format!(
+            "training {run} left no checkpoint in {}",
+            dir.checkpoints_dir().display()
+        )
+    })?;
     // The sweep may vary the layout itself: fly each model in its own.
     let (mut pol, layout) = policies::make_for_model("dqn", Some(&ckpt))?;
     let mut cfg = cfg;
@@ -295,7 +292,7 @@ fn run_setting(
         cfg.sim.flights,
         MetricsSummary::from_episodes(&eps),
     );
-    let json = dir.join("eval.json");
+    let json = dir.eval_report();
     fs::write(&json, serde_json::to_string_pretty(&report)? + "\n")
         .with_context(|| format!("writing {}", json.display()))?;
     Ok(Outcome {

@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
+use airsep::run_dir::RunDir;
+
 use super::{EventWriter, event_files};
 use crate::rows::{EpisodeRow, LearnerRow, Row};
 
@@ -25,12 +27,12 @@ pub struct TbExportArgs {
 
 /// Runs `tb-export`: one event file with every row of the run's CSV files.
 pub fn run_export(a: TbExportArgs) -> Result<()> {
-    let root = a.runs_dir.join(&a.run);
-    let metrics = root.join("metrics.csv");
+    let dir = RunDir::at(&a.runs_dir, &a.run);
+    let metrics = dir.metrics();
     if !metrics.exists() {
         bail!("--run {}: no {}", a.run, metrics.display());
     }
-    let out = a.out.clone().unwrap_or_else(|| root.clone());
+    let out = a.out.clone().unwrap_or_else(|| dir.root.clone());
     // A second copy of the same scalars beside a live file would draw every curve twice.
     if let Some(existing) = event_files(&out).first() {
         bail!(
@@ -41,7 +43,7 @@ pub fn run_export(a: TbExportArgs) -> Result<()> {
     }
     let mut w = EventWriter::create(&out)?;
     let mut n = export_csv::<EpisodeRow>(&mut w, &metrics)?;
-    let learner = root.join("learner.csv");
+    let learner = dir.learner_metrics();
     if learner.exists() {
         n += export_csv::<LearnerRow>(&mut w, &learner)?;
     }

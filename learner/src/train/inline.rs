@@ -8,7 +8,7 @@ use anyhow::Result;
 
 use airsep::training::InlineTrainer;
 
-use super::reporter::Reporter;
+use super::reporter::{ending, open_outputs};
 use super::setup::{Setup, describe};
 
 /// Trains inline until the budget is spent or `stop` is set, then checkpoints.
@@ -23,13 +23,7 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     } = setup;
     let cfg = learner.config().clone();
     let resume_steps = learner.env_steps();
-    let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
-    let mut rep = Reporter::open(
-        &dir,
-        learner.state(),
-        budget,
-        &format!("train {}", run.as_str()),
-    )?;
+    let (ckpts, mut rep) = open_outputs(&dir, &run, &learner, budget)?;
     let mut trainer = InlineTrainer::new(learner)?;
     log.line(&format!(
         "training {} inline: seed {}, {} flights, budget {}",
@@ -47,36 +41,34 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
             rep.loss = l.loss as f64;
             rep.mean_q = l.mean_q as f64;
         }
-        let eps = trainer.learner.epsilon();
-        let state = trainer.state();
+        let eps = trainer.epsilon();
         if let Some(m) = &out.episode {
             rep.episode(
-                state.episodes - 1,
+                trainer.episodes() - 1,
                 0,
-                state.agent.learn_steps(),
-                state.env_steps,
+                trainer.learn_steps(),
+                trainer.env_steps(),
                 m,
                 eps,
             )?;
         }
-        rep.tick(state, eps, steps)?;
+        rep.tick(trainer.state(), eps, steps)?;
         if last_ckpt.elapsed().as_secs_f64() >= cfg.train.checkpoint_every_s {
-            let seq = trainer.state().env_steps;
+            let seq = trainer.env_steps();
             ckpts.save(seq, trainer.checkpoint_state(rep.total_secs()))?;
             last_ckpt = Instant::now();
         }
     }
     rep.finish()?;
-    let seq = trainer.state().env_steps;
+    let seq = trainer.env_steps();
     let path = ckpts.save(seq, trainer.checkpoint_state(rep.total_secs()))?;
-    let state = trainer.state();
     log.line(&format!(
         "{}: {} env steps ({} this run), {} episodes, {} learn steps, success(last 100) {:.1}%, checkpoint {}",
-        if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
-        state.env_steps,
-        state.env_steps - resume_steps,
-        state.episodes,
-        state.agent.learn_steps(),
+        ending(stop),
+        trainer.env_steps(),
+        trainer.env_steps() - resume_steps,
+        trainer.episodes(),
+        trainer.learn_steps(),
         rep.recent.pct(),
         path.display()
     ));

@@ -15,7 +15,7 @@ use anyhow::{Context, Result};
 
 use airsep::ipc::{IpcLimits, LearnerEndpoint};
 
-use super::reporter::Reporter;
+use super::reporter::{ending, open_outputs};
 use super::setup::{Setup, describe};
 
 /// Transition slices read per pass between learn steps (at most two per actor).
@@ -37,13 +37,7 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     airsep::ipc::quiet_iceoryx2_logs();
     let mut ep = LearnerEndpoint::create(&run, IpcLimits::for_run())
         .context("opening the run's iceoryx2 services")?;
-    let ckpts = dir.checkpoints(cfg.train.keep_checkpoints);
-    let mut rep = Reporter::open(
-        &dir,
-        learner.state(),
-        budget,
-        &format!("train {}", run.as_str()),
-    )?;
+    let (ckpts, mut rep) = open_outputs(&dir, &run, &learner, budget)?;
     let resume_steps = learner.env_steps();
     let mut version = learner.weights_version() + 1;
     ep.publish_weights(version, learner.publish(version)?.params_slice())?;
@@ -173,7 +167,7 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     let received = ep.stats();
     log.line(&format!(
         "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received ({} with actor priorities), {} slices missed, success(last 100) {:.1}%, checkpoint {}",
-        if stop.load(Ordering::Relaxed) { "stopped" } else { "budget spent" },
+        ending(stop),
         learner.env_steps(),
         learner.env_steps() - resume_steps,
         learner.episodes(),

@@ -95,7 +95,7 @@ pub fn setup(a: &TrainArgs) -> Result<Setup> {
                     path.display(),
                     state.env_steps,
                     state.episodes,
-                    state.agent.learn_steps()
+                    state.learn_steps()
                 ));
                 let mut state = state;
                 state.config = cfg;

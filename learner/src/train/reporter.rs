@@ -7,8 +7,10 @@ use std::time::Instant;
 use anyhow::Result;
 use serde::Deserialize;
 
+use airsep::checkpoint::CheckpointDir;
+use airsep::ipc::RunName;
 use airsep::metrics::EpisodeMetrics;
-use airsep::training::TrainState;
+use airsep::training::{Learner, TrainState};
 
 use super::csv_log::{CsvLog, Resumed};
 use super::setup::Budget;
@@ -72,6 +74,29 @@ fn say(path: &std::path::Path, r: &Resumed) {
     }
 }
 
+/// The checkpoint directory and the reporter of one training invocation, opened at the
+/// learner's state: what the inline and the actor-fed loops both start with.
+pub fn open_outputs(
+    dir: &RunDir,
+    run: &RunName,
+    learner: &Learner,
+    budget: Budget,
+) -> Result<(CheckpointDir, Reporter)> {
+    let ckpts = dir.checkpoints(learner.config().train.keep_checkpoints);
+    let label = format!("train {}", run.as_str());
+    let reporter = Reporter::open(dir, learner.state(), budget, &label)?;
+    Ok((ckpts, reporter))
+}
+
+/// How an invocation ended, in the words of its last log line.
+pub fn ending(stop: &std::sync::atomic::AtomicBool) -> &'static str {
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        "stopped"
+    } else {
+        "budget spent"
+    }
+}
+
 /// Training's reporting state.
 pub struct Reporter {
     episodes_csv: CsvLog<EpisodeRow>,
@@ -129,7 +154,7 @@ impl Reporter {
             start: Instant::now(),
             elapsed0: st.elapsed_s,
             last_row: Instant::now(),
-            row_base: (st.agent.learn_steps(), st.transitions),
+            row_base: (st.learn_steps(), st.transitions),
             loss: 0.0,
             mean_q: 0.0,
             lag_sum: 0.0,
@@ -183,7 +208,7 @@ impl Reporter {
         if dt < ROW_EVERY_S {
             return Ok(());
         }
-        let ls = st.agent.learn_steps();
+        let ls = st.learn_steps();
         let row = LearnerRow {
             time_s: self.total_secs(),
             env_steps: st.env_steps,

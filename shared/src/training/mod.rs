@@ -172,7 +172,7 @@ impl Learner {
 
     /// Exploration rate now.
     pub fn epsilon(&self) -> f64 {
-        self.state.agent.epsilon(self.state.env_steps)
+        self.state.epsilon()
     }
 
     /// The run's resolved configuration.
@@ -192,7 +192,7 @@ impl Learner {
 
     /// Learn steps taken so far.
     pub fn learn_steps(&self) -> u64 {
-        self.state.agent.learn_steps()
+        self.state.learn_steps()
     }
 
     /// Version of the weights last published.
@@ -285,7 +285,7 @@ impl TransitionSink for ReplayIntake<'_> {
 #[derive(Debug)]
 pub struct InlineTrainer {
     /// Replay, agent, counters.
-    pub learner: Learner,
+    learner: Learner,
     /// One simulator, flown by the agent's online network.
     actor: Actor,
 }
@@ -318,7 +318,7 @@ impl InlineTrainer {
             Behaviour::RulesOfTheAir
         } else {
             Behaviour::Explore {
-                epsilon: state.agent.epsilon(state.env_steps),
+                epsilon: state.epsilon(),
             }
         };
         let TrainState {
@@ -355,6 +355,26 @@ impl InlineTrainer {
     /// The state (its episode in flight as of the last `checkpoint_state`).
     pub fn state(&self) -> &TrainState {
         &self.learner.state
+    }
+
+    /// Exploration rate of the next step (outside the DRLT warm-up).
+    pub fn epsilon(&self) -> f64 {
+        self.learner.epsilon()
+    }
+
+    /// Environment steps taken so far (over every incarnation).
+    pub fn env_steps(&self) -> u64 {
+        self.learner.env_steps()
+    }
+
+    /// Episodes finished so far.
+    pub fn episodes(&self) -> u64 {
+        self.learner.episodes()
+    }
+
+    /// Learn steps taken so far.
+    pub fn learn_steps(&self) -> u64 {
+        self.learner.learn_steps()
     }
 
     /// The state to checkpoint after `elapsed_s` seconds of training, with the episode in

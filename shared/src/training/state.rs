@@ -48,3 +48,15 @@ pub struct TrainState {
     /// Training wall-clock seconds so far.
     pub elapsed_s: f64,
 }
+
+impl TrainState {
+    /// Learn steps taken so far.
+    pub fn learn_steps(&self) -> u64 {
+        self.agent.learn_steps()
+    }
+
+    /// Exploration rate after the environment steps taken so far.
+    pub fn epsilon(&self) -> f64 {
+        self.agent.epsilon(self.env_steps)
+    }
+}

@@ -44,18 +44,53 @@ fn actor_cmd(runs: &Path, run: &str, id: u32, extra: &[&str], log: &Path) -> Com
     c
 }
 
+/// Starts a learner of `run` in the background, its output discarded, and waits up to
+/// 60 s for the run's config.toml: from then on the learner holds the run.
+fn started_learner(runs: &Path, run: &str, extra: &[&str]) -> Guard {
+    let dir = runs.join(run);
+    let learner = Guard(
+        learner_cmd(runs, run, extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    wait_for(
+        60.0,
+        "config.toml",
+        || read(&dir.join("learner.log")),
+        || dir.join("config.toml").exists(),
+    );
+    learner
+}
+
 /// Starts actor `id` (its log in `<runs>/actor-<tag>.log`), which the learner must refuse:
-/// asserts it exits non-zero and returns its log.
-fn refused_actor(runs: &Path, run: &str, id: u32, extra: &[&str], tag: &str) -> String {
+/// asserts that it exits non-zero with every one of `actor_says` in its log, and that the
+/// learner's log shows `learner_says` within 10 s.
+fn assert_refused(
+    runs: &Path,
+    run: &str,
+    (id, extra, tag): (u32, &[&str], &str),
+    actor_says: &[&str],
+    learner_says: &str,
+) {
     let log = runs.join(format!("actor-{tag}.log"));
     let mut actor = actor_cmd(runs, run, id, extra, &log).spawn().unwrap();
     assert_ne!(wait_exit(&mut actor, 90), 0, "{}", read(&log));
-    read(&log)
-}
-
-/// Waits up to 10 s for `line` in the learner's log `log`.
-fn wait_logged(log: &Path, what: &str, line: &str) {
-    wait_for(10.0, what, || read(log), || read(log).contains(line));
+    let said = read(&log);
+    for want in actor_says {
+        assert!(
+            said.contains(want),
+            "actor `{tag}`: `{want}` missing from {said}"
+        );
+    }
+    let learner_log = runs.join(run).join("learner.log");
+    wait_for(
+        10.0,
+        &format!("the refusal of actor `{tag}` in the learner log"),
+        || read(&learner_log),
+        || read(&learner_log).contains(learner_says),
+    );
 }
 
 /// The learner's count of env steps in its closing line (`N env steps (...`).
@@ -84,19 +119,7 @@ fn a_second_actor_with_a_live_id_and_an_actor_with_other_dynamics_are_refused() 
     let run = format!("dup{}", std::process::id());
     let dir = runs.join(&run);
     let log = dir.join("learner.log");
-    let mut l = Guard(
-        learner_cmd(&runs, &run, &["--minutes", "5"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    wait_for(
-        60.0,
-        "config.toml",
-        || read(&log),
-        || dir.join("config.toml").exists(),
-    );
+    let mut l = started_learner(&runs, &run, &["--minutes", "5"]);
     let first_log = runs.join("actor-first.log");
     let mut first = Guard(actor_cmd(&runs, &run, 0, &[], &first_log).spawn().unwrap());
     wait_for(
@@ -107,26 +130,19 @@ fn a_second_actor_with_a_live_id_and_an_actor_with_other_dynamics_are_refused() 
     );
 
     // The same id while the first is alive: refused, and both sides say why.
-    let dup_err = refused_actor(&runs, &run, 0, &[], "dup");
-    assert!(
-        dup_err.contains("actor id 0 is already in use") && dup_err.contains("pid"),
-        "duplicate actor's log: {dup_err}"
-    );
-    wait_logged(
-        &log,
-        "the duplicate's refusal in the learner log",
+    assert_refused(
+        &runs,
+        &run,
+        (0, &[], "dup"),
+        &["actor id 0 is already in use", "pid"],
         "refused actor 0: actor id 0 is already in use",
     );
-
     // Other dynamics: refused on the configuration digest; the actor names the field.
-    let dt_err = refused_actor(&runs, &run, 1, &["--set", "sim.dt_s=1"], "dt");
-    assert!(
-        dt_err.contains("config_digest") && dt_err.contains("sim.dt_s = 5"),
-        "actor with other dynamics: {dt_err}"
-    );
-    wait_logged(
-        &log,
-        "the digest refusal in the learner log",
+    assert_refused(
+        &runs,
+        &run,
+        (1, &["--set", "sim.dt_s=1"], "dt"),
+        &["config_digest", "sim.dt_s = 5"],
         "refused actor 1: incompatible peer: config_digest",
     );
 
@@ -149,16 +165,11 @@ fn a_second_learner_of_a_run_is_refused_naming_the_holder() {
     let runs = scratch("rel-lock");
     let run = "locked";
     let dir = runs.join(run);
-    let mut first = Guard(
-        learner_cmd(&runs, run, &["--inline", "--minutes", "5"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
+    let mut first = started_learner(&runs, run, &["--inline", "--minutes", "5"]);
+    // Its log must be still before it is compared below.
     wait_for(
         60.0,
-        "the first learner's config.toml",
+        "the first learner's start",
         || read(&dir.join("learner.log")),
         || read(&dir.join("learner.log")).contains("training locked inline"),
     );
@@ -287,28 +298,16 @@ fn resume_refuses_a_foreign_checkpoint_and_names_a_changed_field_and_cleans_left
 fn a_failure_while_training_is_in_the_learner_log() {
     let runs = scratch("rel-fail");
     let dir = runs.join("broken");
-    let mut l = Guard(
-        learner_cmd(
-            &runs,
-            "broken",
-            &[
-                "--inline",
-                "--minutes",
-                "5",
-                "--set",
-                "train.checkpoint_every_s=0.5",
-            ],
-        )
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap(),
-    );
-    wait_for(
-        60.0,
-        "config.toml",
-        || read(&dir.join("learner.log")),
-        || dir.join("config.toml").exists(),
+    let mut l = started_learner(
+        &runs,
+        "broken",
+        &[
+            "--inline",
+            "--minutes",
+            "5",
+            "--set",
+            "train.checkpoint_every_s=0.5",
+        ],
     );
     // The checkpoint directory becomes a file: the next checkpoint cannot be written,
     // as on a full disk.

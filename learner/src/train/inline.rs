@@ -8,7 +8,7 @@ use anyhow::Result;
 
 use airsep::training::InlineTrainer;
 
-use super::reporter::{ending, open_outputs};
+use super::reporter::{closing_counts, open_outputs};
 use super::setup::{Setup, describe};
 
 /// Trains inline until the budget is spent or `stop` is set, then checkpoints.
@@ -63,12 +63,8 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     let seq = trainer.env_steps();
     let path = ckpts.save(seq, trainer.checkpoint_state(rep.total_secs()))?;
     log.line(&format!(
-        "{}: {} env steps ({} this run), {} episodes, {} learn steps, success(last 100) {:.1}%, checkpoint {}",
-        ending(stop),
-        trainer.env_steps(),
-        trainer.env_steps() - resume_steps,
-        trainer.episodes(),
-        trainer.learn_steps(),
+        "{}, success(last 100) {:.1}%, checkpoint {}",
+        closing_counts(stop, trainer.state(), resume_steps),
         rep.recent.pct(),
         path.display()
     ));

@@ -15,7 +15,7 @@ use anyhow::{Context, Result};
 
 use airsep::ipc::{IpcLimits, LearnerEndpoint};
 
-use super::reporter::{ending, open_outputs};
+use super::reporter::{closing_counts, open_outputs};
 use super::setup::{Setup, describe};
 
 /// Transition slices read per pass between learn steps (at most two per actor).
@@ -166,12 +166,8 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     let path = ckpts.save(seq, learner.checkpoint_state(rep.total_secs()))?;
     let received = ep.stats();
     log.line(&format!(
-        "{}: {} env steps ({} this run), {} episodes, {} learn steps, {} transitions received ({} with actor priorities), {} slices missed, success(last 100) {:.1}%, checkpoint {}",
-        ending(stop),
-        learner.env_steps(),
-        learner.env_steps() - resume_steps,
-        learner.episodes(),
-        learner.learn_steps(),
+        "{}, {} transitions received ({} with actor priorities), {} slices missed, success(last 100) {:.1}%, checkpoint {}",
+        closing_counts(stop, learner.state(), resume_steps),
         received.transitions,
         actor_prioritized,
         received.missed_batches,

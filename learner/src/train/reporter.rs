@@ -88,13 +88,25 @@ pub fn open_outputs(
     Ok((ckpts, reporter))
 }
 
-/// How an invocation ended, in the words of its last log line.
-pub fn ending(stop: &std::sync::atomic::AtomicBool) -> &'static str {
-    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+/// The head of an invocation's last log line: how it ended (`stop` set or the budget
+/// spent) and the run's counters, `N env steps (M this run), ...`.
+pub fn closing_counts(
+    stop: &std::sync::atomic::AtomicBool,
+    state: &TrainState,
+    resume_steps: u64,
+) -> String {
+    let ending = if stop.load(std::sync::atomic::Ordering::Relaxed) {
         "stopped"
     } else {
         "budget spent"
-    }
+    };
+    format!(
+        "{ending}: {} env steps ({} this run), {} episodes, {} learn steps",
+        state.env_steps,
+        state.env_steps - resume_steps,
+        state.episodes,
+        state.learn_steps()
+    )
 }
 
 /// Training's reporting state.

@@ -38,10 +38,36 @@ struct Priorities {
     tree: SumTree,
 }
 
-/// Fixed-capacity FIFO of transitions; once full, each push overwrites the oldest.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(try_from = "ReplayData")]
-pub struct ReplayBuffer {
+/// Declares [`ReplayBuffer`] and its unchecked wire form `ReplayData` from one field
+/// list, so that the checkpointed fields and the validated ones cannot drift apart. The
+/// field order is the bincode layout of checkpoints: do not reorder.
+macro_rules! replay_buffer_fields {
+    ($($(#[doc = $doc:literal])* $field:ident: $ty:ty,)*) => {
+        /// Fixed-capacity FIFO of transitions; once full, each push overwrites the oldest.
+        #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+        #[serde(try_from = "ReplayData")]
+        pub struct ReplayBuffer {
+            $($(#[doc = $doc])* $field: $ty,)*
+        }
+
+        /// Unchecked wire form of [`ReplayBuffer`], validated on deserialisation.
+        #[derive(Deserialize)]
+        struct ReplayData {
+            $($field: $ty,)*
+        }
+
+        impl ReplayData {
+            /// The buffer these fields make, once they have been checked.
+            fn into_buffer(self) -> ReplayBuffer {
+                ReplayBuffer {
+                    $($field: self.$field,)*
+                }
+            }
+        }
+    };
+}
+
+replay_buffer_fields! {
     obs_dim: usize,
     capacity: usize,
     /// Slot the next push writes (the oldest transition once full).
@@ -56,22 +82,6 @@ pub struct ReplayBuffer {
     /// Rewards summed into each transition (n-step returns; 1 for one-step).
     horizons: Vec<u8>,
     /// Present when sampling is prioritised.
-    priorities: Option<Priorities>,
-}
-
-/// Unchecked wire form of [`ReplayBuffer`], validated on deserialisation.
-#[derive(Deserialize)]
-struct ReplayData {
-    obs_dim: usize,
-    capacity: usize,
-    next: usize,
-    pushed: u64,
-    obs: Vec<f32>,
-    next_obs: Vec<f32>,
-    actions: Vec<u8>,
-    rewards: Vec<f32>,
-    dones: Vec<bool>,
-    horizons: Vec<u8>,
     priorities: Option<Priorities>,
 }
 
@@ -106,19 +116,7 @@ impl TryFrom<ReplayData> for ReplayBuffer {
                 d.obs.len()
             )));
         }
-        let mut b = ReplayBuffer {
-            obs_dim: d.obs_dim,
-            capacity: d.capacity,
-            next: d.next,
-            pushed: d.pushed,
-            obs: d.obs,
-            next_obs: d.next_obs,
-            actions: d.actions,
-            rewards: d.rewards,
-            dones: d.dones,
-            horizons: d.horizons,
-            priorities: d.priorities,
-        };
+        let mut b = d.into_buffer();
         b.reserve_full();
         Ok(b)
     }

@@ -103,8 +103,15 @@ impl Column {
     }
 }
 
-/// A column whose summary is the plain mean and whose names are the field's.
+/// A column whose summary is the plain mean and whose names are the field's; in the
+/// thesis table unless a [`Report`] variant is given last.
 macro_rules! mean_column {
+    ($field:ident, $label:expr, $unit:expr, $decimals:expr, $report:ident) => {
+        Column {
+            report: Report::$report,
+            ..mean_column!($field, $label, $unit, $decimals)
+        }
+    };
     ($field:ident, $label:expr, $unit:expr, $decimals:expr) => {
         Column {
             name: stringify!($field),
@@ -142,6 +149,9 @@ macro_rules! action_column {
 /// A rate summarised as the ratio of its totals over all episodes (realistic-traffic
 /// figures, docs/model.md, Realistic traffic), kept out of the thesis table.
 macro_rules! ratio_column {
+    ($name:literal, $label:literal, $unit:literal, $num:ident / $den:ident) => {
+        ratio_column!($name, $label, $unit, |m| m.$num as f64, |m| m.$den as f64)
+    };
     ($name:literal, $label:literal, $unit:literal, $num:expr, $den:expr) => {
         Column {
             name: $name,
@@ -175,6 +185,8 @@ const _: () = assert!(NUM_ACTIONS == 10, "one action column per action");
 /// rate, aggregate: Aggregate::RatioOfTotals { numerator: |m| events, denominator: |m|
 /// hours, scale: 1.0 }, report: Report::Extra }`. `Report::Extra` keeps it out of the
 /// thesis table, whose text must not change.
+// One row a line: the table reads as a table.
+#[rustfmt::skip]
 pub const COLUMNS: &[Column] = &[
     Column {
         name: "success",
@@ -187,12 +199,7 @@ pub const COLUMNS: &[Column] = &[
         report: Report::Thesis,
     },
     mean_column!(reward, "reward", "", 4),
-    mean_column!(
-        simultaneous_conflicts,
-        "simultaneous conflicts",
-        "pair-steps",
-        0
-    ),
+    mean_column!(simultaneous_conflicts, "simultaneous conflicts", "pair-steps", 0),
     mean_column!(aircraft_conflicts, "aircraft conflicts", "pairs", 0),
     mean_column!(min_separation_nm, "min separation (NM)", "NM", 3),
     mean_column!(turns, "turns", "flight-steps", 0),
@@ -201,84 +208,21 @@ pub const COLUMNS: &[Column] = &[
     mean_column!(arrived, "arrived", "flights", 0),
     mean_column!(exited, "exited", "flights", 0),
     mean_column!(unfinished, "unfinished", "flights", 0),
-    Column {
-        report: Report::EpisodeOnly,
-        ..mean_column!(steps, "steps", "steps", 0)
-    },
-    Column {
-        report: Report::Extra,
-        ..mean_column!(los_events, "LoS events", "events", 0)
-    },
-    ratio_column!(
-        "los_per_flight_hour",
-        "LoS / flight-hour",
-        "events/h",
-        |m| m.los_events as f64,
-        |m| m.flight_hours
-    ),
-    ratio_column!(
-        "los_severity",
-        "LoS severity",
-        "",
-        |m| m.los_severity_sum,
-        |m| m.los_events as f64
-    ),
-    ratio_column!(
-        "dep",
-        "DEP",
-        "",
-        |m| m.dep_new_events as f64,
-        |m| m.dep_none_events as f64
-    ),
-    Column {
-        report: Report::Extra,
-        ..mean_column!(flight_hours, "flight-hours", "h", 4)
-    },
-    Column {
-        report: Report::Extra,
-        ..mean_column!(flights, "flights", "flights", 0)
-    },
+    mean_column!(steps, "steps", "steps", 0, EpisodeOnly),
+    mean_column!(los_events, "LoS events", "events", 0, Extra),
+    ratio_column!("los_per_flight_hour", "LoS / flight-hour", "events/h", los_events / flight_hours),
+    ratio_column!("los_severity", "LoS severity", "", los_severity_sum / los_events),
+    ratio_column!("dep", "DEP", "", dep_new_events / dep_none_events),
+    mean_column!(flight_hours, "flight-hours", "h", 4, Extra),
+    mean_column!(flights, "flights", "flights", 0, Extra),
     // The raw totals behind the ratios, so that every field reaches metrics.csv.
-    Column {
-        report: Report::EpisodeOnly,
-        ..mean_column!(los_severity_sum, "LoS severity sum", "", 6)
-    },
-    Column {
-        report: Report::EpisodeOnly,
-        ..mean_column!(dep_new_events, "DEP new events", "events", 0)
-    },
-    Column {
-        report: Report::EpisodeOnly,
-        ..mean_column!(dep_none_events, "DEP none events", "events", 0)
-    },
-    ratio_column!(
-        "arrived_per_flight",
-        "arrived / flight",
-        "",
-        |m| m.arrived as f64,
-        |m| m.flights as f64
-    ),
-    ratio_column!(
-        "exited_per_flight",
-        "exited / flight",
-        "",
-        |m| m.exited as f64,
-        |m| m.flights as f64
-    ),
-    ratio_column!(
-        "extra_nm_per_flight",
-        "extra NM / arrived",
-        "NM",
-        |m| m.extra_distance_nm,
-        |m| m.arrived as f64
-    ),
-    ratio_column!(
-        "turns_per_flight_hour",
-        "turns / flight-hour",
-        "turns/h",
-        |m| m.turns as f64,
-        |m| m.flight_hours
-    ),
+    mean_column!(los_severity_sum, "LoS severity sum", "", 6, EpisodeOnly),
+    mean_column!(dep_new_events, "DEP new events", "events", 0, EpisodeOnly),
+    mean_column!(dep_none_events, "DEP none events", "events", 0, EpisodeOnly),
+    ratio_column!("arrived_per_flight", "arrived / flight", "", arrived / flights),
+    ratio_column!("exited_per_flight", "exited / flight", "", exited / flights),
+    ratio_column!("extra_nm_per_flight", "extra NM / arrived", "NM", extra_distance_nm / arrived),
+    ratio_column!("turns_per_flight_hour", "turns / flight-hour", "turns/h", turns / flight_hours),
     action_column!(0, "action_keep", "0 keep"),
     action_column!(1, "action_direct", "1 direct"),
     action_column!(2, "action_right_15", "2 right 15"),

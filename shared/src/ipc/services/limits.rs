@@ -113,36 +113,26 @@ impl IpcLimits {
     /// Checks the ranges: 1..=1024 actors, buffers 1..=4096, slices 1..=65536, timeout at
     /// most 1 s.
     pub fn validate(&self) -> Result<(), IpcError> {
-        let check = |ok: bool, msg: String| {
-            if ok {
-                Ok(())
-            } else {
-                Err(IpcError::Limits(msg))
+        let counts = [
+            ("max_actors", self.max_actors, 1024),
+            ("transition_buffer", self.transition_buffer, 4096),
+            ("max_slice_len", self.max_slice_len, 65536),
+            ("episode_buffer", self.episode_buffer, 4096),
+        ];
+        for (name, value, most) in counts {
+            if !(1..=most).contains(&value) {
+                return Err(IpcError::Limits(format!(
+                    "{name} {value} not in 1..={most}"
+                )));
             }
-        };
-        check(
-            (1..=1024).contains(&self.max_actors),
-            format!("max_actors {} not in 1..=1024", self.max_actors),
-        )?;
-        check(
-            (1..=4096).contains(&self.transition_buffer),
-            format!(
-                "transition_buffer {} not in 1..=4096",
-                self.transition_buffer
-            ),
-        )?;
-        check(
-            (1..=65536).contains(&self.max_slice_len),
-            format!("max_slice_len {} not in 1..=65536", self.max_slice_len),
-        )?;
-        check(
-            (1..=4096).contains(&self.episode_buffer),
-            format!("episode_buffer {} not in 1..=4096", self.episode_buffer),
-        )?;
-        check(
-            self.send_timeout <= Duration::from_secs(1),
-            format!("send_timeout {:?} exceeds 1 s", self.send_timeout),
-        )
+        }
+        if self.send_timeout > Duration::from_secs(1) {
+            return Err(IpcError::Limits(format!(
+                "send_timeout {:?} exceeds 1 s",
+                self.send_timeout
+            )));
+        }
+        Ok(())
     }
 
     /// Nodes each service admits: every actor, the learner and the spares.

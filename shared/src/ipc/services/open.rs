@@ -4,7 +4,9 @@
 use std::fmt::Debug;
 
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
+use iceoryx2::service::builder::publish_subscribe::{
+    Builder as PubSubBuilder, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 
 use super::Ipc;
@@ -37,18 +39,22 @@ enum Delivery {
     Latest,
 }
 
-/// Applies `delivery` and `limits` to a publish-subscribe builder. The payload types
-/// differ per service (and iceoryx2 has a separate `open_or_create` for slices), so the
-/// caller finishes with [`opened`].
-fn configure<P, H>(
-    builder: PubSubBuilder<P, H, Ipc>,
+/// Opens (or creates) the publish-subscribe service `name` with `delivery` and `limits`.
+fn open_pub_sub<P, H>(
+    node: &Node<Ipc>,
+    name: &str,
     delivery: Delivery,
     limits: &IpcLimits,
-) -> PubSubBuilder<P, H, Ipc>
+) -> Result<publish_subscribe::PortFactory<Ipc, P, H>, IpcError>
 where
     P: Debug + IceoryxSend + ?Sized,
     H: Debug + ZeroCopySend,
+    PubSubBuilder<P, H, Ipc>: OpenOrCreate<Factory = publish_subscribe::PortFactory<Ipc, P, H>>,
 {
+    let builder = node
+        .service_builder(&iox_service_name(name)?)
+        .publish_subscribe::<P>()
+        .user_header::<H>();
     let builder = match delivery {
         Delivery::Queue {
             buffer,
@@ -68,12 +74,81 @@ where
             .max_publishers(1 + SPARE_PORTS)
             .max_subscribers(limits.broadcast_subscribers()),
     };
-    builder.max_nodes(limits.max_nodes())
+    builder
+        .max_nodes(limits.max_nodes())
+        .open()
+        .map_err(|e| IpcError::service(name, "opening or creating", e))
 }
 
-/// The result of `open_or_create` with the service named in the error.
-fn opened<T, E: std::fmt::Display>(name: &str, result: Result<T, E>) -> Result<T, IpcError> {
-    result.map_err(|e| IpcError::service(name, "opening or creating", e))
+/// iceoryx2's `open_or_create`, which it defines apart for fixed-size and slice payloads,
+/// as one method a generic function can call.
+trait OpenOrCreate {
+    /// The opened service.
+    type Factory;
+    /// Why it could not be opened.
+    type Error: std::fmt::Display;
+    /// Opens the service, creating it if it does not exist yet.
+    fn open(self) -> Result<Self::Factory, Self::Error>;
+}
+
+impl<P, H> OpenOrCreate for PubSubBuilder<P, H, Ipc>
+where
+    P: Debug + IceoryxSend + ZeroCopySend,
+    H: Debug + ZeroCopySend,
+{
+    type Factory = publish_subscribe::PortFactory<Ipc, P, H>;
+    type Error = PublishSubscribeOpenOrCreateError;
+    fn open(self) -> Result<Self::Factory, Self::Error> {
+        self.open_or_create()
+    }
+}
+
+impl<P, H> OpenOrCreate for PubSubBuilder<[P], H, Ipc>
+where
+    P: Debug + IceoryxSend + ZeroCopySend,
+    H: Debug + ZeroCopySend,
+{
+    type Factory = publish_subscribe::PortFactory<Ipc, [P], H>;
+    type Error = PublishSubscribeOpenOrCreateError;
+    fn open(self) -> Result<Self::Factory, Self::Error> {
+        self.open_or_create()
+    }
+}
+
+/// One opener per publish-subscribe service, each with its delivery: the table the
+/// learner and the actors both open from.
+macro_rules! pub_sub_openers {
+    ($($(#[doc = $doc:literal])* $opener:ident -> $factory:ident: |$limits:ident| $delivery:expr;)*) => {
+        $(
+            $(#[doc = $doc])*
+            pub(crate) fn $opener(
+                node: &Node<Ipc>,
+                name: &str,
+                $limits: &IpcLimits,
+            ) -> Result<$factory, IpcError> {
+                open_pub_sub(node, name, $delivery, $limits)
+            }
+        )*
+    };
+}
+
+pub_sub_openers! {
+    /// Transitions: a queue with one reader, so a full learner queue makes the actor wait
+    /// up to `send_timeout` and then drop (and count) instead of replacing old slices.
+    open_transitions -> TransitionsFactory: |limits| Delivery::Queue {
+        buffer: limits.transition_buffer,
+        subscribers: TRANSITION_SUBSCRIBERS,
+    };
+    /// Latest weights: the newest version wins.
+    open_weights -> WeightsFactory: |limits| Delivery::Latest;
+    /// Episode reports: a queue the learner and the spare tools read, so a report that
+    /// finds it full is counted as dropped by the actor rather than overwriting an older one.
+    open_episodes -> EpisodesFactory: |limits| Delivery::Queue {
+        buffer: limits.episode_buffer,
+        subscribers: 1 + SPARE_PORTS,
+    };
+    /// Learner status: latest value wins, like the weights.
+    open_control -> ControlFactory: |limits| Delivery::Latest;
 }
 
 fn iox_service_name(name: &str) -> Result<ServiceName, IpcError> {
@@ -93,72 +168,6 @@ pub(crate) fn create_node(name: &str) -> Result<Node<Ipc>, IpcError> {
         .map_err(|e| IpcError::node(name, "creating the node", e))
 }
 
-/// Transitions: a queue with one reader, so a full learner queue makes the actor wait up
-/// to `send_timeout` and then drop (and count) instead of silently replacing old slices.
-pub(crate) fn open_transitions(
-    node: &Node<Ipc>,
-    name: &str,
-    limits: &IpcLimits,
-) -> Result<TransitionsFactory, IpcError> {
-    let builder = node
-        .service_builder(&iox_service_name(name)?)
-        .publish_subscribe::<[TransitionRecord]>()
-        .user_header::<TransitionHeader>();
-    let delivery = Delivery::Queue {
-        buffer: limits.transition_buffer,
-        subscribers: TRANSITION_SUBSCRIBERS,
-    };
-    opened(name, configure(builder, delivery, limits).open_or_create())
-}
-
-/// Latest weights: the newest version wins.
-pub(crate) fn open_weights(
-    node: &Node<Ipc>,
-    name: &str,
-    limits: &IpcLimits,
-) -> Result<WeightsFactory, IpcError> {
-    let builder = node
-        .service_builder(&iox_service_name(name)?)
-        .publish_subscribe::<[f32]>()
-        .user_header::<WeightsHeader>();
-    opened(
-        name,
-        configure(builder, Delivery::Latest, limits).open_or_create(),
-    )
-}
-
-/// Episode reports: a queue the learner and the spare tools read, so a report that finds
-/// it full is counted as dropped by the actor rather than overwriting an older one.
-pub(crate) fn open_episodes(
-    node: &Node<Ipc>,
-    name: &str,
-    limits: &IpcLimits,
-) -> Result<EpisodesFactory, IpcError> {
-    let builder = node
-        .service_builder(&iox_service_name(name)?)
-        .publish_subscribe::<EpisodeReport>();
-    let delivery = Delivery::Queue {
-        buffer: limits.episode_buffer,
-        subscribers: 1 + SPARE_PORTS,
-    };
-    opened(name, configure(builder, delivery, limits).open_or_create())
-}
-
-/// Learner status: latest value wins, like the weights.
-pub(crate) fn open_control(
-    node: &Node<Ipc>,
-    name: &str,
-    limits: &IpcLimits,
-) -> Result<ControlFactory, IpcError> {
-    let builder = node
-        .service_builder(&iox_service_name(name)?)
-        .publish_subscribe::<LearnerStatus>();
-    opened(
-        name,
-        configure(builder, Delivery::Latest, limits).open_or_create(),
-    )
-}
-
 /// Handshake: request-response so each answer reaches only the actor that asked.
 pub(crate) fn open_hello(
     node: &Node<Ipc>,
@@ -173,5 +182,7 @@ pub(crate) fn open_hello(
         .max_nodes(limits.max_nodes())
         .max_active_requests_per_client(2)
         .max_response_buffer_size(2);
-    opened(name, builder.open_or_create())
+    builder
+        .open_or_create()
+        .map_err(|e| IpcError::service(name, "opening or creating", e))
 }

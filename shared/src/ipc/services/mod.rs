@@ -7,15 +7,13 @@ mod open;
 
 pub(crate) use limits::PUBLISHER_LOANED;
 pub use limits::{IpcLimits, MemoryBill, SPARE_PORTS};
+pub use open::Ipc;
 pub(crate) use open::{
     ControlFactory, EpisodesFactory, HelloFactory, TransitionsFactory, WeightsFactory, create_node,
     open_control, open_episodes, open_hello, open_transitions, open_weights,
 };
 
 use super::run_name::RunName;
-
-/// The iceoryx2 service flavour used everywhere: inter-process, POSIX shared memory.
-pub type Ipc = iceoryx2::prelude::ipc::Service;
 
 /// Prefix of every service and node name of this project.
 pub const NAME_PREFIX: &str = "airsep";

@@ -9,7 +9,6 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 use iceoryx2::service::port_factory::{publish_subscribe, request_response};
 
-use super::Ipc;
 use super::limits::{
     IpcLimits, LATEST_BORROWED, SPARE_PORTS, SUBSCRIBER_BORROWED, TRANSITION_SUBSCRIBERS,
 };
@@ -18,6 +17,9 @@ use crate::ipc::messages::{
     EpisodeReport, Hello, HelloAnswer, LearnerStatus, TransitionHeader, TransitionRecord,
     WeightsHeader,
 };
+
+/// The iceoryx2 service flavour used everywhere: inter-process, POSIX shared memory.
+pub type Ipc = ipc::Service;
 
 pub(crate) type TransitionsFactory =
     publish_subscribe::PortFactory<Ipc, [TransitionRecord], TransitionHeader>;

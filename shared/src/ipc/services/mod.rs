@@ -1,6 +1,6 @@
 //! The services of a run: their names and the roles read back from node names; their
-//! capacity ([`limits`]) and the one place where their iceoryx2 settings are chosen
-//! ([`open`]), so that both sides always open identical services.
+//! capacity (`limits.rs`) and the one place where their iceoryx2 settings are chosen
+//! (`open.rs`), so that both sides always open identical services.
 
 mod limits;
 mod open;

@@ -182,6 +182,9 @@ impl RunConfig {
         self.dqn
             .validate()
             .map_err(|e| ("dqn".to_string(), e.to_string()))?;
+        if let Some(Err(e)) = self.dqn.deepsets(self.obs_layout().dim()) {
+            return Err(("dqn.encoder".into(), e.to_string()));
+        }
         let d = &self.dqn;
         if d.replay_capacity < d.batch_size {
             return Err((

@@ -24,7 +24,9 @@ const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version 4: replay stores n-step horizons and priorities; `DqnConfig` gained the
 /// dueling, n-step and prioritised-replay settings; `sim.exit_shield`, `train.exit_shield`.
 /// Version 5: `TrainConfig` gained `learner_threads` and `kernel`.
-pub const FORMAT_VERSION: u32 = 5;
+/// Version 6: `DqnConfig` gained `encoder` and `encoder_sizes`; `SimConfig::obs_layout`
+/// the knn layouts.
+pub const FORMAT_VERSION: u32 = 6;
 /// The oldest version whose `ModelFile` payload this build still reads: `ModelFile` has
 /// not changed since version 2, so shipped models of version 2 stay usable.
 pub const OLDEST_MODEL_VERSION: u32 = 2;

@@ -24,7 +24,9 @@ use super::config::DqnConfig;
 use super::learn_pool::LearnPool;
 use super::replay::Batch;
 use super::td::{argmax, discount, q_of, taken, td_errors};
-use crate::nn::{Adam, DuelingHead, Mlp, MlpWorkspace, dueling, huber_selected_weighted};
+use crate::nn::{
+    Adam, DeepSets, DuelingHead, Mlp, MlpWorkspace, dueling, huber_selected_weighted,
+};
 
 /// Figures from one learn step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -48,6 +50,9 @@ pub struct Agent {
     /// Present under `dueling`: how raw outputs become Q-values.
     #[serde(skip)]
     head: Option<DuelingHead>,
+    /// Present under `encoder = "deepsets"`: the tied blocks a learn step keeps tied.
+    #[serde(skip)]
+    sets: Option<DeepSets>,
     #[serde(skip)]
     ws: Workspace,
     /// Present when `train.learner_threads` > 1: the threads a learn step spreads over.
@@ -90,6 +95,7 @@ impl TryFrom<AgentData> for Agent {
             ),
             false => None,
         };
+        let sets = d.config.deepsets(d.online.input_dim()).transpose()?;
         if d.adam.num_params() != d.online.num_params() || *d.adam.config() != d.config.adam() {
             return Err(DqnError::Corrupt(
                 "optimiser state does not match the network or config".into(),
@@ -102,6 +108,7 @@ impl TryFrom<AgentData> for Agent {
             adam: d.adam,
             learn_steps: d.learn_steps,
             head,
+            sets,
             ws: Workspace::default(),
             parallel: None,
         })
@@ -146,14 +153,18 @@ impl Agent {
                 "{n_actions} actions do not fit a u8 action index"
             )));
         }
+        let sets = config.deepsets(obs_dim).transpose()?;
         let sizes = config.train_layer_sizes(obs_dim, n_actions);
-        let (online, head) = if config.dueling {
+        let (mut online, head) = if config.dueling {
             let net = dueling::init(&sizes, rng)?;
             let head = DuelingHead::for_net(&net)?;
             (net, Some(head))
         } else {
             (Mlp::new(&sizes, rng)?, None)
         };
+        if let Some(s) = &sets {
+            s.init(&mut online, rng)?;
+        }
         let adam = Adam::new(online.num_params(), config.adam())?;
         Ok(Self {
             target: online.clone(),
@@ -162,6 +173,7 @@ impl Agent {
             config,
             learn_steps: 0,
             head,
+            sets,
             ws: Workspace::default(),
             parallel: None,
         })
@@ -268,7 +280,7 @@ impl Agent {
     }
 
     fn compute_targets(&mut self, batch: &Batch) -> Result<(), DqnError> {
-        let nets = Nets::of(&self.online, &self.target, self.head, &self.config);
+        let nets = Nets::of(&self.online, &self.target, self.head, self.sets.as_ref(), &self.config);
         compute_targets(&nets, batch, &mut self.ws)
     }
 
@@ -322,7 +334,7 @@ impl Agent {
         if self.parallel.is_some() && n > 1 {
             return self.learn_parallel(batch);
         }
-        let nets = Nets::of(&self.online, &self.target, self.head, &self.config);
+        let nets = Nets::of(&self.online, &self.target, self.head, self.sets.as_ref(), &self.config);
         let (loss, q_taken) = gradient(&nets, batch, n, &mut self.ws)?;
         self.adam
             .step(self.online.params_mut(), self.ws.online.grads())?;
@@ -353,7 +365,7 @@ impl Agent {
             unreachable!("learn_parallel without threads");
         };
         let shares = par.pool.threads().min(n);
-        let nets = Nets::of(&self.online, &self.target, self.head, &self.config);
+        let nets = Nets::of(&self.online, &self.target, self.head, self.sets.as_ref(), &self.config);
         let share_range = |i: usize| i * n / shares..(i + 1) * n / shares;
         let chunks = &par.chunks;
         par.pool.run(shares, &|i| {
@@ -493,6 +505,7 @@ struct Nets<'a> {
     online: &'a Mlp,
     target: &'a Mlp,
     head: Option<DuelingHead>,
+    sets: Option<&'a DeepSets>,
     n_actions: usize,
     gamma: f32,
     huber_beta: f32,
@@ -500,11 +513,18 @@ struct Nets<'a> {
 }
 
 impl<'a> Nets<'a> {
-    fn of(online: &'a Mlp, target: &'a Mlp, head: Option<DuelingHead>, config: &DqnConfig) -> Self {
+    fn of(
+        online: &'a Mlp,
+        target: &'a Mlp,
+        head: Option<DuelingHead>,
+        sets: Option<&'a DeepSets>,
+        config: &DqnConfig,
+    ) -> Self {
         Self {
             online,
             target,
             head,
+            sets,
             n_actions: online.output_dim() - usize::from(head.is_some()),
             gamma: config.gamma as f32,
             huber_beta: config.huber_beta as f32,
@@ -610,6 +630,10 @@ fn gradient(
     if let Some(h) = nets.head {
         // The cross-stream weights start at zero; a zero gradient keeps Adam from moving them.
         h.zero_masked_grads(nets.online, ws.online.grads_mut())?;
+    }
+    if let Some(s) = nets.sets {
+        // Tied blocks start equal; one shared gradient keeps Adam's copies equal.
+        s.tie_grads(nets.online, ws.online.grads_mut())?;
     }
     Ok((loss, q_taken))
 }

@@ -6,7 +6,20 @@ use serde::{Deserialize, Serialize};
 
 use super::DqnError;
 use super::epsilon::EpsilonSchedule;
-use crate::nn::{AdamConfig, dueling};
+use crate::nn::{AdamConfig, DeepSets, dueling};
+use crate::obs::knn::{KNN_OWN_FEATURES, KNN_ROW_FEATURES, KnnShape};
+
+/// The network's input shape (`dqn.encoder`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Encoder {
+    /// A plain fully connected network on the whole observation.
+    #[default]
+    #[serde(rename = "mlp")]
+    Mlp,
+    /// A shared per-intruder network with mean pooling (nn::deepsets); knn layouts only.
+    #[serde(rename = "deepsets")]
+    DeepSets,
+}
 
 /// DQN hyperparameters. Missing fields in a config file take their defaults;
 /// unknown fields are rejected so a misspelt hyperparameter cannot be ignored.
@@ -74,6 +87,13 @@ pub struct DqnConfig {
     /// minibatches are not drawn from a handful of correlated transitions.
     /// Default 1,000.
     pub learning_starts: usize,
+    /// Network shape: "mlp" (fully connected on the whole observation) or "deepsets"
+    /// (the same weights read every intruder row, then a mean over the rows; only for the
+    /// knn observation layouts). Default "mlp".
+    pub encoder: Encoder,
+    /// Widths of the deepsets per-intruder layers (the ownship row gets its own block of
+    /// the same widths); `hidden_sizes` follow the pooling. Default `[64]`.
+    pub encoder_sizes: Vec<usize>,
 }
 
 impl Default for DqnConfig {
@@ -109,6 +129,8 @@ impl DqnConfig {
             eps_max: 1.0,
             eps_decay: 1e-4,
             learning_starts: 1_000,
+            encoder: Encoder::Mlp,
+            encoder_sizes: vec![64],
         }
     }
 
@@ -139,7 +161,7 @@ impl DqnConfig {
     pub fn layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
         let shaped = self
             .dueling
-            .then(|| dueling::acting_sizes(obs_dim, &self.hidden_sizes, n_actions));
+            .then(|| dueling::acting_sizes(obs_dim, &self.trunk(obs_dim), n_actions));
         shaped
             .and_then(Result::ok)
             .unwrap_or_else(|| self.plain_sizes(obs_dim, n_actions))
@@ -150,7 +172,7 @@ impl DqnConfig {
     pub fn train_layer_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
         let shaped = self
             .dueling
-            .then(|| dueling::raw_sizes(obs_dim, &self.hidden_sizes, n_actions));
+            .then(|| dueling::raw_sizes(obs_dim, &self.trunk(obs_dim), n_actions));
         shaped
             .and_then(Result::ok)
             .unwrap_or_else(|| self.plain_sizes(obs_dim, n_actions))
@@ -159,11 +181,49 @@ impl DqnConfig {
     /// `[obs, hidden.., n_actions]`; also the fallback for a dueling configuration the
     /// head cannot build, which `validate` refuses before any network is made.
     fn plain_sizes(&self, obs_dim: usize, n_actions: usize) -> Vec<usize> {
-        let mut s = Vec::with_capacity(self.hidden_sizes.len() + 2);
+        let trunk = self.trunk(obs_dim);
+        let mut s = Vec::with_capacity(trunk.len() + 2);
         s.push(obs_dim);
-        s.extend_from_slice(&self.hidden_sizes);
+        s.extend_from_slice(&trunk);
         s.push(n_actions);
         s
+    }
+
+    /// The hidden layers: `hidden_sizes`, after the deepsets encoder's layers under
+    /// `encoder = "deepsets"` (when `obs_dim` is a knn observation).
+    fn trunk(&self, obs_dim: usize) -> Vec<usize> {
+        match self.deepsets(obs_dim) {
+            Some(Ok(d)) => {
+                let mut t = d.encoder_layer_sizes();
+                t.extend_from_slice(&self.hidden_sizes);
+                t
+            }
+            _ => self.hidden_sizes.clone(),
+        }
+    }
+
+    /// The deepsets structure for `obs_dim`-float observations under `encoder =
+    /// "deepsets"` (None under "mlp"); an error names the field when `obs_dim` is not a
+    /// knn observation or the widths are invalid.
+    pub fn deepsets(&self, obs_dim: usize) -> Option<Result<DeepSets, DqnError>> {
+        if self.encoder != Encoder::DeepSets {
+            return None;
+        }
+        let Some(shape) = KnnShape::from_dim(obs_dim) else {
+            return Some(Err(DqnError::Config(format!(
+                "dqn.encoder = \"deepsets\" reads intruder rows: it needs a knn observation \
+                 layout (sim.obs_layout = \"knn8\" or \"knn16\"), got a {obs_dim}-float one"
+            ))));
+        };
+        Some(
+            DeepSets::new(
+                shape.k,
+                KNN_ROW_FEATURES,
+                KNN_OWN_FEATURES,
+                &self.encoder_sizes,
+            )
+            .map_err(|e| DqnError::Config(format!("dqn.encoder_sizes: {e}"))),
+        )
     }
 
     /// Checks every value is in its valid range.
@@ -201,6 +261,14 @@ impl DqnConfig {
         }
         if !(1..=64).contains(&self.n_step) {
             return bad(format!("n_step {} must be between 1 and 64", self.n_step));
+        }
+        if self.encoder == Encoder::DeepSets
+            && (self.encoder_sizes.is_empty() || self.encoder_sizes.contains(&0))
+        {
+            return bad(format!(
+                "dqn.encoder_sizes {:?} must be a non-empty list of positive widths",
+                self.encoder_sizes
+            ));
         }
         if self.dueling && self.hidden_sizes.is_empty() {
             return bad("dueling needs at least one hidden layer to split into streams".into());

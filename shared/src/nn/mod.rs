@@ -6,12 +6,14 @@
 //! `W (out x in) * X (in x batch)` product on one of the [`kernel`]s.
 
 pub mod adam;
+pub mod deepsets;
 pub mod dueling;
 pub mod kernel;
 pub mod loss;
 pub mod mlp;
 
 pub use adam::{Adam, AdamConfig, AdamStep};
+pub use deepsets::DeepSets;
 pub use dueling::DuelingHead;
 pub use kernel::{Kernel, active_kernel, use_kernel};
 pub use loss::{huber, huber_grad, huber_selected, huber_selected_weighted};

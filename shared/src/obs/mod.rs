@@ -1,6 +1,10 @@
 //! The observation (docs/model.md#observation): 6 intruder sectors of 5 features, 5 ownship.
 //!
-//! Layouts are versioned by name; actors and learner compare names before they talk.
+//! Layouts are versioned by name; actors and learner compare names before they talk. The
+//! knn family (the k intruders that come closest soonest, in the ownship's frame) is in
+//! [`knn`].
+
+pub mod knn;
 
 use std::f64::consts::PI;
 
@@ -34,6 +38,11 @@ pub enum ObsLayout {
     /// track, how much sooner (or later) than the target that exit comes, and the
     /// distance to the nearest boundary edge.
     Boundary40,
+    /// The 8 intruders within detection range that come closest soonest, in the ownship's
+    /// frame, then an ownship row (docs/model.md#knn-layouts; [`knn`]).
+    Knn8,
+    /// As `Knn8` with 16 intruder rows.
+    Knn16,
 }
 
 impl ObsLayout {
@@ -42,6 +51,8 @@ impl ObsLayout {
         match self {
             ObsLayout::Thesis35 => "thesis35",
             ObsLayout::Boundary40 => "boundary40",
+            ObsLayout::Knn8 => "knn8",
+            ObsLayout::Knn16 => "knn16",
         }
     }
     /// Floats per flight.
@@ -49,6 +60,7 @@ impl ObsLayout {
         match self {
             ObsLayout::Thesis35 => THESIS35_DIM,
             ObsLayout::Boundary40 => BOUNDARY40_DIM,
+            ObsLayout::Knn8 | ObsLayout::Knn16 => knn::knn_dim(self.knn_rows()),
         }
     }
     /// The layout with this name, if any.
@@ -56,11 +68,31 @@ impl ObsLayout {
         match s {
             "thesis35" => Some(ObsLayout::Thesis35),
             "boundary40" => Some(ObsLayout::Boundary40),
+            "knn8" => Some(ObsLayout::Knn8),
+            "knn16" => Some(ObsLayout::Knn16),
             _ => None,
         }
     }
+    /// Intruder rows of a knn layout; 0 for the sector layouts.
+    pub fn knn_rows(self) -> usize {
+        match self {
+            ObsLayout::Thesis35 | ObsLayout::Boundary40 => 0,
+            ObsLayout::Knn8 => 8,
+            ObsLayout::Knn16 => 16,
+        }
+    }
+    /// The knn shape of a knn layout (None for the sector layouts).
+    pub fn knn_shape(self) -> Option<knn::KnnShape> {
+        let k = self.knn_rows();
+        (k > 0).then_some(knn::KnnShape { k })
+    }
     /// Every layout, oldest first.
-    pub const ALL: [ObsLayout; 2] = [ObsLayout::Thesis35, ObsLayout::Boundary40];
+    pub const ALL: [ObsLayout; 4] = [
+        ObsLayout::Thesis35,
+        ObsLayout::Boundary40,
+        ObsLayout::Knn8,
+        ObsLayout::Knn16,
+    ];
 }
 
 /// Sector boundaries in degrees: angles within this of a boundary count as on it, so that
@@ -211,8 +243,9 @@ pub struct OwnView<'a> {
     pub vertices: &'a [Vec2],
 }
 
-/// Writes one flight's whole observation in `layout`: the sector rows (a contact or the
-/// empty filler), the ownship row, and the layout's extra rows.
+/// Writes one flight's whole observation in a sector `layout`: the sector rows (a contact
+/// or the empty filler), the ownship row, and the layout's extra rows. Knn layouts are
+/// written by [`knn::KnnPass`] instead, so this leaves their rows untouched.
 pub fn write_observation(
     row: &mut [f32],
     layout: ObsLayout,
@@ -220,6 +253,9 @@ pub fn write_observation(
     own: &OwnView,
     contacts: &[Option<Contact>; NUM_SECTORS],
 ) {
+    if layout.knn_shape().is_some() {
+        return;
+    }
     for (s, c) in contacts.iter().enumerate() {
         let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
         match c {
@@ -358,9 +394,19 @@ mod tests {
     fn layouts_by_name() {
         for l in ObsLayout::ALL {
             assert_eq!(ObsLayout::from_name(l.name()), Some(l));
+        }
+        for l in [ObsLayout::Thesis35, ObsLayout::Boundary40] {
             assert!(l.dim() <= 40, "fits the IPC record");
         }
         assert_eq!(ObsLayout::Boundary40.dim(), 40);
+        assert_eq!(ObsLayout::Knn8.dim(), 8 * 11 + 11);
+        assert_eq!(ObsLayout::Knn16.dim(), 16 * 11 + 11);
+        for l in [ObsLayout::Knn8, ObsLayout::Knn16] {
+            let shape = l.knn_shape().expect("knn");
+            assert_eq!(knn::KnnShape::from_dim(l.dim()), Some(shape));
+        }
+        assert_eq!(knn::KnnShape::from_dim(35), None);
+        assert_eq!(knn::KnnShape::from_dim(40), None);
         assert_eq!(ObsLayout::default(), ObsLayout::Thesis35);
         assert_eq!(ObsLayout::from_name("wide40"), None);
     }

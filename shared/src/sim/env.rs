@@ -15,6 +15,7 @@ use super::spatial::{NeighbourGrid, Pair};
 use crate::config::{ConfigError, SimConfig, Traffic};
 use crate::geometry::{Vec2, bearing_rad, velocity};
 use crate::metrics::EpisodeMetrics;
+use crate::obs::knn::{KnnPass, KnnScene, KnnShape};
 use crate::obs::{Contact, NUM_SECTORS, ObsLayout, OwnView, sector_of, write_observation};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::sim::action::{Action, NUM_ACTIONS};
@@ -101,6 +102,8 @@ pub struct Env {
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,
     obs: Vec<f32>,
+    /// Buffers of the knn layouts' observation pass.
+    knn: KnnPass,
     rewards: Vec<f32>,
     acted: Vec<bool>,
     terminal: Vec<bool>,
@@ -149,6 +152,7 @@ impl Env {
             best: Vec::new(),
             d_closest_seen_m: Vec::new(),
             obs: Vec::new(),
+            knn: KnnPass::default(),
             rewards: Vec::new(),
             acted: Vec::new(),
             terminal: Vec::new(),
@@ -478,6 +482,32 @@ impl Env {
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
         self.traffic.update_los(&self.conflict_d, self.step);
         self.rewards_and_observations();
+        if let Some(shape) = self.layout.knn_shape() {
+            self.knn_observations(shape);
+        }
+    }
+
+    /// The knn layouts' rows (docs/model.md#knn-layouts): candidates are the detection-range
+    /// pairs, intruders are read as perceived (with surveillance noise when it is on).
+    fn knn_observations(&mut self, shape: KnnShape) {
+        let seen = if self.surveillance.is_on() {
+            self.surveillance.seen_all()
+        } else {
+            &self.flights
+        };
+        let scene = KnnScene {
+            flights: &self.flights,
+            seen,
+            vertices: self.airspace.as_ref().expect("reset before observe").vertices(),
+            scales: &self.si.scales,
+        };
+        self.knn.fill(
+            &mut self.obs,
+            shape,
+            &scene,
+            &self.active_ids,
+            self.pairs.iter().map(|p| (p.i, p.j)),
+        );
     }
 
     /// Each acting flight's reward and each active flight's observation row.

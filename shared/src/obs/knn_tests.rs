@@ -1,0 +1,177 @@
+//! The knn layouts on hand-built scenes: order, absent rows, invariance to the frame and to
+//! flight numbering, and that noise reaches the intruders' rows only.
+
+use super::*;
+use crate::config::SimConfig;
+use crate::obs::ObsLayout;
+use crate::sim::{Airspace, Env, FlightInit, Scenario};
+use crate::test_util::{big_square, flight, nm};
+
+const ROW: usize = KNN_ROW_FEATURES;
+
+fn env_knn(layout: ObsLayout, airspace: Airspace, flights: Vec<FlightInit>, cfg: SimConfig) -> Env {
+    let mut cfg = SimConfig {
+        obs_layout: layout,
+        ..cfg
+    };
+    cfg.flights = flights.len();
+    let mut env = Env::new(cfg).unwrap();
+    env.reset_to(&Scenario::new(airspace, flights));
+    env
+}
+
+/// Ownship at the origin flying north, and intruders of known encounter geometry.
+fn scene() -> Vec<FlightInit> {
+    vec![
+        flight(0.0, 0.0, 0.0, 450.0),
+        // Head-on 20 NM ahead: closes at 900 kt, CPA in 80 s.
+        flight(0.0, 20.0, 180.0, 450.0),
+        // Converging from the right on a 90-degree crossing, 21 NM out: CPA in 120 s.
+        flight(15.0, 15.0, 270.0, 450.0),
+        // 10 NM behind on the same track, slower: diverging.
+        flight(0.0, -10.0, 0.0, 420.0),
+        // 15 NM to the left flying away west: diverging, further.
+        flight(-15.0, 0.0, 270.0, 450.0),
+        // 40 NM away: outside detection (30 NM), never a candidate.
+        flight(40.0, 0.0, 0.0, 450.0),
+    ]
+}
+
+fn row(obs: &[f32], r: usize) -> &[f32] {
+    &obs[r * ROW..(r + 1) * ROW]
+}
+
+#[test]
+fn rows_sorted_by_time_to_cpa_then_diverging_by_distance_and_absent_rows_are_zero() {
+    let env = env_knn(ObsLayout::Knn8, big_square(), scene(), SimConfig::default());
+    let o = env.obs(0);
+    assert_eq!(o.len(), ObsLayout::Knn8.dim());
+    // Closing first, soonest first: head-on (80 s) before the crossing.
+    let (a, b) = (row(o, 0), row(o, 1));
+    assert_eq!((a[0], b[0]), (1.0, 1.0));
+    assert!(a[6] > 0.0 && a[6] < b[6], "tcpa {} then {}", a[6], b[6]);
+    let tcpa_cap_s = 600.0;
+    assert!((a[6] * tcpa_cap_s - 80.0).abs() < 0.1, "{}", a[6] * tcpa_cap_s);
+    // Head-on: dead ahead (ahead 20/30, right 0), closing at 2x450 kt, heading at us.
+    assert!((a[1] - 20.0 / 30.0).abs() < 1e-5 && a[2].abs() < 1e-5, "{a:?}");
+    assert!(a[3] < 0.0 && a[4].abs() < 1e-5 && a[7] < 1e-5, "{a:?}");
+    assert!((a[8].abs() < 1e-5) && (a[9] + 1.0).abs() < 1e-5, "reciprocal track {a:?}");
+    // The crossing is to the right and ahead.
+    assert!(b[1] > 0.0 && b[2] > 0.0, "{b:?}");
+    // Then the diverging ones, nearer first: 10 NM behind, then 15 NM left.
+    let (c, d) = (row(o, 2), row(o, 3));
+    assert_eq!((c[0], c[6]), (1.0, 0.0));
+    assert!((c[5] - 10.0 / 30.0).abs() < 1e-5 && (d[5] - 0.5).abs() < 1e-5);
+    assert!((c[1] + 10.0 / 30.0).abs() < 1e-5, "behind: {c:?}");
+    assert!((d[2] + 0.5).abs() < 1e-5, "left: {d:?}");
+    // The 40 NM flight is out of range: rows 4..8 are absent.
+    for r in 4..8 {
+        assert!(row(o, r).iter().all(|&x| x == 0.0), "row {r}: {:?}", row(o, r));
+    }
+    // Ownship row: closest perceived is 10 NM, on course to its target.
+    let own = &o[8 * ROW..];
+    assert!((own[1] - 10.0 / 30.0).abs() < 1e-5, "{own:?}");
+    assert!(own[3].abs() < 1e-6 && (own[4] - 1.0).abs() < 1e-6, "{own:?}");
+    // The same scene in knn16 has the same first rows and more absent ones.
+    let wide = env_knn(ObsLayout::Knn16, big_square(), scene(), SimConfig::default());
+    let w = wide.obs(0);
+    assert_eq!(&w[..8 * ROW], &o[..8 * ROW]);
+    assert!(w[8 * ROW..16 * ROW].iter().all(|&x| x == 0.0));
+    assert_eq!(&w[16 * ROW..], own);
+}
+
+fn rotate(p: Vec2, a: f64, shift: Vec2) -> Vec2 {
+    let (s, c) = a.sin_cos();
+    // A compass rotation by `a` (clockwise), then a translation.
+    Vec2::new(p.x * c + p.y * s, -p.x * s + p.y * c) + shift
+}
+
+#[test]
+fn rotating_and_moving_the_whole_scene_leaves_every_observation_unchanged() {
+    let flights = scene();
+    let base = env_knn(ObsLayout::Knn8, big_square(), flights.clone(), SimConfig::default());
+    for (a_deg, shift) in [(37.0f64, nm(3.0, -7.0)), (-121.0, nm(-20.0, 11.0))] {
+        let a = a_deg.to_radians();
+        let square = big_square();
+        let turned = square.vertices().iter().map(|&v| rotate(v, a, shift));
+        let airspace = Airspace::from_vertices(turned.collect()).unwrap();
+        let moved: Vec<FlightInit> = flights
+            .iter()
+            .map(|f| FlightInit {
+                position: rotate(f.position, a, shift),
+                target: rotate(f.target, a, shift),
+                track_rad: crate::units::wrap_2pi(f.track_rad + a),
+                ..*f
+            })
+            .collect();
+        let mut env = env_knn(ObsLayout::Knn8, airspace, moved, SimConfig::default());
+        let mut base = base.clone();
+        // After some steps too, so commanded tracks and speeds differ from the flown ones.
+        for step in 0..4 {
+            for i in 0..flights.len() {
+                let (x, y) = (base.obs(i), env.obs(i));
+                for (k, (p, q)) in x.iter().zip(y).enumerate() {
+                    assert!((p - q).abs() < 1e-5, "{a_deg} step {step} flight {i} [{k}]: {p} vs {q}");
+                }
+            }
+            let acts = [3u8, 0, 8, 5, 1, 0];
+            base.step(&acts);
+            env.step(&acts);
+        }
+    }
+}
+
+#[test]
+fn renumbering_the_flights_leaves_each_flights_observation_unchanged() {
+    let flights = scene();
+    let n = flights.len();
+    let perm = [4usize, 2, 5, 0, 1, 3]; // new id of old flight i
+    let mut permuted = flights.clone();
+    for (i, f) in flights.iter().enumerate() {
+        permuted[perm[i]] = *f;
+    }
+    let mut a = env_knn(ObsLayout::Knn8, big_square(), flights, SimConfig::default());
+    let mut b = env_knn(ObsLayout::Knn8, big_square(), permuted, SimConfig::default());
+    for _ in 0..3 {
+        for i in 0..n {
+            assert_eq!(a.obs(i), b.obs(perm[i]), "flight {i}");
+        }
+        let acts: Vec<u8> = (0..n as u8).map(|i| (i * 3) % 10).collect();
+        let mut acts_b = vec![0u8; n];
+        for i in 0..n {
+            acts_b[perm[i]] = acts[i];
+        }
+        a.step(&acts);
+        b.step(&acts_b);
+    }
+}
+
+#[test]
+fn noise_moves_the_intruders_rows_and_leaves_the_ownships_own_features() {
+    let noisy = SimConfig {
+        noise_pos_nm: Some(0.5),
+        noise_vel_kt: Some(10.0),
+        ..SimConfig::default()
+    };
+    let clean = env_knn(ObsLayout::Knn8, big_square(), scene(), SimConfig::default());
+    let env = env_knn(ObsLayout::Knn8, big_square(), scene(), noisy);
+    let (c, o) = (clean.obs(0), env.obs(0));
+    let own = 8 * ROW;
+    // Own distance to target, speed, commanded track and speed, boundary: not perceived.
+    for k in [0, 2, 3, 4, 5, 6, 7, 8, 9, 10] {
+        assert_eq!(c[own + k], o[own + k], "own feature {k}");
+    }
+    // The head-on intruder's row is what the ownship perceives of it.
+    let seen = env.seen_flights()[1];
+    let me = env.flights()[0];
+    let (ahead, right) = own_frame(seen.pos - me.pos, me.track_rad);
+    let d_det_m = 30.0 * crate::units::M_PER_NM;
+    assert!((o[1] as f64 - ahead / d_det_m).abs() < 1e-6);
+    assert!((o[2] as f64 - right / d_det_m).abs() < 1e-6);
+    assert!(seen.pos != env.flights()[1].pos, "noise is on");
+    assert_ne!(&o[..ROW], &c[..ROW]);
+    // The flag and the row count do not depend on noise.
+    for r in 0..8 {
+        assert_eq!(row(o, r)[0], row(c, r)[0], "row {r}");
+    }
+}

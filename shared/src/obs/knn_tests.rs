@@ -26,10 +26,10 @@ fn scene() -> Vec<FlightInit> {
         flight(0.0, 0.0, 0.0, 450.0),
         // Head-on 20 NM ahead: closes at 900 kt, CPA in 80 s.
         flight(0.0, 20.0, 180.0, 450.0),
-        // Converging from the right on a 90-degree crossing, 21 NM out: CPA in 120 s.
-        flight(15.0, 15.0, 270.0, 450.0),
-        // 10 NM behind on the same track, slower: diverging.
-        flight(0.0, -10.0, 0.0, 420.0),
+        // Converging from the right on a 90-degree crossing, 21 NM out: CPA in 116 s.
+        flight(15.0, 14.0, 270.0, 450.0),
+        // 8 NM behind on the same track, slower: diverging.
+        flight(0.0, -8.0, 0.0, 420.0),
         // 15 NM to the left flying away west: diverging, further.
         flight(-15.0, 0.0, 270.0, 450.0),
         // 40 NM away: outside detection (30 NM), never a candidate.
@@ -58,19 +58,19 @@ fn rows_sorted_by_time_to_cpa_then_diverging_by_distance_and_absent_rows_are_zer
     assert!((a[8].abs() < 1e-5) && (a[9] + 1.0).abs() < 1e-5, "reciprocal track {a:?}");
     // The crossing is to the right and ahead.
     assert!(b[1] > 0.0 && b[2] > 0.0, "{b:?}");
-    // Then the diverging ones, nearer first: 10 NM behind, then 15 NM left.
+    // Then the diverging ones, nearer first: 8 NM behind, then 15 NM left.
     let (c, d) = (row(o, 2), row(o, 3));
     assert_eq!((c[0], c[6]), (1.0, 0.0));
-    assert!((c[5] - 10.0 / 30.0).abs() < 1e-5 && (d[5] - 0.5).abs() < 1e-5);
-    assert!((c[1] + 10.0 / 30.0).abs() < 1e-5, "behind: {c:?}");
+    assert!((c[5] - 8.0 / 30.0).abs() < 1e-5 && (d[5] - 0.5).abs() < 1e-5);
+    assert!((c[1] + 8.0 / 30.0).abs() < 1e-5, "behind: {c:?}");
     assert!((d[2] + 0.5).abs() < 1e-5, "left: {d:?}");
     // The 40 NM flight is out of range: rows 4..8 are absent.
     for r in 4..8 {
         assert!(row(o, r).iter().all(|&x| x == 0.0), "row {r}: {:?}", row(o, r));
     }
-    // Ownship row: closest perceived is 10 NM, on course to its target.
+    // Ownship row: closest perceived is 8 NM, on course to its target.
     let own = &o[8 * ROW..];
-    assert!((own[1] - 10.0 / 30.0).abs() < 1e-5, "{own:?}");
+    assert!((own[1] - 8.0 / 30.0).abs() < 1e-5, "{own:?}");
     assert!(own[3].abs() < 1e-6 && (own[4] - 1.0).abs() < 1e-6, "{own:?}");
     // The same scene in knn16 has the same first rows and more absent ones.
     let wide = env_knn(ObsLayout::Knn16, big_square(), scene(), SimConfig::default());
@@ -88,6 +88,8 @@ fn rotate(p: Vec2, a: f64, shift: Vec2) -> Vec2 {
 
 #[test]
 fn rotating_and_moving_the_whole_scene_leaves_every_observation_unchanged() {
+    // (No two intruders of a flight tie in time to CPA here: rounding would break a tie
+    // either way, and the order is the feature.)
     let flights = scene();
     let base = env_knn(ObsLayout::Knn8, big_square(), flights.clone(), SimConfig::default());
     for (a_deg, shift) in [(37.0f64, nm(3.0, -7.0)), (-121.0, nm(-20.0, 11.0))] {

@@ -24,9 +24,7 @@ use super::config::DqnConfig;
 use super::learn_pool::LearnPool;
 use super::replay::Batch;
 use super::td::{argmax, discount, q_of, taken, td_errors};
-use crate::nn::{
-    Adam, DeepSets, DuelingHead, Mlp, MlpWorkspace, dueling, huber_selected_weighted,
-};
+use crate::nn::{Adam, DeepSets, DuelingHead, Mlp, MlpWorkspace, dueling, huber_selected_weighted};
 
 /// Figures from one learn step.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -280,7 +278,13 @@ impl Agent {
     }
 
     fn compute_targets(&mut self, batch: &Batch) -> Result<(), DqnError> {
-        let nets = Nets::of(&self.online, &self.target, self.head, self.sets.as_ref(), &self.config);
+        let nets = Nets::of(
+            &self.online,
+            &self.target,
+            self.head,
+            self.sets.as_ref(),
+            &self.config,
+        );
         compute_targets(&nets, batch, &mut self.ws)
     }
 
@@ -334,7 +338,13 @@ impl Agent {
         if self.parallel.is_some() && n > 1 {
             return self.learn_parallel(batch);
         }
-        let nets = Nets::of(&self.online, &self.target, self.head, self.sets.as_ref(), &self.config);
+        let nets = Nets::of(
+            &self.online,
+            &self.target,
+            self.head,
+            self.sets.as_ref(),
+            &self.config,
+        );
         let (loss, q_taken) = gradient(&nets, batch, n, &mut self.ws)?;
         self.adam
             .step(self.online.params_mut(), self.ws.online.grads())?;
@@ -365,7 +375,13 @@ impl Agent {
             unreachable!("learn_parallel without threads");
         };
         let shares = par.pool.threads().min(n);
-        let nets = Nets::of(&self.online, &self.target, self.head, self.sets.as_ref(), &self.config);
+        let nets = Nets::of(
+            &self.online,
+            &self.target,
+            self.head,
+            self.sets.as_ref(),
+            &self.config,
+        );
         let share_range = |i: usize| i * n / shares..(i + 1) * n / shares;
         let chunks = &par.chunks;
         par.pool.run(shares, &|i| {

@@ -11,7 +11,13 @@ use rand_chacha::ChaCha8Rng;
 
 /// `n` random observations of `k` rows of `row` then `own` floats, and the same with the
 /// rows of each observation in another order (rotated by one, first two swapped).
-fn permuted_inputs(r: &mut ChaCha8Rng, k: usize, row: usize, own: usize, n: usize) -> (Vec<f32>, Vec<f32>) {
+fn permuted_inputs(
+    r: &mut ChaCha8Rng,
+    k: usize,
+    row: usize,
+    own: usize,
+    n: usize,
+) -> (Vec<f32>, Vec<f32>) {
     let dim = k * row + own;
     let x: Vec<f32> = (0..dim * n).map(|_| r.random_range(-1.0..1.0)).collect();
     let mut y = x.clone();
@@ -28,7 +34,10 @@ fn permuted_inputs(r: &mut ChaCha8Rng, k: usize, row: usize, own: usize, n: usiz
 
 fn assert_close(a: &[f32], b: &[f32], what: &str) {
     for (i, (p, q)) in a.iter().zip(b).enumerate() {
-        assert!((p - q).abs() <= 1e-5 * (1.0 + p.abs()), "{what} [{i}]: {p} vs {q}");
+        assert!(
+            (p - q).abs() <= 1e-5 * (1.0 + p.abs()),
+            "{what} [{i}]: {p} vs {q}"
+        );
     }
 }
 
@@ -44,14 +53,34 @@ fn output_is_invariant_to_the_order_of_rows_at_init() {
     assert!(d.holds(&net).unwrap());
     let (x, y) = permuted_inputs(&mut r, 5, 3, 2, 9);
     let (mut wa, mut wb) = (MlpWorkspace::new(), MlpWorkspace::new());
-    let a = net.forward(&x, 9, &mut wa).unwrap().iter().copied().collect::<Vec<_>>();
-    let b = net.forward(&y, 9, &mut wb).unwrap().iter().copied().collect::<Vec<_>>();
+    let a = net
+        .forward(&x, 9, &mut wa)
+        .unwrap()
+        .iter()
+        .copied()
+        .collect::<Vec<_>>();
+    let b = net
+        .forward(&y, 9, &mut wb)
+        .unwrap()
+        .iter()
+        .copied()
+        .collect::<Vec<_>>();
     assert_close(&a, &b, "outputs");
     // The ownship block does matter: changing it changes the output.
     let mut z = x.clone();
     z[15] += 1.0;
-    let c = net.forward(&z, 9, &mut wb).unwrap().iter().copied().collect::<Vec<_>>();
-    assert!(a[..3].iter().zip(&c[..3]).any(|(p, q)| (p - q).abs() > 1e-4));
+    let c = net
+        .forward(&z, 9, &mut wb)
+        .unwrap()
+        .iter()
+        .copied()
+        .collect::<Vec<_>>();
+    assert!(
+        a[..3]
+            .iter()
+            .zip(&c[..3])
+            .any(|(p, q)| (p - q).abs() > 1e-4)
+    );
 }
 
 #[test]
@@ -92,8 +121,15 @@ fn random_batch(r: &mut ChaCha8Rng, obs_dim: usize, n: usize) -> Batch {
     for i in 0..n {
         let o: Vec<f32> = (0..obs_dim).map(|_| r.random_range(-1.0..1.0)).collect();
         let o2: Vec<f32> = (0..obs_dim).map(|_| r.random_range(-1.0..1.0)).collect();
-        b.set(i, &o, r.random_range(0..10), r.random_range(-1.0..1.0), &o2, r.random_bool(0.1))
-            .unwrap();
+        b.set(
+            i,
+            &o,
+            r.random_range(0..10),
+            r.random_range(-1.0..1.0),
+            &o2,
+            r.random_bool(0.1),
+        )
+        .unwrap();
     }
     b
 }
@@ -115,7 +151,10 @@ fn rows_stay_interchangeable_after_100_learn_steps() {
             agent.learn(&b).unwrap();
         }
         assert_ne!(agent.online().params(), before, "it learned");
-        assert!(sets.holds(agent.online()).unwrap(), "online tied ({dueling}, {threads})");
+        assert!(
+            sets.holds(agent.online()).unwrap(),
+            "online tied ({dueling}, {threads})"
+        );
         assert!(sets.holds(agent.target()).unwrap(), "target tied");
         let policy = agent.policy_net().unwrap().into_owned();
         assert!(sets.holds(&policy).unwrap(), "the acting net too");
@@ -139,11 +178,19 @@ fn shapes_are_named_in_errors() {
     let d = DeepSets::new(4, 3, 2, &[4]).unwrap();
     let net = Mlp::zeros(&[14, 16, 10]).unwrap();
     let e = d.holds(&net).unwrap_err().to_string();
-    assert!(e.contains("[14, 16, 10]") && e.contains("input 14") && e.contains("[20]"), "{e}");
+    assert!(
+        e.contains("[14, 16, 10]") && e.contains("input 14") && e.contains("[20]"),
+        "{e}"
+    );
     // The configuration refuses deepsets on a sector layout, naming the field and the fix.
     let mut r = ChaCha8Rng::seed_from_u64(6);
-    let e = Agent::new(knn_config(false), 35, 10, &mut r).unwrap_err().to_string();
-    assert!(e.contains("dqn.encoder") && e.contains("knn8") && e.contains("35"), "{e}");
+    let e = Agent::new(knn_config(false), 35, 10, &mut r)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("dqn.encoder") && e.contains("knn8") && e.contains("35"),
+        "{e}"
+    );
     let bad = DqnConfig {
         encoder_sizes: vec![],
         ..knn_config(false)
@@ -154,7 +201,10 @@ fn shapes_are_named_in_errors() {
     let plain = DqnConfig::default();
     assert_eq!(plain.encoder, Encoder::Mlp);
     assert_eq!(plain.layer_sizes(knn_dim(8), 10), [99, 64, 64, 64, 10]);
-    assert_eq!(knn_config(false).layer_sizes(knn_dim(8), 10), [99, 72, 16, 16, 10]);
+    assert_eq!(
+        knn_config(false).layer_sizes(knn_dim(8), 10),
+        [99, 72, 16, 16, 10]
+    );
     assert_eq!(
         knn_config(true).layer_sizes(knn_dim(16), 10),
         [187, 136, 16, 32, 10]

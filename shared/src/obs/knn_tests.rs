@@ -51,11 +51,21 @@ fn rows_sorted_by_time_to_cpa_then_diverging_by_distance_and_absent_rows_are_zer
     assert_eq!((a[0], b[0]), (1.0, 1.0));
     assert!(a[6] > 0.0 && a[6] < b[6], "tcpa {} then {}", a[6], b[6]);
     let tcpa_cap_s = 600.0;
-    assert!((a[6] * tcpa_cap_s - 80.0).abs() < 0.1, "{}", a[6] * tcpa_cap_s);
+    assert!(
+        (a[6] * tcpa_cap_s - 80.0).abs() < 0.1,
+        "{}",
+        a[6] * tcpa_cap_s
+    );
     // Head-on: dead ahead (ahead 20/30, right 0), closing at 2x450 kt, heading at us.
-    assert!((a[1] - 20.0 / 30.0).abs() < 1e-5 && a[2].abs() < 1e-5, "{a:?}");
+    assert!(
+        (a[1] - 20.0 / 30.0).abs() < 1e-5 && a[2].abs() < 1e-5,
+        "{a:?}"
+    );
     assert!(a[3] < 0.0 && a[4].abs() < 1e-5 && a[7] < 1e-5, "{a:?}");
-    assert!((a[8].abs() < 1e-5) && (a[9] + 1.0).abs() < 1e-5, "reciprocal track {a:?}");
+    assert!(
+        (a[8].abs() < 1e-5) && (a[9] + 1.0).abs() < 1e-5,
+        "reciprocal track {a:?}"
+    );
     // The crossing is to the right and ahead.
     assert!(b[1] > 0.0 && b[2] > 0.0, "{b:?}");
     // Then the diverging ones, nearer first: 8 NM behind, then 15 NM left.
@@ -66,14 +76,26 @@ fn rows_sorted_by_time_to_cpa_then_diverging_by_distance_and_absent_rows_are_zer
     assert!((d[2] + 0.5).abs() < 1e-5, "left: {d:?}");
     // The 40 NM flight is out of range: rows 4..8 are absent.
     for r in 4..8 {
-        assert!(row(o, r).iter().all(|&x| x == 0.0), "row {r}: {:?}", row(o, r));
+        assert!(
+            row(o, r).iter().all(|&x| x == 0.0),
+            "row {r}: {:?}",
+            row(o, r)
+        );
     }
     // Ownship row: closest perceived is 8 NM, on course to its target.
     let own = &o[8 * ROW..];
     assert!((own[1] - 8.0 / 30.0).abs() < 1e-5, "{own:?}");
-    assert!(own[3].abs() < 1e-6 && (own[4] - 1.0).abs() < 1e-6, "{own:?}");
+    assert!(
+        own[3].abs() < 1e-6 && (own[4] - 1.0).abs() < 1e-6,
+        "{own:?}"
+    );
     // The same scene in knn16 has the same first rows and more absent ones.
-    let wide = env_knn(ObsLayout::Knn16, big_square(), scene(), SimConfig::default());
+    let wide = env_knn(
+        ObsLayout::Knn16,
+        big_square(),
+        scene(),
+        SimConfig::default(),
+    );
     let w = wide.obs(0);
     assert_eq!(&w[..8 * ROW], &o[..8 * ROW]);
     assert!(w[8 * ROW..16 * ROW].iter().all(|&x| x == 0.0));
@@ -91,7 +113,12 @@ fn rotating_and_moving_the_whole_scene_leaves_every_observation_unchanged() {
     // (No two intruders of a flight tie in time to CPA here: rounding would break a tie
     // either way, and the order is the feature.)
     let flights = scene();
-    let base = env_knn(ObsLayout::Knn8, big_square(), flights.clone(), SimConfig::default());
+    let base = env_knn(
+        ObsLayout::Knn8,
+        big_square(),
+        flights.clone(),
+        SimConfig::default(),
+    );
     for (a_deg, shift) in [(37.0f64, nm(3.0, -7.0)), (-121.0, nm(-20.0, 11.0))] {
         let a = a_deg.to_radians();
         let square = big_square();
@@ -113,7 +140,10 @@ fn rotating_and_moving_the_whole_scene_leaves_every_observation_unchanged() {
             for i in 0..flights.len() {
                 let (x, y) = (base.obs(i), env.obs(i));
                 for (k, (p, q)) in x.iter().zip(y).enumerate() {
-                    assert!((p - q).abs() < 1e-5, "{a_deg} step {step} flight {i} [{k}]: {p} vs {q}");
+                    assert!(
+                        (p - q).abs() < 1e-5,
+                        "{a_deg} step {step} flight {i} [{k}]: {p} vs {q}"
+                    );
                 }
             }
             let acts = [3u8, 0, 8, 5, 1, 0];
@@ -133,7 +163,12 @@ fn renumbering_the_flights_leaves_each_flights_observation_unchanged() {
         permuted[perm[i]] = *f;
     }
     let mut a = env_knn(ObsLayout::Knn8, big_square(), flights, SimConfig::default());
-    let mut b = env_knn(ObsLayout::Knn8, big_square(), permuted, SimConfig::default());
+    let mut b = env_knn(
+        ObsLayout::Knn8,
+        big_square(),
+        permuted,
+        SimConfig::default(),
+    );
     for _ in 0..3 {
         for i in 0..n {
             assert_eq!(a.obs(i), b.obs(perm[i]), "flight {i}");
@@ -176,4 +211,41 @@ fn noise_moves_the_intruders_rows_and_leaves_the_ownships_own_features() {
     for r in 0..8 {
         assert_eq!(row(o, r)[0], row(c, r)[0], "row {r}");
     }
+}
+
+#[test]
+fn layout_and_encoder_are_config_values_that_peers_and_validation_compare() {
+    use crate::run_config::RunConfig;
+    let load = |sets: &[&str]| {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        RunConfig::load(None, &sets)
+    };
+    let knn = load(&["sim.obs_layout=\"knn8\"", "dqn.encoder=\"deepsets\""]).unwrap();
+    assert_eq!(knn.obs_layout(), ObsLayout::Knn8);
+    assert_eq!(knn.layer_sizes(), [99, 9 * 64, 64, 64, 64, 10]);
+    // A thesis35 peer differs in the digest and is told which fields differ.
+    let thesis = RunConfig::default();
+    assert_ne!(knn.digest(), thesis.digest());
+    let fields: Vec<String> = thesis
+        .shared_differences(&knn)
+        .into_iter()
+        .map(|d| d.field)
+        .collect();
+    assert_eq!(fields, ["sim.obs_layout", "dqn.encoder"], "{fields:?}");
+    // Deepsets on a sector layout is refused naming the field.
+    let e = load(&["dqn.encoder=\"deepsets\""]).unwrap_err().to_string();
+    assert!(e.contains("dqn.encoder") && e.contains("knn8"), "{e}");
+    let e = load(&["dqn.encoder=\"transformer\""])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("dqn.encoder"), "{e}");
+    let e = load(&["sim.obs_layout=\"knn9\""]).unwrap_err().to_string();
+    assert!(e.contains("sim.obs_layout"), "{e}");
+    // The IPC record holds 40 floats: a knn run cannot describe itself to a peer yet
+    // (inline training only), and says why.
+    let e = knn.hello(1).unwrap_err().to_string();
+    assert!(
+        e.contains("obs_dim 99") && e.contains("MAX_OBS_DIM 40"),
+        "{e}"
+    );
 }

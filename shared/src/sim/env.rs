@@ -498,7 +498,11 @@ impl Env {
         let scene = KnnScene {
             flights: &self.flights,
             seen,
-            vertices: self.airspace.as_ref().expect("reset before observe").vertices(),
+            vertices: self
+                .airspace
+                .as_ref()
+                .expect("reset before observe")
+                .vertices(),
             scales: &self.si.scales,
         };
         self.knn.fill(

@@ -170,13 +170,13 @@ fn renumbering_the_flights_leaves_each_flights_observation_unchanged() {
         SimConfig::default(),
     );
     for _ in 0..3 {
-        for i in 0..n {
-            assert_eq!(a.obs(i), b.obs(perm[i]), "flight {i}");
+        for (i, &p) in perm.iter().enumerate() {
+            assert_eq!(a.obs(i), b.obs(p), "flight {i}");
         }
         let acts: Vec<u8> = (0..n as u8).map(|i| (i * 3) % 10).collect();
         let mut acts_b = vec![0u8; n];
-        for i in 0..n {
-            acts_b[perm[i]] = acts[i];
+        for (&p, &x) in perm.iter().zip(&acts) {
+            acts_b[p] = x;
         }
         a.step(&acts);
         b.step(&acts_b);

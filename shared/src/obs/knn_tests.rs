@@ -231,7 +231,7 @@ fn layout_and_encoder_are_config_values_that_peers_and_validation_compare() {
         .into_iter()
         .map(|d| d.field)
         .collect();
-    assert_eq!(fields, ["sim.obs_layout", "dqn.encoder"], "{fields:?}");
+    assert_eq!(fields, ["dqn.encoder", "sim.obs_layout"], "{fields:?}");
     // Deepsets on a sector layout is refused naming the field.
     let e = load(&["dqn.encoder=\"deepsets\""]).unwrap_err().to_string();
     assert!(e.contains("dqn.encoder") && e.contains("knn8"), "{e}");

@@ -54,6 +54,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let mut layouts = Vec::new();
     for name in &a.policy {
         let (p, l) = policies::make_for_model(name, a.checkpoint.as_deref())?;
+        p.check_config(&cfg.sim).context("--policy")?;
         pols.push(p);
         layouts.push(l);
     }

@@ -15,7 +15,7 @@ pub fn fly_episode(env: &mut Env, policy: &mut dyn Policy, mut on_step: impl FnM
     let mut actions = vec![0u8; env.flights().len()];
     while !env.is_over() {
         policy.act(env, &mut actions);
-        env.step(&actions);
+        env.step_commands(&actions, policy.commands());
         on_step(env, &actions);
     }
 }

@@ -3,12 +3,30 @@
 
 pub mod dqn;
 pub mod mvp;
+pub mod mvp_bs;
 pub mod none;
 pub mod roa;
 pub mod shield;
 
+use crate::config::SimConfig;
 use crate::sim::Env;
 pub use crate::sim::action::{Action, NUM_ACTIONS};
+pub use crate::sim::dynamics::Command;
+
+/// A policy that cannot fly the configuration it is given.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// A policy of continuous commands under instant turns.
+    #[error(
+        "policy `{policy}` flies continuous track and speed commands, which need \
+         `sim.dynamics = \"bank\"` (the configuration has \"instant\"); use a realistic preset \
+         (e.g. --preset realistic-25) or --set sim.dynamics=bank"
+    )]
+    NeedsBank {
+        /// The policy's name.
+        policy: String,
+    },
+}
 
 /// Writes `decide(i)` for every active flight i and action 0 for done ones: the loop
 /// of a policy that decides one flight at a time.
@@ -24,10 +42,19 @@ pub trait Policy {
     fn name(&self) -> &str;
     /// Writes an action for each flight into `actions` (entries of done flights are ignored).
     fn act(&mut self, env: &Env, actions: &mut [u8]);
+    /// The continuous commands of the last `act`, flown in place of the actions where
+    /// given (`Env::step_commands`); empty for a policy of discrete actions.
+    fn commands(&self) -> &[Option<Command>] {
+        &[]
+    }
+    /// Whether the policy can fly `cfg`; an error names what it needs.
+    fn check_config(&self, _cfg: &SimConfig) -> Result<(), PolicyError> {
+        Ok(())
+    }
 }
 
 /// The names of the built-in policies; each may carry [`SHIELD_SUFFIX`].
-pub const POLICY_NAMES: [&str; 4] = ["none", "roa", "mvp", "dqn"];
+pub const POLICY_NAMES: [&str; 5] = ["none", "roa", "mvp", "mvp_bs", "dqn"];
 
 /// The suffix that puts a policy behind the exit shield ([`shield`]).
 pub const SHIELD_SUFFIX: &str = "+shield";
@@ -58,6 +85,7 @@ pub fn by_name(name: &str) -> Option<Named> {
         ("roa", true) => Box::new(shield::Shielded::new(roa::RoaPolicy::new())),
         ("mvp", false) => Box::new(mvp::MvpPolicy::new()),
         ("mvp", true) => Box::new(shield::Shielded::new(mvp::MvpPolicy::new())),
+        ("mvp_bs", false) => Box::new(mvp_bs::MvpBsPolicy::new()),
         ("dqn", _) => return Some(Named::Dqn { shield }),
         _ => return None,
     };

@@ -41,7 +41,24 @@ const MIN_MISS_M: f64 = 10.0;
 /// to d_alert x the resolution factor, the thesis mapping) and `mvp_hold_until_cpa`.
 #[derive(Debug, Default, Clone)]
 pub struct MvpPolicy {
-    cfg: MvpConfig,
+    core: MvpCore,
+}
+
+/// What MVP wants a flight to do this step, before it is mapped to an action or a command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Wanted {
+    /// Fly this velocity, m/s: the summed resolution of the predicted conflicts.
+    Velocity(Vec2),
+    /// Keep the commands in force.
+    Keep,
+    /// Back to the target: the direct course is clear.
+    Direct,
+}
+
+/// MVP's detection and resolution, shared by the discrete `mvp` and the continuous `mvp_bs`.
+#[derive(Debug, Default, Clone)]
+pub(crate) struct MvpCore {
+    pub(crate) cfg: MvpConfig,
     nb: Neighbours,
     /// Per flight: intruders it is resolving against and holds course for until past CPA.
     held: Vec<Vec<u32>>,
@@ -49,7 +66,7 @@ pub struct MvpPolicy {
 
 /// The settings one episode flies with: the policy's tuning overlaid with the config's.
 #[derive(Debug, Clone, Copy)]
-struct Effective {
+pub(crate) struct Effective {
     look_ahead_s: f64,
     detect_m: f64,
     resolve_m: f64,
@@ -65,14 +82,35 @@ impl MvpPolicy {
     /// A policy with the given tuning.
     pub fn with_config(cfg: MvpConfig) -> Self {
         Self {
-            cfg,
-            ..Self::default()
+            core: MvpCore::with_config(cfg),
         }
     }
 
     /// The tuning in force.
     pub fn config(&self) -> &MvpConfig {
-        &self.cfg
+        &self.core.cfg
+    }
+}
+
+impl MvpCore {
+    /// A core with the given tuning.
+    pub(crate) fn with_config(cfg: MvpConfig) -> Self {
+        Self {
+            cfg,
+            ..Self::default()
+        }
+    }
+
+    /// Readies the step: neighbour lists, and the held resolutions cleared at an
+    /// episode's start. Returns the settings in force.
+    pub(crate) fn prepare(&mut self, env: &Env) -> Effective {
+        self.nb.build(env);
+        let n = env.flights().len();
+        if env.step_count() == 0 || self.held.len() != n {
+            self.held.iter_mut().for_each(Vec::clear);
+            self.held.resize_with(n, Vec::new);
+        }
+        self.effective(env)
     }
 
     fn effective(&self, env: &Env) -> Effective {
@@ -99,7 +137,8 @@ impl MvpPolicy {
         }
     }
 
-    fn decide(&mut self, env: &Env, i: usize, e: &Effective) -> u8 {
+    /// What active flight `i` should fly this step.
+    pub(crate) fn wanted(&mut self, env: &Env, i: usize, e: &Effective) -> Wanted {
         // The ownship knows its own state; intruders are as surveillance shows them.
         let flights = env.seen_flights();
         let f = &env.flights()[i];
@@ -119,7 +158,7 @@ impl MvpPolicy {
             }
         }
         if in_conflict {
-            return nearest_action(f, f.vel + dv, env);
+            return Wanted::Velocity(f.vel + dv);
         }
         if e.hold {
             // BlueSky keeps the resolution until the pair is past CPA, then goes direct.
@@ -129,11 +168,11 @@ impl MvpPolicy {
                 g.is_active() && (g.pos - f.pos).dot(g.vel - f.vel) < 0.0
             });
             if !self.held[i].is_empty() {
-                return Action::Keep.index();
+                return Wanted::Keep;
             }
         }
         if on_direct_track(f) {
-            return Action::Keep.index();
+            return Wanted::Keep;
         }
         let clear = |vel: Vec2| {
             intruders.iter().all(|&j| {
@@ -144,9 +183,9 @@ impl MvpPolicy {
         // Turning back while the direct course is still in conflict would undo the
         // resolution next step and make the flight oscillate.
         if clear(velocity(f.speed_mps, bearing_rad(f.pos, f.target))) {
-            Action::Direct.index()
+            Wanted::Direct
         } else {
-            Action::Keep.index()
+            Wanted::Keep
         }
     }
 }
@@ -194,16 +233,14 @@ impl Policy for MvpPolicy {
         "mvp"
     }
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
-        self.nb.build(env);
-        let e = self.effective(env);
-        let n = env.flights().len();
-        if env.step_count() == 0 || self.held.len() != n {
-            self.held.iter_mut().for_each(Vec::clear);
-            self.held.resize_with(n, Vec::new);
-        }
+        let e = self.core.prepare(env);
         for (i, f) in env.flights().iter().enumerate() {
             actions[i] = if f.is_active() {
-                self.decide(env, i, &e)
+                match self.core.wanted(env, i, &e) {
+                    Wanted::Velocity(v) => nearest_action(f, v, env),
+                    Wanted::Keep => Action::Keep.index(),
+                    Wanted::Direct => Action::Direct.index(),
+                }
             } else {
                 0
             };

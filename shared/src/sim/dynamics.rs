@@ -46,6 +46,26 @@ pub fn steer(
     }
 }
 
+/// A continuous command for one flight: the commanded track and speed set directly,
+/// instead of through a discrete action (continuous-command policies such as `mvp_bs`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Commanded compass track, rad (wrapped to [0, 2pi) when applied).
+    pub track_rad: f64,
+    /// Commanded speed, m/s (clamped to the flight's speed range when applied).
+    pub speed_mps: f64,
+}
+
+impl Command {
+    /// The command as the simulator flies it: track wrapped, speed inside `st`'s range.
+    pub fn applied(self, st: &Steps) -> (f64, f64) {
+        (
+            wrap_2pi(self.track_rad),
+            self.speed_mps.clamp(st.v_min_mps, st.v_max_mps),
+        )
+    }
+}
+
 /// Bank-angle dynamics constants.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Bank {

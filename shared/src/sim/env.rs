@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::airspace::Airspace;
-use super::dynamics::steer;
+use super::dynamics::{Command, steer};
 use super::los::TrafficStats;
 use super::noise::Surveillance;
 use super::scenario::{Scenario, ScenarioError};
@@ -26,14 +26,24 @@ pub use super::si_config::SiConfig;
 /// A track change below this (rad) is float noise, not a turn.
 const TURN_EPS_RAD: f64 = 1e-6;
 
-/// Flight `f`'s motion over one step under action `a`: new (position, track, speed,
-/// commanded track, commanded speed, distance flown).
-fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f64) {
+/// Flight `f`'s motion over one step under action `a`, or under the continuous command
+/// `cmd` in its place: new (position, track, speed, commanded track, commanded speed,
+/// distance flown).
+fn advance(
+    f: &Flight,
+    a: Action,
+    cmd: Option<Command>,
+    si: &SiConfig,
+) -> (Vec2, f64, f64, f64, f64, f64) {
     let st = si.steps();
     match si.bank {
         None => {
-            // Turns and speed changes are instantaneous (docs/model.md#actions).
-            let (track, speed) = steer(f.track_rad, f.speed_mps, f.pos, f.target, a, &st);
+            // Turns and speed changes are instantaneous (docs/model.md#actions); so is a
+            // command, the policies that give them refuse this mode.
+            let (track, speed) = match cmd {
+                Some(c) => c.applied(&st),
+                None => steer(f.track_rad, f.speed_mps, f.pos, f.target, a, &st),
+            };
             let vel = if track != f.track_rad || speed != f.speed_mps {
                 velocity(speed, track)
             } else {
@@ -46,6 +56,25 @@ fn advance(f: &Flight, a: Action, si: &SiConfig) -> (Vec2, f64, f64, f64, f64, f
                 track,
                 speed,
                 speed * si.dt_s,
+            )
+        }
+        Some(bank) if cmd.is_some() => {
+            let (cmd_track, cmd_speed) = cmd.expect("matched Some").applied(&st);
+            let m = bank.fly(
+                f.pos,
+                f.track_rad,
+                f.speed_mps,
+                cmd_track,
+                cmd_speed,
+                si.dt_s,
+            );
+            (
+                m.pos,
+                m.track_rad,
+                m.speed_mps,
+                cmd_track,
+                cmd_speed,
+                m.flown_m,
             )
         }
         Some(bank) => {
@@ -107,8 +136,11 @@ pub struct Env {
     /// The actions flown in the last step: as given (after the response delay), "direct"
     /// for non-responding flights, or "direct" where the exit shield replaced one.
     flown: Vec<u8>,
-    /// Actions given but not yet in effect (response delay), oldest first.
-    delayed: std::collections::VecDeque<Vec<u8>>,
+    /// The continuous commands flown in the last step in place of `flown` (empty when
+    /// none were given: every flight flew its action).
+    flown_cmds: Vec<Option<Command>>,
+    /// Actions and commands given but not yet in effect (response delay), oldest first.
+    delayed: std::collections::VecDeque<(Vec<u8>, Vec<Option<Command>>)>,
     /// Whether flight i's last action changed its track or speed (or their commands).
     changed: Vec<bool>,
     /// Each flight's distance-to-target reduction in the last step, m.
@@ -153,6 +185,7 @@ impl Env {
             acted: Vec::new(),
             terminal: Vec::new(),
             flown: Vec::new(),
+            flown_cmds: Vec::new(),
             delayed: std::collections::VecDeque::new(),
             changed: Vec::new(),
             progress_m: Vec::new(),
@@ -248,26 +281,31 @@ impl Env {
         }
     }
 
-    /// The actions that take effect this step: `actions` after the response delay (none
-    /// yet in effect means "keep"), "direct" for non-responding flights, then the exit
-    /// shield.
-    fn flown_actions_of(&mut self, actions: &[u8]) {
+    /// The actions (and commands) that take effect this step: those given after the
+    /// response delay (none yet in effect means "keep"), "direct" for non-responding
+    /// flights, then the exit shield.
+    fn flown_actions_of(&mut self, actions: &[u8], commands: &[Option<Command>]) {
         let n = self.flights.len();
         self.flown.clear();
+        self.flown_cmds.clear();
         let delay = self.cfg.response_delay_steps();
         if delay == 0 {
             self.flown.extend_from_slice(&actions[..n]);
+            self.flown_cmds.extend_from_slice(commands);
         } else {
-            let mut buf = if self.delayed.len() > delay {
+            let (mut buf, mut cmds) = if self.delayed.len() > delay {
                 self.delayed.pop_front().expect("non-empty")
             } else {
-                Vec::with_capacity(n)
+                (Vec::with_capacity(n), Vec::new())
             };
             buf.clear();
             buf.extend_from_slice(&actions[..n]);
-            self.delayed.push_back(buf);
+            cmds.clear();
+            cmds.extend_from_slice(commands);
+            self.delayed.push_back((buf, cmds));
             if self.delayed.len() > delay {
-                self.flown.extend_from_slice(&self.delayed[0]);
+                self.flown.extend_from_slice(&self.delayed[0].0);
+                self.flown_cmds.extend_from_slice(&self.delayed[0].1);
             } else {
                 self.flown.resize(n, Action::Keep.index());
             }
@@ -275,12 +313,23 @@ impl Env {
         for &i in &self.active_ids {
             if !self.flights[i as usize].responding {
                 self.flown[i as usize] = Action::Direct.index();
+                if let Some(c) = self.flown_cmds.get_mut(i as usize) {
+                    *c = None;
+                }
             }
         }
         if self.cfg.exit_shield {
             let direct = Action::Direct.index();
             for k in 0..self.active_ids.len() {
                 let i = self.active_ids[k] as usize;
+                if let Some(c) = self.flown_cmds.get(i).copied().flatten() {
+                    if self.would_exit_under(i, Action::Keep, Some(c)) {
+                        // The shield's "direct" replaces a command that would leave.
+                        self.flown_cmds[i] = None;
+                        self.flown[i] = direct;
+                    }
+                    continue;
+                }
                 let kept = super::shield::keep_inside(self, i, self.flown[i], [direct]);
                 self.flown[i] = kept.unwrap_or(direct);
             }
@@ -293,11 +342,26 @@ impl Env {
     /// If the episode is over, `actions` is shorter than the flight count, or an action
     /// is not below `NUM_ACTIONS`: these are caller bugs, not user input.
     pub fn step(&mut self, actions: &[u8]) {
+        self.step_commands(actions, &[]);
+    }
+
+    /// Advances one step like [`Env::step`], with `commands[i]`, where given, flown by
+    /// flight i in place of its action: commanded track and speed set directly (speed
+    /// clamped to the flight's range), subject to the response delay like an action.
+    /// `commands` is empty or has one entry per flight.
+    ///
+    /// # Panics
+    /// As [`Env::step`], and if `commands` is neither empty nor one per flight.
+    pub fn step_commands(&mut self, actions: &[u8], commands: &[Option<Command>]) {
         assert!(!self.over, "Env::step after the episode ended; call reset");
         assert!(actions.len() >= self.flights.len(), "one action per flight");
+        assert!(
+            commands.is_empty() || commands.len() == self.flights.len(),
+            "no command or one per flight"
+        );
         let si = self.si;
         let mut acted_count = 0usize;
-        self.flown_actions_of(actions);
+        self.flown_actions_of(actions, commands);
         // Flights that acted last step return to "did not act" unless they act again.
         for &i in &self.acted_ids {
             let i = i as usize;
@@ -317,8 +381,9 @@ impl Env {
             let old_track = f.track_rad;
             let old_speed = f.speed_mps;
             let (old_cmd_track, old_cmd_speed) = (f.cmd_track_rad, f.cmd_speed_mps);
+            let cmd = self.flown_cmds.get(i).copied().flatten();
             let (pos, track, speed, cmd_track, cmd_speed, flown) =
-                advance(f, Action::from_index(a), &si);
+                advance(f, Action::from_index(a), cmd, &si);
             // Under bank dynamics a turn is a command that changes the commanded track;
             // under instant ones the two are the same thing.
             let turned = wrap_pi(cmd_track - old_cmd_track).abs() > TURN_EPS_RAD;
@@ -615,8 +680,12 @@ impl Env {
     /// Whether active flight `i` taking action `a` now would leave the sector in the
     /// next step (without arriving first): the one-step look-ahead of an exit shield.
     pub fn would_exit(&self, i: usize, a: u8) -> bool {
+        self.would_exit_under(i, Action::from_index(a), None)
+    }
+    /// `would_exit` for action `a` or the command `cmd` in its place.
+    fn would_exit_under(&self, i: usize, a: Action, cmd: Option<Command>) -> bool {
         let f = &self.flights[i];
-        let (pos, ..) = advance(f, Action::from_index(a), &self.si);
+        let (pos, ..) = advance(f, a, cmd, &self.si);
         let tol = self.si.tol_m;
         (f.target - pos).norm2() > tol * tol && !self.airspace().contains(pos)
     }

@@ -1,17 +1,18 @@
-//! The realistic-traffic baseline table (docs/results-realistic.md): none / roa / mvp on
-//! the same seeds at each preset, with the loss-of-separation figures the simulator
-//! accumulates (`Env::traffic_stats`) and DEP against `none` on the same scenario.
+//! The realistic-traffic baseline table (docs/results-realistic.md): none / roa / mvp /
+//! mvp_bs on the same seeds at each preset, with the loss-of-separation figures the
+//! simulator accumulates (`Env::traffic_stats`) and DEP against `none` on the same scenario.
 //!
 //! `cargo run --release -p airsep --example realistic_table -- EPISODES PRESET...`
 //! (defaults: 100 episodes; realistic-10/25/50, each plain, +noise and +delay). Extra
-//! `--set`-style overrides after `--set`, e.g. `--set sim.mvp_lookahead_s=120`.
+//! `--set`-style overrides after `--set`, e.g. `--set sim.mvp_lookahead_s=120`. Two
+//! threads, one per half of the presets; the rows do not depend on them.
 
-use airsep::policy::Policy;
-use airsep::policy::mvp::MvpPolicy;
-use airsep::policy::none::NonePolicy;
-use airsep::policy::roa::RoaPolicy;
+use airsep::policy::{Named, Policy, by_name};
 use airsep::run_config::RunConfig;
 use airsep::sim::{Env, LosEvent, los};
+
+/// The columns of the table, by `policy::by_name`; `none` first (the DEP reference).
+const POLICIES: [&str; 4] = ["none", "roa", "mvp", "mvp_bs"];
 
 #[derive(Default)]
 struct Totals {
@@ -33,12 +34,15 @@ struct Totals {
 
 fn fly(env: &mut Env, p: &mut dyn Policy, seed: u64) -> Vec<LosEvent> {
     env.reset(seed).expect("scenario");
-    let mut a = vec![0u8; env.flights().len()];
-    while !env.is_over() {
-        p.act(env, &mut a);
-        env.step(&a);
-    }
+    airsep::eval::fly_episode(env, p, |_, _| {});
     env.traffic_stats().events.clone()
+}
+
+fn rule(name: &str) -> Box<dyn Policy + Send + Sync> {
+    match by_name(name) {
+        Some(Named::Rule(p)) => p,
+        _ => panic!("{name} is no rule policy"),
+    }
 }
 
 fn main() {
@@ -60,23 +64,59 @@ fn main() {
         "| preset | policy | LoS / flight-h | conflict-free % | severity | DEP | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    for preset in &presets {
+    let rows: Vec<(usize, String)> = std::thread::scope(|s| {
+        let halves: Vec<_> = (0..2)
+            .map(|t| {
+                let (presets, sets) = (&presets, &sets);
+                s.spawn(move || {
+                    presets
+                        .iter()
+                        .enumerate()
+                        .skip(t)
+                        .step_by(2)
+                        .map(|(k, p)| {
+                            let rows = preset_rows(p, sets, episodes);
+                            eprintln!("{p} done");
+                            (k, rows)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        halves
+            .into_iter()
+            .flat_map(|h| h.join().expect("table thread"))
+            .collect()
+    });
+    let mut rows = rows;
+    rows.sort_by_key(|&(k, _)| k);
+    for (_, r) in rows {
+        print!("{r}");
+    }
+}
+
+/// The table rows of one preset, one per policy.
+fn preset_rows(preset: &str, sets: &[String], episodes: u64) -> String {
+    use std::fmt::Write;
+    let mut out = String::new();
+    {
         let mut all = airsep::preset::overrides(preset).expect("preset");
         all.extend(sets.iter().cloned());
         let cfg = RunConfig::load(None, &all).expect("config");
         let d_min_m = cfg.sim.min_separation_nm * 1852.0;
         let mut env = Env::new(cfg.sim.clone()).expect("config");
-        let names = ["none", "roa", "mvp"];
+        let names = POLICIES;
+        let mut policies: Vec<_> = names.iter().map(|n| rule(n)).collect();
         let mut totals: Vec<Totals> = names.iter().map(|_| Totals::default()).collect();
         for e in 0..episodes {
             let seed = 1 + e;
-            let none_events = fly(&mut env, &mut NonePolicy, seed);
-            for (k, t) in totals.iter_mut().enumerate() {
-                let events = match k {
-                    0 => fly(&mut env, &mut NonePolicy, seed),
-                    1 => fly(&mut env, &mut RoaPolicy::new(), seed),
-                    _ => fly(&mut env, &mut MvpPolicy::new(), seed),
-                };
+            // `none` flies first: its events are every other column's DEP reference.
+            let mut none_events = Vec::new();
+            for (k, (t, p)) in totals.iter_mut().zip(policies.iter_mut()).enumerate() {
+                let events = fly(&mut env, p.as_mut(), seed);
+                if k == 0 {
+                    none_events.clone_from(&events);
+                }
                 let s = env.traffic_stats();
                 t.episodes += 1;
                 t.free += u32::from(events.is_empty());
@@ -95,7 +135,8 @@ fn main() {
             }
         }
         for (name, t) in names.iter().zip(&totals) {
-            println!(
+            let _ = writeln!(
+                out,
                 "| {preset} | {name} | {:.3} | {:.1} | {:.3} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |",
                 t.events as f64 / t.hours,
                 100.0 * t.free as f64 / t.episodes as f64,
@@ -116,4 +157,5 @@ fn main() {
             );
         }
     }
+    out
 }

@@ -171,6 +171,9 @@ pub struct SimConfig {
     pub mvp_margin: Option<f64>,
     /// MVP holds a resolution until the pair is past CPA, then flies direct (default false).
     pub mvp_hold_until_cpa: Option<bool>,
+    /// `mvp_bs`'s conflict look-ahead, s, where its best differs from mvp's (default:
+    /// `mvp_lookahead_s`).
+    pub mvp_bs_lookahead_s: Option<f64>,
 }
 
 /// How commands become motion (docs/model.md, Realistic traffic).
@@ -232,6 +235,7 @@ impl Default for SimConfig {
             mvp_rpz_nm: None,
             mvp_margin: None,
             mvp_hold_until_cpa: None,
+            mvp_bs_lookahead_s: None,
         }
     }
 }
@@ -512,6 +516,12 @@ impl SimConfig {
         opt(
             "mvp_lookahead_s",
             self.mvp_lookahead_s,
+            |x| x > 0.0,
+            "a finite number > 0",
+        )?;
+        opt(
+            "mvp_bs_lookahead_s",
+            self.mvp_bs_lookahead_s,
             |x| x > 0.0,
             "a finite number > 0",
         )?;

@@ -127,6 +127,16 @@ impl Serialize for EvalReport {
 /// with its difference to the first, a row per [`Report::Thesis`] column, then the action
 /// distribution.
 pub fn format_table(reports: &[EvalReport]) -> String {
+    let traffic = reports
+        .first()
+        .map(|r| format!("{} flights", r.flights))
+        .unwrap_or_default();
+    format_table_with(reports, &traffic)
+}
+
+/// [`format_table`] with the header's description of the traffic given (`traffic`
+/// replaces "N flights", which continuous traffic does not have).
+pub fn format_table_with(reports: &[EvalReport], traffic: &str) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let Some(first) = reports.first() else {
@@ -134,11 +144,10 @@ pub fn format_table(reports: &[EvalReport]) -> String {
     };
     let _ = writeln!(
         s,
-        "{} episodes, seeds {}..{}, {} flights",
+        "{} episodes, seeds {}..{}, {traffic}",
         first.episodes(),
         first.seed,
         first.seed + first.episodes() as u64 - 1,
-        first.flights
     );
     let _ = write!(s, "{:<24}", "metric");
     for (k, r) in reports.iter().enumerate() {

@@ -104,13 +104,22 @@ impl MvpCore {
     /// Readies the step: neighbour lists, and the held resolutions cleared at an
     /// episode's start. Returns the settings in force.
     pub(crate) fn prepare(&mut self, env: &Env) -> Effective {
+        self.prepare_with(env, None)
+    }
+
+    /// `prepare` with the look-ahead replaced by `look_ahead_s` where given.
+    pub(crate) fn prepare_with(&mut self, env: &Env, look_ahead_s: Option<f64>) -> Effective {
         self.nb.build(env);
         let n = env.flights().len();
         if env.step_count() == 0 || self.held.len() != n {
             self.held.iter_mut().for_each(Vec::clear);
             self.held.resize_with(n, Vec::new);
         }
-        self.effective(env)
+        let mut e = self.effective(env);
+        if let Some(t) = look_ahead_s {
+            e.look_ahead_s = t;
+        }
+        e
     }
 
     fn effective(&self, env: &Env) -> Effective {

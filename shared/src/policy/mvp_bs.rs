@@ -55,7 +55,8 @@ impl Policy for MvpBsPolicy {
     }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
-        let e = self.core.prepare(env);
+        // `mvp_bs` may have its own look-ahead (its best in the sweep differs from mvp's).
+        let e = self.core.prepare_with(env, env.config().mvp_bs_lookahead_s);
         let n = env.flights().len();
         if env.step_count() == 0 || self.cruise_mps.len() != n {
             self.cruise_mps.clear();

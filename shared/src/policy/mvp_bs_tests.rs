@@ -92,14 +92,20 @@ fn a_command_sets_the_commands_with_speed_clamped_and_the_delay_applied() {
     let f = env.flights()[0];
     assert_eq!(f.cmd_track_rad, 0.3);
     assert_eq!(f.cmd_speed_mps, env.si().v_max_mps);
-    assert!(f.track_rad > 0.0 && f.track_rad < 0.3, "turns at a finite rate");
+    assert!(
+        f.track_rad > 0.0 && f.track_rad < 0.3,
+        "turns at a finite rate"
+    );
     assert_eq!(env.metrics().turns, 1);
 }
 
 #[test]
 fn refused_under_instant_turns_naming_the_policy_and_the_field() {
     let p = MvpBsPolicy::new();
-    let e = p.check_config(&SimConfig::default()).unwrap_err().to_string();
+    let e = p
+        .check_config(&SimConfig::default())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("mvp_bs") && e.contains("sim.dynamics"), "{e}");
     assert!(p.check_config(&bank_cfg(10)).is_ok());
 }

@@ -119,3 +119,44 @@ fn eval_and_render_fly_every_preset_and_refuse_unknown_ones() {
     ]));
     assert!(e.contains("bank_deg"), "{e}");
 }
+
+#[test]
+fn mvp_bs_flies_by_name_in_bank_dynamics_and_is_refused_under_instant_turns() {
+    let out = ok(bin("airsep-learner").args([
+        "eval",
+        "--preset",
+        "realistic-10",
+        "--policy",
+        "mvp,mvp_bs",
+        "--episodes",
+        "1",
+        "--set",
+        "sim.duration_min=5",
+    ]));
+    // Continuous traffic has no fixed flight count: the header names density and duration.
+    let header = out.lines().next().unwrap_or_default();
+    assert!(
+        header.contains("10 flights per 10,000 NM^2") && header.contains("5 min"),
+        "{out}"
+    );
+    assert!(out.contains("mvp_bs"), "{out}");
+    let thesis = ok(bin("airsep-learner").args(["eval", "--policy", "none", "--episodes", "1"]));
+    assert!(
+        thesis.starts_with("1 episodes, seeds 1..1, 10 flights\n"),
+        "{thesis}"
+    );
+    for cmd in ["eval", "simulate"] {
+        let mut c = bin("airsep-learner");
+        c.args([cmd, "--policy", "mvp_bs"]);
+        if cmd == "eval" {
+            c.args(["--episodes", "1"]);
+        } else {
+            c.args(["--seed", "1"]);
+        }
+        let e = fails(&mut c);
+        assert!(
+            e.contains("mvp_bs") && e.contains("sim.dynamics"),
+            "{cmd}: {e}"
+        );
+    }
+}

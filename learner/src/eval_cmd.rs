@@ -16,8 +16,9 @@ use crate::progress::Progress;
 /// Flags of `eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Policies to compare, in columns: none, roa, mvp, dqn (repeat or comma-separate); a
-    /// `+shield` suffix (e.g. dqn+shield) flies it behind the exit shield.
+    /// Policies to compare, in columns: none, roa, mvp, mvp_bs (bank dynamics only), dqn
+    /// (repeat or comma-separate); a `+shield` suffix (e.g. dqn+shield) flies it behind the
+    /// exit shield.
     #[arg(long, value_delimiter = ',', required = true)]
     pub policy: Vec<String>,
     /// Checkpoint file of the dqn policy.

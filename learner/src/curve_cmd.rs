@@ -103,6 +103,7 @@ pub fn run(a: CurveArgs) -> Result<()> {
         let mut layout = None;
         for _ in 0..threads {
             let (p, l) = policies::make_for_model(name, ckpt)?;
+            p.check_config(&cfg.sim).context("--baseline")?;
             layout = l;
             copies.push(p);
         }

@@ -275,6 +275,9 @@ fn run(args: &Args) -> Result<ExitCode> {
 
     let incarnation = next_incarnation(&root.join("actors"), args.id)?;
     let mut actor = Actor::for_run(&cfg, args.id, envs, incarnation << 40)?;
+    // The curriculum's clock: this actor's steps times the actor count, the same run
+    // env-step estimate as the epsilon schedule's.
+    actor.set_step_scale(u64::from(args.num_actors));
     let mut rng = ChaCha8Rng::seed_from_u64(
         cfg.seed ^ (u64::from(args.id) << 32) ^ incarnation.rotate_left(17),
     );

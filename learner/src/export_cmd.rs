@@ -42,6 +42,7 @@ pub fn run(a: ExportArgs) -> Result<()> {
         layout: s.layout.clone(),
         net: s.agent.policy_net()?.into_owned(),
         provenance,
+        levers: s.config.train.levers(),
     };
     let bytes = checkpoint::encode(Kind::Model, &m);
     checkpoint::write_atomic(&a.out, &bytes)

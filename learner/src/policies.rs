@@ -48,11 +48,14 @@ pub fn make_for_model(
                 "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner train` or a \
                  model file), or the shipped models/airsep-dqn.bin (or $AIRSEP_MODEL)",
             )?;
-            let (net, l) = airsep::checkpoint::load_policy(path)
+            let m = airsep::checkpoint::load_policy_with_levers(path)
                 .with_context(|| format!("loading the dqn policy from {}", path.display()))?;
-            layout = Some(l);
-            let p = DqnPolicy::new(net, l.dim()).with_context(|| path.display().to_string())?;
-            Box::new(if shield { p.with_exit_shield() } else { p })
+            layout = Some(m.layout);
+            let p = DqnPolicy::new(m.net, m.layout.dim())
+                .with_context(|| path.display().to_string())?;
+            // The levers it was trained with (residual base, shield) fly with it.
+            let p = if shield { p.with_exit_shield() } else { p };
+            Box::new(p.with_levers(m.levers))
         }
         None => bail!(
             "--policy `{name}`: expected one of {}, each optionally with `{SHIELD_SUFFIX}`",

@@ -15,7 +15,7 @@ use pyo3::types::{PyDict, PyString};
 
 use crate::config::{run_config, type_name};
 use crate::input::read_actions;
-use crate::policies::{BoxedPolicy, by_name, dqn, model_net};
+use crate::policies::{BoxedPolicy, by_name};
 
 /// Flies `episodes` episodes on seeds `seed, seed+1, ...` with `policy` and returns the
 /// report `airsep-learner eval --json` writes for it, as JSON text.
@@ -95,8 +95,8 @@ fn built_in(
                 crate::policies::POLICY_NAMES.join(", ")
             )));
         }
-        let (net, l) = model_net(&path)?;
-        (dqn(net, l, false)?, Some(l), "dqn".to_string())
+        let (p, l) = crate::policies::model_policy(&path, false)?;
+        (p, Some(l), "dqn".to_string())
     };
     if let Some(l) = layout {
         cfg.sim.obs_layout = l;

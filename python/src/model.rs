@@ -7,7 +7,7 @@
 
 use std::path::PathBuf;
 
-use airsep::checkpoint::{CheckpointError, Kind, ModelFile, encode, read, write_atomic};
+use airsep::checkpoint::{CheckpointError, Kind, ModelFile, encode, write_atomic};
 use airsep::nn::Mlp;
 use airsep::obs::ObsLayout;
 use airsep::sim::NUM_ACTIONS;
@@ -24,7 +24,7 @@ use crate::policies::{SHIPPED_MODEL, model_net};
 /// ("model" or "checkpoint") and `provenance` (model files; None for checkpoints).
 #[pyfunction]
 pub fn load_model<'py>(py: Python<'py>, path: PathBuf) -> PyResult<Bound<'py, PyDict>> {
-    let (net, layout, kind, provenance) = match read::<ModelFile>(&path, Kind::Model) {
+    let (net, layout, kind, provenance) = match ModelFile::read(&path) {
         Ok(m) => {
             let layout = ObsLayout::from_name(&m.layout).ok_or_else(|| {
                 PyValueError::new_err(format!(
@@ -142,11 +142,7 @@ pub fn save_model(
         )));
     }
     let net = Mlp::from_params(&sizes, params).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let file = ModelFile {
-        layout: l.name().to_string(),
-        net,
-        provenance: provenance.to_string(),
-    };
+    let file = ModelFile::new(l.name().to_string(), net, provenance.to_string());
     write_atomic(&path, &encode(Kind::Model, &file))
         .map_err(|e| PyValueError::new_err(e.to_string()))
 }

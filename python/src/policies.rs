@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use airsep::checkpoint::{Kind, ModelFile, decode, load_policy};
+use airsep::checkpoint::{ModelFile, load_policy, load_policy_with_levers};
 use airsep::nn::Mlp;
 use airsep::obs::ObsLayout;
 use airsep::policy::{Named, Policy, SHIELD_SUFFIX, dqn::DqnPolicy};
@@ -24,7 +24,7 @@ pub fn shipped_net() -> PyResult<(Mlp, ObsLayout)> {
     if let Some(p) = std::env::var_os("AIRSEP_MODEL") {
         return model_net(Path::new(&p));
     }
-    let m: ModelFile = decode(SHIPPED_MODEL, Kind::Model, "shipped airsep-dqn.bin")
+    let m = ModelFile::from_bytes(SHIPPED_MODEL, "shipped airsep-dqn.bin")
         .map_err(|e| PyValueError::new_err(e.to_string()))?;
     let layout = ObsLayout::from_name(&m.layout)
         .ok_or_else(|| PyValueError::new_err("shipped model: unknown layout"))?;
@@ -45,10 +45,11 @@ pub fn by_name(
     let p: BoxedPolicy = match airsep::policy::by_name(name) {
         Some(Named::Rule(p)) => p,
         Some(Named::Dqn { shield }) => {
-            let (net, layout) = match checkpoint {
-                Some(p) => model_net(p)?,
-                None => shipped_net()?,
-            };
+            if let Some(p) = checkpoint {
+                let (policy, layout) = model_policy(p, shield)?;
+                return Ok((policy, Some(layout)));
+            }
+            let (net, layout) = shipped_net()?;
             return Ok((dqn(net, layout, shield)?, Some(layout)));
         }
         None => {
@@ -60,6 +61,16 @@ pub fn by_name(
         }
     };
     Ok((p, None))
+}
+
+/// The DQN policy of the model file or checkpoint at `path`, flown with the levers it
+/// was trained with (residual base, shield); and the layout it reads.
+pub fn model_policy(path: &Path, shield: bool) -> PyResult<(BoxedPolicy, ObsLayout)> {
+    let m = load_policy_with_levers(path).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let p =
+        DqnPolicy::new(m.net, m.layout.dim()).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let p = if shield { p.with_exit_shield() } else { p };
+    Ok((Box::new(p.with_levers(m.levers)), m.layout))
 }
 
 /// The greedy DQN policy of `net`, which must read `layout`.

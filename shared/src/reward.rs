@@ -65,9 +65,51 @@ pub fn workload_penalty(k: &RewardConfig, changed: bool) -> f64 {
     if changed { k.k_workload } else { 0.0 }
 }
 
+/// The reward with its per-step terms expressed per flight-hour (`train.reward_per_hour`,
+/// docs/model.md, Levers for dense traffic): the track bonus, the alert and conflict
+/// penalties and the progress term accrue every step a flight flies, so each is scaled
+/// by `dt_s / 3600` and then sums over a flight to its weight times the hours it spent
+/// in that state (hours inside d_min for `k_conflict`, at full closing speed for
+/// `k_progress`), whatever the step length. The arrival bonus, exit penalty and workload
+/// penalty are per event and stay as they are.
+pub fn per_flight_hour(k: &RewardConfig, dt_s: f64) -> RewardConfig {
+    let hours_per_step = dt_s / 3600.0;
+    RewardConfig {
+        k_track: k.k_track * hours_per_step,
+        k_alert: k.k_alert * hours_per_step,
+        k_conflict: k.k_conflict * hours_per_step,
+        k_progress: k.k_progress * hours_per_step,
+        ..k.clone()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn per_hour_terms_sum_to_weight_times_hours_whatever_the_step() {
+        let k = RewardConfig {
+            k_progress: 0.5,
+            k_workload: 0.2,
+            ..RewardConfig::default()
+        };
+        // Half an hour inside d_min at 1 NM (of 5), on track: flown with 5 s and 1 s steps.
+        for dt_s in [5.0, 1.0] {
+            let h = per_flight_hour(&k, dt_s);
+            let steps = (1800.0 / dt_s) as usize;
+            let ret: f64 = (0..steps)
+                .map(|_| step_reward(&h, 0.0, 1.0, 5.0, 15.0, false))
+                .sum();
+            let want = 0.5 * (k.k_track - k.k_alert * (14.0 / 15.0) - k.k_conflict * 0.8);
+            assert!((ret - want).abs() < 1e-9, "dt {dt_s}: {ret} vs {want}");
+            // Events are not rates.
+            assert_eq!(shaping_reward(&h, 0.0, true, false), k.k_arrive);
+            assert_eq!(shaping_reward(&h, 0.0, false, true), -k.k_exit);
+            assert_eq!(workload_penalty(&h, true), k.k_workload);
+            assert!((shaping_reward(&h, 1.0, false, false) - 0.5 * dt_s / 3600.0).abs() < 1e-15);
+        }
+    }
 
     fn r(d: f64) -> f64 {
         step_reward(&RewardConfig::thesis(), 0.0, d, 5.0, 15.0, false)

@@ -46,6 +46,40 @@ pub struct TrainConfig {
     /// portable), `avx512`, `avx2` or `portable`. AVX-512 and AVX2 give the same
     /// bits; `portable` (nalgebra) rounds differently.
     pub kernel: crate::nn::Kernel,
+    /// Residual policy (docs/model.md, Levers for dense traffic): `none` (default) or
+    /// `mvp`, under which the network's action 0 flies MVP's action.
+    pub residual: crate::policy::residual::Residual,
+    /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
+    /// `los` (exit, and no action that creates a loss of separation within
+    /// `shield_horizon_s` that keeping would not). `exit_shield = true` with
+    /// `shield = "none"` means `exit`.
+    pub shield: crate::policy::shield::ShieldMode,
+    /// Look-ahead of the LoS shield, s (default 60).
+    pub shield_horizon_s: f64,
+    /// Express the per-step reward terms per flight-hour (docs/model.md, Levers for
+    /// dense traffic). Default false.
+    pub reward_per_hour: bool,
+    /// Densities (flights per 10,000 NM^2) the training simulators fly in turn, under
+    /// continuous traffic; empty (default): `sim.density` throughout.
+    pub curriculum: Vec<f64>,
+    /// Run env steps at which the curriculum moves to its next density: one fewer than
+    /// `curriculum`, increasing.
+    pub curriculum_steps: Vec<u64>,
+}
+
+impl TrainConfig {
+    /// The acting levers of this run (the alias `exit_shield` folded into `shield`).
+    pub fn levers(&self) -> crate::policy::dqn::DqnLevers {
+        let mut levers = crate::policy::dqn::DqnLevers {
+            residual: self.residual,
+            shield: self.shield,
+            shield_horizon_s: self.shield_horizon_s,
+        };
+        if self.exit_shield {
+            levers = levers.with_exit_shield();
+        }
+        levers
+    }
 }
 
 impl Default for TrainConfig {
@@ -63,6 +97,12 @@ impl Default for TrainConfig {
             exit_shield: false,
             learner_threads: 1,
             kernel: crate::nn::Kernel::Auto,
+            residual: crate::policy::residual::Residual::None,
+            shield: crate::policy::shield::ShieldMode::None,
+            shield_horizon_s: 60.0,
+            reward_per_hour: false,
+            curriculum: Vec::new(),
+            curriculum_steps: Vec::new(),
         }
     }
 }
@@ -226,6 +266,45 @@ impl RunConfig {
         }
         if t.learner_threads == 0 || t.learner_threads > 256 {
             return bad("learner_threads", "between 1 and 256");
+        }
+        if !(t.shield_horizon_s.is_finite() && t.shield_horizon_s > 0.0) {
+            return bad("shield_horizon_s", "a number of seconds > 0");
+        }
+        if !t.curriculum.is_empty() {
+            if self.sim.traffic.unwrap_or_default() != crate::config::Traffic::Continuous {
+                return bad(
+                    "curriculum",
+                    "empty unless sim.traffic = \"continuous\" (the curriculum sets sim.density)",
+                );
+            }
+            if t.curriculum_steps.len() + 1 != t.curriculum.len() {
+                return bad(
+                    "curriculum_steps",
+                    &format!(
+                        "one fewer entry than train.curriculum ({} densities, so {} switch steps), got {}",
+                        t.curriculum.len(),
+                        t.curriculum.len() - 1,
+                        t.curriculum_steps.len()
+                    ),
+                );
+            }
+            if t.curriculum_steps.windows(2).any(|w| w[0] >= w[1]) {
+                return bad("curriculum_steps", "strictly increasing env-step counts");
+            }
+            for &d in &t.curriculum {
+                let sim = crate::config::SimConfig {
+                    density: Some(d),
+                    ..self.sim.clone()
+                };
+                if let Err(e) = sim.validate() {
+                    return bad(
+                        "curriculum",
+                        &format!("densities the simulator accepts: {d}: {e}"),
+                    );
+                }
+            }
+        } else if !t.curriculum_steps.is_empty() {
+            return bad("curriculum_steps", "empty when train.curriculum is empty");
         }
         if !t.kernel.available() {
             let have: Vec<&str> = crate::nn::Kernel::available_kernels()
@@ -522,5 +601,60 @@ mod tests {
         assert_eq!(d[0].field, "sim.dt_s");
         assert!(describe_differences(&d).contains("sim.dt_s = 5"), "{d:?}");
         assert!(base.shared_differences(&budget).is_empty());
+    }
+
+    #[test]
+    fn the_levers_are_off_by_default_and_bad_values_name_their_field() {
+        use crate::policy::residual::Residual;
+        use crate::policy::shield::ShieldMode;
+        let base = RunConfig::default();
+        assert_eq!(
+            base.train.levers(),
+            crate::policy::dqn::DqnLevers::default()
+        );
+        let set = |kv: &[&str]| {
+            let v: Vec<String> = kv.iter().map(|s| s.to_string()).collect();
+            RunConfig::load(None, &v)
+        };
+        // The old flag is an alias of shield = "exit".
+        let old = set(&["train.exit_shield=true"]).unwrap();
+        assert_eq!(old.train.levers().shield, ShieldMode::Exit);
+        let c = set(&["train.residual=mvp", "train.shield=los"]).unwrap();
+        let l = c.train.levers();
+        assert_eq!((l.residual, l.shield), (Residual::Mvp, ShieldMode::Los));
+        for (kv, field) in [
+            (&["train.residual=roa"][..], "train.residual"),
+            (&["train.shield=wall"], "train.shield"),
+            (&["train.shield_horizon_s=0"], "train.shield_horizon_s"),
+            (
+                &[
+                    "train.curriculum=[5.0, 10.0]",
+                    "train.curriculum_steps=[100]",
+                ],
+                "train.curriculum",
+            ),
+            (
+                &["sim.traffic=continuous", "train.curriculum=[5.0, 10.0]"],
+                "train.curriculum_steps",
+            ),
+            (
+                &[
+                    "sim.traffic=continuous",
+                    "train.curriculum=[5.0, 10.0, 20.0]",
+                    "train.curriculum_steps=[100, 100]",
+                ],
+                "train.curriculum_steps",
+            ),
+            (&["train.curriculum_steps=[100]"], "train.curriculum_steps"),
+        ] {
+            let e = set(kv).unwrap_err().to_string();
+            assert!(e.contains(field), "{kv:?}: {e}");
+        }
+        set(&[
+            "sim.traffic=continuous",
+            "train.curriculum=[5.0, 10.0]",
+            "train.curriculum_steps=[100]",
+        ])
+        .unwrap();
     }
 }

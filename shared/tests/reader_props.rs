@@ -185,6 +185,7 @@ proptest! {
             layout: "thesis35".into(),
             net: state.agent.online().clone(),
             provenance: "prop".into(),
+            levers: Default::default(),
         };
         let bytes = apply(&checkpoint::encode(Kind::Model, &model), &edits);
         check_checkpoint(&bytes)?;

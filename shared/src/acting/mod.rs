@@ -6,19 +6,26 @@
 //! its learner as the sink; an actor process drives one with `train.envs_per_actor`
 //! simulators and the iceoryx2 loaned slice as the sink (see docs/architecture.md).
 
+pub mod curriculum;
 pub mod explore;
 pub mod qnet;
+
+use std::collections::VecDeque;
 
 use rand::Rng;
 
 use crate::dqn::{Batch, DqnError, Transition};
 use crate::metrics::EpisodeMetrics;
+use crate::policy::dqn::{DqnLevers, LeverState};
+use crate::policy::residual::Residual;
 use crate::policy::roa::RoaPolicy;
-use crate::policy::{NUM_ACTIONS, Policy, shield};
+use crate::policy::shield::ShieldMode;
+use crate::policy::{NUM_ACTIONS, Policy};
 use crate::rollout::{Returns, Rollout};
 use crate::run_config::RunConfig;
 use crate::sim::ScenarioError;
 
+pub use curriculum::{Curriculum, training_sim};
 pub use qnet::{PolicyNet, QNetwork};
 
 /// Where an actor's output goes: the learner's replay (inline) or shared memory.
@@ -74,7 +81,6 @@ pub struct StepSummary {
 #[derive(Debug)]
 pub struct Actor {
     rollouts: Vec<Rollout>,
-    exit_shield: bool,
     prioritized: bool,
     roa: RoaPolicy,
     /// (simulator, flight) of each row of the step's batch.
@@ -86,6 +92,31 @@ pub struct Actor {
     priorities: Vec<f32>,
     ended: Vec<(usize, EpisodeMetrics)>,
     env_steps: u64,
+    /// Residual base and shield of each simulator (`train.residual`, `train.shield`).
+    levers: Vec<LeverState>,
+    /// The simulator action of each row of the step's batch (its network action is in
+    /// `chosen`).
+    flown: Vec<u8>,
+    /// Residual mode, per simulator and flight: the network actions of the steps whose
+    /// transitions the n-step accumulators still hold, oldest first, so that each
+    /// transition records the network's action and not MVP's.
+    net_actions: Vec<Vec<VecDeque<u8>>>,
+    /// The curriculum and what a simulator is rebuilt from when it changes density.
+    curriculum: Option<CurriculumState>,
+}
+
+/// How an actor's simulators are rebuilt at a new density.
+#[derive(Debug, Clone)]
+struct CurriculumState {
+    schedule: Curriculum,
+    config: RunConfig,
+    /// The scenario stream of each simulator.
+    streams: Vec<u32>,
+    /// The run's env steps when this actor started (inline training's resumed count).
+    step_base: u64,
+    /// Run env steps per step of this actor: 1 inline, the actor count for an actor
+    /// process (the estimate its epsilon schedule uses too).
+    step_scale: u64,
 }
 
 impl Actor {
@@ -99,7 +130,6 @@ impl Actor {
         );
         Self {
             rollouts,
-            exit_shield,
             prioritized,
             roa: RoaPolicy::new(),
             rows: Vec::new(),
@@ -109,7 +139,66 @@ impl Actor {
             priorities: Vec::new(),
             ended: Vec::new(),
             env_steps: 0,
+            levers: Vec::new(),
+            flown: Vec::new(),
+            net_actions: Vec::new(),
+            curriculum: None,
         }
+        .with_levers(if exit_shield {
+            DqnLevers::default().with_exit_shield()
+        } else {
+            DqnLevers::default()
+        })
+    }
+
+    /// The same actor flying `levers` (residual base, shield) in every simulator.
+    pub fn with_levers(mut self, levers: DqnLevers) -> Self {
+        self.levers = (0..self.rollouts.len())
+            .map(|_| LeverState::new(levers))
+            .collect();
+        self.net_actions = if levers.residual == Residual::Mvp {
+            vec![Vec::new(); self.rollouts.len()]
+        } else {
+            Vec::new()
+        };
+        self
+    }
+
+    /// The same actor configured as `config`'s `[train]` asks: its levers and, with
+    /// `train.curriculum`, simulators that change density between episodes as the run's
+    /// env steps pass. `streams` are the simulators' scenario streams; `step_base` the
+    /// run's env steps already taken (a resumed inline run).
+    pub fn configured(self, config: &RunConfig, streams: Vec<u32>, step_base: u64) -> Self {
+        assert_eq!(
+            streams.len(),
+            self.rollouts.len(),
+            "one stream per simulator"
+        );
+        let mut actor = self.with_levers(config.train.levers());
+        actor.curriculum = Curriculum::of(&config.train).map(|schedule| CurriculumState {
+            schedule,
+            config: config.clone(),
+            streams,
+            step_base,
+            step_scale: 1,
+        });
+        actor
+    }
+
+    /// Sets how many run env steps one step of this actor stands for (an actor
+    /// process: the number of actors), for the curriculum.
+    pub fn set_step_scale(&mut self, scale: u64) {
+        if let Some(c) = &mut self.curriculum {
+            c.step_scale = scale.max(1);
+        }
+    }
+
+    /// The run's env steps as this actor counts them (the curriculum's clock).
+    pub fn run_env_steps(&self) -> u64 {
+        self.curriculum.as_ref().map_or(self.env_steps, |c| {
+            c.step_base
+                .saturating_add(self.env_steps.saturating_mul(c.step_scale))
+        })
     }
 
     /// Actor `actor_id` of a run with `envs` simulators, starting at episode
@@ -121,22 +210,20 @@ impl Actor {
         envs: usize,
         first_episode: u64,
     ) -> Result<Self, ScenarioError> {
-        let rollouts = (0..envs)
-            .map(|k| {
+        let streams: Vec<u32> = (0..envs).map(|k| actor_id * 1024 + k as u32).collect();
+        let rollouts = streams
+            .iter()
+            .map(|&stream| {
                 Rollout::new(
-                    config.sim.clone(),
+                    training_sim(config, 0),
                     Returns::of(&config.dqn),
                     config.seed,
-                    actor_id * 1024 + k as u32,
+                    stream,
                     first_episode,
                 )
             })
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self::new(
-            rollouts,
-            config.train.exit_shield,
-            config.dqn.prioritized,
-        ))
+        Ok(Self::new(rollouts, false, config.dqn.prioritized).configured(config, streams, 0))
     }
 
     /// The simulators with their episodes in flight.
@@ -174,8 +261,20 @@ impl Actor {
         let mut push_err = None;
         let mut row = 0;
         for (env_index, rollout) in self.rollouts.iter_mut().enumerate() {
+            let explore = matches!(behaviour, Behaviour::Explore { .. });
+            let mut net_actions = self.net_actions.get_mut(env_index);
+            if let Some(queues) = net_actions.as_deref_mut() {
+                queues.resize_with(rollout.env().flights().len(), VecDeque::new);
+                if explore {
+                    for (k, &(e, flight)) in self.rows.iter().enumerate() {
+                        if e == env_index {
+                            queues[flight].push_back(self.chosen[k]);
+                        }
+                    }
+                }
+            }
             let (rows, chosen, roa, pending) =
-                (&self.rows, &self.chosen, &mut self.roa, &mut self.pending);
+                (&self.rows, &self.flown, &mut self.roa, &mut self.pending);
             let choose = |env: &crate::sim::Env, actions: &mut [u8]| match behaviour {
                 Behaviour::RulesOfTheAir => roa.act(env, actions),
                 Behaviour::Explore { .. } => {
@@ -191,15 +290,28 @@ impl Actor {
                 }
             };
             let ended = rollout.step(choose, |t| {
-                if let Err(e) = pending.push(&t.transition) {
+                let mut transition = t.transition;
+                // Rules-of-the-Air steps queue nothing: their action is the one flown.
+                if let Some(net) = net_actions
+                    .as_deref_mut()
+                    .and_then(|q| q.get_mut(t.flight))
+                    .and_then(VecDeque::pop_front)
+                {
+                    transition.action = net;
+                }
+                if let Err(e) = pending.push(&transition) {
                     push_err.get_or_insert(e);
                 }
             })?;
             self.env_steps += 1;
             if let Some(metrics) = ended {
                 self.ended.push((env_index, metrics));
+                if let Some(queues) = self.net_actions.get_mut(env_index) {
+                    queues.iter_mut().for_each(VecDeque::clear);
+                }
             }
         }
+        self.follow_curriculum()?;
         if let Some(e) = push_err {
             return Err(e.into());
         }
@@ -227,9 +339,37 @@ impl Actor {
         })
     }
 
+    /// Rebuilds every simulator that just started an episode at a density other than
+    /// the curriculum's for the run's env steps now; the episode it had started (not yet
+    /// flown) starts again at the new density.
+    fn follow_curriculum(&mut self) -> Result<(), ScenarioError> {
+        let Some(c) = &self.curriculum else {
+            return Ok(());
+        };
+        let density = c.schedule.density_at(self.run_env_steps());
+        for (k, rollout) in self.rollouts.iter_mut().enumerate() {
+            let env = rollout.env();
+            if env.step_count() != 0 || env.config().density() == density {
+                continue;
+            }
+            let mut sim = training_sim(&c.config, 0);
+            sim.density = Some(density);
+            *rollout = Rollout::new(
+                sim,
+                Returns::of(&c.config.dqn),
+                c.config.seed,
+                c.streams[k],
+                rollout.episode(),
+            )?;
+        }
+        Ok(())
+    }
+
     /// Gathers every simulator's active flights, takes one forward pass and explores;
-    /// behind the shield, an action that would leave the sector gives way to the
-    /// best-valued one that stays (the transition records the action flown).
+    /// behind the shield, an action that would leave the sector (or, under the LoS
+    /// shield, create a loss of separation) gives way to the best-valued one that does
+    /// not (the transition records the network's action the shield let through), and a
+    /// residual network's action 0 becomes MVP's.
     fn explore<N: QNetwork + ?Sized, R: Rng + ?Sized>(
         &mut self,
         net: &mut N,
@@ -240,6 +380,7 @@ impl Actor {
         self.obs_batch.clear();
         for (env_index, rollout) in self.rollouts.iter().enumerate() {
             let env = rollout.env();
+            self.levers[env_index].prepare(env);
             for (flight, f) in env.flights().iter().enumerate() {
                 if f.is_active() {
                     self.rows.push((env_index, flight));
@@ -250,17 +391,23 @@ impl Actor {
         let n = self.rows.len();
         self.chosen.clear();
         self.chosen.resize(n, 0);
+        self.flown.clear();
         if n == 0 {
             return Ok(());
         }
         let q = net.q_values(&self.obs_batch, n)?;
         explore::epsilon_greedy(q, epsilon, rng, &mut self.chosen);
-        if self.exit_shield {
+        if self.levers[0].levers().shield != ShieldMode::None {
             for (k, &(env_index, flight)) in self.rows.iter().enumerate() {
                 let env = self.rollouts[env_index].env();
                 let values = &q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
-                self.chosen[k] = shield::keep_inside_by_value(env, flight, self.chosen[k], values);
+                self.chosen[k] =
+                    self.levers[env_index].shielded(env, flight, self.chosen[k], values);
             }
+        }
+        for (k, &(env_index, flight)) in self.rows.iter().enumerate() {
+            self.flown
+                .push(self.levers[env_index].flown(flight, self.chosen[k]));
         }
         Ok(())
     }

@@ -267,3 +267,146 @@ fn n_step_horizons_fill_up_and_episodes_are_reported_when_they_end() {
         assert_eq!(done as usize, SimConfig::default().flights);
     }
 }
+
+#[test]
+fn a_residual_actor_that_always_keeps_flies_mvps_episode_and_stores_its_own_action() {
+    let mut config = RunConfig {
+        seed: 4,
+        ..RunConfig::default()
+    };
+    config.train.residual = crate::policy::residual::Residual::Mvp;
+    // n-step transitions leave the accumulators late: each must still carry its own
+    // step's network action.
+    config.dqn.n_step = 3;
+    let mut actor = Actor::for_run(&config, 2, 1, 0).unwrap();
+    let seed = actor.rollouts()[0].in_flight().seed;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sink = Recorder::default();
+    while sink.episodes.is_empty() {
+        actor
+            .step(&mut FixedNet::new(0), explore(0.0), &mut rng, &mut sink)
+            .unwrap();
+    }
+    let mut env = crate::sim::Env::new(config.sim.clone()).unwrap();
+    env.reset(seed).unwrap();
+    let mut mvp = crate::policy::mvp::MvpPolicy::new();
+    crate::eval::fly_episode(&mut env, &mut mvp, |_, _| {});
+    assert_eq!(sink.episodes[0].2, *env.metrics(), "MVP's episode");
+    assert!(env.metrics().turns > 0, "in which MVP manoeuvred");
+    assert!(sink.actions.iter().all(|&a| a == 0), "the network chose 0");
+    // A correction is its own action, stored as such.
+    let mut actor = Actor::for_run(&config, 2, 1, 0).unwrap();
+    let mut sink = Recorder::default();
+    for _ in 0..5 {
+        actor
+            .step(&mut FixedNet::new(9), explore(0.0), &mut rng, &mut sink)
+            .unwrap();
+    }
+    assert!(!sink.actions.is_empty() && sink.actions.iter().all(|&a| a == 9));
+}
+
+#[test]
+fn exploring_behind_the_los_shield_never_flies_an_action_that_creates_a_loss() {
+    // Dense traffic (realistic-25, 10-minute episodes); every step every flight
+    // prefers the same action, a different one each step. Wherever the preferred
+    // action creates a loss of separation keeping would not, another is flown and
+    // recorded.
+    let mut set = crate::preset::overrides("realistic-25").unwrap();
+    set.extend(["sim.duration_min=10.0", "train.shield=los"].map(String::from));
+    let config = RunConfig::load(None, &set).unwrap();
+    let mut actor = Actor::for_run(&config, 0, 1, 0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sink = Recorder::default();
+    let mut check = crate::policy::shield::LosShield::new(config.train.shield_horizon_s);
+    let (mut vetoes, mut steps) = (0, 0u8);
+    while sink.episodes.is_empty() {
+        let before = actor.rollouts()[0].env().clone();
+        check.prepare(&before);
+        let favourite = steps % NUM_ACTIONS as u8;
+        let seen = sink.actions.len();
+        actor
+            .step(
+                &mut FixedNet::new(favourite),
+                explore(0.0),
+                &mut rng,
+                &mut sink,
+            )
+            .unwrap();
+        let active = (0..before.flights().len()).filter(|&i| before.flights()[i].is_active());
+        for (i, &flown) in active.zip(&sink.actions[seen..]) {
+            if check.creates_los(&before, i, favourite) {
+                vetoes += 1;
+                assert_ne!(flown, favourite, "flight {i} at step {steps}");
+            }
+            assert!(!check.creates_los(&before, i, flown) || flown == favourite);
+        }
+        steps = steps.wrapping_add(1);
+    }
+    assert!(
+        vetoes > 0,
+        "the preferred action led into a loss at least once"
+    );
+}
+
+/// realistic-10 traffic in 2-minute episodes, with a curriculum from 5 to 15 flights
+/// per 10,000 NM^2 at run env step 60.
+fn curriculum_config() -> RunConfig {
+    let mut set = crate::preset::overrides("realistic-10").unwrap();
+    set.extend(
+        [
+            "sim.duration_min=2.0",
+            "train.curriculum=[5.0, 15.0]",
+            "train.curriculum_steps=[60]",
+        ]
+        .map(String::from),
+    );
+    RunConfig::load(None, &set).unwrap()
+}
+
+#[test]
+fn the_curriculum_changes_density_on_schedule_and_deterministically() {
+    let config = curriculum_config();
+    let schedule = Curriculum::of(&config.train).unwrap();
+    let fly = || {
+        let mut actor = Actor::for_run(&config, 0, 2, 0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut sink = Recorder::default();
+        // (run env steps, density) at every episode start.
+        let mut starts = Vec::new();
+        for r in actor.rollouts() {
+            starts.push((0, r.env().config().density()));
+        }
+        while actor.run_env_steps() < 200 {
+            actor
+                .step(&mut FixedNet::new(0), explore(0.3), &mut rng, &mut sink)
+                .unwrap();
+            for r in actor.rollouts() {
+                if r.env().step_count() == 0 {
+                    let at = actor.run_env_steps();
+                    assert_eq!(r.env().config().density(), schedule.density_at(at));
+                    starts.push((at, r.env().config().density()));
+                }
+            }
+        }
+        (starts, sink.actions, sink.rewards)
+    };
+    let (starts, actions, rewards) = fly();
+    assert!(starts.iter().any(|s| s.1 == 5.0) && starts.iter().any(|s| s.1 == 15.0));
+    assert!(
+        starts
+            .iter()
+            .all(|&(at, d)| d == if at < 60 { 5.0 } else { 15.0 })
+    );
+    assert_eq!((starts, actions, rewards), fly(), "deterministic");
+    // An actor process counts run env steps as its own times the actor count.
+    let mut actor = Actor::for_run(&config, 0, 1, 0).unwrap();
+    actor.set_step_scale(4);
+    let mut sink = Recorder::default();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    for _ in 0..10 {
+        actor
+            .step(&mut FixedNet::new(0), explore(0.0), &mut rng, &mut sink)
+            .unwrap();
+    }
+    assert_eq!(actor.run_env_steps(), 40);
+}

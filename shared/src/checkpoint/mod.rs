@@ -9,7 +9,9 @@ mod dir;
 mod model;
 
 pub use dir::CheckpointDir;
-pub use model::{ModelFile, load_policy, load_policy_net};
+pub use model::{
+    LoadedPolicy, ModelFile, ModelFileV2, load_policy, load_policy_net, load_policy_with_levers,
+};
 
 use std::fs;
 use std::path::Path;
@@ -24,9 +26,11 @@ const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// Version 4: replay stores n-step horizons and priorities; `DqnConfig` gained the
 /// dueling, n-step and prioritised-replay settings; `sim.exit_shield`, `train.exit_shield`.
 /// Version 5: `TrainConfig` gained `learner_threads` and `kernel`.
-pub const FORMAT_VERSION: u32 = 5;
-/// The oldest version whose `ModelFile` payload this build still reads: `ModelFile` has
-/// not changed since version 2, so shipped models of version 2 stay usable.
+/// Version 6: `TrainConfig` gained the levers (`residual`, `shield`, `shield_horizon_s`,
+/// `reward_per_hour`, `curriculum`, `curriculum_steps`); `ModelFile` gained `levers`.
+pub const FORMAT_VERSION: u32 = 6;
+/// The oldest version whose `ModelFile` payload this build still reads: versions 2 to 5
+/// are read as `ModelFileV2` (no levers), so shipped models of version 2 stay usable.
 pub const OLDEST_MODEL_VERSION: u32 = 2;
 const HEADER_LEN: usize = 8 + 4 + 1 + 8 + 4;
 
@@ -348,14 +352,24 @@ mod tests {
                 layout: "thesis35".into(),
                 net: state().agent.online().clone(),
                 provenance: String::new(),
+                levers: Default::default(),
             },
         );
         check(&model, "holds a model file, expected a training checkpoint");
-        // A model file of version 2 is still read (ModelFile is unchanged); a training
-        // state of version 2 is not (TrainState changed).
-        let mut v2 = model.clone();
+        // A model file of version 2 is still read (as ModelFileV2, without levers); a
+        // training state of version 2 is not (TrainState changed).
+        let mut v2 = encode(
+            Kind::Model,
+            &ModelFileV2 {
+                layout: "thesis35".into(),
+                net: state().agent.online().clone(),
+                provenance: String::new(),
+            },
+        );
         v2[8..12].copy_from_slice(&2u32.to_le_bytes());
-        decode::<ModelFile>(&v2, Kind::Model, "m.bin").unwrap();
+        let m = ModelFile::from_bytes(&v2, "m.bin").unwrap();
+        assert_eq!(m.levers, crate::policy::dqn::DqnLevers::default());
+        assert!(decode::<ModelFile>(&model, Kind::Model, "m.bin").is_ok());
         let mut t2 = good.clone();
         t2[8..12].copy_from_slice(&2u32.to_le_bytes());
         check(&t2, "version 2");
@@ -398,6 +412,7 @@ mod tests {
                     layout: "thesis35".into(),
                     net: s.agent.online().clone(),
                     provenance: "test".into(),
+                    levers: Default::default(),
                 },
             ),
         )
@@ -417,11 +432,7 @@ mod tests {
         let net40 = Mlp::new(&[40, 8, 10], &mut rng).unwrap();
         let write = |name: &str, layout: &str, net: &Mlp| {
             let p = d.join(name);
-            let m = ModelFile {
-                layout: layout.into(),
-                net: net.clone(),
-                provenance: String::new(),
-            };
+            let m = ModelFile::new(layout.into(), net.clone(), String::new());
             write_atomic(&p, &encode(Kind::Model, &m)).unwrap();
             p
         };

@@ -2,10 +2,131 @@
 //! of the shared Q-network over every flight's own observation (training explores
 //! with the same network through `acting::Actor`).
 
+use serde::{Deserialize, Serialize};
+
+use super::residual::{Residual, ResidualBase};
+use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by};
 use super::{NUM_ACTIONS, Policy};
 use crate::acting::explore::greedy;
 use crate::nn::{Mlp, MlpWorkspace, NnError};
 use crate::sim::Env;
+
+/// How a learned policy's network actions become the actions flown: the residual base
+/// and the shield (`train.residual`, `train.shield`, `train.shield_horizon_s`; a model
+/// file records them so that evaluation flies as training did).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DqnLevers {
+    /// What the network's action 0 means.
+    pub residual: Residual,
+    /// The shield in front of the network.
+    pub shield: ShieldMode,
+    /// Look-ahead of the LoS shield, s.
+    pub shield_horizon_s: f64,
+}
+
+impl Default for DqnLevers {
+    fn default() -> Self {
+        Self {
+            residual: Residual::None,
+            shield: ShieldMode::None,
+            shield_horizon_s: 60.0,
+        }
+    }
+}
+
+impl DqnLevers {
+    /// The levers with at least the exit shield (what the `+shield` suffix asks for).
+    pub fn with_exit_shield(mut self) -> Self {
+        if self.shield == ShieldMode::None {
+            self.shield = ShieldMode::Exit;
+        }
+        self
+    }
+
+    /// A short description for logs, e.g. `residual=mvp shield=los/60s`.
+    pub fn describe(&self) -> String {
+        let shield = match self.shield {
+            ShieldMode::Los => format!("los/{}s", self.shield_horizon_s),
+            s => s.name().to_string(),
+        };
+        format!("residual={} shield={shield}", self.residual.name())
+    }
+}
+
+/// The levers' per-simulator state: MVP's actions (residual) and the intruder lists
+/// (LoS shield) of the current step. Training's actors and [`DqnPolicy`] both choose
+/// through it, so a policy flies the same way in both.
+#[derive(Debug, Clone)]
+pub struct LeverState {
+    levers: DqnLevers,
+    base: Option<ResidualBase>,
+    los: Option<LosShield>,
+}
+
+impl LeverState {
+    /// The state for `levers`.
+    pub fn new(levers: DqnLevers) -> Self {
+        Self {
+            levers,
+            base: (levers.residual == Residual::Mvp).then(ResidualBase::new),
+            los: (levers.shield == ShieldMode::Los)
+                .then(|| LosShield::new(levers.shield_horizon_s)),
+        }
+    }
+
+    /// The levers.
+    pub fn levers(&self) -> &DqnLevers {
+        &self.levers
+    }
+
+    /// Reads `env`'s current state; call once per step, before choosing.
+    pub fn prepare(&mut self, env: &Env) {
+        if let Some(b) = &mut self.base {
+            b.update(env);
+        }
+        if let Some(l) = &mut self.los {
+            l.prepare(env);
+        }
+    }
+
+    /// The simulator action flight `i` flies for network action `net_action`.
+    pub fn flown(&self, i: usize, net_action: u8) -> u8 {
+        self.base
+            .as_ref()
+            .map_or(net_action, |b| b.flown(i, net_action))
+    }
+
+    /// The network action flight `i` takes behind the shield when the network prefers
+    /// `preferred` and values the actions at `q`: `preferred` if the shield lets it
+    /// through, else (residual: MVP's action first) the best-valued one it lets
+    /// through; under the LoS shield an action that only stays inside comes next, then
+    /// `preferred` (nothing passes).
+    pub fn shielded(&self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
+        match self.levers.shield {
+            ShieldMode::None => preferred,
+            // The exit shield as it always was (bit for bit) when there is no base.
+            ShieldMode::Exit if self.base.is_none() => keep_inside_by_value(env, i, preferred, q),
+            shield => {
+                let first = [preferred];
+                let base = if self.base.is_some() { &[0u8][..] } else { &[] };
+                let ranked = ranked_by(q);
+                let candidates = || first.iter().chain(base).chain(&ranked).copied();
+                let inside = |a: u8| !env.would_exit(i, self.flown(i, a));
+                let safe = |a: u8| {
+                    inside(a)
+                        && match (&self.los, shield) {
+                            (Some(l), ShieldMode::Los) => !l.creates_los(env, i, self.flown(i, a)),
+                            _ => true,
+                        }
+                };
+                candidates()
+                    .find(|&a| safe(a))
+                    .or_else(|| candidates().find(|&a| inside(a)))
+                    .unwrap_or(preferred)
+            }
+        }
+    }
+}
 
 /// A network that does not fit the simulator.
 #[derive(Debug, thiserror::Error)]
@@ -43,9 +164,10 @@ pub struct DqnPolicy {
     ws: MlpWorkspace,
     batch: Vec<f32>,
     ids: Vec<usize>,
-    /// Behind the exit shield: an action that would leave the sector gives way to the
-    /// best-valued one that does not ([`super::shield`]).
+    /// Named with the `+shield` suffix (the levers then have at least the exit shield).
     shield: bool,
+    /// Residual base and shield.
+    levers: LeverState,
 }
 
 impl DqnPolicy {
@@ -58,13 +180,33 @@ impl DqnPolicy {
             batch: Vec::new(),
             ids: Vec::new(),
             shield: false,
+            levers: LeverState::new(DqnLevers::default()),
         })
     }
 
-    /// The same policy behind the exit shield (named `dqn+shield`).
+    /// The same policy behind the exit shield (named `dqn+shield`); a LoS shield of its
+    /// levers stays (it includes the exit shield).
     pub fn with_exit_shield(mut self) -> Self {
         self.shield = true;
+        self.levers = LeverState::new(self.levers.levers().with_exit_shield());
         self
+    }
+
+    /// The same policy with `levers` (a model file's or a checkpoint's); a `+shield`
+    /// name already given keeps at least the exit shield.
+    pub fn with_levers(mut self, levers: DqnLevers) -> Self {
+        let levers = if self.shield {
+            levers.with_exit_shield()
+        } else {
+            levers
+        };
+        self.levers = LeverState::new(levers);
+        self
+    }
+
+    /// The levers in force.
+    pub fn levers(&self) -> &DqnLevers {
+        self.levers.levers()
     }
 
     /// The network.
@@ -100,6 +242,7 @@ impl Policy for DqnPolicy {
                 self.batch.extend_from_slice(env.obs(i));
             }
         }
+        self.levers.prepare(env);
         if self.ids.is_empty() {
             return;
         }
@@ -109,10 +252,8 @@ impl Policy for DqnPolicy {
         let q = self.ws.output_slice();
         for (k, &i) in self.ids.iter().enumerate() {
             let values = &q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
-            actions[i] = greedy(values);
-            if self.shield {
-                actions[i] = super::shield::keep_inside_by_value(env, i, actions[i], values);
-            }
+            let chosen = self.levers.shielded(env, i, greedy(values), values);
+            actions[i] = self.levers.flown(i, chosen);
         }
     }
 }
@@ -158,5 +299,123 @@ mod tests {
     fn greedy_actions_stay_behind_the_shield() {
         assert!(exits(false, 5) > 0);
         assert_eq!(exits(true, 5), 0);
+    }
+}
+
+#[cfg(test)]
+mod lever_tests {
+    use super::*;
+    use crate::eval::evaluate;
+    use crate::policy::mvp::MvpPolicy;
+    use crate::run_config::RunConfig;
+    use crate::test_util::{env_with, flight};
+
+    /// realistic-25, cut to 10 minutes so that two episodes stay quick.
+    fn realistic_25() -> crate::config::SimConfig {
+        let mut set = crate::preset::overrides("realistic-25").unwrap();
+        set.push("sim.duration_min=10.0".into());
+        RunConfig::load(None, &set).unwrap().sim
+    }
+
+    #[test]
+    fn a_residual_network_that_always_keeps_flies_mvps_episodes() {
+        let cfg = realistic_25();
+        let dim = cfg.obs_layout.dim();
+        // Every Q-value 0: the greedy action is 0 for every flight.
+        let zero = || Mlp::zeros(&[dim, 16, NUM_ACTIONS]).unwrap();
+        let residual = DqnLevers {
+            residual: Residual::Mvp,
+            ..DqnLevers::default()
+        };
+        let mut p = DqnPolicy::new(zero(), dim).unwrap().with_levers(residual);
+        let got = evaluate(&cfg, &mut p, 1, 2, |_, _| {}).unwrap();
+        let mvp = evaluate(&cfg, &mut MvpPolicy::new(), 1, 2, |_, _| {}).unwrap();
+        assert_eq!(got, mvp);
+        assert!(mvp.iter().any(|m| m.turns > 0), "MVP manoeuvred");
+        // Without the base the same network only keeps: another episode.
+        let mut plain = DqnPolicy::new(zero(), dim).unwrap();
+        assert_ne!(evaluate(&cfg, &mut plain, 1, 2, |_, _| {}).unwrap(), mvp);
+    }
+
+    /// Two flights northbound at 450 kt, the intruder 8 NM to the east: turning right
+    /// 45 degrees (action 4) closes to about 3.5 NM within 60 s, keeping stays at 8.
+    fn parallel_pair() -> Env {
+        env_with(vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(8.0, 0.0, 0.0, 450.0),
+        ])
+    }
+
+    /// Q-values ranking `order` first to last.
+    fn q_ranking(order: &[u8]) -> Vec<f32> {
+        let mut q = vec![-100.0f32; NUM_ACTIONS];
+        for (rank, &a) in order.iter().enumerate() {
+            q[usize::from(a)] = -(rank as f32);
+        }
+        q
+    }
+
+    #[test]
+    fn the_los_shield_never_gives_the_action_that_leads_into_los() {
+        let env = parallel_pair();
+        let los = DqnLevers {
+            shield: ShieldMode::Los,
+            ..DqnLevers::default()
+        };
+        let mut state = LeverState::new(los);
+        state.prepare(&env);
+        let shield = state.los.as_ref().unwrap();
+        assert!(
+            shield.creates_los(&env, 0, 4),
+            "right 45 closes inside 5 NM"
+        );
+        assert!(!shield.creates_los(&env, 0, 0) && !shield.creates_los(&env, 0, 7));
+        // Preferred, and every other action ranked after it: the shield passes over it.
+        for order in [&[4u8, 3, 0][..], &[4, 0], &[4]] {
+            let q = q_ranking(order);
+            let a = state.shielded(&env, 0, 4, &q);
+            assert_ne!(a, 4);
+            assert!(!shield.creates_los(&env, 0, a));
+        }
+        // The next-best safe action is taken, not just any.
+        assert_eq!(state.shielded(&env, 0, 4, &q_ranking(&[4, 6, 0])), 6);
+        // Without the shield (or with the exit shield only) the network gets its way.
+        let mut none = LeverState::new(DqnLevers::default());
+        none.prepare(&env);
+        assert_eq!(none.shielded(&env, 0, 4, &q_ranking(&[4])), 4);
+        let mut exit = LeverState::new(DqnLevers::default().with_exit_shield());
+        exit.prepare(&env);
+        assert_eq!(exit.shielded(&env, 0, 4, &q_ranking(&[4])), 4);
+        // A horizon too short to close the gap lets it through.
+        let mut short = LeverState::new(DqnLevers {
+            shield_horizon_s: 10.0,
+            ..los
+        });
+        short.prepare(&env);
+        assert_eq!(short.shielded(&env, 0, 4, &q_ranking(&[4])), 4);
+    }
+
+    #[test]
+    fn the_los_shield_acts_in_the_evaluated_policy_too() {
+        // A network whose only preference is action 4 (its last bias).
+        let sizes = [35, 4, NUM_ACTIONS];
+        let mut params = Mlp::zeros(&sizes).unwrap().params();
+        let n = params.len();
+        params[n - NUM_ACTIONS + 4] = 1.0;
+        let net = Mlp::from_params(&sizes, params).unwrap();
+        let env = parallel_pair();
+        let mut acts = vec![0u8; 2];
+        DqnPolicy::new(net.clone(), 35)
+            .unwrap()
+            .act(&env, &mut acts);
+        assert_eq!(acts, [4, 4], "the network's own choice");
+        let los = DqnLevers {
+            shield: ShieldMode::Los,
+            ..DqnLevers::default()
+        };
+        let mut p = DqnPolicy::new(net, 35).unwrap().with_levers(los);
+        p.act(&env, &mut acts);
+        assert_ne!(acts[0], 4, "right 45 turns into the intruder");
+        assert_eq!(acts[1], 4, "the eastern flight turns away from it");
     }
 }

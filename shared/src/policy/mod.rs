@@ -4,6 +4,7 @@
 pub mod dqn;
 pub mod mvp;
 pub mod none;
+pub mod residual;
 pub mod roa;
 pub mod shield;
 

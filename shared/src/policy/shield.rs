@@ -11,9 +11,88 @@
 //! The decision itself is [`crate::sim::shield::keep_inside`], shared with the
 //! simulator's `sim.exit_shield`.
 
+use serde::{Deserialize, Serialize};
+
+use super::roa::{Neighbours, action_outcome};
 use super::{NUM_ACTIONS, Policy};
+use crate::geometry::{cpa, velocity};
 use crate::sim::Env;
 use crate::sim::shield::keep_inside;
+
+/// Which shield a learned policy flies behind (`train.shield`, recorded in model files).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ShieldMode {
+    /// No shield (the default).
+    #[default]
+    None,
+    /// The exit shield: no action that leaves the sector in the next step.
+    Exit,
+    /// The exit shield plus the LoS shield ([`LosShield`]): no action that leaves the
+    /// sector, nor one that creates a loss of separation keeping would not.
+    Los,
+}
+
+impl ShieldMode {
+    /// The name as configurations spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ShieldMode::None => "none",
+            ShieldMode::Exit => "exit",
+            ShieldMode::Los => "los",
+        }
+    }
+}
+
+/// The LoS shield: flying an action's commanded track and speed in a straight line for
+/// `horizon_s`, against every intruder in detection range flying straight on at its
+/// surveilled velocity, would the pair come closer than the minimum separation where
+/// "keep" (the command in force) would not? Only losses the action *creates* are
+/// vetoed: a flight already on a collision course may still fly anything that does
+/// not add one.
+#[derive(Debug, Clone, Default)]
+pub struct LosShield {
+    nb: Neighbours,
+    horizon_s: f64,
+}
+
+impl LosShield {
+    /// A shield looking `horizon_s` ahead.
+    pub fn new(horizon_s: f64) -> Self {
+        Self {
+            nb: Neighbours::default(),
+            horizon_s,
+        }
+    }
+
+    /// Reads the intruders of `env`'s current state; call once per step before
+    /// [`Self::creates_los`].
+    pub fn prepare(&mut self, env: &Env) {
+        self.nb.build(env);
+    }
+
+    /// Whether simulator action `a` of flight `i` creates a loss of separation within
+    /// the horizon that keeping would not.
+    pub fn creates_los(&self, env: &Env, i: usize, a: u8) -> bool {
+        if a == 0 {
+            return false;
+        }
+        let f = &env.flights()[i];
+        let si = env.si();
+        let vel_after = |a: u8| {
+            let (track, speed) = action_outcome(f, a, si);
+            velocity(speed, track)
+        };
+        let (v_a, v_keep) = (vel_after(a), vel_after(0));
+        let seen = env.seen_flights();
+        let loses = |r, w| cpa(r, w, self.horizon_s).d_m < si.d_min_m;
+        self.nb.of(i).iter().any(|&j| {
+            let g = &seen[j as usize];
+            let r = g.pos - f.pos;
+            loses(r, g.vel - v_a) && !loses(r, g.vel - v_keep)
+        })
+    }
+}
 
 /// Action 1, "direct": the fallback of policies that do not rank their actions.
 const DIRECT: u8 = 1;

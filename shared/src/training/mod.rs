@@ -294,17 +294,17 @@ impl InlineTrainer {
     /// Starts (or, from a state with an episode in flight, continues) inline training.
     pub fn new(learner: Learner) -> Result<Self, TrainError> {
         let state = &learner.state;
-        let sim = state.config.sim.clone();
+        let sim = crate::acting::training_sim(&state.config, state.env_steps);
         let returns = Returns::of(&state.config.dqn);
         let (seed, episodes) = (state.config.seed, state.episodes);
         let rollout = match &state.episode {
             Some(in_flight) => Rollout::resume(sim, returns, seed, 0, episodes, in_flight)?,
             None => Rollout::new(sim, returns, seed, 0, episodes)?,
         };
-        let actor = Actor::new(
-            vec![rollout],
-            state.config.train.exit_shield,
-            state.replay.is_prioritized(),
+        let actor = Actor::new(vec![rollout], false, state.replay.is_prioritized()).configured(
+            &state.config,
+            vec![0],
+            state.env_steps,
         );
         Ok(Self { learner, actor })
     }

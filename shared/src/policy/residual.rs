@@ -1,0 +1,109 @@
+//! The residual policy over MVP (`train.residual = "mvp"`, docs/model.md, Levers for dense
+//! traffic): the network's action 0 ("keep") stands for "fly MVP's action for this
+//! flight", actions 1-9 override it. MVP decides from the same state with the
+//! simulator's own MVP settings (the preset's), exactly as `--policy mvp` flies, so a
+//! network that always picks 0 flies MVP's episode.
+
+use serde::{Deserialize, Serialize};
+
+use super::Policy;
+use super::mvp::MvpPolicy;
+use crate::sim::Env;
+
+/// What the network's action 0 means.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Residual {
+    /// Action 0 is "keep", as everywhere else (the default).
+    #[default]
+    None,
+    /// Action 0 is MVP's action; the others correct it.
+    Mvp,
+}
+
+impl Residual {
+    /// The name as configurations spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Residual::None => "none",
+            Residual::Mvp => "mvp",
+        }
+    }
+}
+
+/// MVP's actions for one simulator, refreshed every step: the base a residual network's
+/// action 0 maps to. MVP keeps per-flight state (it holds a resolution until CPA), so it
+/// must see every step of the episode, whichever action the network then takes.
+#[derive(Debug, Clone, Default)]
+pub struct ResidualBase {
+    mvp: MvpPolicy,
+    actions: Vec<u8>,
+}
+
+impl ResidualBase {
+    /// A base with no actions yet; call [`Self::update`] before [`Self::flown`].
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// MVP's decision for every flight of `env`'s current state.
+    pub fn update(&mut self, env: &Env) {
+        self.actions.clear();
+        self.actions.resize(env.flights().len(), 0);
+        self.mvp.act(env, &mut self.actions);
+    }
+
+    /// MVP's action for flight `i` at the last update.
+    pub fn base(&self, i: usize) -> u8 {
+        self.actions[i]
+    }
+
+    /// The simulator action flight `i` flies when the network picks `net_action`.
+    pub fn flown(&self, i: usize, net_action: u8) -> u8 {
+        if net_action == 0 {
+            self.actions[i]
+        } else {
+            net_action
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SimConfig;
+
+    #[test]
+    fn action_zero_is_mvps_and_the_others_are_their_own() {
+        let mut env = Env::new(SimConfig::default()).unwrap();
+        env.reset(3).unwrap();
+        let mut base = ResidualBase::new();
+        let mut direct = MvpPolicy::new();
+        let mut want = vec![0u8; env.flights().len()];
+        let mut turned = 0;
+        while !env.is_over() {
+            base.update(&env);
+            direct.act(&env, &mut want);
+            let acts: Vec<u8> = (0..want.len()).map(|i| base.flown(i, 0)).collect();
+            assert_eq!(acts, want);
+            turned += acts.iter().filter(|&&a| a != 0).count();
+            for i in 0..want.len() {
+                assert_eq!(base.flown(i, 7), 7);
+            }
+            env.step(&acts);
+        }
+        assert!(turned > 0, "MVP manoeuvred at least once");
+    }
+
+    #[test]
+    fn names_parse_from_toml() {
+        #[derive(Deserialize)]
+        struct T {
+            r: Residual,
+        }
+        let t: T = toml::from_str("r = \"mvp\"").unwrap();
+        assert_eq!(t.r, Residual::Mvp);
+        assert!(toml::from_str::<T>("r = \"roa\"").is_err());
+        assert_eq!(Residual::default().name(), "none");
+    }
+}

@@ -5,6 +5,7 @@ pub mod dqn;
 pub mod mvp;
 pub mod mvp_bs;
 pub mod none;
+pub mod residual;
 pub mod roa;
 pub mod shield;
 

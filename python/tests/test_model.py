@@ -40,7 +40,14 @@ def test_round_trip_is_byte_identical(tmp_path):
     m = airsep.load_model(airsep.SHIPPED_MODEL)
     path = tmp_path / "copy.bin"
     airsep.save_model(path, m)
-    assert path.read_bytes()[25:] == open(airsep.SHIPPED_MODEL, "rb").read()[25:]
+    # The shipped file is format 2; a save writes the current format, whose payload is
+    # format 2's (layout, network, provenance) followed by the levers. The header (25
+    # bytes) carries the version and checksum.
+    shipped = open(airsep.SHIPPED_MODEL, "rb").read()[25:]
+    assert path.read_bytes()[25:].startswith(shipped)
+    again = tmp_path / "again.bin"
+    airsep.save_model(again, airsep.load_model(path))
+    assert again.read_bytes() == path.read_bytes()
     assert airsep.evaluate(str(path), 3, seed=1) == airsep.evaluate("dqn", 3, seed=1)
 
 

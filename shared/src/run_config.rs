@@ -49,6 +49,10 @@ pub struct TrainConfig {
     /// Residual policy (docs/model.md, Levers for dense traffic): `none` (default) or
     /// `mvp`, under which the network's action 0 flies MVP's action.
     pub residual: crate::policy::residual::Residual,
+    /// Added to the fresh network's output bias of action 0 under `residual = "mvp"`, so
+    /// that before any learning the greedy policy is MVP itself and learning starts from
+    /// MVP's flights instead of from arbitrary corrections. Default 0 (none).
+    pub residual_keep_bias: f64,
     /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
     /// `los` (exit, and no action that creates a loss of separation within
     /// `shield_horizon_s` that keeping would not). `exit_shield = true` with
@@ -98,6 +102,7 @@ impl Default for TrainConfig {
             learner_threads: 1,
             kernel: crate::nn::Kernel::Auto,
             residual: crate::policy::residual::Residual::None,
+            residual_keep_bias: 0.0,
             shield: crate::policy::shield::ShieldMode::None,
             shield_horizon_s: 60.0,
             reward_per_hour: false,
@@ -269,6 +274,17 @@ impl RunConfig {
         }
         if t.learner_threads == 0 || t.learner_threads > 256 {
             return bad("learner_threads", "between 1 and 256");
+        }
+        if !t.residual_keep_bias.is_finite() {
+            return bad("residual_keep_bias", "a finite number");
+        }
+        if t.residual_keep_bias != 0.0 {
+            if t.residual == crate::policy::residual::Residual::None {
+                return bad("residual_keep_bias", "0 unless train.residual = \"mvp\"");
+            }
+            if self.dqn.dueling {
+                return bad("residual_keep_bias", "0 with dqn.dueling (no single output bias)");
+            }
         }
         if !(t.shield_horizon_s.is_finite() && t.shield_horizon_s > 0.0) {
             return bad("shield_horizon_s", "a number of seconds > 0");

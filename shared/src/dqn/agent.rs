@@ -182,6 +182,24 @@ impl Agent {
         &self.config
     }
 
+    /// Adds `delta` to the output bias of action `action` in the online and the target
+    /// network (a fresh agent's prior for one action; plain heads only).
+    pub fn add_output_bias(&mut self, action: usize, delta: f32) -> Result<(), DqnError> {
+        let n = self.n_actions();
+        if self.head.is_some() || action >= n {
+            return Err(DqnError::Config(format!(
+                "an output bias for action {action} needs a plain head of more than {action} actions"
+            )));
+        }
+        // The last layer's bias is the last n_actions parameters (weights, then bias).
+        for net in [&mut self.online, &mut self.target] {
+            let p = net.params_mut();
+            let len = p.len();
+            p[len - n + action] += delta;
+        }
+        Ok(())
+    }
+
     /// The network being trained (under `dueling`, its raw outputs are V then A).
     pub fn online(&self) -> &Mlp {
         &self.online

@@ -68,7 +68,10 @@ impl Learner {
     pub fn new(config: RunConfig) -> Result<Self, TrainError> {
         let layout = config.obs_layout();
         let mut init = sub_rng(config.seed, 1);
-        let agent = Agent::new(config.dqn.clone(), layout.dim(), NUM_ACTIONS, &mut init)?;
+        let mut agent = Agent::new(config.dqn.clone(), layout.dim(), NUM_ACTIONS, &mut init)?;
+        if config.train.residual_keep_bias != 0.0 {
+            agent.add_output_bias(0, config.train.residual_keep_bias as f32)?;
+        }
         let d = &config.dqn;
         let replay = if d.prioritized {
             let p = Prioritization {

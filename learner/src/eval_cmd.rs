@@ -5,7 +5,6 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use clap::Args;
 
-use airsep::config::{SimConfig, Traffic};
 use airsep::eval::{EvalReport, evaluate_parallel, format_extra_table, format_table_with};
 use airsep::metrics::MetricsSummary;
 
@@ -42,19 +41,6 @@ pub struct EvalArgs {
     pub json: Option<PathBuf>,
     #[command(flatten)]
     pub cfg: ConfigArgs,
-}
-
-/// How the table's header names the traffic: the flight count of a snapshot scenario,
-/// the density and duration of continuous traffic (whose flight count varies).
-fn traffic_phrase(sim: &SimConfig) -> String {
-    match sim.traffic() {
-        Traffic::Snapshot => format!("{} flights", sim.flights),
-        Traffic::Continuous => format!(
-            "continuous traffic at {} flights per 10,000 NM^2 for {} min",
-            sim.density(),
-            sim.duration_min()
-        ),
-    }
 }
 
 /// Runs `eval`.
@@ -107,7 +93,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         let s = MetricsSummary::from_episodes(&eps);
         reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, s));
     }
-    print!("{}", format_table_with(&reports, &traffic_phrase(&cfg.sim)));
+    print!("{}", format_table_with(&reports, &cfg.sim.traffic_phrase()));
     // The thesis table stays as it is; other modes add their own figures after it.
     if cfg.sim.is_realistic() {
         print!("{}", format_extra_table(&reports));

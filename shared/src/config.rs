@@ -277,6 +277,18 @@ impl SimConfig {
     pub fn density(&self) -> f64 {
         self.density.unwrap_or(10.0)
     }
+    /// The traffic in words, as headers print it: the flight count of a snapshot
+    /// scenario, the density and duration of continuous traffic (whose count varies).
+    pub fn traffic_phrase(&self) -> String {
+        match self.traffic() {
+            Traffic::Snapshot => format!("{} flights", self.flights),
+            Traffic::Continuous => format!(
+                "continuous traffic at {} flights per 10,000 NM^2 for {} min",
+                self.density(),
+                self.duration_min()
+            ),
+        }
+    }
     /// Continuous episode length, minutes.
     pub fn duration_min(&self) -> f64 {
         self.duration_min.unwrap_or(60.0)

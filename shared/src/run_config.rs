@@ -283,7 +283,10 @@ impl RunConfig {
                 return bad("residual_keep_bias", "0 unless train.residual = \"mvp\"");
             }
             if self.dqn.dueling {
-                return bad("residual_keep_bias", "0 with dqn.dueling (no single output bias)");
+                return bad(
+                    "residual_keep_bias",
+                    "0 with dqn.dueling (no single output bias)",
+                );
             }
         }
         if !(t.shield_horizon_s.is_finite() && t.shield_horizon_s > 0.0) {

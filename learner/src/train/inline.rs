@@ -26,10 +26,10 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     let (ckpts, mut rep) = open_outputs(&dir, &run, &learner, budget)?;
     let mut trainer = InlineTrainer::new(learner)?;
     log.line(&format!(
-        "training {} inline: seed {}, {} flights, budget {}",
+        "training {} inline: seed {}, {}, budget {}",
         run.as_str(),
         cfg.seed,
-        cfg.sim.flights,
+        cfg.sim.traffic_phrase(),
         describe(&budget)
     ));
     let mut last_ckpt = Instant::now();

@@ -42,10 +42,10 @@ pub fn run(setup: Setup, stop: &AtomicBool) -> Result<()> {
     let mut version = learner.weights_version() + 1;
     ep.publish_weights(version, learner.publish(version)?.params_slice())?;
     log.line(&format!(
-        "training {} with actors: seed {}, {} flights, budget {}; waiting for actors (airsep-actor --run {} --id K)",
+        "training {} with actors: seed {}, {}, budget {}; waiting for actors (airsep-actor --run {} --id K)",
         run.as_str(),
         cfg.seed,
-        cfg.sim.flights,
+        cfg.sim.traffic_phrase(),
         describe(&budget),
         run.as_str()
     ));

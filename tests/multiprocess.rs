@@ -200,6 +200,65 @@ fn every_lever_travels_from_the_actor_to_the_learner() {
     );
 }
 
+/// The dense-traffic configuration over real processes: a knn8 observation (99 floats,
+/// more than the thesis' 40) with the deepsets encoder and the residual/LoS-shield levers
+/// in realistic traffic travels whole from an actor into the learner's replay.
+#[test]
+fn a_knn_residual_run_trains_with_an_actor() {
+    use airsep::checkpoint::CheckpointDir;
+    use airsep::training::TrainState;
+    let runs = scratch("mp-knn");
+    let run = format!("knn{}", std::process::id());
+    let dir = runs.join(&run);
+    let mut l = learner(
+        &runs,
+        &run,
+        &[
+            "--minutes",
+            "5",
+            "--preset",
+            "realistic-10",
+            "--set",
+            "sim.duration_min=5",
+            "--set",
+            "sim.obs_layout=\"knn8\"",
+            "--set",
+            "dqn.encoder=\"deepsets\"",
+            "--set",
+            "dqn.encoder_sizes=[16]",
+            "--set",
+            "dqn.hidden_sizes=[32]",
+            "--set",
+            "train.residual=mvp",
+            "--set",
+            "train.shield=los",
+        ],
+    );
+    let mut a0 = actor(&runs, &run, 0, &[]);
+    let dump = || format!("learner.log:\n{}", read(&dir.join("learner.log")));
+    wait_for(90.0, "an episode and a checkpoint after it", dump, || {
+        !episode_rows(&dir).is_empty()
+            && CheckpointDir::new(dir.join("checkpoints"), 3)
+                .newest_valid()
+                .0
+                .is_some_and(|(_, s): (_, TrainState)| s.replay.len() > 500)
+    });
+    sigterm(l.id());
+    assert_eq!(wait_exit(&mut l, 30), 0, "{}", dump());
+    assert_eq!(wait_exit(&mut a0, 30), 0);
+    let (newest, _) = CheckpointDir::new(dir.join("checkpoints"), 3).newest_valid();
+    let (_, state): (_, TrainState) = newest.unwrap();
+    assert_eq!(state.layout, "knn8");
+    let t = state.replay.get(state.replay.len() - 1).unwrap();
+    assert_eq!(t.obs.len(), 99);
+    // Floats past the old 40-float record arrived (a record cut at 40 leaves zeros).
+    let far_floats_seen = (0..state.replay.len()).any(|i| {
+        let o = state.replay.get(i).unwrap().obs;
+        o[40..].iter().any(|&x| x != 0.0)
+    });
+    assert!(far_floats_seen, "no float past index 40 in replay");
+}
+
 #[test]
 fn a_mismatched_actor_is_refused_in_both_logs() {
     let runs = scratch("mp-mismatch");

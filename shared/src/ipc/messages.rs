@@ -12,12 +12,15 @@ use serde::{Deserialize, Serialize};
 
 use crate::metrics::EpisodeMetrics;
 
-/// Room for one observation in a [`TransitionRecord`]; thesis35 uses 35, boundary40 all 40.
-pub const MAX_OBS_DIM: usize = 40;
+/// Room for one observation in a [`TransitionRecord`]: thesis35 uses 35, boundary40 40,
+/// knn8 99 and knn16 187 (the record is fixed-size, so every run pays for the largest
+/// layout: 1.5 KB a transition, which shared memory carries without a copy).
+pub const MAX_OBS_DIM: usize = 188;
 
 /// Version of the message formats in this module; part of the [`Hello`] handshake.
 /// Version 4: `EpisodeReport` carries the `EpisodeMetrics` record and the sender's incarnation.
-pub const IPC_FORMAT_VERSION: u32 = 4;
+/// Version 5: `TransitionRecord` holds 188 floats per observation (the knn layouts).
+pub const IPC_FORMAT_VERSION: u32 = 5;
 
 /// Longest observation layout name a [`Hello`] can carry, in bytes.
 pub const MAX_LAYOUT_NAME: usize = 16;
@@ -35,7 +38,7 @@ pub const MAX_REASON: usize = 128;
 /// agreed in the [`Hello`] handshake); the rest are zero.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("airsep::TransitionRecord/v2")]
+#[type_name("airsep::TransitionRecord/v3")]
 pub struct TransitionRecord {
     /// Observation before the action.
     pub obs: [f32; MAX_OBS_DIM],

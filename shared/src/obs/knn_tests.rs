@@ -241,11 +241,9 @@ fn layout_and_encoder_are_config_values_that_peers_and_validation_compare() {
     assert!(e.contains("dqn.encoder"), "{e}");
     let e = load(&["sim.obs_layout=\"knn9\""]).unwrap_err().to_string();
     assert!(e.contains("sim.obs_layout"), "{e}");
-    // The IPC record holds 40 floats: a knn run cannot describe itself to a peer yet
-    // (inline training only), and says why.
-    let e = knn.hello(1).unwrap_err().to_string();
-    assert!(
-        e.contains("obs_dim 99") && e.contains("MAX_OBS_DIM 40"),
-        "{e}"
-    );
+    // Every layout fits the IPC record, so a knn run trains with actors too.
+    for l in ObsLayout::ALL {
+        assert!(l.dim() <= crate::ipc::MAX_OBS_DIM, "{}", l.name());
+    }
+    assert_eq!(knn.hello(1).unwrap().obs_dim, 99);
 }

@@ -538,9 +538,10 @@ mod tests {
             Hello::new(0, "x", 35, 10, &[1; 9]),
             Err(HelloError::TooManyLayers(9))
         );
+        let over = MAX_OBS_DIM as u32 + 1;
         assert_eq!(
-            Hello::new(0, "x", 41, 10, &[41, 10]),
-            Err(HelloError::ObsTooLarge(41))
+            Hello::new(0, "x", over, 10, &[over, 10]),
+            Err(HelloError::ObsTooLarge(over))
         );
     }
 

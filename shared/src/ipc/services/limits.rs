@@ -31,9 +31,10 @@ pub(crate) const PUBLISHER_LOANED: usize = 2;
 ///
 /// The shared-memory bill is dominated by the transitions: every actor's publisher
 /// preallocates, for the single learner subscriber, `transition_buffer + 2` queued or
-/// borrowed slices plus 2 loans, each `max_slice_len` records of 336 bytes. With the
-/// defaults (buffer 16, 256 records) that is about 1.7 MB per actor, so 64 actors
-/// reserve about 110 MB of `/dev/shm` (tmpfs pages are only committed when first written). See
+/// borrowed slices plus 2 loans, each `max_slice_len` records of 1,520 bytes (room for
+/// the largest observation layout, knn16). With the defaults (buffer 16, 256 records)
+/// that is about 7.8 MB per actor, so 64 actors reserve about 500 MB of `/dev/shm`
+/// (tmpfs pages are only committed when first written). See
 /// [`IpcLimits::memory_bill`].
 ///
 /// 256-record slices already amortise the per-slice cost (`cargo bench -p airsep
@@ -199,10 +200,11 @@ mod tests {
         };
         assert!(slow.validate().is_err());
         let bill = IpcLimits::default().memory_bill(11_274);
-        // (16 queued + 2 borrowed) * 1 subscriber + 2 loaned = 20 slices of 256 records
-        // of 332 bytes, plus headers.
-        assert!(bill.transitions_per_actor > 20 * 256 * 332);
-        assert!(bill.transitions_per_actor < 20 * 256 * 332 + 20 * 4096);
+        // (16 queued + 2 borrowed) * 1 subscriber + 2 loaned = 20 slices of 256 records,
+        // plus headers.
+        let record = std::mem::size_of::<crate::ipc::TransitionRecord>();
+        assert!(bill.transitions_per_actor > 20 * 256 * record);
+        assert!(bill.transitions_per_actor < 20 * 256 * record + 20 * 4096);
         assert_eq!(
             bill.total,
             64 * (bill.transitions_per_actor + bill.episodes_per_actor)

@@ -1,0 +1,201 @@
+//! The perception half of a step (docs/model.md#step, steps 4-5): separation, conflicts
+//! and loss-of-separation events from the true state, then each flight's reward and
+//! observation from what it perceives of the others.
+
+use crate::geometry::{Vec2, bearing_rad, velocity};
+use crate::obs::knn::{KnnScene, KnnShape};
+use crate::obs::{Contact, NUM_SECTORS, OwnView, sector_of, sector_of_offset, write_observation};
+use crate::reward::{shaping_reward, step_reward, workload_penalty};
+use crate::units::{m_to_nm, wrap_pi};
+
+use super::{Env, Flight, FlightStatus};
+
+/// The relative bearing of a flight seen at `seen` from ownship `own`, rad in (-pi, pi].
+#[inline]
+fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
+    wrap_pi(bearing_rad(own.pos, seen) - own.track_rad)
+}
+
+impl Env {
+    /// docs/model.md#step, steps 4-5: separation, conflicts and reward from the true state; the
+    /// observation from what each flight perceives of the others.
+    pub(super) fn observe(&mut self) {
+        let si = self.si;
+        let n = self.flights.len();
+        self.grid.pairs_within(
+            &self.positions,
+            &self.active_ids,
+            si.d_det_m,
+            &mut self.pairs,
+        );
+        self.conflict_pairs.clear();
+        self.conflict_d.clear();
+        const EMPTY: (f64, u32, f64) = (f64::INFINITY, u32::MAX, 0.0);
+        for &i in &self.active_ids {
+            self.d_closest_m[i as usize] = si.d_det_m;
+            self.d_closest_seen_m[i as usize] = si.d_det_m;
+            self.best[i as usize] = [EMPTY; NUM_SECTORS];
+        }
+        let noisy = self.surveillance.is_on();
+        let mut min_sep_m = f64::INFINITY;
+        for p in &self.pairs {
+            let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
+            min_sep_m = min_sep_m.min(d);
+            self.d_closest_m[i] = self.d_closest_m[i].min(d);
+            self.d_closest_m[j] = self.d_closest_m[j].min(d);
+            if d < si.d_min_m {
+                self.conflict_pairs.push((p.i, p.j));
+                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
+                let bit = i * n + j;
+                self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
+            }
+            for (own, other) in [(i, j), (j, i)] {
+                let fo = &self.flights[own];
+                let seen = if noisy {
+                    self.surveillance.seen(other).pos
+                } else {
+                    self.flights[other].pos
+                };
+                let rel = seen - fo.pos;
+                let d_seen = if noisy { rel.norm() } else { d };
+                self.d_closest_seen_m[own] = self.d_closest_seen_m[own].min(d_seen);
+                // The sector from products with the velocity; atan2 only on a boundary.
+                let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
+                    .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
+                let slot = &mut self.best[own][sector];
+                // Ties broken by id so the grid's pair order cannot change the result.
+                if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
+                    *slot = (d_seen, other as u32, 0.0);
+                }
+            }
+        }
+        // The relative bearing of each sector's closest intruder, by the same expression
+        // a boundary case classifies with.
+        for &id in &self.active_ids {
+            let fo = &self.flights[id as usize];
+            debug_assert!(
+                (fo.vel - velocity(fo.speed_mps, fo.track_rad)).norm() <= 1e-9 * fo.speed_mps,
+                "velocity out of step with track and speed: sectors would be misread"
+            );
+            for slot in self.best[id as usize].iter_mut() {
+                if slot.1 != u32::MAX {
+                    let seen = if noisy {
+                        self.surveillance.seen(slot.1 as usize).pos
+                    } else {
+                        self.flights[slot.1 as usize].pos
+                    };
+                    slot.2 = theta_rad(fo, seen);
+                }
+            }
+        }
+        self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
+        self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
+        self.traffic.update_los(&self.conflict_d, self.step);
+        self.rewards_and_observations();
+        if let Some(shape) = self.layout.knn_shape() {
+            self.knn_observations(shape);
+        }
+    }
+
+    /// The knn layouts' rows (docs/model.md#knn-layouts): candidates are the detection-range
+    /// pairs, intruders are read as perceived (with surveillance noise when it is on).
+    pub(super) fn knn_observations(&mut self, shape: KnnShape) {
+        let seen = if self.surveillance.is_on() {
+            self.surveillance.seen_all()
+        } else {
+            &self.flights
+        };
+        let scene = KnnScene {
+            flights: &self.flights,
+            seen,
+            vertices: self
+                .airspace
+                .as_ref()
+                .expect("reset before observe")
+                .vertices(),
+            scales: &self.si.scales,
+        };
+        self.knn.fill(
+            &mut self.obs,
+            shape,
+            &scene,
+            &self.active_ids,
+            self.pairs.iter().map(|p| (p.i, p.j)),
+        );
+    }
+
+    /// Each acting flight's reward and each active flight's observation row.
+    pub(super) fn rewards_and_observations(&mut self) {
+        let si = self.si;
+        let dim = self.layout.dim();
+        let k = &self.cfg.reward;
+        let airspace = self.airspace.as_ref().expect("reset before observe");
+        let noisy = self.surveillance.is_on();
+        for &id in &self.acted_ids {
+            let i = id as usize;
+            let f = &self.flights[i];
+            let bearing = bearing_rad(f.pos, f.target);
+            self.bearing_tgt_rad[i] = bearing;
+            let err = wrap_pi(f.track_rad - bearing).abs();
+            let r = step_reward(
+                k,
+                err,
+                self.d_closest_m[i],
+                si.d_min_m,
+                si.d_alert_m,
+                self.terminal[i],
+            ) + shaping_reward(
+                k,
+                self.progress_m[i] / (si.v_max_mps * si.dt_s),
+                f.status == FlightStatus::Arrived,
+                f.status == FlightStatus::Exited,
+            ) - workload_penalty(k, self.changed[i]);
+            self.rewards[i] = r as f32;
+            if !f.is_active() {
+                self.obs[i * dim..(i + 1) * dim].fill(0.0);
+            }
+        }
+        for &id in &self.active_ids {
+            let i = id as usize;
+            let f = self.flights[i];
+            let row = &mut self.obs[i * dim..(i + 1) * dim];
+            // A flight that acted has not moved since its reward took the bearing.
+            let bearing = if self.acted[i] {
+                self.bearing_tgt_rad[i]
+            } else {
+                bearing_rad(f.pos, f.target)
+            };
+            let mut contacts = [None; NUM_SECTORS];
+            for (c, &(d, j, theta)) in contacts.iter_mut().zip(&self.best[i]) {
+                if j != u32::MAX {
+                    let g = if noisy {
+                        self.surveillance.seen(j as usize)
+                    } else {
+                        &self.flights[j as usize]
+                    };
+                    *c = Some(Contact {
+                        rel_pos: g.pos - f.pos,
+                        rel_vel: g.vel - f.vel,
+                        theta_rad: theta,
+                        d_m: d,
+                        speed_mps: g.speed_mps,
+                    });
+                }
+            }
+            let own = OwnView {
+                pos: f.pos,
+                d_target_m: (f.target - f.pos).norm(),
+                bearing_rad: bearing,
+                track_rad: f.track_rad,
+                speed_mps: f.speed_mps,
+                d_closest_m: if noisy {
+                    self.d_closest_seen_m[i]
+                } else {
+                    self.d_closest_m[i]
+                },
+                vertices: airspace.vertices(),
+            };
+            write_observation(row, self.layout, &si.scales, &own, &contacts);
+        }
+    }
+}

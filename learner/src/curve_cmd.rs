@@ -17,6 +17,7 @@ use airsep::run_dir::RunDir;
 use airsep::training::TrainState;
 
 use crate::ConfigArgs;
+use crate::episodes::{self, EpisodeArgs};
 use crate::policies;
 use crate::progress::Progress;
 
@@ -35,18 +36,12 @@ pub struct CurveArgs {
     /// The run directory (e.g. runs/exp1): its checkpoints/ are flown in order.
     #[arg(long, value_name = "DIR")]
     pub run: PathBuf,
-    /// Validation episodes per checkpoint.
-    #[arg(long, default_value_t = 50)]
-    pub episodes: usize,
-    /// First validation seed; episode k flies seed S+k.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    /// The validation set: episodes per checkpoint, first seed, workers.
+    #[command(flatten)]
+    pub ep: EpisodeArgs,
     /// Baselines flown once on the same seeds, printed first (comma-separated; empty for none).
     #[arg(long, value_delimiter = ',', default_value = "mvp")]
     pub baseline: Vec<String>,
-    /// Worker threads (default: every core).
-    #[arg(long, value_name = "N")]
-    pub threads: Option<usize>,
     /// CSV file to write (default: curve.csv in the run directory).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
@@ -58,15 +53,7 @@ pub struct CurveArgs {
 
 /// Runs `curve`.
 pub fn run(a: CurveArgs) -> Result<()> {
-    if a.episodes == 0 {
-        bail!("--episodes: expected at least 1");
-    }
-    let threads = match a.threads {
-        Some(0) => bail!("--threads: expected at least 1"),
-        Some(t) => t,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
-    }
-    .min(a.episodes);
+    let threads = a.ep.workers()?;
     let dir = RunDir::from_root(&a.run);
     let ckpts = dir.checkpoints(usize::MAX).list();
     if ckpts.is_empty() {
@@ -99,18 +86,11 @@ pub fn run(a: CurveArgs) -> Result<()> {
                    ckpt: Option<&std::path::Path>,
                    state: Option<&TrainState>|
      -> Result<()> {
-        let mut copies = Vec::with_capacity(threads);
-        let mut layout = None;
-        for _ in 0..threads {
-            let (p, l) = policies::make_for_model(name, ckpt)?;
-            p.check_config(&cfg.sim).context("--baseline")?;
-            layout = l;
-            copies.push(p);
-        }
+        let (mut copies, layout) = episodes::policy_copies(name, ckpt, threads, &cfg.sim)?;
         let mut sim = cfg.sim.clone();
         sim.obs_layout = policies::layout_for(sim.obs_layout, [layout])?;
-        let mut prog = Progress::new(&format!("curve {label}"), a.episodes as u64);
-        let eps = evaluate_parallel(&sim, &mut copies, a.seed, a.episodes, |done, _| {
+        let mut prog = Progress::new(&format!("curve {label}"), a.ep.episodes as u64);
+        let eps = evaluate_parallel(&sim, &mut copies, a.ep.seed, a.ep.episodes, |done, _| {
             prog.set(done as u64, String::new)
         })
         .with_context(|| format!("flying {label}"))?;

@@ -2,13 +2,14 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 
 use airsep::eval::{EvalReport, evaluate_parallel, format_extra_table, format_table_with};
 use airsep::metrics::MetricsSummary;
 
 use crate::ConfigArgs;
+use crate::episodes::{self, EpisodeArgs};
 use crate::policies;
 use crate::progress::Progress;
 
@@ -23,19 +24,11 @@ pub struct EvalArgs {
     /// Checkpoint file of the dqn policy.
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
-    /// Episodes per policy.
-    #[arg(long, default_value_t = 100)]
-    pub episodes: usize,
-    /// First scenario seed; episode k flies seed S+k.
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    #[command(flatten)]
+    pub ep: EpisodeArgs,
     /// Flights per episode (the sector area scales with it).
     #[arg(long)]
     pub flights: Option<usize>,
-    /// Worker threads flying episodes (default: every core); the table is the same for
-    /// any number.
-    #[arg(long, value_name = "N")]
-    pub threads: Option<usize>,
     /// Also write the results as JSON (an object, or an array for several policies).
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -45,15 +38,7 @@ pub struct EvalArgs {
 
 /// Runs `eval`.
 pub fn run(a: EvalArgs) -> Result<()> {
-    if a.episodes == 0 {
-        bail!("--episodes: expected at least 1");
-    }
-    let threads = match a.threads {
-        Some(0) => bail!("--threads: expected at least 1"),
-        Some(t) => t,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
-    }
-    .min(a.episodes);
+    let threads = a.ep.workers()?;
     let extra: Vec<String> = a
         .flights
         .map(|n| format!("sim.flights={n}"))
@@ -65,13 +50,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let mut pols = Vec::new();
     let mut layouts = Vec::new();
     for name in &a.policy {
-        let mut copies = Vec::with_capacity(threads);
-        for _ in 0..threads {
-            let (p, l) = policies::make_for_model(name, a.checkpoint.as_deref())?;
-            p.check_config(&cfg.sim).context("--policy")?;
-            copies.push(p);
-            layouts.push(l);
-        }
+        let (copies, l) =
+            episodes::policy_copies(name, a.checkpoint.as_deref(), threads, &cfg.sim)?;
+        layouts.push(l);
         pols.push(copies);
     }
     // The simulator writes the observation the model reads (the other policies do not
@@ -80,9 +61,9 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let mut reports = Vec::new();
     for copies in pols.iter_mut() {
         let name = copies[0].name().to_string();
-        let mut prog = Progress::new(&format!("eval {name}"), a.episodes as u64);
+        let mut prog = Progress::new(&format!("eval {name}"), a.ep.episodes as u64);
         let mut ok = 0usize;
-        let eps = evaluate_parallel(&cfg.sim, copies, a.seed, a.episodes, |done, m| {
+        let eps = evaluate_parallel(&cfg.sim, copies, a.ep.seed, a.ep.episodes, |done, m| {
             ok += m.success() as usize;
             prog.set(done as u64, || {
                 format!("success {:.1}%", 100.0 * ok as f64 / done as f64)
@@ -91,7 +72,7 @@ pub fn run(a: EvalArgs) -> Result<()> {
         .with_context(|| format!("evaluating {name}"))?;
         prog.finish();
         let s = MetricsSummary::from_episodes(&eps);
-        reports.push(EvalReport::new(&name, a.seed, cfg.sim.flights, s));
+        reports.push(EvalReport::new(&name, a.ep.seed, cfg.sim.flights, s));
     }
     print!("{}", format_table_with(&reports, &cfg.sim.traffic_phrase()));
     // The thesis table stays as it is; other modes add their own figures after it.

@@ -3,6 +3,7 @@
 //! scenario and trace files).
 
 mod curve_cmd;
+mod episodes;
 mod eval_cmd;
 mod exit_code;
 mod export_cmd;

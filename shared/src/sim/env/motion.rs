@@ -41,35 +41,22 @@ pub(super) fn advance(
                 speed * si.dt_s,
             )
         }
-        Some(bank) if cmd.is_some() => {
-            let (cmd_track, cmd_speed) = cmd.expect("matched Some").applied(&st);
-            let m = bank.fly(
-                f.pos,
-                f.track_rad,
-                f.speed_mps,
-                cmd_track,
-                cmd_speed,
-                si.dt_s,
-            );
-            (
-                m.pos,
-                m.track_rad,
-                m.speed_mps,
-                cmd_track,
-                cmd_speed,
-                m.flown_m,
-            )
-        }
         Some(bank) => {
-            // Turns relative to the flown track, speed steps relative to the command;
-            // "keep" leaves the commands in force so a turn in progress completes.
-            let (cmd_track, _) = steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
-            let cmd_track = if a == Action::Keep || matches!(a, Action::Faster | Action::Slower) {
-                f.cmd_track_rad
-            } else {
-                cmd_track
+            let (cmd_track, cmd_speed) = match cmd {
+                Some(c) => c.applied(&st),
+                None => {
+                    // Turns relative to the flown track, speed steps relative to the
+                    // command; "keep" leaves the commands in force so a turn in progress
+                    // completes.
+                    let (turned, _) = steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
+                    let keeps_track =
+                        a == Action::Keep || matches!(a, Action::Faster | Action::Slower);
+                    let cmd_track = if keeps_track { f.cmd_track_rad } else { turned };
+                    let (_, cmd_speed) =
+                        steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
+                    (cmd_track, cmd_speed)
+                }
             };
-            let (_, cmd_speed) = steer(f.track_rad, f.cmd_speed_mps, f.pos, f.target, a, &st);
             let m = bank.fly(
                 f.pos,
                 f.track_rad,

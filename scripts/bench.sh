@@ -13,7 +13,11 @@
 #   scripts/bench.sh --peers-heavy   + bluesky-gym's SectorCREnv-v0 per aircraft-step
 #                                    against the simulator (pulls torch with its CUDA
 #                                    libraries from PyPI: several GB)
-#   scripts/bench.sh --only learn    only the given section (sim, learn, ipc, e2e, peers)
+#   scripts/bench.sh --only scale    transitions/s and learn steps/s of the actor/learner
+#                                    system at realistic-50, by actors (1, 2) x envs per
+#                                    actor (1, 4) (not in the default run: ~2 minutes)
+#   scripts/bench.sh --only learn    only the given section (sim, learn, ipc, e2e, scale,
+#                                    peers)
 set -uo pipefail
 cd "$(dirname "$0")/.."
 export CARGO_TERM_COLOR=never
@@ -25,8 +29,8 @@ while [ $# -gt 0 ]; do
   case "$1" in
     --peers) PEERS=1 ;;
     --peers-heavy) PEERS=1; HEAVY=1 ;;
-    --only) ONLY="${2:?--only needs a section: sim, learn, ipc, e2e or peers}"; shift ;;
-    -h|--help) sed -n '2,16p' "$0"; exit 0 ;;
+    --only) ONLY="${2:?--only needs a section: sim, learn, ipc, e2e, scale or peers}"; shift ;;
+    -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
     *) echo "bench.sh: unknown argument \`$1\` (expected --peers, --peers-heavy, --only SECTION)" >&2; exit 2 ;;
   esac
   shift
@@ -71,6 +75,24 @@ if want e2e; then
     -- --minutes 0.25 --set train.replay_ratio=0.01 >/dev/null 2>&1
   pct=$(grep -o '[0-9.]*% of time in IPC' "$RUNS/ipcshare/actor-0.log" | tail -n 1 | cut -d% -f1)
   echo "actor_ipc_time_pct: ${pct:-nan} %"
+fi
+
+# ---- scale: the actor/learner system where the dense regime needs it ---------------
+if [ "$ONLY" = scale ]; then
+  cargo build --release --quiet --bins || exit 1
+  col_mean() {
+    awk -F, -v c="$2" 'NR > 2 { s += $c; n++ } END { if (n) printf "%.0f", s / n; else print "nan" }' "$1"
+  }
+  for n in 1 2; do
+    for k in 1 4; do
+      r="scale${n}x${k}"
+      AIRSEP_NO_BUILD=1 scripts/train.sh --run "$r" --actors "$n" --envs-per-actor "$k" \
+        --preset realistic-50 --runs-dir "$RUNS" -- --minutes 0.4 >/dev/null 2>&1
+      f="$RUNS/$r/learner.csv"
+      echo "scale_transitions_per_s_realistic50_${n}_actors_${k}_envs: $(col_mean "$f" 9) transitions/s"
+      echo "scale_learn_steps_per_s_realistic50_${n}_actors_${k}_envs: $(col_mean "$f" 10) steps/s"
+    done
+  done
 fi
 
 [ "$PEERS" = 1 ] || exit 0

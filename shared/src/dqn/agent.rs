@@ -136,6 +136,20 @@ struct Workspace {
     grad_q: Vec<f32>,
 }
 
+/// The networks of an agent as a learn step reads them: a macro rather than a method so
+/// that the borrow stays on these fields and the workspace can be borrowed mutably beside.
+macro_rules! nets_of {
+    ($a:expr) => {
+        Nets::of(
+            &$a.online,
+            &$a.target,
+            $a.head,
+            $a.sets.as_ref(),
+            &$a.config,
+        )
+    };
+}
+
 impl Agent {
     /// A fresh agent for `obs_dim`-float observations and `n_actions`
     /// actions; the target network starts as an exact copy of the online one.
@@ -296,13 +310,7 @@ impl Agent {
     }
 
     fn compute_targets(&mut self, batch: &Batch) -> Result<(), DqnError> {
-        let nets = Nets::of(
-            &self.online,
-            &self.target,
-            self.head,
-            self.sets.as_ref(),
-            &self.config,
-        );
+        let nets = nets_of!(self);
         compute_targets(&nets, batch, &mut self.ws)
     }
 
@@ -356,13 +364,7 @@ impl Agent {
         if self.parallel.is_some() && n > 1 {
             return self.learn_parallel(batch);
         }
-        let nets = Nets::of(
-            &self.online,
-            &self.target,
-            self.head,
-            self.sets.as_ref(),
-            &self.config,
-        );
+        let nets = nets_of!(self);
         let (loss, q_taken) = gradient(&nets, batch, n, &mut self.ws)?;
         self.adam
             .step(self.online.params_mut(), self.ws.online.grads())?;
@@ -393,13 +395,7 @@ impl Agent {
             unreachable!("learn_parallel without threads");
         };
         let shares = par.pool.threads().min(n);
-        let nets = Nets::of(
-            &self.online,
-            &self.target,
-            self.head,
-            self.sets.as_ref(),
-            &self.config,
-        );
+        let nets = nets_of!(self);
         let share_range = |i: usize| i * n / shares..(i + 1) * n / shares;
         let chunks = &par.chunks;
         par.pool.run(shares, &|i| {

@@ -18,7 +18,7 @@ use airsep::training::TrainState;
 
 use crate::ConfigArgs;
 use crate::episodes::{self, EpisodeArgs};
-use crate::policies;
+use crate::policies::{self, NamedPolicy};
 use crate::progress::Progress;
 
 /// The figures of a curve row, by summary name (the column table's names).
@@ -63,8 +63,7 @@ pub fn run(a: CurveArgs) -> Result<()> {
             dir.checkpoints_dir().display()
         );
     }
-    let given = a.cfg.preset.is_some() || a.cfg.config.is_some() || !a.cfg.set.is_empty();
-    let cfg = if given {
+    let cfg = if a.cfg.is_given() {
         a.cfg.load(&[])?
     } else {
         RunConfig::load(Some(&dir.config()), &[])
@@ -81,12 +80,13 @@ pub fn run(a: CurveArgs) -> Result<()> {
         "{:<28} {:>9} {:>11} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "policy", "wall (s)", "env steps", "LoS/fh", "arr/fl", "exit/fl", "xNM/arr", "turn/fh"
     );
-    let mut fly = |name: &str,
+    let mut fly = |named: &NamedPolicy,
                    label: &str,
                    ckpt: Option<&std::path::Path>,
                    state: Option<&TrainState>|
      -> Result<()> {
-        let (mut copies, layout) = episodes::policy_copies(name, ckpt, threads, &cfg.sim)?;
+        let name = if ckpt.is_some() { "dqn" } else { label };
+        let (mut copies, layout) = episodes::copies_of(named, threads, &cfg.sim)?;
         let mut sim = cfg.sim.clone();
         sim.obs_layout = policies::layout_for(sim.obs_layout, [layout])?;
         let mut prog = Progress::new(&format!("curve {label}"), a.ep.episodes as u64);
@@ -128,7 +128,7 @@ pub fn run(a: CurveArgs) -> Result<()> {
                 "--baseline `{b}`: a rule-based policy was expected (the run's checkpoints are the dqn)"
             );
         }
-        fly(b, b, None, None)?;
+        fly(&NamedPolicy::load(b, None)?, b, None, None)?;
     }
     for path in &ckpts {
         let state: TrainState = match checkpoint::read(path, Kind::Train) {
@@ -141,7 +141,9 @@ pub fn run(a: CurveArgs) -> Result<()> {
         let label = path
             .file_name()
             .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-        fly("dqn", &label, Some(path), Some(&state))?;
+        // The state read here is the policy too: the file is not read again.
+        let named = NamedPolicy::of_checkpoint(&state, path)?;
+        fly(&named, &label, Some(path), Some(&state))?;
     }
     let mut f = std::fs::File::create(&out).with_context(|| format!("--out {}", out.display()))?;
     f.write_all(csv.as_bytes())

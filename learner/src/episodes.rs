@@ -10,7 +10,7 @@ use airsep::config::SimConfig;
 use airsep::obs::ObsLayout;
 use airsep::policy::Policy;
 
-use crate::policies;
+use crate::policies::NamedPolicy;
 
 /// The episodes to fly and the workers that fly them.
 #[derive(Args, Debug, Clone)]
@@ -45,21 +45,29 @@ impl EpisodeArgs {
 /// Copies of one policy, one per worker thread.
 pub type PolicyCopies = Vec<Box<dyn Policy + Send>>;
 
-/// `workers` copies of the policy called `name` (a model from `checkpoint` for `dqn`),
-/// each checked against the simulator `sim`, and the layout its model reads.
+/// `workers` copies of the policy called `name` (a model from `checkpoint` for `dqn`,
+/// read once), each checked against the simulator `sim`, and the layout its model reads.
 pub fn policy_copies(
     name: &str,
     checkpoint: Option<&Path>,
     workers: usize,
     sim: &SimConfig,
 ) -> Result<(PolicyCopies, Option<ObsLayout>)> {
+    copies_of(&NamedPolicy::load(name, checkpoint)?, workers, sim)
+}
+
+/// `workers` copies of `named`, each checked against the simulator `sim`, and the layout
+/// its model reads.
+pub fn copies_of(
+    named: &NamedPolicy,
+    workers: usize,
+    sim: &SimConfig,
+) -> Result<(PolicyCopies, Option<ObsLayout>)> {
     let mut copies = Vec::with_capacity(workers);
-    let mut layout = None;
     for _ in 0..workers {
-        let (p, l) = policies::make_for_model(name, checkpoint)?;
+        let p = named.build()?;
         p.check_config(sim).context("--policy")?;
         copies.push(p);
-        layout = l;
     }
-    Ok((copies, layout))
+    Ok((copies, named.layout()))
 }

@@ -75,6 +75,11 @@ pub struct ConfigArgs {
 }
 
 impl ConfigArgs {
+    /// Whether any of the flags was given (a command with a configuration of its own,
+    /// such as a run's config.toml, uses that one otherwise).
+    pub fn is_given(&self) -> bool {
+        self.preset.is_some() || self.config.is_some() || !self.set.is_empty()
+    }
     /// The configuration these flags select, with extra overrides applied last.
     pub fn load(&self, extra: &[String]) -> anyhow::Result<airsep::run_config::RunConfig> {
         let mut sets = match &self.preset {

@@ -2,8 +2,10 @@
 
 use std::path::{Path, PathBuf};
 
+use airsep::checkpoint::LoadedPolicy;
 use airsep::obs::ObsLayout;
 use airsep::policy::{Named, Policy, by_name, dqn::DqnPolicy};
+use airsep::training::TrainState;
 use anyhow::{Context, Result, bail};
 
 pub use airsep::policy::{POLICY_NAMES, SHIELD_SUFFIX};
@@ -39,30 +41,72 @@ pub fn make_for_model(
     name: &str,
     checkpoint: Option<&Path>,
 ) -> Result<(Box<dyn Policy + Send>, Option<ObsLayout>)> {
-    let mut layout = None;
-    let p: Box<dyn Policy + Send> = match by_name(name) {
-        Some(Named::Rule(p)) => p,
-        Some(Named::Dqn { shield }) => {
-            let shipped = shipped_model();
-            let path = checkpoint.or(shipped.as_deref()).context(
-                "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner train` or a \
-                 model file), or the shipped models/airsep-dqn.bin (or $AIRSEP_MODEL)",
-            )?;
-            let m = airsep::checkpoint::load_policy_with_levers(path)
-                .with_context(|| format!("loading the dqn policy from {}", path.display()))?;
-            layout = Some(m.layout);
-            let p = DqnPolicy::new(m.net, m.layout.dim())
-                .with_context(|| path.display().to_string())?;
-            // The levers it was trained with (residual base, shield) fly with it.
-            let p = if shield { p.with_exit_shield() } else { p };
-            Box::new(p.with_levers(m.levers))
-        }
-        None => bail!(
-            "--policy `{name}`: expected one of {}, each optionally with `{SHIELD_SUFFIX}`",
-            POLICY_NAMES.join(", ")
-        ),
-    };
-    Ok((p, layout))
+    let named = NamedPolicy::load(name, checkpoint)?;
+    Ok((named.build()?, named.layout()))
+}
+
+/// A policy the command line named, its model (for `dqn`) read once, from which any
+/// number of copies are built (one per worker thread).
+pub struct NamedPolicy {
+    name: String,
+    /// For `dqn`: the model, whether the name asked for the exit shield, and its file.
+    model: Option<(LoadedPolicy, bool, PathBuf)>,
+}
+
+impl NamedPolicy {
+    /// The policy called `name`; `dqn` reads `checkpoint`, else the shipped model.
+    pub fn load(name: &str, checkpoint: Option<&Path>) -> Result<Self> {
+        let model = match by_name(name) {
+            Some(Named::Rule(_)) => None,
+            Some(Named::Dqn { shield }) => {
+                let shipped = shipped_model();
+                let path = checkpoint.or(shipped.as_deref()).context(
+                    "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner train` \
+                     or a model file), or the shipped models/airsep-dqn.bin (or $AIRSEP_MODEL)",
+                )?;
+                let m = airsep::checkpoint::load_policy_with_levers(path)
+                    .with_context(|| format!("loading the dqn policy from {}", path.display()))?;
+                Some((m, shield, path.to_path_buf()))
+            }
+            None => bail!(
+                "--policy `{name}`: expected one of {}, each optionally with `{SHIELD_SUFFIX}`",
+                POLICY_NAMES.join(", ")
+            ),
+        };
+        Ok(Self {
+            name: name.to_string(),
+            model,
+        })
+    }
+
+    /// The dqn policy of an already decoded checkpoint (`path` names it in errors).
+    pub fn of_checkpoint(state: &TrainState, path: &Path) -> Result<Self> {
+        let m = LoadedPolicy::of_train_state(state, &path.display().to_string())?;
+        Ok(Self {
+            name: "dqn".to_string(),
+            model: Some((m, false, path.to_path_buf())),
+        })
+    }
+
+    /// The observation layout the model reads (`None` for a rule-based policy).
+    pub fn layout(&self) -> Option<ObsLayout> {
+        self.model.as_ref().map(|(m, _, _)| m.layout)
+    }
+
+    /// A fresh copy of the policy.
+    pub fn build(&self) -> Result<Box<dyn Policy + Send>> {
+        let Some((m, shield, path)) = &self.model else {
+            return match by_name(&self.name) {
+                Some(Named::Rule(p)) => Ok(p),
+                _ => bail!("--policy `{}`: not a rule-based policy", self.name),
+            };
+        };
+        let p = DqnPolicy::new(m.net.clone(), m.layout.dim())
+            .with_context(|| path.display().to_string())?;
+        // The levers it was trained with (residual base, shield) fly with it.
+        let p = if *shield { p.with_exit_shield() } else { p };
+        Ok(Box::new(p.with_levers(m.levers)))
+    }
 }
 
 /// The layout `sim` must write to fly every policy of `layouts` (the `make_for_model`

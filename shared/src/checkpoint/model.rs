@@ -102,28 +102,13 @@ pub fn load_policy_with_levers(path: &Path) -> Result<LoadedPolicy, CheckpointEr
         cause,
     })?;
     let origin = path.display().to_string();
-    let check_layout = |layout: &str, net: &Mlp| {
-        let Some(l) = ObsLayout::from_name(layout) else {
-            return Err(CheckpointError::Decode {
-                path: origin.clone(),
-                message: format!("unknown observation layout `{layout}`"),
-            });
-        };
-        if net.input_dim() != l.dim() {
-            return Err(CheckpointError::Decode {
-                path: origin.clone(),
-                message: format!(
-                    "the network reads {} inputs, its layout `{layout}` has {}",
-                    net.input_dim(),
-                    l.dim()
-                ),
-            });
-        }
-        Ok(l)
-    };
     if bytes.len() > 12 && bytes[12] == Kind::Model as u8 {
         let m = ModelFile::from_bytes(&bytes, &origin)?;
-        let layout = check_layout(&m.layout, &m.net)?;
+        let layout =
+            checked_layout(&m.layout, &m.net).map_err(|message| CheckpointError::Decode {
+                path: origin.clone(),
+                message,
+            })?;
         return Ok(LoadedPolicy {
             net: m.net,
             layout,
@@ -131,18 +116,41 @@ pub fn load_policy_with_levers(path: &Path) -> Result<LoadedPolicy, CheckpointEr
         });
     }
     let s: TrainState = decode(&bytes, Kind::Train, &origin)?;
-    let net = s
-        .agent
-        .policy_net()
-        .map_err(|e| CheckpointError::Decode {
-            path: origin.clone(),
-            message: e.to_string(),
-        })?
-        .into_owned();
-    let layout = check_layout(&s.layout, &net)?;
-    Ok(LoadedPolicy {
-        net,
-        layout,
-        levers: s.config.train.levers(),
-    })
+    LoadedPolicy::of_train_state(&s, &origin)
+}
+
+impl LoadedPolicy {
+    /// The policy a decoded training checkpoint flies (`origin` names it in errors): for a
+    /// caller that has the state already and should not read the file again.
+    pub fn of_train_state(s: &TrainState, origin: &str) -> Result<Self, CheckpointError> {
+        let decode_err = |message: String| CheckpointError::Decode {
+            path: origin.to_string(),
+            message,
+        };
+        let net = s
+            .agent
+            .policy_net()
+            .map_err(|e| decode_err(e.to_string()))?
+            .into_owned();
+        let layout = checked_layout(&s.layout, &net).map_err(decode_err)?;
+        Ok(LoadedPolicy {
+            net,
+            layout,
+            levers: s.config.train.levers(),
+        })
+    }
+}
+
+/// The layout called `layout`, if it exists and `net` reads its size.
+fn checked_layout(layout: &str, net: &Mlp) -> Result<ObsLayout, String> {
+    let l = ObsLayout::from_name(layout)
+        .ok_or_else(|| format!("unknown observation layout `{layout}`"))?;
+    if net.input_dim() != l.dim() {
+        return Err(format!(
+            "the network reads {} inputs, its layout `{layout}` has {}",
+            net.input_dim(),
+            l.dim()
+        ));
+    }
+    Ok(l)
 }

@@ -4,8 +4,10 @@
 //! LoS events per flight-hour, ties to fewer exits) per policy and density.
 //!
 //! `cargo run --release -p airsep --example mvp_sweep -- EPISODES [DENSITY...]`
-//! (defaults: 30 episodes; densities 10, 25, 50). Two threads, one per half of the
-//! cells; every cell is its own simulator, so the output does not depend on them.
+//! (defaults: 30 episodes; densities 10, 25, 50), optionally `--lookaheads 120,600` and
+//! `--margins 1.2,1.4` in place of the default grid (to look past its edge). Two threads,
+//! one per half of the cells; every cell is its own simulator, so the output does not
+//! depend on them.
 
 use airsep::policy::{Named, Policy, by_name};
 use airsep::run_config::RunConfig;
@@ -43,10 +45,11 @@ fn rule(name: &str) -> Box<dyn Policy + Send + Sync> {
 
 fn run_cell(density: u32, policy: &str, look_s: f64, margin: f64, episodes: u64) -> Cell {
     let mut sets = airsep::preset::overrides(&format!("realistic-{density}")).expect("preset");
-    // Both look-aheads, so the preset's choice for either policy does not shadow the cell's.
+    // Both policies' settings, so the preset's choice for either does not shadow the cell's.
     sets.push(format!("sim.mvp_lookahead_s={look_s:.1}"));
     sets.push(format!("sim.mvp_bs_lookahead_s={look_s:.1}"));
     sets.push(format!("sim.mvp_margin={margin}"));
+    sets.push(format!("sim.mvp_bs_margin={margin}"));
     let cfg = RunConfig::load(None, &sets).expect("config");
     let mut env = Env::new(cfg.sim).expect("config");
     let mut p = rule(policy);
@@ -64,8 +67,29 @@ fn run_cell(density: u32, policy: &str, look_s: f64, margin: f64, episodes: u64)
     c
 }
 
+/// The values of `--flag V1,V2,...` taken out of `args`, or `default`.
+fn list_flag(args: &mut Vec<String>, flag: &str, default: &[f64]) -> Vec<f64> {
+    let Some(k) = args.iter().position(|a| a == flag) else {
+        return default.to_vec();
+    };
+    let value = args.get(k + 1).cloned().unwrap_or_default();
+    args.drain(k..(k + 2).min(args.len()));
+    let list: Result<Vec<f64>, _> = value.split(',').map(str::parse).collect();
+    match list {
+        Ok(l) if !l.is_empty() && l.iter().all(|v| v.is_finite() && *v > 0.0) => l,
+        _ => {
+            eprintln!(
+                "mvp_sweep: {flag} needs positive numbers separated by commas, got `{value}`"
+            );
+            std::process::exit(2);
+        }
+    }
+}
+
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let lookaheads_s = list_flag(&mut args, "--lookaheads", &LOOKAHEADS_S);
+    let margins = list_flag(&mut args, "--margins", &MARGINS);
     let episodes: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(30);
     let mut densities: Vec<u32> = args.iter().skip(1).filter_map(|s| s.parse().ok()).collect();
     if densities.is_empty() {
@@ -74,8 +98,8 @@ fn main() {
     let mut cells = Vec::new();
     for &d in &densities {
         for p in POLICIES {
-            for l in LOOKAHEADS_S {
-                for m in MARGINS {
+            for &l in &lookaheads_s {
+                for &m in &margins {
                     cells.push((d, p, l, m));
                 }
             }

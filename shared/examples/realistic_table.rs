@@ -152,7 +152,9 @@ fn preset_rows(preset: &str, sets: &[String], episodes: u64) -> String {
                 },
                 t.arrived as f64 / t.flights as f64,
                 t.exited as f64 / t.flights as f64,
-                t.extra_nm / (t.resp_arrived.max(1)) as f64,
+                // No flown path is shorter than its straight line; a negative mean is the
+                // arcs' rounding (it printed as -0.00 for `none`).
+                (t.extra_nm / (t.resp_arrived.max(1)) as f64).max(0.0),
                 t.turns as f64 / t.resp_hours.max(1e-9),
             );
         }

@@ -174,6 +174,9 @@ pub struct SimConfig {
     /// `mvp_bs`'s conflict look-ahead, s, where its best differs from mvp's (default:
     /// `mvp_lookahead_s`).
     pub mvp_bs_lookahead_s: Option<f64>,
+    /// `mvp_bs`'s resolution margin on the zone, where its best differs from mvp's
+    /// (default: `mvp_margin`).
+    pub mvp_bs_margin: Option<f64>,
 }
 
 /// How commands become motion (docs/model.md, Realistic traffic).
@@ -236,6 +239,7 @@ impl Default for SimConfig {
             mvp_margin: None,
             mvp_hold_until_cpa: None,
             mvp_bs_lookahead_s: None,
+            mvp_bs_margin: None,
         }
     }
 }
@@ -536,6 +540,12 @@ impl SimConfig {
             self.mvp_bs_lookahead_s,
             |x| x > 0.0,
             "a finite number > 0",
+        )?;
+        opt(
+            "mvp_bs_margin",
+            self.mvp_bs_margin,
+            |x| (1.0..=10.0).contains(&x),
+            "in [1, 10]",
         )?;
         opt(
             "mvp_rpz_nm",

@@ -104,40 +104,39 @@ impl MvpCore {
     /// Readies the step: neighbour lists, and the held resolutions cleared at an
     /// episode's start. Returns the settings in force.
     pub(crate) fn prepare(&mut self, env: &Env) -> Effective {
-        self.prepare_with(env, None)
+        self.prepare_with(env, None, None)
     }
 
-    /// `prepare` with the look-ahead replaced by `look_ahead_s` where given.
-    pub(crate) fn prepare_with(&mut self, env: &Env, look_ahead_s: Option<f64>) -> Effective {
+    /// `prepare` with the look-ahead and the zone margin replaced where given.
+    pub(crate) fn prepare_with(
+        &mut self,
+        env: &Env,
+        look_ahead_s: Option<f64>,
+        margin: Option<f64>,
+    ) -> Effective {
         self.nb.build(env);
         let n = env.flights().len();
         if env.step_count() == 0 || self.held.len() != n {
             self.held.iter_mut().for_each(Vec::clear);
             self.held.resize_with(n, Vec::new);
         }
-        let mut e = self.effective(env);
+        let mut e = self.effective(env, margin);
         if let Some(t) = look_ahead_s {
             e.look_ahead_s = t;
         }
         e
     }
 
-    fn effective(&self, env: &Env) -> Effective {
+    fn effective(&self, env: &Env, margin: Option<f64>) -> Effective {
         let c = env.config();
-        let si = env.si();
-        let (detect_m, resolve_m) = match c.mvp_rpz_nm {
-            Some(rpz) => {
-                let rpz_m = crate::units::nm_to_m(rpz);
-                (
-                    rpz_m,
-                    rpz_m * c.mvp_margin.unwrap_or(self.cfg.resolution_factor),
-                )
-            }
-            None => (
-                si.d_alert_m,
-                si.d_alert_m * c.mvp_margin.unwrap_or(self.cfg.resolution_factor),
-            ),
+        let margin = margin
+            .or(c.mvp_margin)
+            .unwrap_or(self.cfg.resolution_factor);
+        let detect_m = match c.mvp_rpz_nm {
+            Some(rpz) => crate::units::nm_to_m(rpz),
+            None => env.si().d_alert_m,
         };
+        let resolve_m = detect_m * margin;
         Effective {
             look_ahead_s: c.mvp_lookahead_s.unwrap_or(self.cfg.look_ahead_s),
             detect_m,

@@ -55,8 +55,12 @@ impl Policy for MvpBsPolicy {
     }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
-        // `mvp_bs` may have its own look-ahead (its best in the sweep differs from mvp's).
-        let e = self.core.prepare_with(env, env.config().mvp_bs_lookahead_s);
+        // `mvp_bs` may have its own look-ahead and margin (its best in the sweep differs
+        // from mvp's).
+        let c = env.config();
+        let e = self
+            .core
+            .prepare_with(env, c.mvp_bs_lookahead_s, c.mvp_bs_margin);
         let n = env.flights().len();
         if env.step_count() == 0 || self.cruise_mps.len() != n {
             self.cruise_mps.clear();

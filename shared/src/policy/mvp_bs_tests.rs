@@ -109,3 +109,33 @@ fn refused_under_instant_turns_naming_the_policy_and_the_field() {
     assert!(e.contains("mvp_bs") && e.contains("sim.dynamics"), "{e}");
     assert!(p.check_config(&bank_cfg(10)).is_ok());
 }
+
+#[test]
+fn its_own_margin_widens_its_resolution_and_leaves_mvps_alone() {
+    let min_sep = |cfg: SimConfig, p: &mut dyn Policy| {
+        let mut env = env_of(cfg, head_on());
+        fly_episode(&mut env, p, |_, _| {});
+        env.metrics().min_separation_nm
+    };
+    let wide = SimConfig {
+        mvp_bs_margin: Some(1.6),
+        ..bank_cfg(2)
+    };
+    let (bs_narrow, bs_wide) = (
+        min_sep(bank_cfg(2), &mut MvpBsPolicy::new()),
+        min_sep(wide.clone(), &mut MvpBsPolicy::new()),
+    );
+    // Aimed at 5 NM x 1.6 instead of x 1.05, the pair passes well over a mile wider.
+    assert!(bs_wide > bs_narrow + 1.0, "{bs_narrow} -> {bs_wide}");
+    let mvp = |cfg| min_sep(cfg, &mut crate::policy::mvp::MvpPolicy::default());
+    assert_eq!(mvp(bank_cfg(2)), mvp(wide));
+    let bad = SimConfig {
+        mvp_bs_margin: Some(0.9),
+        ..bank_cfg(2)
+    };
+    let err = Env::new(bad).unwrap_err().to_string();
+    assert!(
+        err.contains("mvp_bs_margin") && err.contains("[1, 10]"),
+        "{err}"
+    );
+}

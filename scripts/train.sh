@@ -13,7 +13,7 @@ usage() {
   cat <<'USAGE'
 usage: scripts/train.sh [--run NAME] [--actors N | --actors-per-core K] [--config FILE]
                         [--resume] [--runs-dir DIR] [--envs-per-actor K]
-                        [--failure-window-s S] [-- LEARNER ARGS]
+                        [--failure-window-s S] [--pin | --no-pin] [-- LEARNER ARGS]
 
   --run NAME            run name (default: run-YYYYmmdd-HHMMSS); files in runs/NAME/
   --actors N            actor processes (default: one per core beside the learner's, >= 1)
@@ -25,6 +25,13 @@ usage: scripts/train.sh [--run NAME] [--actors N | --actors-per-core K] [--confi
   --envs-per-actor K    simulators per actor process (default: train.envs_per_actor)
   --failure-window-s S  give up when the learner has crashed 6 times within S seconds
                         (default 600); crashes further apart are resumed however many
+  --pin                 pin the learner to the first T of this shell's CPUs (T =
+                        train.learner_threads as given by --set or --config's [train],
+                        else 1) and the actors round-robin to the others, one CPU each
+                        (taskset); nothing is pinned when no CPU is left for the actors.
+                        Off by default: two pinned runs on one machine would share the
+                        same CPUs while others idle
+  --no-pin              leave placement to the scheduler (the default)
   -- LEARNER ARGS       passed to `airsep-learner train`, e.g. -- --minutes 5 --set dqn.lr=3e-4
 
 Stop with Ctrl-C, SIGTERM, or scripts/stop.sh --run NAME (each writes a final checkpoint).
@@ -42,6 +49,7 @@ RESUME=0
 RUNS_DIR="runs"
 ENVS=""
 FAILURE_WINDOW_S=600
+PIN=0
 LEARNER_ARGS=()
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -54,6 +62,8 @@ while [ $# -gt 0 ]; do
     --runs-dir) RUNS_DIR="$(abspath "${2:?--runs-dir needs a DIR}")"; shift 2 ;;
     --envs-per-actor) ENVS="${2:?--envs-per-actor needs a number}"; shift 2 ;;
     --failure-window-s) FAILURE_WINDOW_S="${2:?--failure-window-s needs a number of seconds}"; shift 2 ;;
+    --pin) PIN=1; shift ;;
+    --no-pin) PIN=0; shift ;;
     -h|--help) usage; exit 0 ;;
     --) shift; LEARNER_ARGS=("$@"); break ;;
     *) echo "train.sh: unknown option '$1' (see --help)" >&2; exit 2 ;;
@@ -133,6 +143,49 @@ fi
 echo $$ > "$DIR/train.pid"
 rm -f "$DIR/learner.pid"
 
+# CPU placement (--pin): the CPUs this shell may use, one a line, from its affinity list
+# (`0-3,6` style; a container may allow fewer than the machine has).
+allowed_cpus() {
+  local list part
+  list=$(taskset -pc $$ 2>/dev/null | sed 's/.*: //') || return 0
+  IFS=, read -ra parts <<<"$list"
+  for part in "${parts[@]}"; do
+    if [[ "$part" == *-* ]]; then seq "${part%-*}" "${part#*-}"; else echo "$part"; fi
+  done
+}
+# train.learner_threads as this invocation gives it (--config's [train], then --set,
+# the last one winning); 1 when not given.
+learner_threads() {
+  local t="" a
+  if [ -n "$CONFIG" ]; then
+    t=$(awk -F= '/^[[:space:]]*\[/ { s = $0; gsub(/[[:space:]]/, "", s) }
+                 s == "[train]" && $1 ~ /^[[:space:]]*learner_threads[[:space:]]*$/ { v = $2; gsub(/[[:space:]]|#.*/, "", v); print v }' "$CONFIG" | tail -n 1)
+  fi
+  for a in "${LEARNER_ARGS[@]}"; do
+    case "$a" in
+      train.learner_threads=*) t=${a#train.learner_threads=} ;;
+      --set=train.learner_threads=*) t=${a#--set=train.learner_threads=} ;;
+    esac
+  done
+  [[ "$t" =~ ^[0-9]+$ ]] && [ "$t" -ge 1 ] || t=1
+  echo "$t"
+}
+LEARNER_PIN=()
+declare -a ACTOR_CPU=()
+pin_placement() {
+  local cpus t rest k
+  mapfile -t cpus < <(allowed_cpus)
+  t=$(learner_threads)
+  if [ "${#cpus[@]}" -le "$t" ]; then
+    log "not pinning: the learner's $t thread(s) leave none of the ${#cpus[@]} CPU(s) for the actors"
+    return
+  fi
+  LEARNER_PIN=(taskset -c "$(IFS=,; echo "${cpus[*]:0:t}")")
+  rest=("${cpus[@]:t}")
+  for ((k = 0; k < N; k++)); do ACTOR_CPU[k]=${rest[k % ${#rest[@]}]}; done
+  log "pinned: the learner ($t thread(s)) on CPU(s) ${LEARNER_PIN[2]}, the actors round-robin on ${rest[*]}"
+}
+
 learner_cmd=("$BIN/airsep-learner" train --run "$RUN" --runs-dir "$(dirname "$DIR")")
 [ -n "$CONFIG" ] && learner_cmd+=(--config "$CONFIG")
 [ -n "$PRESET" ] && learner_cmd+=(--preset "$PRESET")
@@ -146,7 +199,7 @@ start_learner() {
   local extra=()
   [ "$RESUME" = 1 ] && extra+=(--resume)
   echo "== train.sh: learner started $(date -u +%Y-%m-%dT%H:%M:%SZ)" >> "$LSTDERR"
-  "${learner_cmd[@]}" "${extra[@]}" "${LEARNER_ARGS[@]}" 2> >(tee -a "$LSTDERR" >&2 9>&-) &
+  "${LEARNER_PIN[@]}" "${learner_cmd[@]}" "${extra[@]}" "${LEARNER_ARGS[@]}" 2> >(tee -a "$LSTDERR" >&2 9>&-) &
   LPID=$!
   echo "$LPID" > "$DIR/learner.pid"
 }
@@ -194,10 +247,11 @@ refusal_meaning() {
 }
 declare -a APID ASTART AFAILS
 start_actor() {
-  local k=$1 extra=()
+  local k=$1 extra=() pin=()
   [ -n "$ENVS" ] && extra+=(--envs "$ENVS")
+  [ -n "${ACTOR_CPU[$k]:-}" ] && pin=(taskset -c "${ACTOR_CPU[$k]}")
   ASTART[$k]=$SECONDS
-  "$BIN/airsep-actor" --run "$RUN" --id "$k" --runs-dir "$(dirname "$DIR")" --num-actors "$N" "${extra[@]}" \
+  "${pin[@]}" "$BIN/airsep-actor" --run "$RUN" --id "$k" --runs-dir "$(dirname "$DIR")" --num-actors "$N" "${extra[@]}" \
     >> "$DIR/actor-$k.log" 2>&1 &
   APID[$k]=$!
 }
@@ -211,6 +265,7 @@ on_signal() {
 trap on_signal INT TERM
 
 log "run $RUN: 1 learner and $N actor(s) on $CORES core(s); logs in $DIR"
+if [ "$PIN" = 1 ]; then pin_placement; fi
 start_learner
 for ((k = 0; k < N; k++)); do start_actor "$k"; done
 

@@ -2,7 +2,8 @@
 //! run, one train.sh owns a run (a second start, or one beside the learner a killed
 //! train.sh left behind, is refused and changes nothing), learner crashes are counted
 //! within a window, an error the learner stops on is shown and not retried, a run that
-//! ends restarts no actor, and scripts/chaos.sh survives a few SIGKILLs.
+//! ends restarts no actor, scripts/chaos.sh survives a few SIGKILLs, and `--pin` places
+//! the learner and the actors on distinct CPUs (or leaves them be when none is left).
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -431,4 +432,95 @@ fn chaos_with_three_learner_and_three_actor_kills_passes_every_check() {
     assert_eq!(figure("ckpt_tmp_left"), 0, "{all}");
     assert!(stdout.contains("result: PASS"), "{all}");
     assert_eq!(out.status.code(), Some(0), "{all}");
+}
+
+/// The CPUs `status` (a /proc/PID/status text) allows, from its `Cpus_allowed_list`
+/// (`0-3,6` style).
+fn allowed_cpus(status: &str) -> Vec<u32> {
+    let list = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap_or("")
+        .trim();
+    let mut cpus = Vec::new();
+    for part in list.split(',').filter(|p| !p.is_empty()) {
+        let (a, b) = part.split_once('-').unwrap_or((part, part));
+        cpus.extend(a.parse::<u32>().unwrap()..=b.parse::<u32>().unwrap());
+    }
+    cpus
+}
+
+/// The CPUs the live process `pid` may run on.
+fn cpus_of(pid: u32) -> Vec<u32> {
+    allowed_cpus(&read(Path::new(&format!("/proc/{pid}/status"))))
+}
+
+/// The actor process of run `name`, once it is up.
+fn actor_pid(run: &Run) -> u32 {
+    let mut pid = None;
+    wait_for(
+        60.0,
+        "the actor",
+        || run.dump(),
+        || {
+            let out = Command::new("pgrep")
+                .args(["-f", &format!("airsep-actor --run {} ", run.name)])
+                .output()
+                .expect("pgrep");
+            pid = String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .find_map(|l| l.trim().parse().ok());
+            pid.is_some()
+        },
+    );
+    pid.unwrap()
+}
+
+#[test]
+fn allowed_cpus_reads_ranges_and_lists() {
+    let status = "Name:\tx\nCpus_allowed:\tff\nCpus_allowed_list:\t0-2,5,7-8\n";
+    assert_eq!(allowed_cpus(status), vec![0, 1, 2, 5, 7, 8]);
+    assert_eq!(allowed_cpus("Cpus_allowed_list:\t3\n"), vec![3]);
+}
+
+#[test]
+fn pin_puts_the_learner_and_the_actor_on_distinct_cpus() {
+    let mine = allowed_cpus(&read(Path::new("/proc/self/status")));
+    let mut run = Run::new("pin");
+    run.spawn_train("train", &train_args(&["--pin"], &["--minutes", "0.2"]));
+    let learner = run.next_learner(None);
+    let actor = actor_pid(&run);
+    let (l, a) = (cpus_of(learner), cpus_of(actor));
+    let log = run.file("train.log");
+    if mine.len() >= 2 {
+        assert_eq!(l, vec![mine[0]], "learner on {l:?}, {log}");
+        assert_eq!(a, vec![mine[1]], "actor on {a:?}, {log}");
+        assert!(log.contains("pinned: the learner (1 thread(s))"), "{log}");
+    } else {
+        assert_eq!((l, a), (mine.clone(), mine), "{log}");
+        assert!(log.contains("not pinning"), "{log}");
+    }
+}
+
+#[test]
+fn pin_leaves_placement_alone_when_the_learner_threads_take_every_cpu() {
+    let mine = allowed_cpus(&read(Path::new("/proc/self/status")));
+    let threads = format!("train.learner_threads={}", mine.len());
+    let mut run = Run::new("nopin");
+    run.spawn_train(
+        "train",
+        &train_args(&["--pin"], &["--minutes", "0.2", "--set", &threads]),
+    );
+    let learner = run.next_learner(None);
+    let actor = actor_pid(&run);
+    let log = run.file("train.log");
+    assert_eq!(cpus_of(learner), mine, "{log}");
+    assert_eq!(cpus_of(actor), mine, "{log}");
+    assert!(
+        log.contains(&format!(
+            "not pinning: the learner's {} thread(s) leave none",
+            mine.len()
+        )),
+        "{log}"
+    );
 }

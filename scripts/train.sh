@@ -174,6 +174,10 @@ LEARNER_PIN=()
 declare -a ACTOR_CPU=()
 pin_placement() {
   local cpus t rest k
+  if ! command -v taskset >/dev/null; then
+    log "not pinning: taskset (util-linux) is not installed"
+    return
+  fi
   mapfile -t cpus < <(allowed_cpus)
   t=$(learner_threads)
   if [ "${#cpus[@]}" -le "$t" ]; then

@@ -214,8 +214,8 @@ fn main() {
     println!("learn_step_flops: {flops:.0} flop");
     let gflops = sample_learn_cpu * flops * 1e-9;
     println!("sample_and_learn_gflops_per_cpu_second: {gflops:.1} GFLOP/s");
-    let measured = fma_peak_gflops();
-    let peak = Peak::of_this_cpu(measured);
+    let measured = core_rates();
+    let peak = Peak::of_this_cpu(measured.as_ref());
     println!("{}", peak.derivation);
     if peak.gflops > 0.0 {
         println!(
@@ -223,8 +223,12 @@ fn main() {
             100.0 * gflops / peak.gflops
         );
     }
-    if let Some(measured) = measured {
-        println!("core_fma_rate_measured: {measured:.1} GFLOP/s per cpu second");
+    if let Some(r) = &measured {
+        println!(
+            "core_fma_rate_measured: {:.1} GFLOP/s per cpu second",
+            r.fma_gflops
+        );
+        println!("core_clock_measured: {:.2} GHz", r.clock_ghz);
     }
 
     // train.learner_threads at larger batches: samples learned per second is the
@@ -323,13 +327,25 @@ struct Peak {
     derivation: String,
 }
 
+/// What the bench measured of the core itself, per CPU second of this thread.
+struct CoreRates {
+    /// Vector FMA throughput with enough independent chains to fill every unit.
+    fma_gflops: f64,
+    /// f32 lanes of the vectors that FMA loop used.
+    lanes: f64,
+    /// Core clock while running: a chain of dependent 1-cycle integer adds.
+    clock_ghz: f64,
+}
+
 impl Peak {
-    /// FMA units x lanes x 2 flops x clock. Lanes from the /proc/cpuinfo flags, the
-    /// clock from the model name ("@ 2.60GHz", else "cpu MHz"); the number of FMA
-    /// units is in neither (Ice Lake server parts have one or two 512-bit units
-    /// depending on the SKU, and a VM hides which), so it is the measured FMA rate
-    /// divided by lanes x 2 x clock, rounded (two when nothing was measured).
-    fn of_this_cpu(measured_gflops: Option<f64>) -> Self {
+    /// FMA units x lanes x 2 flops x clock. Lanes from the widest vector FMA the CPU
+    /// has (AVX-512F: 16, AVX2+FMA: 8); the clock measured (a VM's "cpu MHz" is the
+    /// nominal TSC rate, not what a boosting core runs at), else the model name's
+    /// "@ x GHz", else "cpu MHz"; the number of FMA units is in no flag (Ice Lake
+    /// server parts have one or two 512-bit units by SKU, Zen 3 two 256-bit pipes,
+    /// and a VM hides the part), so it is the measured FMA rate divided by
+    /// lanes x 2 x clock, rounded (two when nothing was measured).
+    fn of_this_cpu(measured: Option<&CoreRates>) -> Self {
         let info = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
         let field = |name: &str| {
             info.lines()
@@ -347,7 +363,20 @@ impl Peak {
             .and_then(|s| s.trim().strip_suffix("GHz"))
             .and_then(|s| s.trim().parse::<f64>().ok());
         let mhz_ghz = field("cpu MHz").parse::<f64>().ok().map(|m| m / 1000.0);
-        let ghz = nominal_ghz.or(mhz_ghz).unwrap_or(0.0);
+        let listed_ghz = nominal_ghz.or(mhz_ghz).unwrap_or(0.0);
+        let (ghz, clock_how) = match measured {
+            Some(r) if r.clock_ghz > 0.0 => (
+                r.clock_ghz,
+                format!(
+                    "clock {:.2} GHz measured (cpuinfo says {listed_ghz:.2})",
+                    r.clock_ghz
+                ),
+            ),
+            _ => (
+                listed_ghz,
+                format!("clock {listed_ghz:.2} GHz from cpuinfo"),
+            ),
+        };
         let (lanes, why) = if has("avx512f") {
             (16.0, "flag avx512f: 16 f32 lanes")
         } else if has("avx2") && has("fma") {
@@ -355,19 +384,22 @@ impl Peak {
         } else {
             (4.0, "sse only: 4 f32 lanes")
         };
-        let (units, how) = match measured_gflops {
-            Some(m) if ghz > 0.0 => (
-                (m / (lanes * 2.0 * ghz)).round().max(1.0),
-                format!(
-                    "{m:.1} GFLOP/s measured / ({lanes} x 2 x {ghz:.2} GHz) = {:.2}, rounded",
-                    m / (lanes * 2.0 * ghz)
-                ),
-            ),
+        let (units, how) = match measured {
+            Some(r) if ghz > 0.0 && r.lanes == lanes => {
+                let exact = r.fma_gflops / (lanes * 2.0 * ghz);
+                (
+                    exact.round().max(1.0),
+                    format!(
+                        "{:.1} GFLOP/s measured / ({lanes} x 2 x {ghz:.2} GHz) = {exact:.2}, rounded",
+                        r.fma_gflops
+                    ),
+                )
+            }
             _ => (2.0, "assumed".to_string()),
         };
         let gflops = units * lanes * 2.0 * ghz;
         let derivation = format!(
-            "core_peak_derivation: {model}; {why}; FMA units: {how}; \
+            "core_peak_derivation: {model}; {why}; {clock_how}; FMA units: {how}; \
              {units} x {lanes} lanes x 2 flops x {ghz:.2} GHz = {gflops:.1} GFLOP/s\n\
              core_peak: {gflops:.1} GFLOP/s"
         );
@@ -375,19 +407,69 @@ impl Peak {
     }
 }
 
-/// A measured single-core FMA rate: 24 independent vector FMA chains (enough to
-/// cover latency x units on every current core), per CPU second of this thread.
-fn fma_peak_gflops() -> Option<f64> {
+/// The core's FMA rate and clock, measured on this thread (x86-64 with AVX2+FMA or
+/// AVX-512F; `None` elsewhere).
+fn core_rates() -> Option<CoreRates> {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
+    {
         let iters = 20_000_000u64;
-        let cpu0 = thread_cpu_ns()?;
-        // SAFETY: AVX-512F checked just above.
-        black_box(unsafe { fma_loop_avx512(iters) });
-        let cpu_s = (thread_cpu_ns()? - cpu0) as f64 * 1e-9;
-        return Some((iters * 24 * 16 * 2) as f64 / cpu_s * 1e-9);
+        // 24 zmm chains, or 12 ymm chains so that none spills from the 16 ymm
+        // registers: either covers FMA latency (4-5 cycles) x 2 units.
+        type Loop = unsafe fn(u64) -> f32;
+        let (lanes, chains, run): (f64, u64, Loop) =
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                (16.0, 24, fma_loop_avx512)
+            } else if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                (8.0, 12, fma_loop_avx2)
+            } else {
+                return None;
+            };
+        // Best of three: a descheduled slice only ever lowers a rate.
+        let mut fma_gflops = 0.0f64;
+        let mut clock_ghz = 0.0f64;
+        for _ in 0..3 {
+            let cpu0 = thread_cpu_ns()?;
+            // SAFETY: the features `run` needs were detected just above.
+            black_box(unsafe { run(iters) });
+            let cpu_s = (thread_cpu_ns()? - cpu0) as f64 * 1e-9;
+            fma_gflops = fma_gflops.max((iters * chains) as f64 * lanes * 2.0 / cpu_s * 1e-9);
+            let cpu0 = thread_cpu_ns()?;
+            let adds = add_chain(iters);
+            let cpu_s = (thread_cpu_ns()? - cpu0) as f64 * 1e-9;
+            clock_ghz = clock_ghz.max(adds as f64 / cpu_s * 1e-9);
+        }
+        Some(CoreRates {
+            fma_gflops,
+            lanes,
+            clock_ghz,
+        })
     }
+    #[cfg(not(target_arch = "x86_64"))]
     None
+}
+
+/// Runs `16 * iters` dependent integer adds (one cycle each on every x86-64 core
+/// since the Pentium 4; the loop's own counter runs beside them on another ALU) and
+/// returns their number.
+#[cfg(target_arch = "x86_64")]
+fn add_chain(iters: u64) -> u64 {
+    let mut x = 0u64;
+    for _ in 0..iters {
+        // SAFETY: register arithmetic only.
+        unsafe {
+            std::arch::asm!(
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                "add {x}, 1", "add {x}, 1", "add {x}, 1", "add {x}, 1",
+                x = inout(reg) x,
+                options(nomem, nostack),
+            );
+        }
+    }
+    black_box(x)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -403,4 +485,25 @@ unsafe fn fma_loop_avx512(iters: u64) -> f32 {
         }
     }
     acc.iter().map(|v| _mm512_reduce_add_ps(*v)).sum()
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_loop_avx2(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm256_set1_ps(0.0); 12];
+    let a = _mm256_set1_ps(0.999_999);
+    let b = _mm256_set1_ps(1e-7);
+    for _ in 0..iters {
+        for x in acc.iter_mut() {
+            *x = _mm256_fmadd_ps(*x, a, b);
+        }
+    }
+    let mut lanes = [0.0f32; 8];
+    let sum = acc
+        .iter()
+        .fold(_mm256_setzero_ps(), |s, v| _mm256_add_ps(s, *v));
+    // SAFETY: `lanes` holds 8 floats.
+    unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), sum) };
+    lanes.iter().sum()
 }

@@ -85,16 +85,23 @@ unsafe fn tile_of<const COLS: usize, const FULL: bool>(t: &Tile) {
             let (b0, b1) = load2!(t.bias);
             acc = [[b0, b1]; COLS];
         }
-        let (mut ap, mut bp) = (t.a, t.b);
+        // One base pointer per column and one shared offset: every broadcast address
+        // is then base + offset, so the addresses of one step do not wait on each
+        // other. (Walking a single pointer across the columns made LLVM chain six
+        // dependent adds per step, 7 cycles against the 6 the 12 FMAs need on two
+        // pipes.)
+        let cols: [*const f32; COLS] = std::array::from_fn(|col| t.b.wrapping_add(col * t.csb));
+        let mut ap = t.a;
+        let mut off = 0usize;
         for _ in 0..t.k {
             let (a0, a1) = load2!(ap);
-            for (col, acc) in acc.iter_mut().enumerate() {
-                let bv = _mm256_broadcast_ss(&*bp.wrapping_add(col * t.csb));
+            for (acc, &col) in acc.iter_mut().zip(&cols) {
+                let bv = _mm256_broadcast_ss(&*col.wrapping_add(off));
                 acc[0] = _mm256_fmadd_ps(a0, bv, acc[0]);
                 acc[1] = _mm256_fmadd_ps(a1, bv, acc[1]);
             }
             ap = ap.wrapping_add(t.lda);
-            bp = bp.wrapping_add(t.rsb);
+            off += t.rsb;
         }
         for (col, acc) in acc.iter().enumerate() {
             let (mut v0, mut v1) = (acc[0], acc[1]);

@@ -82,17 +82,21 @@ unsafe fn tile_of<const COLS: usize, const V: usize>(t: &Tile) {
         if !t.bias.is_null() {
             acc = [load!(t.bias); COLS];
         }
-        let (mut ap, mut bp) = (t.a, t.b);
+        // One base pointer per column and a shared offset, so the broadcast
+        // addresses of a step do not form a chain of dependent adds (see avx2.rs).
+        let cols: [*const f32; COLS] = std::array::from_fn(|col| t.b.wrapping_add(col * t.csb));
+        let mut ap = t.a;
+        let mut off = 0usize;
         for _ in 0..t.k {
             let av = load!(ap);
-            for (col, acc) in acc.iter_mut().enumerate() {
-                let bv = _mm512_set1_ps(*bp.wrapping_add(col * t.csb));
+            for (acc, &col) in acc.iter_mut().zip(&cols) {
+                let bv = _mm512_set1_ps(*col.wrapping_add(off));
                 for v in 0..V {
                     acc[v] = _mm512_fmadd_ps(av[v], bv, acc[v]);
                 }
             }
             ap = ap.wrapping_add(t.lda);
-            bp = bp.wrapping_add(t.rsb);
+            off += t.rsb;
         }
         for (col, acc) in acc.iter().enumerate() {
             let keep = if t.mask.is_null() {

@@ -18,7 +18,7 @@ use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 use super::NnError;
-use super::kernel::{Epilogue, Kernel, active_kernel, gemm};
+use super::kernel::{Epilogue, Kernel, active_kernel, gemm, row_sums, transpose};
 
 /// Multilayer perceptron: `sizes[0]` inputs, ReLU after every hidden layer,
 /// `sizes[last]` linear outputs (Q-values may be negative).
@@ -300,21 +300,14 @@ impl Mlp {
                 None,
                 Epilogue::Linear,
             );
-            gb.fill(0.0);
-            for col in delta.chunks_exact(rows) {
-                gb.iter_mut().zip(col).for_each(|(g, v)| *g += v);
-            }
+            row_sums(kernel, delta, gb);
             if l > 0 {
                 // dX = (W^T D) masked by ReLU activity. The kernel wants its left
                 // operand column-major, so W^T is materialised once per layer
                 // (cheaper than reading W across its columns in the inner loop).
                 let w = &self.params[off..off + rows * cols];
                 wt.resize(rows * cols, 0.0);
-                for (o, wt_col) in wt.chunks_exact_mut(cols).enumerate() {
-                    for (i, v) in wt_col.iter_mut().enumerate() {
-                        *v = w[o + i * rows];
-                    }
-                }
+                transpose(kernel, (rows, cols), w, wt);
                 let mask = Epilogue::ReluGrad(&acts[l - 1]);
                 gemm(
                     kernel,

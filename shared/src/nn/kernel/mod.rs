@@ -33,6 +33,9 @@ mod avx512;
 mod portable;
 #[cfg(target_arch = "x86_64")]
 mod tiles;
+mod transpose;
+
+pub(crate) use transpose::{row_sums, transpose};
 
 /// Which product kernel the networks use (`train.kernel` of a run's configuration).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

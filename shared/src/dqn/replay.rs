@@ -384,6 +384,16 @@ impl ReplayBuffer {
             }
         }
         let d = self.obs_dim;
+        // The draws scatter over a buffer larger than L2: ask for every line of the
+        // batch first, so the misses overlap instead of each copy waiting on its own.
+        for &s in &out.slots {
+            prefetch(&self.obs[s * d..(s + 1) * d]);
+            prefetch(&self.next_obs[s * d..(s + 1) * d]);
+            prefetch(&self.actions[s..=s]);
+            prefetch(&self.rewards[s..=s]);
+            prefetch(&self.dones[s..=s]);
+            prefetch(&self.horizons[s..=s]);
+        }
         for (j, &s) in out.slots.iter().enumerate() {
             out.obs[j * d..(j + 1) * d].copy_from_slice(&self.obs[s * d..(s + 1) * d]);
             out.next_obs[j * d..(j + 1) * d].copy_from_slice(&self.next_obs[s * d..(s + 1) * d]);
@@ -628,3 +638,25 @@ impl Batch {
 #[cfg(test)]
 #[path = "replay_tests.rs"]
 mod tests;
+
+/// Asks the CPU to bring every cache line of `data` towards L1 (a hint: no effect on
+/// results, and nothing at all off x86-64).
+#[inline(always)]
+fn prefetch<T>(data: &[T]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        const LINE: usize = 64;
+        let bytes = std::mem::size_of_val(data);
+        let start = data.as_ptr().cast::<i8>();
+        for off in (0..bytes)
+            .step_by(LINE)
+            .chain((bytes > 0).then(|| bytes - 1))
+        {
+            // SAFETY: a prefetch never faults, and the address is inside `data`.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(off)) };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = data;
+}

@@ -127,6 +127,14 @@ if "$PY" -c 'import jax, optax' 2>/dev/null; then
   "$PY" bench/peers/dqn_jax.py "$PEER_S" 2>/dev/null | keep
   ratio ratio_sample_and_learn_vs_jax "$(fig sample_and_learn_steps_per_s_median)" "$(fig jax_sample_and_learn_steps_per_s)"
   ratio ratio_sample_and_learn_per_cpu_second_vs_jax "$(fig sample_and_learn_steps_per_cpu_second)" "$(fig jax_sample_and_learn_steps_per_cpu_second)"
+  # The most any one-thread learner can run ahead of JAX here: the core's peak over
+  # JAX's arithmetic rate (the same flops per step for both).
+  jax=$(fig jax_sample_and_learn_steps_per_cpu_second) flops=$(fig learn_step_flops) peak=$(fig core_peak)
+  if [ -n "$jax" ] && [ -n "$flops" ] && [ -n "$peak" ]; then
+    awk -v j="$jax" -v f="$flops" -v p="$peak" 'BEGIN { if (j > 0 && f > 0) {
+      printf "jax_sample_and_learn_fraction_of_peak: %.1f %%\n", 100 * j * f * 1e-9 / p
+      printf "bound_sample_and_learn_vs_jax_at_core_peak: %.2f x\n", p / (j * f * 1e-9) } }' | keep
+  fi
 else
   echo "jax_peer: skipped (jax/optax could not be installed into $VENV)"
 fi

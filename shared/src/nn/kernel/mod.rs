@@ -19,6 +19,11 @@
 //! it has one 512-bit FMA unit per core (the bench measures it), the same FMA
 //! throughput as two 256-bit units; on a core with two 512-bit units it has twice
 //! AVX2's arithmetic peak.
+//!
+//! On a 2-core AMD EPYC (Zen 3, AVX2 + two 256-bit FMA pipes, ~3.2 GHz boost) VM
+//! loaded by other work, 2026-12-18, five alternating runs: AVX2 ran 1.31-1.39x
+//! nalgebra (median 1.36x) per CPU second, the learn step spending ~87% of its
+//! samples in the products and ~7% in Adam (its square roots and divisions).
 
 use std::sync::atomic::{AtomicU8, Ordering};
 

@@ -5,11 +5,16 @@
 //!
 //! `AIRSEP_SIM_BENCH_ONLY=realistic-50` runs one case (`thesis-N` or a preset name) once,
 //! for a profiler; `AIRSEP_SIM_BENCH_REPS` sets the repetitions (default 7).
+//! `AIRSEP_SIM_BENCH_HASH=1` prints instead a digest of every step's full output in each
+//! mode (random actions and commands): equal digests before and after a speed change
+//! show the simulator's results did not move by a single bit.
 
 use std::time::Instant;
 
 use airsep::config::SimConfig;
+use airsep::obs::ObsLayout;
 use airsep::sim::Env;
+use airsep::sim::dynamics::Command;
 
 /// Runs roughly `min_steps` steps; returns (steps, active aircraft-steps, seconds).
 /// Episodes reset inside; flights that are done cost nothing, so the per-aircraft
@@ -74,7 +79,118 @@ fn tag(preset: &str) -> String {
     preset.replace(['-', '+'], "_")
 }
 
+/// A seeded stream of draws for the digest's actions (splitmix64).
+struct Draws(u64);
+
+impl Draws {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+}
+
+/// The digest of `episodes` episodes of `cfg` flown with random actions (and, when
+/// `commands`, random continuous commands for a third of the flights): every step's
+/// observations, rewards, flown actions, flight states, pairs and conflicts, then the
+/// episode's metrics and traffic figures. Debug output of f64 round-trips, so any bit
+/// that moves changes the digest.
+fn digest(cfg: airsep::config::SimConfig, episodes: u64, commands: bool) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    let mut env = Env::new(cfg).expect("valid config");
+    let mut draws = Draws(7);
+    for e in 0..episodes {
+        env.reset(e).expect("scenario");
+        let n = env.flights().len();
+        let (mut actions, mut cmds) = (vec![0u8; n], vec![None; n]);
+        while !env.is_over() {
+            for (i, a) in actions.iter_mut().enumerate() {
+                // Mostly keep, so that turns complete and flights cross.
+                let r = draws.next();
+                *a = if r % 4 == 0 { (r >> 8) as u8 % 9 } else { 0 };
+                if commands {
+                    cmds[i] = (r % 3 == 1 && (r >> 20) % 8 == 0).then(|| Command {
+                        track_rad: ((r >> 24) % 6283) as f64 * 1e-3,
+                        speed_mps: 200.0 + ((r >> 40) % 60) as f64,
+                    });
+                }
+            }
+            if commands {
+                env.step_commands(&actions, &cmds);
+            } else {
+                env.step(&actions);
+            }
+            for x in env.obs_all() {
+                x.to_bits().hash(&mut h);
+            }
+            for x in env.rewards() {
+                x.to_bits().hash(&mut h);
+            }
+            env.flown_actions().hash(&mut h);
+            format!("{:?}", env.flights()).hash(&mut h);
+            format!("{:?}", env.seen_flights()).hash(&mut h);
+            format!("{:?}", env.neighbour_pairs()).hash(&mut h);
+            env.conflict_pairs().hash(&mut h);
+            for i in 0..n {
+                (env.acted(i), env.terminal(i), env.d_closest_m(i).to_bits()).hash(&mut h);
+            }
+        }
+        format!("{:?}", env.metrics()).hash(&mut h);
+        format!("{:?}", env.traffic_stats()).hash(&mut h);
+    }
+    h.finish()
+}
+
+/// Prints the digest of every mode the simulator has (`AIRSEP_SIM_BENCH_HASH`).
+fn digests() {
+    let layouts = [ObsLayout::Thesis35, ObsLayout::Boundary40, ObsLayout::Knn8];
+    for n in [10usize, 50, 200] {
+        for layout in layouts {
+            let mut cfg = airsep::config::SimConfig::with_flights(n);
+            cfg.obs_layout = layout;
+            cfg.exit_shield = n == 50;
+            let eps = if n == 200 { 2 } else { 5 };
+            println!(
+                "digest_thesis_{n}_{}: {:016x}",
+                layout.name(),
+                digest(cfg, eps, false)
+            );
+        }
+    }
+    for preset in [
+        "realistic-10",
+        "realistic-25+noise+delay",
+        "realistic-50",
+        "realistic-50+noise",
+        "realistic-50+delay",
+    ] {
+        for layout in layouts {
+            for commands in [false, true] {
+                let sets = airsep::preset::overrides(preset).expect("shipped preset");
+                let rc = airsep::run_config::RunConfig::load(None, &sets).expect("preset loads");
+                let mut cfg = rc.sim.clone();
+                cfg.obs_layout = layout;
+                cfg.exit_shield = commands;
+                println!(
+                    "digest_{}_{}_{}: {:016x}",
+                    tag(preset),
+                    layout.name(),
+                    if commands { "cmd" } else { "act" },
+                    digest(cfg, 2, commands)
+                );
+            }
+        }
+    }
+}
+
 fn main() {
+    if std::env::var_os("AIRSEP_SIM_BENCH_HASH").is_some() {
+        digests();
+        return;
+    }
     let reps: u64 = std::env::var("AIRSEP_SIM_BENCH_REPS")
         .ok()
         .and_then(|s| s.parse().ok())

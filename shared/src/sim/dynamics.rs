@@ -88,6 +88,36 @@ pub struct Motion {
     pub flown_m: f64,
 }
 
+/// A compass unit vector remembered with its angle: `from_compass` is a sin_cos call,
+/// and a flight on a straight leg asks for the same one every step.
+#[derive(Debug, Clone, Copy)]
+pub struct UnitCache {
+    angle_rad: f64,
+    unit: Vec2,
+}
+
+impl Default for UnitCache {
+    fn default() -> Self {
+        // NaN matches no angle a flight flies.
+        Self {
+            angle_rad: f64::NAN,
+            unit: Vec2::default(),
+        }
+    }
+}
+
+impl UnitCache {
+    /// `Vec2::from_compass(angle_rad)`, computed only when the angle changed.
+    #[inline]
+    pub fn of(&mut self, angle_rad: f64) -> Vec2 {
+        if angle_rad.to_bits() != self.angle_rad.to_bits() {
+            self.angle_rad = angle_rad;
+            self.unit = Vec2::from_compass(angle_rad);
+        }
+        self.unit
+    }
+}
+
 impl Bank {
     /// The turn rate at `speed_mps`, rad/s.
     pub fn turn_rate_rad_s(&self, speed_mps: f64) -> f64 {
@@ -107,6 +137,31 @@ impl Bank {
         cmd_speed_mps: f64,
         dt_s: f64,
     ) -> Motion {
+        let mut unit = UnitCache::default();
+        self.fly_cached(
+            pos,
+            track_rad,
+            speed_mps,
+            cmd_track_rad,
+            cmd_speed_mps,
+            dt_s,
+            &mut unit,
+        )
+    }
+
+    /// `fly`, with the unit vector of the straight leg's track taken from `unit` (the
+    /// flight's own cache: the same bits as computing it, without the sin_cos).
+    #[allow(clippy::too_many_arguments)]
+    pub fn fly_cached(
+        &self,
+        pos: Vec2,
+        track_rad: f64,
+        speed_mps: f64,
+        cmd_track_rad: f64,
+        cmd_speed_mps: f64,
+        dt_s: f64,
+        unit: &mut UnitCache,
+    ) -> Motion {
         let dv = cmd_speed_mps - speed_mps;
         let t_speed = dv.abs() / self.accel_mps2;
         let (speed_end, dist) = if t_speed >= dt_s {
@@ -122,7 +177,7 @@ impl Bank {
         let delta = wrap_pi(cmd_track_rad - track_rad);
         if delta.abs() <= TURN_DONE_RAD {
             return Motion {
-                pos: pos + Vec2::from_compass(cmd_track_rad) * dist,
+                pos: pos + unit.of(cmd_track_rad) * dist,
                 track_rad: cmd_track_rad,
                 speed_mps: speed_end,
                 flown_m: dist,
@@ -145,7 +200,7 @@ impl Bank {
             side * radius * (chi0.cos() - chi1.cos()),
             side * radius * (chi1.sin() - chi0.sin()),
         );
-        let straight = Vec2::from_compass(chi_end) * (v_mean * (dt_s - tau));
+        let straight = unit.of(chi_end) * (v_mean * (dt_s - tau));
         Motion {
             pos: pos + arc + straight,
             track_rad: chi_end,

@@ -7,7 +7,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use super::airspace::Airspace;
-use super::dynamics::Command;
+use super::dynamics::{Command, UnitCache};
 use super::los::TrafficStats;
 use super::noise::Surveillance;
 use super::scenario::{Scenario, ScenarioError};
@@ -72,6 +72,8 @@ pub struct Env {
     changed: Vec<bool>,
     /// Each flight's distance-to-target reduction in the last step, m.
     progress_m: Vec<f64>,
+    /// Each flight's straight-leg direction under bank dynamics, kept between steps.
+    unit_track: Vec<UnitCache>,
     conflict_pairs: Vec<(u32, u32)>,
     /// This step's conflict pairs with their distances, for LoS events.
     conflict_d: Vec<((u32, u32), f64)>,
@@ -118,6 +120,7 @@ impl Env {
             delayed: std::collections::VecDeque::new(),
             changed: Vec::new(),
             progress_m: Vec::new(),
+            unit_track: Vec::new(),
             conflict_pairs: Vec::new(),
             conflict_d: Vec::new(),
             ever_in_conflict: Vec::new(),
@@ -188,6 +191,8 @@ impl Env {
         self.changed.resize(n, false);
         self.progress_m.clear();
         self.progress_m.resize(n, 0.0);
+        self.unit_track.clear();
+        self.unit_track.resize(n, UnitCache::default());
         self.ever_in_conflict.clear();
         self.ever_in_conflict.resize((n * n).div_ceil(64), 0);
         self.delayed.clear();
@@ -291,7 +296,9 @@ impl Env {
     /// `would_exit` for action `a` or the command `cmd` in its place.
     fn would_exit_under(&self, i: usize, a: Action, cmd: Option<Command>) -> bool {
         let f = &self.flights[i];
-        let (pos, ..) = advance(f, a, cmd, &self.si);
+        // A copy of the flight's cache: a look-ahead must not change the state.
+        let mut unit = self.unit_track[i];
+        let (pos, ..) = advance(f, a, cmd, &self.si, &mut unit);
         let tol = self.si.tol_m;
         (f.target - pos).norm2() > tol * tol && !self.airspace().contains(pos)
     }

@@ -4,19 +4,20 @@
 use crate::config::Traffic;
 use crate::geometry::{Vec2, velocity};
 use crate::sim::action::{Action, NUM_ACTIONS};
-use crate::sim::dynamics::{Command, steer};
+use crate::sim::dynamics::{Command, UnitCache, steer};
 use crate::units::wrap_pi;
 
 use super::{Env, Flight, FlightStatus, SiConfig, TURN_EPS_RAD};
 
 /// Flight `f`'s motion over one step under action `a`, or under the continuous command
 /// `cmd` in its place: new (position, track, speed, commanded track, commanded speed,
-/// distance flown).
+/// distance flown). `unit` is the flight's cache of its straight-leg direction.
 pub(super) fn advance(
     f: &Flight,
     a: Action,
     cmd: Option<Command>,
     si: &SiConfig,
+    unit: &mut UnitCache,
 ) -> (Vec2, f64, f64, f64, f64, f64) {
     let st = si.steps();
     match si.bank {
@@ -57,13 +58,14 @@ pub(super) fn advance(
                     (cmd_track, cmd_speed)
                 }
             };
-            let m = bank.fly(
+            let m = bank.fly_cached(
                 f.pos,
                 f.track_rad,
                 f.speed_mps,
                 cmd_track,
                 cmd_speed,
                 si.dt_s,
+                unit,
             );
             (
                 m.pos,
@@ -171,7 +173,7 @@ impl Env {
             let (old_cmd_track, old_cmd_speed) = (f.cmd_track_rad, f.cmd_speed_mps);
             let cmd = self.flown_cmds.get(i).copied().flatten();
             let (pos, track, speed, cmd_track, cmd_speed, flown) =
-                advance(f, Action::from_index(a), cmd, &si);
+                advance(f, Action::from_index(a), cmd, &si, &mut self.unit_track[i]);
             // Under bank dynamics a turn is a command that changes the commanded track;
             // under instant ones the two are the same thing.
             let turned = wrap_pi(cmd_track - old_cmd_track).abs() > TURN_EPS_RAD;

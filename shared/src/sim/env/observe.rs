@@ -16,6 +16,41 @@ fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
     wrap_pi(bearing_rad(own.pos, seen) - own.track_rad)
 }
 
+/// Lowers `x` to `v` if `v` is smaller: `f64::min` without its NaN handling (a few
+/// instructions a call in the pair loop), the same bits for the distances here, which
+/// are never NaN nor -0.
+#[inline(always)]
+fn lower(x: &mut f64, v: f64) {
+    if v < *x {
+        *x = v;
+    }
+}
+
+/// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
+/// perceived distance and, per sector, its closest intruder (theta filled in later).
+#[inline(always)]
+fn see(
+    fo: &Flight,
+    seen: Vec2,
+    other: usize,
+    d: f64,
+    noisy: bool,
+    slots: &mut [(f64, u32, f64); NUM_SECTORS],
+    d_seen_min: &mut f64,
+) {
+    let rel = seen - fo.pos;
+    let d_seen = if noisy { rel.norm() } else { d };
+    lower(d_seen_min, d_seen);
+    // The sector from products with the velocity; atan2 only on a boundary.
+    let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
+        .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
+    let slot = &mut slots[sector];
+    // Ties broken by id so the grid's pair order cannot change the result.
+    if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
+        *slot = (d_seen, other as u32, 0.0);
+    }
+}
+
 impl Env {
     /// docs/model.md#step, steps 4-5: separation, conflicts and reward from the true state; the
     /// observation from what each flight perceives of the others.
@@ -38,36 +73,48 @@ impl Env {
         }
         let noisy = self.surveillance.is_on();
         let mut min_sep_m = f64::INFINITY;
+        // Disjoint borrows of the buffers, cut to the flight count, so that the pair loop
+        // keeps their bases in registers and the compiler can drop most bounds checks:
+        // in dense traffic this loop runs ~15 times per flight and step.
+        let flights = &self.flights[..n];
+        let seen_fl: &[Flight] = if noisy {
+            &self.surveillance.seen_all()[..n]
+        } else {
+            flights
+        };
+        let d_closest = &mut self.d_closest_m[..n];
+        let d_seen_min = &mut self.d_closest_seen_m[..n];
+        let best = &mut self.best[..n];
         for p in &self.pairs {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
-            min_sep_m = min_sep_m.min(d);
-            self.d_closest_m[i] = self.d_closest_m[i].min(d);
-            self.d_closest_m[j] = self.d_closest_m[j].min(d);
+            lower(&mut min_sep_m, d);
+            lower(&mut d_closest[i], d);
+            lower(&mut d_closest[j], d);
             if d < si.d_min_m {
                 self.conflict_pairs.push((p.i, p.j));
                 self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
                 let bit = i * n + j;
                 self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
-            for (own, other) in [(i, j), (j, i)] {
-                let fo = &self.flights[own];
-                let seen = if noisy {
-                    self.surveillance.seen(other).pos
-                } else {
-                    self.flights[other].pos
-                };
-                let rel = seen - fo.pos;
-                let d_seen = if noisy { rel.norm() } else { d };
-                self.d_closest_seen_m[own] = self.d_closest_seen_m[own].min(d_seen);
-                // The sector from products with the velocity; atan2 only on a boundary.
-                let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
-                    .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
-                let slot = &mut self.best[own][sector];
-                // Ties broken by id so the grid's pair order cannot change the result.
-                if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
-                    *slot = (d_seen, other as u32, 0.0);
-                }
-            }
+            let (si_pos, sj_pos) = (seen_fl[i].pos, seen_fl[j].pos);
+            see(
+                &flights[i],
+                sj_pos,
+                j,
+                d,
+                noisy,
+                &mut best[i],
+                &mut d_seen_min[i],
+            );
+            see(
+                &flights[j],
+                si_pos,
+                i,
+                d,
+                noisy,
+                &mut best[j],
+                &mut d_seen_min[j],
+            );
         }
         // The relative bearing of each sector's closest intruder, by the same expression
         // a boundary case classifies with.

@@ -58,6 +58,27 @@ fn push_within(
     }
 }
 
+/// Pushes the pairs between the flights at `a..b` of the cell-sorted arrays `sorted`
+/// (ids, x, y) and those of cell `n` (its range in `start`) within `r2`.
+#[inline(always)]
+fn cell_against_cell(
+    out: &mut Vec<Pair>,
+    (ids, xs, ys): (&[u32], &[f64], &[f64]),
+    start: &[u32],
+    (a, b): (usize, usize),
+    n: usize,
+    r2: f64,
+) {
+    let (na, nb) = (start[n] as usize, start[n + 1] as usize);
+    if na == nb {
+        return;
+    }
+    let (ni, nx, ny) = (&ids[na..nb], &xs[na..nb], &ys[na..nb]);
+    for ((&i, &x), &y) in ids[a..b].iter().zip(&xs[a..b]).zip(&ys[a..b]) {
+        push_within(out, (i, x, y), ni, nx, ny, r2);
+    }
+}
+
 impl NeighbourGrid {
     /// Writes into `out` every pair among `ids` (ascending flight ids) whose distance is
     /// at most `radius_m`, in the order of the cells (row-major), each cell's own pairs
@@ -103,8 +124,10 @@ impl NeighbourGrid {
             self.cell_of.push(c);
             self.cell_start[c as usize + 1] += 1;
         }
-        for c in 0..cells {
-            self.cell_start[c + 1] += self.cell_start[c];
+        let mut total = 0;
+        for s in &mut self.cell_start {
+            total += *s;
+            *s = total;
         }
         self.sorted.clear();
         self.sorted.resize(ids.len(), 0);
@@ -122,31 +145,36 @@ impl NeighbourGrid {
             self.sorted_y[slot] = pos[i as usize].y;
             self.fill[c] += 1;
         }
-        // Each pair once: same cell (k < l), then the four forward neighbours.
-        const FORWARD: [(isize, isize); 4] = [(1, 0), (-1, 1), (0, 1), (1, 1)];
-        let (ids_s, xs, ys) = (&self.sorted, &self.sorted_x, &self.sorted_y);
+        // Each pair once: same cell (k < l), then the four forward neighbours in the
+        // order (1, 0), (-1, 1), (0, 1), (1, 1). Empty cells are skipped before any
+        // neighbour is looked at: with many flights most cells are empty, and their
+        // neighbour bookkeeping was most of the search's cost.
+        let (ids_s, xs, ys) = (&self.sorted[..], &self.sorted_x[..], &self.sorted_y[..]);
+        let start = &self.cell_start[..];
+        let sorted = (ids_s, xs, ys);
         for cy in 0..gy {
             for cx in 0..gx {
                 let c = cy * gx + cx;
-                let (a, b) = (self.cell_start[c] as usize, self.cell_start[c + 1] as usize);
+                let (a, b) = (start[c] as usize, start[c + 1] as usize);
+                if a == b {
+                    continue;
+                }
                 for k in a..b {
                     let me = (ids_s[k], xs[k], ys[k]);
                     push_within(out, me, &ids_s[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
                 }
-                for (dx, dy) in FORWARD {
-                    let nx = cx as isize + dx;
-                    let ny = cy as isize + dy;
-                    if nx < 0 || ny < 0 || nx >= gx as isize || ny >= gy as isize {
-                        continue;
+                let right = cx + 1 < gx;
+                if right {
+                    cell_against_cell(out, sorted, start, (a, b), c + 1, r2);
+                }
+                if cy + 1 < gy {
+                    let up = c + gx;
+                    if cx > 0 {
+                        cell_against_cell(out, sorted, start, (a, b), up - 1, r2);
                     }
-                    let n = ny as usize * gx + nx as usize;
-                    let (na, nb) = (self.cell_start[n] as usize, self.cell_start[n + 1] as usize);
-                    if na == nb {
-                        continue;
-                    }
-                    for k in a..b {
-                        let me = (ids_s[k], xs[k], ys[k]);
-                        push_within(out, me, &ids_s[na..nb], &xs[na..nb], &ys[na..nb], r2);
+                    cell_against_cell(out, sorted, start, (a, b), up, r2);
+                    if right {
+                        cell_against_cell(out, sorted, start, (a, b), up + 1, r2);
                     }
                 }
             }

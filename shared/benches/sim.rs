@@ -110,9 +110,13 @@ fn digest(cfg: airsep::config::SimConfig, episodes: u64, commands: bool) -> u64 
             for (i, a) in actions.iter_mut().enumerate() {
                 // Mostly keep, so that turns complete and flights cross.
                 let r = draws.next();
-                *a = if r % 4 == 0 { (r >> 8) as u8 % 9 } else { 0 };
+                *a = if r.is_multiple_of(4) {
+                    (r >> 8) as u8 % 9
+                } else {
+                    0
+                };
                 if commands {
-                    cmds[i] = (r % 3 == 1 && (r >> 20) % 8 == 0).then(|| Command {
+                    cmds[i] = (r % 3 == 1 && (r >> 20).is_multiple_of(8)).then_some(Command {
                         track_rad: ((r >> 24) % 6283) as f64 * 1e-3,
                         speed_mps: 200.0 + ((r >> 40) % 60) as f64,
                     });

@@ -261,6 +261,38 @@ mod tests {
     }
 
     #[test]
+    fn a_cached_straight_leg_flies_the_same_bits_as_a_fresh_one() {
+        let b = bank25();
+        let mut unit = UnitCache::default();
+        let (mut pos, mut track, mut v) = (Vec2::new(1.0e4, -3.0e3), 0.3, kt_to_mps(440.0));
+        // Straight, a turn to a new command, straight on it, a speed change, another turn:
+        // the cache is reused across legs and must never hand out a stale direction.
+        let legs = [
+            (0.3, 440.0),
+            (1.2, 440.0),
+            (1.2, 460.0),
+            (5.9, 450.0),
+            (5.9, 450.0),
+        ];
+        let mut cached_hits = 0;
+        for (cmd_track, cmd_kt) in legs {
+            for _ in 0..40 {
+                let fresh = b.fly(pos, track, v, cmd_track, kt_to_mps(cmd_kt), 5.0);
+                let before = unit.angle_rad.to_bits();
+                let cached =
+                    b.fly_cached(pos, track, v, cmd_track, kt_to_mps(cmd_kt), 5.0, &mut unit);
+                cached_hits += usize::from(before == unit.angle_rad.to_bits());
+                assert_eq!(fresh.pos.x.to_bits(), cached.pos.x.to_bits());
+                assert_eq!(fresh.pos.y.to_bits(), cached.pos.y.to_bits());
+                assert_eq!(fresh, cached);
+                (pos, track, v) = (fresh.pos, fresh.track_rad, fresh.speed_mps);
+            }
+        }
+        // Most steps fly straight on a direction already cached.
+        assert!(cached_hits > 100, "{cached_hits}");
+    }
+
+    #[test]
     fn a_speed_change_takes_dv_over_accel() {
         let b = bank25();
         let (v0, v1) = (kt_to_mps(450.0), kt_to_mps(460.0));

@@ -6,6 +6,7 @@
 use crate::config::SimConfig;
 use crate::dqn::{DqnConfig, NStep, Transition};
 use crate::metrics::EpisodeMetrics;
+use crate::sim::dynamics::Command;
 use crate::sim::{Env, ScenarioError};
 use crate::training::EpisodeInFlight;
 
@@ -55,6 +56,19 @@ pub struct StepTransition<'a> {
     pub transition: Transition<'a>,
 }
 
+/// What the chooser of one step writes ([`Rollout::step_with`]).
+#[derive(Debug)]
+pub struct Choice<'a> {
+    /// One action per flight (the previous step's, until written).
+    pub actions: &'a mut [u8],
+    /// Continuous commands flown in place of the actions where given
+    /// (`Env::step_commands`): empty (none) or one per flight. Empty on entry.
+    pub commands: &'a mut Vec<Option<Command>>,
+    /// Added to each flight's reward of this step before the n-step returns accumulate
+    /// it (a residual's correction cost): empty (nothing) or one per flight. Empty on entry.
+    pub reward_offsets: &'a mut Vec<f32>,
+}
+
 /// A simulator flying consecutive training episodes.
 #[derive(Debug, Clone)]
 pub struct Rollout {
@@ -64,6 +78,8 @@ pub struct Rollout {
     episode: u64,
     prev_obs: Vec<f32>,
     actions: Vec<u8>,
+    commands: Vec<Option<Command>>,
+    reward_offsets: Vec<f32>,
     record: EpisodeInFlight,
     nstep: NStep,
 }
@@ -92,6 +108,8 @@ impl Rollout {
             episode,
             prev_obs: Vec::new(),
             actions: Vec::new(),
+            commands: Vec::new(),
+            reward_offsets: Vec::new(),
             record: EpisodeInFlight::default(),
             nstep,
         };
@@ -121,14 +139,29 @@ impl Rollout {
                 message: "the episode in flight does not match the run's seeds".into(),
             });
         }
-        for acts in in_flight.actions.chunks_exact(n) {
+        let mut recorded = in_flight.commands.iter().peekable();
+        for (step, acts) in in_flight.actions.chunks_exact(n).enumerate() {
             if r.env.is_over() {
                 break;
             }
             r.actions.copy_from_slice(acts);
+            r.commands.clear();
+            let step_end = ((step + 1) * n) as u64;
+            while let Some(&&(at, track_rad, speed_mps)) = recorded.peek() {
+                if at >= step_end {
+                    break;
+                }
+                r.commands.resize(n, None);
+                r.commands[(at % n as u64) as usize] = Some(Command {
+                    track_rad,
+                    speed_mps,
+                });
+                recorded.next();
+            }
             r.advance(|_| {});
         }
         r.record.actions.clone_from(&in_flight.actions);
+        r.record.commands.clone_from(&in_flight.commands);
         Ok(r)
     }
 
@@ -137,7 +170,7 @@ impl Rollout {
         self.env.reset(seed)?;
         self.record = EpisodeInFlight {
             seed,
-            actions: Vec::new(),
+            ..EpisodeInFlight::default()
         };
         self.prev_obs.clear();
         self.prev_obs.extend_from_slice(self.env.obs_all());
@@ -147,20 +180,27 @@ impl Rollout {
         Ok(())
     }
 
-    /// Steps the simulator with `self.actions` and feeds every acting flight's
-    /// one-step transition through the n-step accumulators.
+    /// Steps the simulator with `self.actions` (and `self.commands`) and feeds every
+    /// acting flight's one-step transition (its reward moved by `self.reward_offsets`)
+    /// through the n-step accumulators.
     fn advance(&mut self, mut emit: impl FnMut(StepTransition<'_>)) {
-        self.env.step(&self.actions);
+        self.env.step_commands(&self.actions, &self.commands);
         let d = self.env.obs_dim();
         for i in 0..self.env.flights().len() {
             if !self.env.acted(i) {
                 continue;
             }
+            let reward = self.env.rewards()[i];
+            // Only a written offset touches the reward (adding 0 would turn -0 into +0).
+            let reward = match self.reward_offsets.get(i) {
+                Some(&o) if o != 0.0 => reward + o,
+                _ => reward,
+            };
             self.nstep.push(
                 i,
                 &self.prev_obs[i * d..(i + 1) * d],
                 self.actions[i],
-                self.env.rewards()[i],
+                reward,
                 self.env.obs(i),
                 self.env.terminal(i),
                 |flight, transition| emit(StepTransition { flight, transition }),
@@ -196,7 +236,33 @@ impl Rollout {
         choose: impl FnOnce(&Env, &mut [u8]),
         emit: impl FnMut(StepTransition<'_>),
     ) -> Result<Option<EpisodeMetrics>, ScenarioError> {
-        choose(&self.env, &mut self.actions);
+        self.step_with(|env, c| choose(env, c.actions), emit)
+    }
+
+    /// As [`Self::step`], with a chooser that may also give continuous commands and
+    /// reward offsets ([`Choice`]); the commands are recorded for a resume.
+    pub fn step_with(
+        &mut self,
+        choose: impl FnOnce(&Env, Choice<'_>),
+        emit: impl FnMut(StepTransition<'_>),
+    ) -> Result<Option<EpisodeMetrics>, ScenarioError> {
+        self.commands.clear();
+        self.reward_offsets.clear();
+        choose(
+            &self.env,
+            Choice {
+                actions: &mut self.actions,
+                commands: &mut self.commands,
+                reward_offsets: &mut self.reward_offsets,
+            },
+        );
+        let first = self.record.actions.len() as u64;
+        for (i, c) in self.commands.iter().enumerate() {
+            if let Some(c) = c {
+                let at = first + i as u64;
+                self.record.commands.push((at, c.track_rad, c.speed_mps));
+            }
+        }
         self.advance(emit);
         self.record.actions.extend_from_slice(&self.actions);
         if self.env.is_over() {

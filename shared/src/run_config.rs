@@ -46,13 +46,19 @@ pub struct TrainConfig {
     /// portable), `avx512`, `avx2` or `portable`. AVX-512 and AVX2 give the same
     /// bits; `portable` (nalgebra) rounds differently.
     pub kernel: crate::nn::Kernel,
-    /// Residual policy (docs/model.md, Levers for dense traffic): `none` (default) or
-    /// `mvp`, under which the network's action 0 flies MVP's action.
+    /// Residual policy (docs/model.md, Levers for dense traffic): `none` (default),
+    /// `mvp`, under which the network's action 0 flies MVP's action, or `mvp_bs`, under
+    /// which it flies `mvp_bs`'s continuous command (needs `sim.dynamics = "bank"`).
     pub residual: crate::policy::residual::Residual,
-    /// Added to the fresh network's output bias of action 0 under `residual = "mvp"`, so
-    /// that before any learning the greedy policy is MVP itself and learning starts from
-    /// MVP's flights instead of from arbitrary corrections. Default 0 (none).
+    /// Added to the fresh network's output bias of action 0 under a residual, so that
+    /// before any learning the greedy policy is the base itself and learning starts from
+    /// the base's flights instead of from arbitrary corrections. Default 0 (none).
     pub residual_keep_bias: f64,
+    /// Subtracted from the stored reward of every flight-step whose network action is
+    /// not 0 (a correction of the residual's base), so that the network corrects the
+    /// base only where the value gained exceeds it: the conservative residual. In reward
+    /// units, after `reward_per_hour`; >= 0, default 0; needs a residual.
+    pub residual_correction_cost: f64,
     /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
     /// `los` (exit, and no action that creates a loss of separation within
     /// `shield_horizon_s` that keeping would not). `exit_shield = true` with
@@ -103,6 +109,7 @@ impl Default for TrainConfig {
             kernel: crate::nn::Kernel::Auto,
             residual: crate::policy::residual::Residual::None,
             residual_keep_bias: 0.0,
+            residual_correction_cost: 0.0,
             shield: crate::policy::shield::ShieldMode::None,
             shield_horizon_s: 60.0,
             reward_per_hour: false,
@@ -278,9 +285,27 @@ impl RunConfig {
         if !t.residual_keep_bias.is_finite() {
             return bad("residual_keep_bias", "a finite number");
         }
+        if t.residual == crate::policy::residual::Residual::MvpBs
+            && self.sim.dynamics() != crate::config::Dynamics::Bank
+        {
+            return bad(
+                "residual",
+                "not \"mvp_bs\" under sim.dynamics = \"instant\": mvp_bs flies continuous \
+                 commands, which need sim.dynamics = \"bank\" (e.g. --preset realistic-25)",
+            );
+        }
+        if !(t.residual_correction_cost.is_finite() && t.residual_correction_cost >= 0.0) {
+            return bad("residual_correction_cost", "a number >= 0");
+        }
+        if t.residual_correction_cost != 0.0 && !t.residual.is_set() {
+            return bad(
+                "residual_correction_cost",
+                "0 unless train.residual is set (\"mvp\" or \"mvp_bs\")",
+            );
+        }
         if t.residual_keep_bias != 0.0 {
-            if t.residual == crate::policy::residual::Residual::None {
-                return bad("residual_keep_bias", "0 unless train.residual = \"mvp\"");
+            if !t.residual.is_set() {
+                return bad("residual_keep_bias", "0 unless train.residual is set");
             }
             if self.dqn.dueling {
                 return bad(
@@ -668,6 +693,16 @@ mod tests {
                 "train.curriculum_steps",
             ),
             (&["train.curriculum_steps=[100]"], "train.curriculum_steps"),
+            // mvp_bs flies commands: refused under instant turns (the default).
+            (&["train.residual=mvp_bs"], "train.residual"),
+            (
+                &["train.residual_correction_cost=1"],
+                "train.residual_correction_cost",
+            ),
+            (
+                &["train.residual=mvp", "train.residual_correction_cost=-1"],
+                "train.residual_correction_cost",
+            ),
         ] {
             let e = set(kv).unwrap_err().to_string();
             assert!(e.contains(field), "{kv:?}: {e}");
@@ -678,5 +713,13 @@ mod tests {
             "train.curriculum_steps=[100]",
         ])
         .unwrap();
+        let c = set(&[
+            "sim.dynamics=bank",
+            "train.residual=mvp_bs",
+            "train.residual_correction_cost=0.5",
+        ])
+        .unwrap();
+        assert_eq!(c.train.levers().residual, Residual::MvpBs);
+        assert_eq!(c.train.residual_correction_cost, 0.5);
     }
 }

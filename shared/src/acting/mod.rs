@@ -17,11 +17,10 @@ use rand::Rng;
 use crate::dqn::{Batch, DqnError, Transition};
 use crate::metrics::EpisodeMetrics;
 use crate::policy::dqn::{DqnLevers, LeverState};
-use crate::policy::residual::Residual;
 use crate::policy::roa::RoaPolicy;
 use crate::policy::shield::ShieldMode;
-use crate::policy::{NUM_ACTIONS, Policy};
-use crate::rollout::{Returns, Rollout};
+use crate::policy::{Command, NUM_ACTIONS, Policy};
+use crate::rollout::{Choice, Returns, Rollout};
 use crate::run_config::RunConfig;
 use crate::sim::ScenarioError;
 
@@ -97,6 +96,12 @@ pub struct Actor {
     /// The simulator action of each row of the step's batch (its network action is in
     /// `chosen`).
     flown: Vec<u8>,
+    /// The continuous command of each row of the step's batch (a residual over
+    /// `mvp_bs`; else empty).
+    commanded: Vec<Option<Command>>,
+    /// Subtracted from the reward of a flight-step whose network action is not 0
+    /// (`train.residual_correction_cost`).
+    correction_cost: f32,
     /// Residual mode, per simulator and flight: the network actions of the steps whose
     /// transitions the n-step accumulators still hold, oldest first, so that each
     /// transition records the network's action and not MVP's.
@@ -141,6 +146,8 @@ impl Actor {
             env_steps: 0,
             levers: Vec::new(),
             flown: Vec::new(),
+            commanded: Vec::new(),
+            correction_cost: 0.0,
             net_actions: Vec::new(),
             curriculum: None,
         }
@@ -156,7 +163,7 @@ impl Actor {
         self.levers = (0..self.rollouts.len())
             .map(|_| LeverState::new(levers))
             .collect();
-        self.net_actions = if levers.residual == Residual::Mvp {
+        self.net_actions = if levers.residual.is_set() {
             vec![Vec::new(); self.rollouts.len()]
         } else {
             Vec::new()
@@ -164,7 +171,15 @@ impl Actor {
         self
     }
 
-    /// The same actor configured as `config`'s `[train]` asks: its levers and, with
+    /// The same actor with `cost` subtracted from the reward of every flight-step whose
+    /// network action is not 0 (a residual's correction cost; 0: none).
+    pub fn with_correction_cost(mut self, cost: f32) -> Self {
+        self.correction_cost = cost;
+        self
+    }
+
+    /// The same actor configured as `config`'s `[train]` asks: its levers, the
+    /// residual's correction cost and, with
     /// `train.curriculum`, simulators that change density between episodes as the run's
     /// env steps pass. `streams` are the simulators' scenario streams; `step_base` the
     /// run's env steps already taken (a resumed inline run).
@@ -174,7 +189,9 @@ impl Actor {
             self.rollouts.len(),
             "one stream per simulator"
         );
-        let mut actor = self.with_levers(config.train.levers());
+        let mut actor = self
+            .with_levers(config.train.levers())
+            .with_correction_cost(config.train.residual_correction_cost as f32);
         actor.curriculum = Curriculum::of(&config.train).map(|schedule| CurriculumState {
             schedule,
             config: config.clone(),
@@ -273,23 +290,34 @@ impl Actor {
                     }
                 }
             }
-            let (rows, chosen, roa, pending) =
+            let (rows, flown, roa, pending) =
                 (&self.rows, &self.flown, &mut self.roa, &mut self.pending);
-            let choose = |env: &crate::sim::Env, actions: &mut [u8]| match behaviour {
-                Behaviour::RulesOfTheAir => roa.act(env, actions),
+            let (net_chosen, commanded, cost) =
+                (&self.chosen, &self.commanded, self.correction_cost);
+            let choose = |env: &crate::sim::Env, c: Choice<'_>| match behaviour {
+                Behaviour::RulesOfTheAir => roa.act(env, c.actions),
                 Behaviour::Explore { .. } => {
+                    let n = env.flights().len();
                     // Only active flights' entries are written: the others keep theirs,
                     // which the episode record (and so a resume) carries.
                     while let Some(&(e, flight)) = rows.get(row) {
                         if e != env_index {
                             break;
                         }
-                        actions[flight] = chosen[row];
+                        c.actions[flight] = flown[row];
+                        if let Some(&Some(cmd)) = commanded.get(row) {
+                            c.commands.resize(n, None);
+                            c.commands[flight] = Some(cmd);
+                        }
+                        if cost != 0.0 && net_chosen[row] != 0 {
+                            c.reward_offsets.resize(n, 0.0);
+                            c.reward_offsets[flight] = -cost;
+                        }
                         row += 1;
                     }
                 }
             };
-            let ended = rollout.step(choose, |t| {
+            let ended = rollout.step_with(choose, |t| {
                 let mut transition = t.transition;
                 // Rules-of-the-Air steps queue nothing: their action is the one flown.
                 if let Some(net) = net_actions
@@ -369,7 +397,8 @@ impl Actor {
     /// behind the shield, an action that would leave the sector (or, under the LoS
     /// shield, create a loss of separation) gives way to the best-valued one that does
     /// not (the transition records the network's action the shield let through), and a
-    /// residual network's action 0 becomes MVP's.
+    /// residual network's action 0 becomes the base's (MVP's action, or `mvp_bs`'s
+    /// command).
     fn explore<N: QNetwork + ?Sized, R: Rng + ?Sized>(
         &mut self,
         net: &mut N,
@@ -392,6 +421,7 @@ impl Actor {
         self.chosen.clear();
         self.chosen.resize(n, 0);
         self.flown.clear();
+        self.commanded.clear();
         if n == 0 {
             return Ok(());
         }
@@ -408,6 +438,12 @@ impl Actor {
         for (k, &(env_index, flight)) in self.rows.iter().enumerate() {
             self.flown
                 .push(self.levers[env_index].flown(flight, self.chosen[k]));
+        }
+        if self.levers[0].commands_flown() {
+            for (k, &(env_index, flight)) in self.rows.iter().enumerate() {
+                self.commanded
+                    .push(self.levers[env_index].command(flight, self.chosen[k]));
+            }
         }
         Ok(())
     }

@@ -410,3 +410,111 @@ fn the_curriculum_changes_density_on_schedule_and_deterministically() {
     }
     assert_eq!(actor.run_env_steps(), 40);
 }
+
+/// realistic-25 cut to 10-minute episodes, with `extra` overrides.
+fn realistic_25(extra: &[&str]) -> RunConfig {
+    let mut set = crate::preset::overrides("realistic-25").unwrap();
+    set.push("sim.duration_min=10.0".into());
+    set.extend(extra.iter().map(|s| s.to_string()));
+    RunConfig::load(None, &set).unwrap()
+}
+
+#[test]
+fn a_residual_actor_over_mvp_bs_that_always_keeps_flies_mvp_bs_episode() {
+    let mut config = realistic_25(&["train.residual=mvp_bs"]);
+    config.seed = 4;
+    config.dqn.n_step = 3;
+    let mut actor = Actor::for_run(&config, 2, 1, 0).unwrap();
+    let seed = actor.rollouts()[0].in_flight().seed;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sink = Recorder::default();
+    while sink.episodes.is_empty() {
+        actor
+            .step(&mut FixedNet::new(0), explore(0.0), &mut rng, &mut sink)
+            .unwrap();
+    }
+    let fly = |p: &mut dyn Policy| {
+        let mut env = crate::sim::Env::new(config.sim.clone()).unwrap();
+        env.reset(seed).unwrap();
+        crate::eval::fly_episode(&mut env, p, |_, _| {});
+        *env.metrics()
+    };
+    let bs = fly(&mut crate::policy::mvp_bs::MvpBsPolicy::new());
+    assert_eq!(sink.episodes[0].2, bs, "mvp_bs's episode");
+    assert!(bs.turns > 0, "in which mvp_bs manoeuvred");
+    assert_ne!(bs, fly(&mut crate::policy::mvp::MvpPolicy::new()));
+    assert!(sink.actions.iter().all(|&a| a == 0), "the network chose 0");
+}
+
+#[test]
+fn an_inline_resume_over_mvp_bs_replays_the_commands_exactly() {
+    let config = realistic_25(&["train.residual=mvp_bs"]);
+    let mut actor = Actor::for_run(&config, 0, 1, 0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sink = Recorder::default();
+    for _ in 0..60 {
+        actor
+            .step(&mut FixedNet::new(0), explore(0.3), &mut rng, &mut sink)
+            .unwrap();
+    }
+    let r = &actor.rollouts()[0];
+    assert!(!r.in_flight().commands.is_empty(), "mvp_bs commanded");
+    let back = Rollout::resume(
+        training_sim(&config, 0),
+        Returns::of(&config.dqn),
+        config.seed,
+        0,
+        r.episode(),
+        r.in_flight(),
+    )
+    .unwrap();
+    assert_eq!(back.env().obs_all(), r.env().obs_all());
+    assert_eq!(back.env().metrics(), r.env().metrics());
+    // Without its commands the same actions fly another state.
+    let mut bare = r.in_flight().clone();
+    bare.commands.clear();
+    let lost = Rollout::resume(
+        training_sim(&config, 0),
+        Returns::of(&config.dqn),
+        config.seed,
+        0,
+        r.episode(),
+        &bare,
+    )
+    .unwrap();
+    assert_ne!(lost.env().obs_all(), r.env().obs_all());
+}
+
+#[test]
+fn the_correction_cost_moves_the_stored_reward_of_corrections_by_exactly_the_cost() {
+    // Same seeds, same network, same draws: only the stored rewards may differ.
+    let run = |cost: &str| {
+        let mut config = realistic_25(&[
+            "train.residual=mvp_bs",
+            &format!("train.residual_correction_cost={cost}"),
+        ]);
+        config.dqn.n_step = 1;
+        let mut actor = Actor::for_run(&config, 0, 1, 0).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut sink = Recorder::default();
+        for _ in 0..40 {
+            actor
+                .step(&mut FixedNet::new(0), explore(0.5), &mut rng, &mut sink)
+                .unwrap();
+        }
+        sink
+    };
+    let (free, costly) = (run("0"), run("0.75"));
+    assert_eq!(free.actions, costly.actions);
+    let (mut kept, mut corrected) = (0, 0);
+    for ((&a, &r0), &r1) in free.actions.iter().zip(&free.rewards).zip(&costly.rewards) {
+        if a == 0 {
+            kept += 1;
+            assert_eq!(r1.to_bits(), r0.to_bits(), "a kept step costs nothing");
+        } else {
+            corrected += 1;
+            assert_eq!(r1, r0 + -0.75f32, "a correction costs 0.75");
+        }
+    }
+    assert!(kept > 0 && corrected > 0, "{kept} kept, {corrected} corrected");
+}

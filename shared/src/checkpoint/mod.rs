@@ -30,7 +30,10 @@ const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// the knn layouts; `TrainConfig` gained the levers (`residual`, `shield`,
 /// `shield_horizon_s`, `reward_per_hour`, `curriculum`, `curriculum_steps`); `ModelFile`
 /// gained `levers`.
-pub const FORMAT_VERSION: u32 = 6;
+/// Version 7: `TrainConfig` gained `residual_correction_cost` (and `residual` the value
+/// `mvp_bs`, appended, so the levers of a version-6 model file decode unchanged);
+/// `EpisodeInFlight` gained `commands`.
+pub const FORMAT_VERSION: u32 = 7;
 /// The oldest version whose `ModelFile` payload this build still reads: versions 2 to 5
 /// are read as `ModelFileV2` (no levers), so shipped models of version 2 stay usable.
 pub const OLDEST_MODEL_VERSION: u32 = 2;

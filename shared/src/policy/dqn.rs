@@ -6,8 +6,10 @@ use serde::{Deserialize, Serialize};
 
 use super::residual::{Residual, ResidualBase};
 use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by};
-use super::{NUM_ACTIONS, Policy};
+use super::mvp_bs::needs_bank;
+use super::{Command, NUM_ACTIONS, Policy, PolicyError};
 use crate::acting::explore::greedy;
+use crate::config::SimConfig;
 use crate::nn::{Mlp, MlpWorkspace, NnError};
 use crate::sim::Env;
 
@@ -68,7 +70,7 @@ impl LeverState {
     pub fn new(levers: DqnLevers) -> Self {
         Self {
             levers,
-            base: (levers.residual == Residual::Mvp).then(ResidualBase::new),
+            base: ResidualBase::of(levers.residual),
             los: (levers.shield == ShieldMode::Los)
                 .then(|| LosShield::new(levers.shield_horizon_s)),
         }
@@ -96,11 +98,24 @@ impl LeverState {
             .map_or(net_action, |b| b.flown(i, net_action))
     }
 
+    /// The continuous command flight `i` flies for network action `net_action` (the
+    /// `mvp_bs` base's, for action 0), if any.
+    pub fn command(&self, i: usize, net_action: u8) -> Option<Command> {
+        self.base.as_ref().and_then(|b| b.command(i, net_action))
+    }
+
+    /// Whether some network action flies a continuous command (a residual over `mvp_bs`).
+    pub fn commands_flown(&self) -> bool {
+        self.base.as_ref().is_some_and(ResidualBase::commands_flown)
+    }
+
     /// The network action flight `i` takes behind the shield when the network prefers
     /// `preferred` and values the actions at `q`: `preferred` if the shield lets it
     /// through, else (residual: MVP's action first) the best-valued one it lets
     /// through; under the LoS shield an action that only stays inside comes next, then
-    /// `preferred` (nothing passes).
+    /// `preferred` (nothing passes). Over `mvp_bs` the base's command (action 0) always
+    /// passes: the shields judge discrete actions, and the base is the policy the
+    /// corrections are measured against.
     pub fn shielded(&self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
         match self.levers.shield {
             ShieldMode::None => preferred,
@@ -111,10 +126,12 @@ impl LeverState {
                 let base = if self.base.is_some() { &[0u8][..] } else { &[] };
                 let ranked = ranked_by(q);
                 let candidates = || first.iter().chain(base).chain(&ranked).copied();
-                let inside = |a: u8| !env.would_exit(i, self.flown(i, a));
+                let commanded = |a: u8| a == 0 && self.commands_flown();
+                let inside = |a: u8| commanded(a) || !env.would_exit(i, self.flown(i, a));
                 let safe = |a: u8| {
-                    inside(a)
-                        && match (&self.los, shield) {
+                    commanded(a)
+                        || inside(a)
+                            && match (&self.los, shield) {
                             (Some(l), ShieldMode::Los) => !l.creates_los(env, i, self.flown(i, a)),
                             _ => true,
                         }
@@ -168,6 +185,8 @@ pub struct DqnPolicy {
     shield: bool,
     /// Residual base and shield.
     levers: LeverState,
+    /// The continuous commands of the last `act` (a residual over `mvp_bs`; else empty).
+    commands: Vec<Option<Command>>,
 }
 
 impl DqnPolicy {
@@ -181,6 +200,7 @@ impl DqnPolicy {
             ids: Vec::new(),
             shield: false,
             levers: LeverState::new(DqnLevers::default()),
+            commands: Vec::new(),
         })
     }
 
@@ -243,6 +263,10 @@ impl Policy for DqnPolicy {
             }
         }
         self.levers.prepare(env);
+        self.commands.clear();
+        if self.levers.commands_flown() {
+            self.commands.resize(env.flights().len(), None);
+        }
         if self.ids.is_empty() {
             return;
         }
@@ -254,7 +278,21 @@ impl Policy for DqnPolicy {
             let values = &q[k * NUM_ACTIONS..(k + 1) * NUM_ACTIONS];
             let chosen = self.levers.shielded(env, i, greedy(values), values);
             actions[i] = self.levers.flown(i, chosen);
+            if let Some(c) = self.commands.get_mut(i) {
+                *c = self.levers.command(i, chosen);
+            }
         }
+    }
+
+    fn commands(&self) -> &[Option<Command>] {
+        &self.commands
+    }
+
+    fn check_config(&self, cfg: &SimConfig) -> Result<(), PolicyError> {
+        if self.levers.commands_flown() {
+            return needs_bank("dqn (residual over mvp_bs)", cfg);
+        }
+        Ok(())
     }
 }
 
@@ -306,7 +344,9 @@ mod tests {
 mod lever_tests {
     use super::*;
     use crate::eval::evaluate;
+    use crate::config::SimConfig;
     use crate::policy::mvp::MvpPolicy;
+    use crate::policy::mvp_bs::MvpBsPolicy;
     use crate::run_config::RunConfig;
     use crate::test_util::{env_with, flight};
 
@@ -335,6 +375,32 @@ mod lever_tests {
         // Without the base the same network only keeps: another episode.
         let mut plain = DqnPolicy::new(zero(), dim).unwrap();
         assert_ne!(evaluate(&cfg, &mut plain, 1, 2, |_, _| {}).unwrap(), mvp);
+    }
+
+    #[test]
+    fn a_residual_network_over_mvp_bs_that_always_keeps_flies_mvp_bs_episodes() {
+        let cfg = realistic_25();
+        let dim = cfg.obs_layout.dim();
+        let zero = || Mlp::zeros(&[dim, 16, NUM_ACTIONS]).unwrap();
+        let over_bs = DqnLevers {
+            residual: Residual::MvpBs,
+            ..DqnLevers::default()
+        };
+        let mut p = DqnPolicy::new(zero(), dim).unwrap().with_levers(over_bs);
+        assert!(p.check_config(&cfg).is_ok());
+        let got = evaluate(&cfg, &mut p, 1, 2, |_, _| {}).unwrap();
+        let bs = evaluate(&cfg, &mut MvpBsPolicy::new(), 1, 2, |_, _| {}).unwrap();
+        assert_eq!(got, bs);
+        assert!(bs.iter().any(|m| m.turns > 0), "mvp_bs manoeuvred");
+        // The same levers over discrete MVP fly another episode.
+        let mut over_mvp = DqnPolicy::new(zero(), dim).unwrap().with_levers(DqnLevers {
+            residual: Residual::Mvp,
+            ..DqnLevers::default()
+        });
+        assert_ne!(evaluate(&cfg, &mut over_mvp, 1, 2, |_, _| {}).unwrap(), bs);
+        // Instant turns cannot fly commands: refused, as mvp_bs is.
+        let e = p.check_config(&SimConfig::default()).unwrap_err();
+        assert!(e.to_string().contains("sim.dynamics"), "{e}");
     }
 
     /// Two flights northbound at 450 kt, the intruder 8 NM to the east: turning right

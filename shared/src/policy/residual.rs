@@ -1,14 +1,18 @@
-//! The residual policy over MVP (`train.residual = "mvp"`, docs/model.md, Levers for dense
-//! traffic): the network's action 0 ("keep") stands for "fly MVP's action for this
-//! flight", actions 1-9 override it. MVP decides from the same state with the
-//! simulator's own MVP settings (the preset's), exactly as `--policy mvp` flies, so a
-//! network that always picks 0 flies MVP's episode.
+//! The residual policy over MVP (`train.residual = "mvp"` or `"mvp_bs"`, docs/model.md,
+//! Levers for dense traffic): the network's action 0 ("keep") stands for "fly the base's
+//! decision for this flight", actions 1-9 override it. The base decides from the same
+//! state with the simulator's own MVP settings (the preset's), exactly as `--policy mvp`
+//! (or `mvp_bs`) flies, so a network that always picks 0 flies the base's episode. Over
+//! `mvp_bs` the base's decision is a continuous command (`Env::step_commands`), flown
+//! for the flights whose network action is 0.
 
 use serde::{Deserialize, Serialize};
 
 use super::Policy;
 use super::mvp::MvpPolicy;
+use super::mvp_bs::MvpBsPolicy;
 use crate::sim::Env;
+use crate::sim::dynamics::Command;
 
 /// What the network's action 0 means.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -19,6 +23,10 @@ pub enum Residual {
     None,
     /// Action 0 is MVP's action; the others correct it.
     Mvp,
+    /// Action 0 is `mvp_bs`'s continuous command; the others correct it. Needs
+    /// `sim.dynamics = "bank"`. Appended last: the variant index is the bincode layout.
+    #[serde(rename = "mvp_bs")]
+    MvpBs,
 }
 
 impl Residual {
@@ -27,30 +35,79 @@ impl Residual {
         match self {
             Residual::None => "none",
             Residual::Mvp => "mvp",
+            Residual::MvpBs => "mvp_bs",
         }
+    }
+
+    /// Whether action 0 means a base's decision (any residual but `none`).
+    pub fn is_set(self) -> bool {
+        self != Residual::None
     }
 }
 
-/// MVP's actions for one simulator, refreshed every step: the base a residual network's
-/// action 0 maps to. MVP keeps per-flight state (it holds a resolution until CPA), so it
-/// must see every step of the episode, whichever action the network then takes.
+/// The policy a residual network's action 0 stands for.
+#[derive(Debug, Clone)]
+enum Base {
+    Mvp(MvpPolicy),
+    MvpBs(MvpBsPolicy),
+}
+
+impl Default for Base {
+    fn default() -> Self {
+        Base::Mvp(MvpPolicy::new())
+    }
+}
+
+/// The base's decisions for one simulator, refreshed every step: what a residual
+/// network's action 0 maps to. MVP keeps per-flight state (it holds a resolution until
+/// CPA), so it must see every step of the episode, whichever action the network then takes.
 #[derive(Debug, Clone, Default)]
 pub struct ResidualBase {
-    mvp: MvpPolicy,
+    base: Base,
     actions: Vec<u8>,
 }
 
 impl ResidualBase {
-    /// A base with no actions yet; call [`Self::update`] before [`Self::flown`].
+    /// An MVP base with no actions yet; call [`Self::update`] before [`Self::flown`].
     pub fn new() -> Self {
         Self::default()
     }
 
-    /// MVP's decision for every flight of `env`'s current state.
+    /// The base of `residual` (`None` for no residual).
+    pub fn of(residual: Residual) -> Option<Self> {
+        let base = match residual {
+            Residual::None => return None,
+            Residual::Mvp => Base::Mvp(MvpPolicy::new()),
+            Residual::MvpBs => Base::MvpBs(MvpBsPolicy::new()),
+        };
+        Some(Self {
+            base,
+            actions: Vec::new(),
+        })
+    }
+
+    /// Whether the base flies continuous commands (`mvp_bs`) rather than actions.
+    pub fn commands_flown(&self) -> bool {
+        matches!(self.base, Base::MvpBs(_))
+    }
+
+    /// The base's decision for every flight of `env`'s current state.
     pub fn update(&mut self, env: &Env) {
         self.actions.clear();
         self.actions.resize(env.flights().len(), 0);
-        self.mvp.act(env, &mut self.actions);
+        match &mut self.base {
+            Base::Mvp(p) => p.act(env, &mut self.actions),
+            Base::MvpBs(p) => p.act(env, &mut self.actions),
+        }
+    }
+
+    /// The continuous command flight `i` flies when the network picks `net_action`: the
+    /// base's (if it gave one) for action 0 over `mvp_bs`, else none.
+    pub fn command(&self, i: usize, net_action: u8) -> Option<Command> {
+        match &self.base {
+            Base::MvpBs(p) if net_action == 0 => p.commands().get(i).copied().flatten(),
+            _ => None,
+        }
     }
 
     /// MVP's action for flight `i` at the last update.
@@ -103,6 +160,8 @@ mod tests {
         }
         let t: T = toml::from_str("r = \"mvp\"").unwrap();
         assert_eq!(t.r, Residual::Mvp);
+        let t: T = toml::from_str("r = \"mvp_bs\"").unwrap();
+        assert_eq!((t.r, t.r.name()), (Residual::MvpBs, "mvp_bs"));
         assert!(toml::from_str::<T>("r = \"roa\"").is_err());
         assert_eq!(Residual::default().name(), "none");
     }

@@ -1,6 +1,6 @@
 //! The whole training state, checkpointed and resumed: configuration, agent, replay,
 //! counters, generators, the inline episode in flight. Its field order is its bincode
-//! layout (checkpoint format 5, see docs/architecture.md): do not reorder.
+//! layout (checkpoint format 7, see docs/architecture.md): do not reorder.
 
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -9,13 +9,17 @@ use crate::dqn::{Agent, ReplayBuffer};
 use crate::run_config::RunConfig;
 
 /// The episode the inline trainer was flying when the checkpoint was taken: its seed and
-/// the actions so far, replayed on resume to restore the simulator exactly.
+/// the actions (and continuous commands) so far, replayed on resume to restore the
+/// simulator exactly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct EpisodeInFlight {
     /// Scenario seed.
     pub seed: u64,
     /// Actions of every step so far, flights x steps, step-major.
     pub actions: Vec<u8>,
+    /// The continuous commands flown so far (a residual over `mvp_bs`), in order: the
+    /// index into `actions` of the flight-step, commanded track (rad), speed (m/s).
+    pub commands: Vec<(u64, f64, f64)>,
 }
 
 /// Everything training needs to continue as if it had never stopped.

@@ -80,6 +80,14 @@ pub struct Rollout {
     actions: Vec<u8>,
     commands: Vec<Option<Command>>,
     reward_offsets: Vec<f32>,
+    /// Subtracted from a flight's reward for each pair it enters a loss of separation
+    /// with (`train.los_entry_penalty`; 0: off).
+    los_entry_penalty: f32,
+    /// The pairs in loss of separation after the last step (low id first, sorted), kept
+    /// only while the penalty is on.
+    los_pairs: Vec<(u32, u32)>,
+    /// Per flight: the pairs it entered LoS with this step.
+    los_entries: Vec<u16>,
     record: EpisodeInFlight,
     nstep: NStep,
 }
@@ -110,6 +118,9 @@ impl Rollout {
             actions: Vec::new(),
             commands: Vec::new(),
             reward_offsets: Vec::new(),
+            los_entry_penalty: 0.0,
+            los_pairs: Vec::new(),
+            los_entries: Vec::new(),
             record: EpisodeInFlight::default(),
             nstep,
         };
@@ -177,7 +188,38 @@ impl Rollout {
         self.actions.clear();
         self.actions.resize(self.env.flights().len(), 0);
         self.nstep.clear();
+        self.track_los_pairs();
         Ok(())
+    }
+
+    /// Penalises every entry into a loss of separation by `penalty` in the rewards of
+    /// both flights of the pair (a reward per LoS event rather than per step inside;
+    /// 0: off). Pairs already in LoS now are not entries.
+    pub fn set_los_entry_penalty(&mut self, penalty: f32) {
+        self.los_entry_penalty = penalty;
+        self.track_los_pairs();
+    }
+
+    /// Counts, per flight, the LoS pairs of the current state that were not in LoS
+    /// before, and remembers the current ones (only while the penalty is on).
+    fn track_los_pairs(&mut self) -> bool {
+        if self.los_entry_penalty == 0.0 {
+            self.los_pairs.clear();
+            return false;
+        }
+        let before = std::mem::take(&mut self.los_pairs);
+        self.los_entries.clear();
+        self.los_entries.resize(self.env.flights().len(), 0);
+        for &(i, j) in self.env.conflict_pairs() {
+            let pair = (i.min(j), i.max(j));
+            if before.binary_search(&pair).is_err() {
+                self.los_entries[i as usize] += 1;
+                self.los_entries[j as usize] += 1;
+            }
+            self.los_pairs.push(pair);
+        }
+        self.los_pairs.sort_unstable();
+        true
     }
 
     /// Steps the simulator with `self.actions` (and `self.commands`) and feeds every
@@ -185,6 +227,7 @@ impl Rollout {
     /// through the n-step accumulators.
     fn advance(&mut self, mut emit: impl FnMut(StepTransition<'_>)) {
         self.env.step_commands(&self.actions, &self.commands);
+        let los_tracked = self.track_los_pairs();
         let d = self.env.obs_dim();
         for i in 0..self.env.flights().len() {
             if !self.env.acted(i) {
@@ -194,6 +237,12 @@ impl Rollout {
             // Only a written offset touches the reward (adding 0 would turn -0 into +0).
             let reward = match self.reward_offsets.get(i) {
                 Some(&o) if o != 0.0 => reward + o,
+                _ => reward,
+            };
+            let reward = match los_tracked.then(|| self.los_entries[i]) {
+                Some(entries) if entries > 0 => {
+                    reward - self.los_entry_penalty * f32::from(entries)
+                }
                 _ => reward,
             };
             self.nstep.push(
@@ -354,6 +403,59 @@ mod tests {
             .unwrap();
         }
         acted
+    }
+
+    #[test]
+    fn the_los_entry_penalty_is_charged_once_per_pair_entering_los() {
+        // Dense traffic flown straight (every action keep): losses of separation.
+        let mut set = crate::preset::overrides("realistic-25").unwrap();
+        set.push("sim.duration_min=20.0".into());
+        let cfg = crate::run_config::RunConfig::load(None, &set).unwrap().sim;
+        // Per step (but the episode's last): each acting flight's reward, and the LoS
+        // pairs it entered, counted by hand.
+        type Step = (Vec<(usize, f32)>, Vec<u16>);
+        let fly = |penalty: f32| -> Vec<Step> {
+            let mut r = Rollout::new(cfg.clone(), Returns::ONE_STEP, 3, 0, 0).unwrap();
+            r.set_los_entry_penalty(penalty);
+            let mut steps = Vec::new();
+            loop {
+                let before = r.env().conflict_pairs().to_vec();
+                let mut rewards = Vec::new();
+                r.step(
+                    |_, a| a.fill(0),
+                    |t| rewards.push((t.flight, t.transition.reward)),
+                )
+                .unwrap();
+                if r.episode() != 0 {
+                    return steps;
+                }
+                let mut entries = vec![0u16; r.env().flights().len()];
+                for &(i, j) in r.env().conflict_pairs() {
+                    if !before.contains(&(i, j)) && !before.contains(&(j, i)) {
+                        entries[i as usize] += 1;
+                        entries[j as usize] += 1;
+                    }
+                }
+                steps.push((rewards, entries));
+            }
+        };
+        let (free, charged) = (fly(0.0), fly(2.5));
+        assert_eq!(free.len(), charged.len());
+        let mut entered = 0;
+        for ((a, entries), (b, _)) in free.iter().zip(&charged) {
+            assert_eq!(a.len(), b.len());
+            for (&(f, r0), &(g, r1)) in a.iter().zip(b) {
+                assert_eq!(f, g);
+                let e = entries[f];
+                if e == 0 {
+                    assert_eq!(r1.to_bits(), r0.to_bits(), "no entry, no charge");
+                } else {
+                    entered += 1;
+                    assert_eq!(r1, r0 - 2.5 * f32::from(e), "2.5 per pair entered");
+                }
+            }
+        }
+        assert!(entered > 0, "flights entered LoS");
     }
 
     #[test]

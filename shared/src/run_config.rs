@@ -59,6 +59,10 @@ pub struct TrainConfig {
     /// base only where the value gained exceeds it: the conservative residual. In reward
     /// units, after `reward_per_hour`; >= 0, default 0; needs a residual.
     pub residual_correction_cost: f64,
+    /// Subtracted from both flights' rewards of the step in which a pair enters a loss
+    /// of separation: a penalty per LoS event rather than per step inside (the
+    /// `k_conflict` term). In reward units; >= 0, default 0 (off).
+    pub los_entry_penalty: f64,
     /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
     /// `los` (exit, and no action that creates a loss of separation within
     /// `shield_horizon_s` that keeping would not). `exit_shield = true` with
@@ -110,6 +114,7 @@ impl Default for TrainConfig {
             residual: crate::policy::residual::Residual::None,
             residual_keep_bias: 0.0,
             residual_correction_cost: 0.0,
+            los_entry_penalty: 0.0,
             shield: crate::policy::shield::ShieldMode::None,
             shield_horizon_s: 60.0,
             reward_per_hour: false,
@@ -296,6 +301,9 @@ impl RunConfig {
         }
         if !(t.residual_correction_cost.is_finite() && t.residual_correction_cost >= 0.0) {
             return bad("residual_correction_cost", "a number >= 0");
+        }
+        if !(t.los_entry_penalty.is_finite() && t.los_entry_penalty >= 0.0) {
+            return bad("los_entry_penalty", "a number >= 0");
         }
         if t.residual_correction_cost != 0.0 && !t.residual.is_set() {
             return bad(
@@ -703,6 +711,7 @@ mod tests {
                 &["train.residual=mvp", "train.residual_correction_cost=-1"],
                 "train.residual_correction_cost",
             ),
+            (&["train.los_entry_penalty=-2"], "train.los_entry_penalty"),
         ] {
             let e = set(kv).unwrap_err().to_string();
             assert!(e.contains(field), "{kv:?}: {e}");

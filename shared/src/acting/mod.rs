@@ -179,7 +179,7 @@ impl Actor {
     }
 
     /// The same actor configured as `config`'s `[train]` asks: its levers, the
-    /// residual's correction cost and, with
+    /// residual's correction cost, the LoS entry penalty and, with
     /// `train.curriculum`, simulators that change density between episodes as the run's
     /// env steps pass. `streams` are the simulators' scenario streams; `step_base` the
     /// run's env steps already taken (a resumed inline run).
@@ -192,6 +192,9 @@ impl Actor {
         let mut actor = self
             .with_levers(config.train.levers())
             .with_correction_cost(config.train.residual_correction_cost as f32);
+        for r in &mut actor.rollouts {
+            r.set_los_entry_penalty(config.train.los_entry_penalty as f32);
+        }
         actor.curriculum = Curriculum::of(&config.train).map(|schedule| CurriculumState {
             schedule,
             config: config.clone(),
@@ -389,6 +392,7 @@ impl Actor {
                 c.streams[k],
                 rollout.episode(),
             )?;
+            rollout.set_los_entry_penalty(c.config.train.los_entry_penalty as f32);
         }
         Ok(())
     }

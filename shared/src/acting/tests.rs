@@ -516,5 +516,8 @@ fn the_correction_cost_moves_the_stored_reward_of_corrections_by_exactly_the_cos
             assert_eq!(r1, r0 + -0.75f32, "a correction costs 0.75");
         }
     }
-    assert!(kept > 0 && corrected > 0, "{kept} kept, {corrected} corrected");
+    assert!(
+        kept > 0 && corrected > 0,
+        "{kept} kept, {corrected} corrected"
+    );
 }

@@ -30,7 +30,7 @@ const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// the knn layouts; `TrainConfig` gained the levers (`residual`, `shield`,
 /// `shield_horizon_s`, `reward_per_hour`, `curriculum`, `curriculum_steps`); `ModelFile`
 /// gained `levers`.
-/// Version 7: `TrainConfig` gained `residual_correction_cost` (and `residual` the value
+/// Version 7: `TrainConfig` gained `residual_correction_cost`, `los_entry_penalty` (and `residual` the value
 /// `mvp_bs`, appended, so the levers of a version-6 model file decode unchanged);
 /// `EpisodeInFlight` gained `commands`.
 pub const FORMAT_VERSION: u32 = 7;

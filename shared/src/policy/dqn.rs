@@ -4,9 +4,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::mvp_bs::needs_bank;
 use super::residual::{Residual, ResidualBase};
 use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by};
-use super::mvp_bs::needs_bank;
 use super::{Command, NUM_ACTIONS, Policy, PolicyError};
 use crate::acting::explore::greedy;
 use crate::config::SimConfig;
@@ -132,9 +132,11 @@ impl LeverState {
                     commanded(a)
                         || inside(a)
                             && match (&self.los, shield) {
-                            (Some(l), ShieldMode::Los) => !l.creates_los(env, i, self.flown(i, a)),
-                            _ => true,
-                        }
+                                (Some(l), ShieldMode::Los) => {
+                                    !l.creates_los(env, i, self.flown(i, a))
+                                }
+                                _ => true,
+                            }
                 };
                 candidates()
                     .find(|&a| safe(a))
@@ -343,8 +345,8 @@ mod tests {
 #[cfg(test)]
 mod lever_tests {
     use super::*;
-    use crate::eval::evaluate;
     use crate::config::SimConfig;
+    use crate::eval::evaluate;
     use crate::policy::mvp::MvpPolicy;
     use crate::policy::mvp_bs::MvpBsPolicy;
     use crate::run_config::RunConfig;

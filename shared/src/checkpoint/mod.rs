@@ -32,7 +32,7 @@ const MAGIC: &[u8; 8] = b"AIRSEPCK";
 /// gained `levers`.
 /// Version 7: `TrainConfig` gained `residual_correction_cost`, `los_entry_penalty` (and `residual` the value
 /// `mvp_bs`, appended, so the levers of a version-6 model file decode unchanged);
-/// `EpisodeInFlight` gained `commands`.
+/// `EpisodeInFlight` gained `commands`; `SimConfig` gained `mvp_bs_margin`.
 pub const FORMAT_VERSION: u32 = 7;
 /// The oldest version whose `ModelFile` payload this build still reads: versions 2 to 5
 /// are read as `ModelFileV2` (no levers), so shipped models of version 2 stay usable.

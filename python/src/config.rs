@@ -22,7 +22,7 @@ pub fn run_config(
 ) -> PyResult<RunConfig> {
     let mut file: Option<PathBuf> = None;
     let mut sets: Vec<String> = Vec::new();
-    let defaults = toml::Value::try_from(RunConfig::default()).expect("config serialises");
+    let defaults = known_keys();
     if let Some(c) = config.filter(|c| !c.is_none()) {
         if let Ok(d) = c.cast::<PyDict>() {
             for (k, v) in d.iter() {
@@ -84,6 +84,34 @@ fn flatten(
     let v = to_toml(value, &dotted)?;
     out.push(format!("{dotted}={v}"));
     Ok(())
+}
+
+/// Every configuration key a keyword may name, as a TOML tree: the defaults, plus the
+/// optional fields the defaults leave unset (`dynamics`, `density`, the noise and delay
+/// settings...), taken from the densest realistic preset with noise and delay, so
+/// `Simulator(dynamics="bank")` resolves like `flights=20`.
+fn known_keys() -> toml::Value {
+    let mut keys = toml::Value::try_from(RunConfig::default()).expect("config serialises");
+    let sets = airsep::preset::overrides("realistic-50+noise+delay").expect("a shipped preset");
+    let mut set_all = RunConfig::load(None, &sets).expect("a shipped preset loads");
+    set_all.sim.non_responding.get_or_insert(0.0);
+    let extra = toml::Value::try_from(set_all).expect("config serialises");
+    merge_missing(&mut keys, &extra);
+    keys
+}
+
+/// Adds to `into` every key of `from` it lacks (values of `into` stand).
+fn merge_missing(into: &mut toml::Value, from: &toml::Value) {
+    if let (Some(a), Some(b)) = (into.as_table_mut(), from.as_table()) {
+        for (k, v) in b {
+            match a.get_mut(k) {
+                Some(mine) => merge_missing(mine, v),
+                None => {
+                    a.insert(k.clone(), v.clone());
+                }
+            }
+        }
+    }
 }
 
 /// The dotted path of `key`: itself when dotted or a top-level name (`seed`, `sim`...),

@@ -179,7 +179,9 @@ impl Simulator {
         serde_json::to_string(self.env.metrics()).expect("metrics serialise")
     }
 
-    /// The actions of a built-in policy for the current state, int64 [flights].
+    /// The actions of a built-in policy for the current state, int64 [flights]. A policy
+    /// that flies continuous commands (`mvp_bs`, a model trained over it) is refused: its
+    /// actions would all be "keep"; `step_policy(name)` flies it.
     fn policy_actions<'py>(
         &mut self,
         py: Python<'py>,
@@ -188,20 +190,10 @@ impl Simulator {
         if self.seed.is_none() {
             return Err(PyValueError::new_err("policy_actions before reset"));
         }
-        if !self.policies.contains_key(name) {
-            let (p, layout) = by_name(name, None)?;
-            if let Some(l) = layout.filter(|&l| l != self.cfg.sim.obs_layout) {
-                return Err(PyValueError::new_err(format!(
-                    "policy `{name}` reads the `{}` observation, this simulator writes `{}`",
-                    l.name(),
-                    self.cfg.sim.obs_layout.name()
-                )));
-            }
-            self.policies.insert(name.to_string(), p);
+        let acts = self.decide(name)?;
+        if !self.policies[name].commands().is_empty() {
+            return Err(PyValueError::new_err(commands_refusal(name, "step_policy")));
         }
-        let p = self.policies.get_mut(name).expect("inserted above");
-        let mut acts = vec![0u8; self.env.flights().len()];
-        p.act(&self.env, &mut acts);
         let out: Vec<i64> = self
             .env
             .flights()
@@ -210,6 +202,24 @@ impl Simulator {
             .map(|(f, &a)| if f.is_active() { a as i64 } else { 0 })
             .collect();
         Ok(PyArray1::from_vec(py, out))
+    }
+
+    /// One step flown by a built-in policy, with its continuous commands where it gives
+    /// them (the way `airsep-learner eval` flies it).
+    fn step_policy(&mut self, name: &str) -> PyResult<()> {
+        if self.is_over() {
+            return Err(PyValueError::new_err(
+                "step_policy after the episode ended (or before reset): call reset(seed)",
+            ));
+        }
+        let acts = self.decide(name)?;
+        self.env
+            .step_commands(&acts, self.policies[name].commands());
+        self.actions = acts;
+        if self.record {
+            self.snaps.push(snapshot(&self.env));
+        }
+        Ok(())
     }
 
     /// The picture of the current step as `airsep-learner render` draws it, RGB uint8
@@ -247,4 +257,36 @@ impl Simulator {
         let (w, h) = (l.width as usize, l.height as usize);
         PyArray1::from_vec(py, rgb).reshape([h, w, 3])
     }
+}
+
+impl Simulator {
+    /// Policy `name`'s actions for the current state (built on first use and kept, since
+    /// MVP holds resolutions across steps).
+    fn decide(&mut self, name: &str) -> PyResult<Vec<u8>> {
+        if !self.policies.contains_key(name) {
+            let (p, layout) = by_name(name, None)?;
+            if let Some(l) = layout.filter(|&l| l != self.cfg.sim.obs_layout) {
+                return Err(PyValueError::new_err(format!(
+                    "policy `{name}` reads the `{}` observation, this simulator writes `{}`",
+                    l.name(),
+                    self.cfg.sim.obs_layout.name()
+                )));
+            }
+            p.check_config(&self.cfg.sim)
+                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            self.policies.insert(name.to_string(), p);
+        }
+        let p = self.policies.get_mut(name).expect("inserted above");
+        let mut acts = vec![0u8; self.env.flights().len()];
+        p.act(&self.env, &mut acts);
+        Ok(acts)
+    }
+}
+
+/// Why `policy_actions` refuses a policy of continuous commands, and what flies it.
+pub(crate) fn commands_refusal(name: &str, instead: &str) -> String {
+    format!(
+        "policy `{name}` flies continuous track and speed commands, which actions cannot \
+         carry (they would all be \"keep\"): fly it with {instead}(\"{name}\")"
+    )
 }

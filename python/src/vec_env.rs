@@ -286,7 +286,8 @@ impl VecEnv {
     }
 
     /// The actions of a built-in policy (`none`, `roa`, `mvp`, `dqn`, optionally
-    /// `+shield`) for every simulator's current state, shape [K, max_flights], int64.
+    /// `+shield`) for every simulator's current state, shape [K, max_flights], int64; a
+    /// policy of continuous commands (`mvp_bs`) is refused (its actions would all be "keep").
     fn policy_actions<'py>(
         &mut self,
         py: Python<'py>,
@@ -317,18 +318,26 @@ impl VecEnv {
         let f = self.max_flights;
         let pols = self.policies.get_mut(name).expect("inserted above");
         let envs = &self.envs;
-        let out = py.detach(|| {
+        let (out, commands) = py.detach(|| {
             let mut out = vec![0i64; envs.len() * f];
             let mut acts = vec![0u8; f];
+            let mut commands = false;
             for (k, (env, p)) in envs.iter().zip(pols.iter_mut()).enumerate() {
                 acts.fill(0);
                 p.act(env, &mut acts);
+                commands |= !p.commands().is_empty();
                 for (i, f_) in env.flights().iter().enumerate() {
                     out[k * f + i] = if f_.is_active() { acts[i] as i64 } else { 0 };
                 }
             }
-            out
+            (out, commands)
         });
+        if commands {
+            return Err(PyValueError::new_err(crate::simulator::commands_refusal(
+                name,
+                "airsep.evaluate or Simulator.step_policy",
+            )));
+        }
         numpy::PyArray1::from_vec(py, out).reshape([self.envs.len(), f])
     }
 

@@ -1,0 +1,47 @@
+"""Policies of continuous commands (`mvp_bs`) from Python: refused where only actions can
+carry them, flown by `Simulator.step_policy` exactly as `evaluate` flies them."""
+
+import json
+
+import pytest
+
+import airsep
+
+
+def test_optional_fields_are_bare_keywords():
+    s = airsep.Simulator(dynamics="bank", density=10.0, traffic="continuous", duration_min=5.0)
+    assert 'dynamics = "bank"' in s.config_toml
+    with pytest.raises(ValueError, match="unknown configuration key `dynamix`"):
+        airsep.Simulator(dynamix="bank")
+
+
+def test_policy_actions_refuses_a_policy_of_commands():
+    s = airsep.Simulator(dynamics="bank", flights=6)
+    s.reset(3)
+    with pytest.raises(ValueError, match=r'mvp_bs.*continuous.*step_policy\("mvp_bs"\)'):
+        s.policy_actions("mvp_bs")
+    v = airsep.VecEnv(2, dynamics="bank", flights=4)
+    v.reset(seed=1)
+    with pytest.raises(ValueError, match="mvp_bs.*continuous.*Simulator.step_policy"):
+        v.policy_actions("mvp_bs")
+    # Under instant turns the policy itself refuses, naming the field.
+    s = airsep.Simulator(flights=6)
+    s.reset(3)
+    with pytest.raises(ValueError, match="sim.dynamics"):
+        s.step_policy("mvp_bs")
+
+
+def test_step_policy_flies_the_episode_evaluate_flies():
+    s = airsep.Simulator(dynamics="bank", flights=6)
+    s.reset(3)
+    while not s.is_over:
+        s.step_policy("mvp_bs")
+    mine = json.loads(s.metrics_json())
+    theirs = airsep.evaluate("mvp_bs", 1, seed=3, dynamics="bank", flights=6)["metrics"]
+    for k in ["reward", "min_separation_nm", "turns", "arrived", "exited", "extra_distance_nm"]:
+        assert mine[k] == theirs[k], k
+    # And it manoeuvred: `none` on the same scenario flies no turn.
+    s.reset(3)
+    while not s.is_over:
+        s.step_policy("none")
+    assert json.loads(s.metrics_json())["turns"] == 0 < mine["turns"]

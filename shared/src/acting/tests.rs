@@ -268,6 +268,28 @@ fn n_step_horizons_fill_up_and_episodes_are_reported_when_they_end() {
     }
 }
 
+/// The seed and the record of an actor's first episode when its network always picks 0.
+fn first_episode_always_keeping(config: &RunConfig) -> (u64, Recorder) {
+    let mut actor = Actor::for_run(config, 2, 1, 0).unwrap();
+    let seed = actor.rollouts()[0].in_flight().seed;
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut sink = Recorder::default();
+    while sink.episodes.is_empty() {
+        actor
+            .step(&mut FixedNet::new(0), explore(0.0), &mut rng, &mut sink)
+            .unwrap();
+    }
+    (seed, sink)
+}
+
+/// The metrics of `policy` flying scenario `seed` of `config` on its own.
+fn fly_seed(config: &RunConfig, seed: u64, policy: &mut dyn Policy) -> EpisodeMetrics {
+    let mut env = crate::sim::Env::new(config.sim.clone()).unwrap();
+    env.reset(seed).unwrap();
+    crate::eval::fly_episode(&mut env, policy, |_, _| {});
+    *env.metrics()
+}
+
 #[test]
 fn a_residual_actor_that_always_keeps_flies_mvps_episode_and_stores_its_own_action() {
     let mut config = RunConfig {
@@ -278,24 +300,14 @@ fn a_residual_actor_that_always_keeps_flies_mvps_episode_and_stores_its_own_acti
     // n-step transitions leave the accumulators late: each must still carry its own
     // step's network action.
     config.dqn.n_step = 3;
-    let mut actor = Actor::for_run(&config, 2, 1, 0).unwrap();
-    let seed = actor.rollouts()[0].in_flight().seed;
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut sink = Recorder::default();
-    while sink.episodes.is_empty() {
-        actor
-            .step(&mut FixedNet::new(0), explore(0.0), &mut rng, &mut sink)
-            .unwrap();
-    }
-    let mut env = crate::sim::Env::new(config.sim.clone()).unwrap();
-    env.reset(seed).unwrap();
-    let mut mvp = crate::policy::mvp::MvpPolicy::new();
-    crate::eval::fly_episode(&mut env, &mut mvp, |_, _| {});
-    assert_eq!(sink.episodes[0].2, *env.metrics(), "MVP's episode");
-    assert!(env.metrics().turns > 0, "in which MVP manoeuvred");
+    let (seed, sink) = first_episode_always_keeping(&config);
+    let mvp = fly_seed(&config, seed, &mut crate::policy::mvp::MvpPolicy::new());
+    assert_eq!(sink.episodes[0].2, mvp, "MVP's episode");
+    assert!(mvp.turns > 0, "in which MVP manoeuvred");
     assert!(sink.actions.iter().all(|&a| a == 0), "the network chose 0");
     // A correction is its own action, stored as such.
     let mut actor = Actor::for_run(&config, 2, 1, 0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut sink = Recorder::default();
     for _ in 0..5 {
         actor
@@ -424,25 +436,16 @@ fn a_residual_actor_over_mvp_bs_that_always_keeps_flies_mvp_bs_episode() {
     let mut config = realistic_25(&["train.residual=mvp_bs"]);
     config.seed = 4;
     config.dqn.n_step = 3;
-    let mut actor = Actor::for_run(&config, 2, 1, 0).unwrap();
-    let seed = actor.rollouts()[0].in_flight().seed;
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut sink = Recorder::default();
-    while sink.episodes.is_empty() {
-        actor
-            .step(&mut FixedNet::new(0), explore(0.0), &mut rng, &mut sink)
-            .unwrap();
-    }
-    let fly = |p: &mut dyn Policy| {
-        let mut env = crate::sim::Env::new(config.sim.clone()).unwrap();
-        env.reset(seed).unwrap();
-        crate::eval::fly_episode(&mut env, p, |_, _| {});
-        *env.metrics()
-    };
-    let bs = fly(&mut crate::policy::mvp_bs::MvpBsPolicy::new());
+    let (seed, sink) = first_episode_always_keeping(&config);
+    let bs = fly_seed(
+        &config,
+        seed,
+        &mut crate::policy::mvp_bs::MvpBsPolicy::new(),
+    );
     assert_eq!(sink.episodes[0].2, bs, "mvp_bs's episode");
     assert!(bs.turns > 0, "in which mvp_bs manoeuvred");
-    assert_ne!(bs, fly(&mut crate::policy::mvp::MvpPolicy::new()));
+    let mvp = fly_seed(&config, seed, &mut crate::policy::mvp::MvpPolicy::new());
+    assert_ne!(bs, mvp);
     assert!(sink.actions.iter().all(|&a| a == 0), "the network chose 0");
 }
 

@@ -17,6 +17,9 @@ fn config() -> ProptestConfig {
     ProptestConfig {
         cases: 256,
         failure_persistence: None,
+        // The same cases on every run: a red CI is then a property that fails, never the
+        // luck of the draw.
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_a125_e9),
         ..ProptestConfig::default()
     }
 }

@@ -27,7 +27,9 @@ pub struct EpisodeInFlight {
 pub struct TrainState {
     /// The run's resolved configuration.
     pub config: RunConfig,
-    /// Observation layout name the network reads.
+    /// Observation layout name the network reads (a name no layout has is refused when
+    /// the checkpoint is read, so a damaged one never reaches the learner).
+    #[serde(deserialize_with = "known_layout")]
     pub layout: String,
     /// Online and target networks, Adam moments and step, learn-step count.
     pub agent: Agent,
@@ -62,5 +64,16 @@ impl TrainState {
     /// Exploration rate after the environment steps taken so far.
     pub fn epsilon(&self) -> f64 {
         self.agent.epsilon(self.env_steps)
+    }
+}
+
+/// A layout name as stored, refused unless some observation layout has it.
+fn known_layout<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    let name = <String as serde::Deserialize>::deserialize(d)?;
+    match crate::obs::ObsLayout::from_name(&name) {
+        Some(_) => Ok(name),
+        None => Err(serde::de::Error::custom(format!(
+            "observation layout `{name}` is none this build knows"
+        ))),
     }
 }

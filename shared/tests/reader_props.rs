@@ -19,7 +19,7 @@ fn config() -> ProptestConfig {
         failure_persistence: None,
         // The same cases on every run: a red CI is then a property that fails, never the
         // luck of the draw.
-        rng_seed: proptest::test_runner::RngSeed::Fixed(0x5eed_a125_e9),
+        rng_seed: proptest::test_runner::RngSeed::Fixed(0x005e_eda1_25e9),
         ..ProptestConfig::default()
     }
 }

@@ -83,9 +83,6 @@ pub struct Rollout {
     /// Subtracted from a flight's reward for each pair it enters a loss of separation
     /// with (`train.los_entry_penalty`; 0: off).
     los_entry_penalty: f32,
-    /// The pairs in loss of separation after the last step (low id first, sorted), kept
-    /// only while the penalty is on.
-    los_pairs: Vec<(u32, u32)>,
     /// Per flight: the pairs it entered LoS with this step.
     los_entries: Vec<u16>,
     record: EpisodeInFlight,
@@ -119,7 +116,6 @@ impl Rollout {
             commands: Vec::new(),
             reward_offsets: Vec::new(),
             los_entry_penalty: 0.0,
-            los_pairs: Vec::new(),
             los_entries: Vec::new(),
             record: EpisodeInFlight::default(),
             nstep,
@@ -188,7 +184,6 @@ impl Rollout {
         self.actions.clear();
         self.actions.resize(self.env.flights().len(), 0);
         self.nstep.clear();
-        self.track_los_pairs();
         Ok(())
     }
 
@@ -197,28 +192,23 @@ impl Rollout {
     /// 0: off). Pairs already in LoS now are not entries.
     pub fn set_los_entry_penalty(&mut self, penalty: f32) {
         self.los_entry_penalty = penalty;
-        self.track_los_pairs();
     }
 
-    /// Counts, per flight, the LoS pairs of the current state that were not in LoS
-    /// before, and remembers the current ones (only while the penalty is on).
-    fn track_los_pairs(&mut self) -> bool {
+    /// Counts, per flight, the LoS events the last step opened (the simulator opens one
+    /// for each pair in LoS that was not on the step before), while the penalty is on.
+    fn count_los_entries(&mut self) -> bool {
         if self.los_entry_penalty == 0.0 {
-            self.los_pairs.clear();
             return false;
         }
-        let before = std::mem::take(&mut self.los_pairs);
         self.los_entries.clear();
         self.los_entries.resize(self.env.flights().len(), 0);
-        for &(i, j) in self.env.conflict_pairs() {
-            let pair = (i.min(j), i.max(j));
-            if before.binary_search(&pair).is_err() {
-                self.los_entries[i as usize] += 1;
-                self.los_entries[j as usize] += 1;
-            }
-            self.los_pairs.push(pair);
+        let step = self.env.step_count();
+        let events = &self.env.traffic_stats().events;
+        // Events are pushed as they open, so this step's are the last ones.
+        for e in events.iter().rev().take_while(|e| e.start_step == step) {
+            self.los_entries[e.pair.0 as usize] += 1;
+            self.los_entries[e.pair.1 as usize] += 1;
         }
-        self.los_pairs.sort_unstable();
         true
     }
 
@@ -227,7 +217,7 @@ impl Rollout {
     /// through the n-step accumulators.
     fn advance(&mut self, mut emit: impl FnMut(StepTransition<'_>)) {
         self.env.step_commands(&self.actions, &self.commands);
-        let los_tracked = self.track_los_pairs();
+        let los_tracked = self.count_los_entries();
         let d = self.env.obs_dim();
         for i in 0..self.env.flights().len() {
             if !self.env.acted(i) {

@@ -160,3 +160,52 @@ fn mvp_bs_flies_by_name_in_bank_dynamics_and_is_refused_under_instant_turns() {
         );
     }
 }
+
+#[test]
+fn dqn_under_a_realistic_preset_flies_the_model_shipped_for_it() {
+    let d = scratch("preset-model");
+    let ws = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let shipped25 = ws.join("models/airsep-dqn-realistic-25.bin");
+    let fly = |preset: &str, model: Option<&std::path::Path>, out: &str| {
+        let mut c = bin("airsep-learner");
+        c.env_remove("AIRSEP_MODEL").args([
+            "eval",
+            "--preset",
+            preset,
+            "--policy",
+            "dqn",
+            "--episodes",
+            "1",
+            "--set",
+            "sim.duration_min=5",
+            "--json",
+        ]);
+        c.arg(d.join(out));
+        if let Some(m) = model {
+            c.arg("--checkpoint").arg(m);
+        }
+        let o = airsep_tests::output(&mut c);
+        assert!(o.status.success(), "{}", airsep_tests::text(&o));
+        let v = airsep_tests::read_json(&d.join(out));
+        (v, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    // --preset realistic-25+noise picks models/airsep-dqn-realistic-25.bin ...
+    let (picked, _) = fly("realistic-25+noise", None, "picked.json");
+    let (named, _) = fly("realistic-25+noise", Some(&shipped25), "named.json");
+    assert_eq!(picked["metrics"], named["metrics"]);
+    // ... not the thesis model, which flies other actions on the same scenario.
+    let (thesis, _) = fly(
+        "realistic-25+noise",
+        Some(&ws.join("models/airsep-dqn.bin")),
+        "thesis.json",
+    );
+    assert_ne!(picked["metrics"], thesis["metrics"]);
+    // A density without a model of its own flies the realistic-25 one and says so.
+    let (fallback, err) = fly("realistic-10", None, "fallback.json");
+    let (named10, _) = fly("realistic-10", Some(&shipped25), "named10.json");
+    assert_eq!(fallback["metrics"], named10["metrics"]);
+    assert!(
+        err.contains("airsep-dqn-realistic-10.bin") && err.contains("realistic-25"),
+        "{err}"
+    );
+}

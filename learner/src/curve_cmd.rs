@@ -128,7 +128,7 @@ pub fn run(a: CurveArgs) -> Result<()> {
                 "--baseline `{b}`: a rule-based policy was expected (the run's checkpoints are the dqn)"
             );
         }
-        fly(&NamedPolicy::load(b, None)?, b, None, None)?;
+        fly(&NamedPolicy::load(b, None, None)?, b, None, None)?;
     }
     for path in &ckpts {
         let state: TrainState = match checkpoint::read(path, Kind::Train) {

@@ -46,14 +46,16 @@ impl EpisodeArgs {
 pub type PolicyCopies = Vec<Box<dyn Policy + Send>>;
 
 /// `workers` copies of the policy called `name` (a model from `checkpoint` for `dqn`,
-/// read once), each checked against the simulator `sim`, and the layout its model reads.
+/// read once, else the one shipped for `preset`), each checked against the simulator
+/// `sim`, and the layout its model reads.
 pub fn policy_copies(
     name: &str,
     checkpoint: Option<&Path>,
+    preset: Option<&str>,
     workers: usize,
     sim: &SimConfig,
 ) -> Result<(PolicyCopies, Option<ObsLayout>)> {
-    copies_of(&NamedPolicy::load(name, checkpoint)?, workers, sim)
+    copies_of(&NamedPolicy::load(name, checkpoint, preset)?, workers, sim)
 }
 
 /// `workers` copies of `named`, each checked against the simulator `sim`, and the layout

@@ -21,7 +21,9 @@ pub struct EvalArgs {
     /// exit shield.
     #[arg(long, value_delimiter = ',', required = true)]
     pub policy: Vec<String>,
-    /// Checkpoint file of the dqn policy.
+    /// Checkpoint or model file of the dqn policy (default: the model shipped for
+    /// --preset: models/airsep-dqn.bin, or models/airsep-dqn-realistic-25.bin under
+    /// any realistic preset without a model of its own).
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
     #[command(flatten)]
@@ -50,8 +52,13 @@ pub fn run(a: EvalArgs) -> Result<()> {
     let mut pols = Vec::new();
     let mut layouts = Vec::new();
     for name in &a.policy {
-        let (copies, l) =
-            episodes::policy_copies(name, a.checkpoint.as_deref(), threads, &cfg.sim)?;
+        let (copies, l) = episodes::policy_copies(
+            name,
+            a.checkpoint.as_deref(),
+            a.cfg.preset.as_deref(),
+            threads,
+            &cfg.sim,
+        )?;
         layouts.push(l);
         pols.push(copies);
     }

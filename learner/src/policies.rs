@@ -13,26 +13,69 @@ pub use airsep::policy::{POLICY_NAMES, SHIELD_SUFFIX};
 /// File name of the shipped model in the workspace's `models/` directory.
 pub const SHIPPED_MODEL: &str = "airsep-dqn.bin";
 
+/// The preset whose shipped model flies every realistic preset that has none of its own.
+pub const REALISTIC_FALLBACK: &str = "realistic-25";
+
+/// The file name of the model shipped for `preset`'s base (`+noise`/`+delay` stripped):
+/// `airsep-dqn.bin` for `thesis`, `airsep-dqn-<base>.bin` otherwise.
+pub fn shipped_model_name(preset: &str) -> String {
+    match preset.split('+').next().unwrap_or_default() {
+        "" | "thesis" => SHIPPED_MODEL.to_string(),
+        base => format!("airsep-dqn-{base}.bin"),
+    }
+}
+
+/// The directories searched for shipped models: `models/` beside the executable
+/// (`target/<profile>/` and up), then the source tree's.
+fn model_dirs() -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        for dir in exe.ancestors().skip(1).take(4) {
+            dirs.push(dir.join("models"));
+        }
+    }
+    dirs.push(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("..")
+            .join("models"),
+    );
+    dirs
+}
+
+fn find_model(file: &str) -> Option<PathBuf> {
+    model_dirs()
+        .into_iter()
+        .map(|d| d.join(file))
+        .find(|p| p.is_file())
+}
+
 /// The shipped model `dqn` flies when no checkpoint is given: `$AIRSEP_MODEL` if set,
-/// else `models/airsep-dqn.bin` of the workspace the executable was built in (found
-/// from the executable's own path, `target/<profile>/`, then from the source tree).
-pub fn shipped_model() -> Option<PathBuf> {
+/// else, from `models/` of the workspace the executable was built in (found from the
+/// executable's own path, `target/<profile>/`, then from the source tree),
+/// `airsep-dqn.bin` without a preset and the model trained at the preset's density
+/// under one (`models/airsep-dqn-realistic-25.bin` for `realistic-25+noise`); a realistic
+/// preset without one of its own flies the [`REALISTIC_FALLBACK`] model, and says so.
+pub fn shipped_model_for(preset: Option<&str>) -> Option<PathBuf> {
     if let Some(p) = std::env::var_os("AIRSEP_MODEL") {
         return Some(PathBuf::from(p));
     }
-    let mut candidates = Vec::new();
-    if let Ok(exe) = std::env::current_exe() {
-        for dir in exe.ancestors().skip(1).take(4) {
-            candidates.push(dir.join("models").join(SHIPPED_MODEL));
-        }
+    let Some(preset) = preset else {
+        return find_model(SHIPPED_MODEL);
+    };
+    let own = shipped_model_name(preset);
+    if let Some(p) = find_model(&own) {
+        return Some(p);
     }
-    candidates.push(
-        Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("..")
-            .join("models")
-            .join(SHIPPED_MODEL),
+    if own == SHIPPED_MODEL {
+        return None;
+    }
+    let fallback = find_model(&shipped_model_name(REALISTIC_FALLBACK))?;
+    eprintln!(
+        "note: no model trained at `{preset}` is shipped (models/{own}); flying the \
+         {REALISTIC_FALLBACK} model {}",
+        fallback.display()
     );
-    candidates.into_iter().find(|p| p.is_file())
+    Some(fallback)
 }
 
 /// The policy called `name` and, for `dqn`, the observation layout its network reads:
@@ -40,8 +83,9 @@ pub fn shipped_model() -> Option<PathBuf> {
 pub fn make_for_model(
     name: &str,
     checkpoint: Option<&Path>,
+    preset: Option<&str>,
 ) -> Result<(Box<dyn Policy + Send>, Option<ObsLayout>)> {
-    let named = NamedPolicy::load(name, checkpoint)?;
+    let named = NamedPolicy::load(name, checkpoint, preset)?;
     Ok((named.build()?, named.layout()))
 }
 
@@ -54,16 +98,23 @@ pub struct NamedPolicy {
 }
 
 impl NamedPolicy {
-    /// The policy called `name`; `dqn` reads `checkpoint`, else the shipped model.
-    pub fn load(name: &str, checkpoint: Option<&Path>) -> Result<Self> {
+    /// The policy called `name`; `dqn` reads `checkpoint`, else the model shipped for
+    /// `preset` (see [`shipped_model_for`]).
+    pub fn load(name: &str, checkpoint: Option<&Path>, preset: Option<&str>) -> Result<Self> {
         let model = match by_name(name) {
             Some(Named::Rule(_)) => None,
             Some(Named::Dqn { shield }) => {
-                let shipped = shipped_model();
-                let path = checkpoint.or(shipped.as_deref()).context(
-                    "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner train` \
-                     or a model file), or the shipped models/airsep-dqn.bin (or $AIRSEP_MODEL)",
-                )?;
+                let shipped = match checkpoint {
+                    Some(_) => None,
+                    None => shipped_model_for(preset),
+                };
+                let path = checkpoint.or(shipped.as_deref()).with_context(|| {
+                    format!(
+                        "--policy dqn needs --checkpoint FILE (a checkpoint of `airsep-learner \
+                         train` or a model file), or the shipped models/{} (or $AIRSEP_MODEL)",
+                        shipped_model_name(preset.unwrap_or("thesis"))
+                    )
+                })?;
                 let m = airsep::checkpoint::load_policy_with_levers(path)
                     .with_context(|| format!("loading the dqn policy from {}", path.display()))?;
                 Some((m, shield, path.to_path_buf()))
@@ -139,12 +190,25 @@ mod tests {
         // A missing file named by AIRSEP_MODEL is the one tried (and reported).
         // SAFETY: the only test of this binary that touches the environment.
         unsafe { std::env::set_var("AIRSEP_MODEL", "/nonexistent/airsep-model.bin") };
-        let e = make_for_model("dqn", None).err().unwrap();
+        let e = make_for_model("dqn", None, None).err().unwrap();
         assert!(
             format!("{e:#}").contains("/nonexistent/airsep-model.bin"),
             "{e:#}"
         );
         unsafe { std::env::remove_var("AIRSEP_MODEL") };
+    }
+
+    #[test]
+    fn each_preset_names_the_model_shipped_for_its_density() {
+        assert_eq!(shipped_model_name("thesis"), SHIPPED_MODEL);
+        assert_eq!(
+            shipped_model_name("realistic-25+noise+delay"),
+            "airsep-dqn-realistic-25.bin"
+        );
+        assert_eq!(
+            shipped_model_name("realistic-50"),
+            "airsep-dqn-realistic-50.bin"
+        );
     }
 
     #[test]

@@ -78,7 +78,11 @@ impl EpisodeArgs {
             ),
             (None, None) => unreachable!("clap requires --seed or --scenario"),
         };
-        let (policy, layout) = policies::make_for_model(&self.policy, self.checkpoint.as_deref())?;
+        let (policy, layout) = policies::make_for_model(
+            &self.policy,
+            self.checkpoint.as_deref(),
+            self.cfg.preset.as_deref(),
+        )?;
         policy.check_config(&sim_cfg).context("--policy")?;
         sim_cfg.obs_layout = policies::layout_for(sim_cfg.obs_layout, [layout])?;
         Ok(Episode {

@@ -275,7 +275,7 @@ fn run_setting(
         )
     })?;
     // The sweep may vary the layout itself: fly each model in its own.
-    let (mut pol, layout) = policies::make_for_model("dqn", Some(&ckpt))?;
+    let (mut pol, layout) = policies::make_for_model("dqn", Some(&ckpt), None)?;
     let mut cfg = cfg;
     cfg.sim.obs_layout = policies::layout_for(cfg.sim.obs_layout, [layout])?;
     let eps = evaluate(

@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use airsep::checkpoint::{ModelFile, load_policy, load_policy_with_levers};
+use airsep::config::SimConfig;
 use airsep::nn::Mlp;
 use airsep::obs::ObsLayout;
 use airsep::policy::{Named, Policy, SHIELD_SUFFIX, dqn::DqnPolicy};
@@ -61,6 +62,25 @@ pub fn by_name(
         }
     };
     Ok((p, None))
+}
+
+/// The built-in policy `name` for simulators of configuration `sim` (`who` names them in
+/// errors): refused when its model reads another observation layout than `sim` writes, or
+/// when it cannot fly `sim` (e.g. `mvp_bs` under instant turns).
+pub fn for_sim(name: &str, sim: &SimConfig, who: &str) -> PyResult<BoxedPolicy> {
+    let (p, layout) = by_name(name, None)?;
+    if let Some(l) = layout.filter(|&l| l != sim.obs_layout) {
+        return Err(PyValueError::new_err(format!(
+            "policy `{name}` reads the `{}` observation, {who} writes `{}`: create it with \
+             obs_layout=\"{}\"",
+            l.name(),
+            sim.obs_layout.name(),
+            l.name()
+        )));
+    }
+    p.check_config(sim)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(p)
 }
 
 /// The DQN policy of the model file or checkpoint at `path`, flown with the levers it

@@ -12,7 +12,7 @@ use pyo3::types::PyDict;
 
 use crate::config::run_config;
 use crate::input::read_actions;
-use crate::policies::{BoxedPolicy, by_name};
+use crate::policies::{BoxedPolicy, for_sim};
 use crate::render_scene::{Snap, layout, scene, snapshot};
 
 /// One simulator of one configuration.
@@ -264,16 +264,7 @@ impl Simulator {
     /// MVP holds resolutions across steps).
     fn decide(&mut self, name: &str) -> PyResult<Vec<u8>> {
         if !self.policies.contains_key(name) {
-            let (p, layout) = by_name(name, None)?;
-            if let Some(l) = layout.filter(|&l| l != self.cfg.sim.obs_layout) {
-                return Err(PyValueError::new_err(format!(
-                    "policy `{name}` reads the `{}` observation, this simulator writes `{}`",
-                    l.name(),
-                    self.cfg.sim.obs_layout.name()
-                )));
-            }
-            p.check_config(&self.cfg.sim)
-                .map_err(|e| PyValueError::new_err(e.to_string()))?;
+            let p = for_sim(name, &self.cfg.sim, "this simulator")?;
             self.policies.insert(name.to_string(), p);
         }
         let p = self.policies.get_mut(name).expect("inserted above");

@@ -13,7 +13,7 @@ use pyo3::types::PyDict;
 
 use crate::config::run_config;
 use crate::input::read_actions;
-use crate::policies::{BoxedPolicy, by_name};
+use crate::policies::{BoxedPolicy, for_sim};
 
 /// Raw pointers into the numpy buffers, for the simulators to write while the GIL is
 /// released. The buffers belong to the `VecEnv` (it holds a reference to each) and are
@@ -231,7 +231,7 @@ impl VecEnv {
                 "step before reset: call reset() first",
             ));
         }
-        let (k_envs, f, d) = (self.envs.len(), self.max_flights, self.obs_dim);
+        let (k_envs, f) = (self.envs.len(), self.max_flights);
         {
             let active = self.active.bind(py).readonly();
             let mask = active.as_slice().expect("own contiguous buffer");
@@ -243,15 +243,135 @@ impl VecEnv {
                 &mut self.actions,
             )?;
         }
+        let acts = std::mem::take(&mut self.actions);
+        let out = self.advance(py, |k, env| {
+            let n = env.flights().len();
+            env.step(&acts[k * f..k * f + n]);
+        });
+        self.actions = acts;
+        out
+    }
+
+    /// Steps every simulator one step flown by a built-in policy (`none`, `roa`, `mvp`,
+    /// `mvp_bs`, `dqn`, optionally `+shield`), with its continuous commands where it gives
+    /// them (the way `airsep-learner eval` flies it). Returns what `step` returns.
+    #[allow(clippy::type_complexity)]
+    fn step_policy<'py>(
+        &mut self,
+        py: Python<'py>,
+        name: &str,
+    ) -> PyResult<(
+        Bound<'py, PyArray3<f32>>,
+        Bound<'py, PyArray2<bool>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<bool>>,
+        Bound<'py, PyArray2<bool>>,
+    )> {
+        if !self.started {
+            return Err(PyValueError::new_err(
+                "step_policy before reset: call reset() first",
+            ));
+        }
+        self.load_policy(name)?;
+        let mut pols = self.policies.remove(name).expect("loaded above");
+        let out = self.advance(py, |k, env| {
+            let p = &mut pols[k];
+            let mut acts = vec![0u8; env.flights().len()];
+            p.act(env, &mut acts);
+            env.step_commands(&acts, p.commands());
+        });
+        self.policies.insert(name.to_string(), pols);
+        out
+    }
+
+    /// The actions of a built-in policy (`none`, `roa`, `mvp`, `dqn`, optionally
+    /// `+shield`) for every simulator's current state, shape [K, max_flights], int64; a
+    /// policy of continuous commands (`mvp_bs`) is refused (its actions would all be
+    /// "keep"): `step_policy` flies it.
+    fn policy_actions<'py>(
+        &mut self,
+        py: Python<'py>,
+        name: &str,
+    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
+        if !self.started {
+            return Err(PyValueError::new_err(
+                "policy_actions before reset: call reset() first",
+            ));
+        }
+        self.load_policy(name)?;
+        let f = self.max_flights;
+        let pols = self.policies.get_mut(name).expect("loaded above");
+        let envs = &self.envs;
+        let (out, commands) = py.detach(|| {
+            let mut out = vec![0i64; envs.len() * f];
+            let mut acts = vec![0u8; f];
+            let mut commands = false;
+            for (k, (env, p)) in envs.iter().zip(pols.iter_mut()).enumerate() {
+                acts.fill(0);
+                p.act(env, &mut acts);
+                commands |= !p.commands().is_empty();
+                for (i, f_) in env.flights().iter().enumerate() {
+                    out[k * f + i] = if f_.is_active() { acts[i] as i64 } else { 0 };
+                }
+            }
+            (out, commands)
+        });
+        if commands {
+            return Err(PyValueError::new_err(crate::simulator::commands_refusal(
+                name,
+                "VecEnv.step_policy",
+            )));
+        }
+        numpy::PyArray1::from_vec(py, out).reshape([self.envs.len(), f])
+    }
+
+    /// Metrics of the episodes finished since the last call, as a JSON list of
+    /// `{"seed": S, "metrics": {...}}` (the Python wrapper parses it).
+    fn pop_finished_json(&mut self) -> String {
+        let v: Vec<serde_json::Value> = self
+            .finished
+            .drain(..)
+            .map(|(seed, m)| serde_json::json!({"seed": seed, "metrics": m}))
+            .collect();
+        serde_json::Value::Array(v).to_string()
+    }
+}
+
+impl VecEnv {
+    /// One copy of the built-in policy `name` per simulator, made once and kept.
+    fn load_policy(&mut self, name: &str) -> PyResult<()> {
+        if !self.policies.contains_key(name) {
+            let v = (0..self.envs.len())
+                .map(|_| for_sim(name, &self.cfg.sim, "this VecEnv"))
+                .collect::<PyResult<Vec<_>>>()?;
+            self.policies.insert(name.to_string(), v);
+        }
+        Ok(())
+    }
+
+    /// Steps simulator k with `fly(k, env)`, then fills the buffers, auto-resetting the
+    /// simulators whose episode ended; the GIL is released meanwhile.
+    #[allow(clippy::type_complexity)]
+    fn advance<'py>(
+        &mut self,
+        py: Python<'py>,
+        mut fly: impl FnMut(usize, &mut Env) + Send,
+    ) -> PyResult<(
+        Bound<'py, PyArray3<f32>>,
+        Bound<'py, PyArray2<bool>>,
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<bool>>,
+        Bound<'py, PyArray2<bool>>,
+    )> {
+        let (f, d) = (self.max_flights, self.obs_dim);
         let bufs = self.buffers(py);
         let envs = &mut self.envs;
-        let acts = &self.actions;
         let next = &mut self.next_seed;
         let finished = &mut self.finished;
         py.detach(move || -> Result<(), String> {
             for (k, env) in envs.iter_mut().enumerate() {
+                fly(k, env);
                 let n = env.flights().len();
-                env.step(&acts[k * f..k * f + n]);
                 let over = env.is_over();
                 // SAFETY: see `Buffers`; every index is within the buffers' lengths.
                 unsafe {
@@ -285,75 +405,6 @@ impl VecEnv {
         ))
     }
 
-    /// The actions of a built-in policy (`none`, `roa`, `mvp`, `dqn`, optionally
-    /// `+shield`) for every simulator's current state, shape [K, max_flights], int64; a
-    /// policy of continuous commands (`mvp_bs`) is refused (its actions would all be "keep").
-    fn policy_actions<'py>(
-        &mut self,
-        py: Python<'py>,
-        name: &str,
-    ) -> PyResult<Bound<'py, PyArray2<i64>>> {
-        if !self.started {
-            return Err(PyValueError::new_err(
-                "policy_actions before reset: call reset() first",
-            ));
-        }
-        if !self.policies.contains_key(name) {
-            let mut v = Vec::with_capacity(self.envs.len());
-            for _ in 0..self.envs.len() {
-                let (p, layout) = by_name(name, None)?;
-                if let Some(l) = layout.filter(|&l| l != self.cfg.sim.obs_layout) {
-                    return Err(PyValueError::new_err(format!(
-                        "policy `{name}` reads the `{}` observation, this VecEnv writes `{}`: \
-                         create it with obs_layout=\"{}\"",
-                        l.name(),
-                        self.cfg.sim.obs_layout.name(),
-                        l.name()
-                    )));
-                }
-                v.push(p);
-            }
-            self.policies.insert(name.to_string(), v);
-        }
-        let f = self.max_flights;
-        let pols = self.policies.get_mut(name).expect("inserted above");
-        let envs = &self.envs;
-        let (out, commands) = py.detach(|| {
-            let mut out = vec![0i64; envs.len() * f];
-            let mut acts = vec![0u8; f];
-            let mut commands = false;
-            for (k, (env, p)) in envs.iter().zip(pols.iter_mut()).enumerate() {
-                acts.fill(0);
-                p.act(env, &mut acts);
-                commands |= !p.commands().is_empty();
-                for (i, f_) in env.flights().iter().enumerate() {
-                    out[k * f + i] = if f_.is_active() { acts[i] as i64 } else { 0 };
-                }
-            }
-            (out, commands)
-        });
-        if commands {
-            return Err(PyValueError::new_err(crate::simulator::commands_refusal(
-                name,
-                "airsep.evaluate or Simulator.step_policy",
-            )));
-        }
-        numpy::PyArray1::from_vec(py, out).reshape([self.envs.len(), f])
-    }
-
-    /// Metrics of the episodes finished since the last call, as a JSON list of
-    /// `{"seed": S, "metrics": {...}}` (the Python wrapper parses it).
-    fn pop_finished_json(&mut self) -> String {
-        let v: Vec<serde_json::Value> = self
-            .finished
-            .drain(..)
-            .map(|(seed, m)| serde_json::json!({"seed": seed, "metrics": m}))
-            .collect();
-        serde_json::Value::Array(v).to_string()
-    }
-}
-
-impl VecEnv {
     fn buffers(&self, py: Python<'_>) -> Buffers {
         Buffers {
             obs: self.obs.bind(py).data(),

@@ -22,7 +22,7 @@ def test_policy_actions_refuses_a_policy_of_commands():
         s.policy_actions("mvp_bs")
     v = airsep.VecEnv(2, dynamics="bank", flights=4)
     v.reset(seed=1)
-    with pytest.raises(ValueError, match="mvp_bs.*continuous.*Simulator.step_policy"):
+    with pytest.raises(ValueError, match="mvp_bs.*continuous.*VecEnv.step_policy"):
         v.policy_actions("mvp_bs")
     # Under instant turns the policy itself refuses, naming the field.
     s = airsep.Simulator(flights=6)
@@ -45,3 +45,29 @@ def test_step_policy_flies_the_episode_evaluate_flies():
     while not s.is_over:
         s.step_policy("none")
     assert json.loads(s.metrics_json())["turns"] == 0 < mine["turns"]
+
+
+def test_vecenv_step_policy_flies_the_episodes_evaluate_flies():
+    v = airsep.VecEnv(2, dynamics="bank", flights=6)
+    v.reset(seed=3)
+    done = []
+    while len(done) < 2:
+        v.step_policy("mvp_bs")
+        done += v.pop_finished()
+    by_seed = {d["seed"]: d["metrics"] for d in done}
+    assert sorted(by_seed) == [3, 4]
+    # Seed by seed, each simulator flies what a lone Simulator flies.
+    for seed in [3, 4]:
+        s = airsep.Simulator(dynamics="bank", flights=6)
+        s.reset(seed)
+        while not s.is_over:
+            s.step_policy("mvp_bs")
+        mine = json.loads(s.metrics_json())
+        for k in ["reward", "min_separation_nm", "turns", "arrived", "exited"]:
+            assert by_seed[seed][k] == mine[k], (seed, k)
+    assert by_seed[3]["turns"] > 0
+    # A policy that cannot fly this configuration is refused before any step.
+    w = airsep.VecEnv(2, flights=4)
+    w.reset(seed=1)
+    with pytest.raises(ValueError, match="sim.dynamics"):
+        w.step_policy("mvp_bs")

@@ -68,7 +68,9 @@ class VecEnv(_airsep.VecEnv):
     ``reset(seed=None)`` starts env k on scenario ``seed + k``; an ended episode is
     replaced by the next unused seed. ``step(actions)`` takes integers ``[K, max_flights]``
     (entries of flights not active are ignored) and returns
-    ``(obs, active, rewards, terminations, truncations)``.
+    ``(obs, active, rewards, terminations, truncations)``. ``step_policy(name)`` steps
+    every simulator with a built-in policy instead (``"mvp_bs"`` too, with its continuous
+    commands) and returns the same.
     """
 
     def pop_finished(self) -> List[Dict[str, Any]]:

@@ -54,6 +54,15 @@ class VecEnv:
         npt.NDArray[np.bool_],
     ]: ...
     def policy_actions(self, name: str) -> npt.NDArray[np.int64]: ...
+    def step_policy(
+        self, name: str
+    ) -> Tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+    ]: ...
     def pop_finished_json(self) -> str: ...
 
 class Simulator:

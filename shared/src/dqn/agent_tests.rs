@@ -2,7 +2,7 @@
 
 use super::*;
 use crate::dqn::ReplayBuffer;
-use crate::nn::DuelingHead;
+use crate::nn::{DuelingHead, MlpWorkspace};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 

@@ -6,6 +6,7 @@ pub mod agent;
 pub mod config;
 pub mod epsilon;
 mod learn_pool;
+mod loss;
 pub mod nstep;
 pub mod priority;
 pub mod replay;

@@ -34,6 +34,15 @@ struct Buffers {
 // thread could, as with any numpy operation that releases the GIL.
 unsafe impl Send for Buffers {}
 
+/// What a step returns: (obs, active, rewards, terminations, truncations).
+type StepOutput<'py> = (
+    Bound<'py, PyArray3<f32>>,
+    Bound<'py, PyArray2<bool>>,
+    Bound<'py, PyArray2<f32>>,
+    Bound<'py, PyArray2<bool>>,
+    Bound<'py, PyArray2<bool>>,
+);
+
 /// The largest observation buffer a `VecEnv` allocates (4 GiB of float32).
 const MAX_OBS_FLOATS: usize = 1 << 30;
 
@@ -179,8 +188,8 @@ impl VecEnv {
 
     /// Starts every simulator on a fresh scenario: env k flies seed `seed + k` (or the
     /// next unused seeds when `seed` is None). Returns (obs, active).
-    #[pyo3(signature = (seed=None))]
     #[allow(clippy::type_complexity)]
+    #[pyo3(signature = (seed=None))]
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
@@ -214,18 +223,11 @@ impl VecEnv {
     /// Steps every simulator with `actions` (integers, shape [K, max_flights]; entries of
     /// flights not active are ignored). A simulator whose episode ends is reset on the next
     /// seed. Returns (obs, active, rewards, terminations, truncations).
-    #[allow(clippy::type_complexity)]
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
-    ) -> PyResult<(
-        Bound<'py, PyArray3<f32>>,
-        Bound<'py, PyArray2<bool>>,
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray2<bool>>,
-        Bound<'py, PyArray2<bool>>,
-    )> {
+    ) -> PyResult<StepOutput<'py>> {
         if !self.started {
             return Err(PyValueError::new_err(
                 "step before reset: call reset() first",
@@ -255,18 +257,7 @@ impl VecEnv {
     /// Steps every simulator one step flown by a built-in policy (`none`, `roa`, `mvp`,
     /// `mvp_bs`, `dqn`, optionally `+shield`), with its continuous commands where it gives
     /// them (the way `airsep-learner eval` flies it). Returns what `step` returns.
-    #[allow(clippy::type_complexity)]
-    fn step_policy<'py>(
-        &mut self,
-        py: Python<'py>,
-        name: &str,
-    ) -> PyResult<(
-        Bound<'py, PyArray3<f32>>,
-        Bound<'py, PyArray2<bool>>,
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray2<bool>>,
-        Bound<'py, PyArray2<bool>>,
-    )> {
+    fn step_policy<'py>(&mut self, py: Python<'py>, name: &str) -> PyResult<StepOutput<'py>> {
         if !self.started {
             return Err(PyValueError::new_err(
                 "step_policy before reset: call reset() first",
@@ -351,18 +342,11 @@ impl VecEnv {
 
     /// Steps simulator k with `fly(k, env)`, then fills the buffers, auto-resetting the
     /// simulators whose episode ended; the GIL is released meanwhile.
-    #[allow(clippy::type_complexity)]
     fn advance<'py>(
         &mut self,
         py: Python<'py>,
         mut fly: impl FnMut(usize, &mut Env) + Send,
-    ) -> PyResult<(
-        Bound<'py, PyArray3<f32>>,
-        Bound<'py, PyArray2<bool>>,
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray2<bool>>,
-        Bound<'py, PyArray2<bool>>,
-    )> {
+    ) -> PyResult<StepOutput<'py>> {
         let (f, d) = (self.max_flights, self.obs_dim);
         let bufs = self.buffers(py);
         let envs = &mut self.envs;

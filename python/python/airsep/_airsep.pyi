@@ -9,6 +9,15 @@ NUM_ACTIONS: int
 ACTION_NAMES: List[str]
 POLICY_NAMES: List[str]
 
+# (obs, active, rewards, terminations, truncations)
+_StepResult = Tuple[
+    npt.NDArray[np.float32],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.float32],
+    npt.NDArray[np.bool_],
+    npt.NDArray[np.bool_],
+]
+
 class VecEnv:
     def __init__(
         self, num_envs: int, config: Any = None, seed: int = 0, **overrides: Any
@@ -46,23 +55,11 @@ class VecEnv:
     ) -> Tuple[npt.NDArray[np.float32], npt.NDArray[np.bool_]]: ...
     def step(
         self, actions: npt.ArrayLike
-    ) -> Tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.bool_],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.bool_],
-        npt.NDArray[np.bool_],
-    ]: ...
+    ) -> _StepResult: ...
     def policy_actions(self, name: str) -> npt.NDArray[np.int64]: ...
     def step_policy(
         self, name: str
-    ) -> Tuple[
-        npt.NDArray[np.float32],
-        npt.NDArray[np.bool_],
-        npt.NDArray[np.float32],
-        npt.NDArray[np.bool_],
-        npt.NDArray[np.bool_],
-    ]: ...
+    ) -> _StepResult: ...
     def pop_finished_json(self) -> str: ...
 
 class Simulator:

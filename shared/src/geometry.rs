@@ -79,6 +79,48 @@ pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
     wrap_2pi((q.x - p.x).atan2(q.y - p.y))
 }
 
+/// `atan2(y, x)` from selects and two divisions, without branches: Cephes' rational atan
+/// (Moshier) on `min(|x|, |y|) / max(|x|, |y|)`, folded back to the quadrant. Within a few
+/// 1e-16 rad of libm's for finite arguments not both zero (`atan2_approx_is_close`), NaN
+/// for (0, 0). Its last bits differ from libm's: callers that need libm's bits must check
+/// its result against a tolerance (the observation's theta does) and fall back to `atan2`.
+#[inline]
+pub fn atan2_approx(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    const P: [f64; 5] = [
+        -0.875_060_860_003_190_4,
+        -16.157_537_187_333_652,
+        -75.008_557_923_147_05,
+        -122.886_668_449_013_61,
+        -64.850_219_049_420_25,
+    ];
+    const Q: [f64; 5] = [
+        24.858_464_901_423_062,
+        165.027_009_831_698_85,
+        432.881_060_491_290_27,
+        485.390_399_635_913_7,
+        194.550_657_148_261_4,
+    ];
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    // Cephes' approximation holds on [0, 0.66]; above it, atan(a) = pi/4 + atan((a-1)/(a+1)),
+    // taken as one quotient of the two magnitudes.
+    let mid = lo > 0.66 * hi;
+    let (num, den, base) = if mid {
+        (lo - hi, hi + lo, FRAC_PI_4)
+    } else {
+        (lo, hi, 0.0)
+    };
+    let t = num / den;
+    let z = t * t;
+    let p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
+    let q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
+    let a = base + (t + t * z * (p / q));
+    let a = if ay > ax { FRAC_PI_2 - a } else { a };
+    let a = if x < 0.0 { PI - a } else { a };
+    if y < 0.0 { -a } else { a }
+}
+
 /// Velocity of a flight with speed `v_mps` on compass track `track_rad`.
 #[inline]
 pub fn velocity(v_mps: f64, track_rad: f64) -> Vec2 {
@@ -169,6 +211,39 @@ mod tests {
         assert!((bearing_rad(o, Vec2::new(-1.0, 0.0)) - 1.5 * PI).abs() < 1e-12);
         let v = velocity(10.0, PI / 2.0);
         assert!((v.x - 10.0).abs() < 1e-12 && v.y.abs() < 1e-9);
+    }
+
+    #[test]
+    fn atan2_approx_is_close() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let mut worst = 0f64;
+        for k in 0..2_000_000 {
+            let scale = 10f64.powf(rng.random_range(-6.0..7.0));
+            let (mut y, mut x) = (
+                rng.random_range(-1.0..1.0) * scale,
+                rng.random_range(-1.0..1.0) * scale,
+            );
+            // Axes, diagonals and the 0.66 switch, where the folds meet.
+            match k % 8 {
+                0 => y = 0.0,
+                1 => x = 0.0,
+                2 => y = x,
+                3 => y = -x * 0.66,
+                _ => {}
+            }
+            if x == 0.0 && y == 0.0 {
+                continue;
+            }
+            let (got, want) = (atan2_approx(y, x), y.atan2(x));
+            // Dead astern both +pi and -pi are right; libm picks by the sign of zero.
+            let err = (got - want)
+                .abs()
+                .min((got.abs() - PI).abs() + (want.abs() - PI).abs());
+            worst = worst.max(err);
+        }
+        assert!(worst < 2e-15, "worst error {worst:e} rad");
+        assert!(atan2_approx(0.0, 0.0).is_nan());
     }
 
     #[test]

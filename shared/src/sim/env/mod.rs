@@ -48,7 +48,8 @@ pub struct Env {
     grid: NeighbourGrid,
     pairs: Vec<Pair>,
     d_closest_m: Vec<f64>,
-    /// Per flight and sector: (distance, intruder, theta) of the closest intruder, as seen.
+    /// Per flight and sector: (distance, intruder, theta) of the closest intruder, as seen
+    /// (theta to the observation's f32: its last f64 bits may differ from `theta_rad`'s).
     best: Vec<[(f64, u32, f64); NUM_SECTORS]>,
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,

@@ -2,7 +2,7 @@
 //! and loss-of-separation events from the true state, then each flight's reward and
 //! observation from what it perceives of the others.
 
-use crate::geometry::{Vec2, bearing_rad, velocity};
+use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
 use crate::obs::{Contact, NUM_SECTORS, OwnView, sector_of, sector_of_offset, write_observation};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
@@ -14,6 +14,28 @@ use super::{Env, Flight, FlightStatus};
 #[inline]
 fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
     wrap_pi(bearing_rad(own.pos, seen) - own.track_rad)
+}
+
+/// How far `theta_fast` may be from `theta_rad`: the two differ by libm's atan2 error
+/// (under 1 ulp), `atan2_approx`'s (a few 1e-16, tested) and a few roundings of angles
+/// below 2pi (each under 5e-16), so under 1e-14 rad; this is 100 times that.
+const THETA_TOL_RAD: f64 = 1e-12;
+
+/// `theta_rad(own, seen)` to the observation's precision, without libm's atan2 and its
+/// branches: a value that rounds to the same f32 as `theta_rad`, or `None` where that is
+/// not certain (within `THETA_TOL_RAD` of an f32 rounding boundary or of +-pi, where the
+/// wrap could go either way), and the caller must take `theta_rad`.
+#[inline]
+fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
+    use std::f64::consts::{PI, TAU};
+    let rel = seen - own.pos;
+    let t = atan2_approx(rel.x, rel.y) - own.track_rad;
+    let t = if t <= -PI { t + TAU } else { t };
+    // Rounding is monotone: when both ends of the interval round to the same f32, so
+    // does theta_rad, which lies inside it.
+    let same = (t - THETA_TOL_RAD) as f32 == (t + THETA_TOL_RAD) as f32;
+    let inside = t.abs() < PI - 1e-9 && (0.0..TAU).contains(&own.track_rad);
+    (same && inside).then_some(t)
 }
 
 /// Lowers `x` to `v` if `v` is smaller: `f64::min` without its NaN handling (a few
@@ -116,8 +138,8 @@ impl Env {
                 &mut d_seen_min[j],
             );
         }
-        // The relative bearing of each sector's closest intruder, by the same expression
-        // a boundary case classifies with.
+        // The relative bearing of each sector's closest intruder: as the same expression a
+        // boundary case classifies with would give it, to the f32 the observation holds.
         for &id in &self.active_ids {
             let fo = &self.flights[id as usize];
             debug_assert!(
@@ -131,7 +153,7 @@ impl Env {
                     } else {
                         self.flights[slot.1 as usize].pos
                     };
-                    slot.2 = theta_rad(fo, seen);
+                    slot.2 = theta_fast(fo, seen).unwrap_or_else(|| theta_rad(fo, seen));
                 }
             }
         }
@@ -244,5 +266,69 @@ impl Env {
             };
             write_observation(row, self.layout, &si.scales, &own, &contacts);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::velocity;
+    use rand::{Rng, SeedableRng};
+
+    /// A flight at `pos` on `track_rad`, the rest irrelevant to theta.
+    fn at(pos: Vec2, track_rad: f64) -> Flight {
+        Flight {
+            pos,
+            vel: velocity(230.0, track_rad),
+            speed_mps: 230.0,
+            track_rad,
+            target: Vec2::default(),
+            status: FlightStatus::Active,
+            flown_m: 0.0,
+            planned_m: 0.0,
+            cmd_track_rad: track_rad,
+            cmd_speed_mps: 230.0,
+            entry_step: 0,
+            responding: true,
+        }
+    }
+
+    #[test]
+    fn theta_fast_rounds_to_the_same_f32_as_theta_rad() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        let (mut fast, mut fallback) = (0u32, 0u32);
+        for k in 0..1_000_000 {
+            let track = match k % 5 {
+                0 => 0.0,
+                1 => std::f64::consts::TAU.next_down(),
+                _ => rng.random_range(0.0..std::f64::consts::TAU),
+            };
+            let own = at(
+                Vec2::new(rng.random_range(-3e5..3e5), rng.random_range(-3e5..3e5)),
+                track,
+            );
+            // Offsets at any distance, some dead ahead or astern, some along an axis.
+            let d = 10f64.powf(rng.random_range(0.0..5.5));
+            let dir = match k % 7 {
+                0 => track,
+                1 => track + std::f64::consts::PI,
+                2 => 0.0,
+                3 => std::f64::consts::FRAC_PI_2 * f64::from(rng.random_range(0..4u8)),
+                _ => rng.random_range(0.0..std::f64::consts::TAU),
+            } + rng.random_range(-1e-6..1e-6) * f64::from(u8::from(k % 3 == 0));
+            let seen = own.pos + Vec2::from_compass(dir) * d;
+            let random = k % 7 >= 4 && k % 5 >= 2;
+            match theta_fast(&own, seen) {
+                Some(t) => {
+                    let want = theta_rad(&own, seen);
+                    assert_eq!(t as f32, want as f32, "{own:?} {seen:?}: {t} vs {want}");
+                    fast += u32::from(random);
+                }
+                None => fallback += u32::from(random),
+            }
+        }
+        // In general position the atan2 route is the exception (near f32 midpoints); dead
+        // ahead, astern and along the axes it is the rule.
+        assert!(fallback * 1000 < fast, "{fallback} fallbacks, {fast} fast");
     }
 }

@@ -82,7 +82,7 @@ pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
 /// `atan2(y, x)` from selects and two divisions, without branches: Cephes' rational atan
 /// (Moshier) on `min(|x|, |y|) / max(|x|, |y|)`, folded back to the quadrant. Within a few
 /// 1e-16 rad of libm's for finite arguments not both zero (`atan2_approx_is_close`), NaN
-/// for (0, 0). Its last bits differ from libm's: callers that need libm's bits must check
+/// for (0, 0); the sign of a zero `y` is the result's. Its last bits differ from libm's: callers that need libm's bits must check
 /// its result against a tolerance (the observation's theta does) and fall back to `atan2`.
 #[inline]
 pub fn atan2_approx(y: f64, x: f64) -> f64 {
@@ -101,24 +101,24 @@ pub fn atan2_approx(y: f64, x: f64) -> f64 {
         485.390_399_635_913_7,
         194.550_657_148_261_4,
     ];
+    // Each fold is a product with 0 or 1 (or +-1) rather than a select: the compiler
+    // keeps selects of floats as branches, and which way they go is a coin toss here.
+    let flag = |b: bool| f64::from(u8::from(b));
     let (ax, ay) = (x.abs(), y.abs());
-    let (lo, hi) = if ay > ax { (ax, ay) } else { (ay, ax) };
+    let (lo, hi) = (ax.min(ay), ax.max(ay));
     // Cephes' approximation holds on [0, 0.66]; above it, atan(a) = pi/4 + atan((a-1)/(a+1)),
     // taken as one quotient of the two magnitudes.
-    let mid = lo > 0.66 * hi;
-    let (num, den, base) = if mid {
-        (lo - hi, hi + lo, FRAC_PI_4)
-    } else {
-        (lo, hi, 0.0)
-    };
-    let t = num / den;
+    let mid = flag(lo > 0.66 * hi);
+    let t = (lo - mid * hi) / (hi + mid * lo);
     let z = t * t;
     let p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
     let q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
-    let a = base + (t + t * z * (p / q));
-    let a = if ay > ax { FRAC_PI_2 - a } else { a };
-    let a = if x < 0.0 { PI - a } else { a };
-    if y < 0.0 { -a } else { a }
+    let a = mid * FRAC_PI_4 + (t + t * z * (p / q));
+    let swap = flag(ay > ax);
+    let a = swap * FRAC_PI_2 + (1.0 - 2.0 * swap) * a;
+    let neg_x = flag(x < 0.0);
+    let a = neg_x * PI + (1.0 - 2.0 * neg_x) * a;
+    a.copysign(y)
 }
 
 /// Velocity of a flight with speed `v_mps` on compass track `track_rad`.

@@ -30,39 +30,77 @@ pub struct NeighbourGrid {
     sorted: Vec<u32>,
     sorted_x: Vec<f64>,
     sorted_y: Vec<f64>,
+    /// Candidate pairs, written before they are tested (`Found`).
+    found: Vec<Pair>,
 }
 
-/// Pushes the pair of `i` (at `x`, `y`) and each flight of `ids` (at `xs`, `ys`) within
-/// `r2` (squared radius), lower id first.
+/// The pairs found so far: a buffer written past its end and advanced only over pairs
+/// within the radius, so that the test is an addition rather than a branch (about half
+/// the candidates pass in dense traffic: a branch on it mispredicts every other time).
+/// `d_m` holds the squared distance until `finish`. The buffer keeps its length across
+/// searches (its high-water mark), so that room is rarely made.
+struct Found<'a> {
+    buf: &'a mut Vec<Pair>,
+    len: usize,
+}
+
+impl Found<'_> {
+    /// Room for `more` candidates past the pairs found.
+    #[inline]
+    fn room(&mut self, more: usize) {
+        if self.buf.len() < self.len + more {
+            let blank = Pair {
+                i: 0,
+                j: 0,
+                d_m: 0.0,
+            };
+            self.buf
+                .resize((self.len + more).max(2 * self.buf.len()), blank);
+        }
+    }
+
+    /// The pairs found, with their distances, into `out`.
+    fn finish(self, out: &mut Vec<Pair>) {
+        out.clear();
+        out.extend(self.buf[..self.len].iter().map(|p| Pair {
+            d_m: p.d_m.sqrt(),
+            ..*p
+        }));
+    }
+}
+
+/// Keeps the pair of `i` (at `x`, `y`) and each flight of `ids` (at `xs`, `ys`) within
+/// `r2` (squared radius), lower id first; the caller made room for them all.
 #[inline]
 fn push_within(
-    out: &mut Vec<Pair>,
+    out: &mut Found,
     (i, x, y): (u32, f64, f64),
     ids: &[u32],
     xs: &[f64],
     ys: &[f64],
     r2: f64,
 ) {
+    let (buf, mut len) = (&mut out.buf[..], out.len);
     for ((&j, &xj), &yj) in ids.iter().zip(xs).zip(ys) {
         let (dx, dy) = (xj - x, yj - y);
         // The same squares whichever flight is subtracted: the distance does not
         // depend on the order the pair is met in.
         let d2 = dx * dx + dy * dy;
-        if d2 <= r2 {
-            out.push(Pair {
-                i: i.min(j),
-                j: i.max(j),
-                d_m: d2.sqrt(),
-            });
-        }
+        buf[len] = Pair {
+            i: i.min(j),
+            j: i.max(j),
+            d_m: d2,
+        };
+        len += usize::from(d2 <= r2);
     }
+    out.len = len;
 }
 
-/// Pushes the pairs between the flights at `a..b` of the cell-sorted arrays `sorted`
+/// Keeps the pairs between the flights at `a..b` of the cell-sorted arrays `sorted`
 /// (ids, x, y) and those of cell `n` (its range in `start`) within `r2`.
 #[inline(always)]
 fn cell_against_cell(
-    out: &mut Vec<Pair>,
+    out: &mut Found,
     (ids, xs, ys): (&[u32], &[f64], &[f64]),
     start: &[u32],
     (a, b): (usize, usize),
@@ -84,7 +122,18 @@ impl NeighbourGrid {
     /// at most `radius_m`, in the order of the cells (row-major), each cell's own pairs
     /// first, then those with its four forward neighbours.
     pub fn pairs_within(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Vec<Pair>) {
-        out.clear();
+        let mut buf = std::mem::take(&mut self.found);
+        let mut found = Found {
+            buf: &mut buf,
+            len: 0,
+        };
+        self.search(pos, ids, radius_m, &mut found);
+        found.finish(out);
+        self.found = buf;
+    }
+
+    /// `pairs_within` into `out`, squared distances.
+    fn search(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Found) {
         let r2 = radius_m * radius_m;
         if ids.len() <= BRUTE_FORCE_MAX {
             self.sorted_x.clear();
@@ -92,6 +141,7 @@ impl NeighbourGrid {
             self.sorted_y.clear();
             self.sorted_y.extend(ids.iter().map(|&i| pos[i as usize].y));
             let (xs, ys) = (&self.sorted_x, &self.sorted_y);
+            out.room(ids.len() * ids.len() / 2);
             for (k, &i) in ids.iter().enumerate() {
                 let me = (i, xs[k], ys[k]);
                 push_within(out, me, &ids[k + 1..], &xs[k + 1..], &ys[k + 1..], r2);
@@ -159,11 +209,25 @@ impl NeighbourGrid {
                 if a == b {
                     continue;
                 }
+                let right = cx + 1 < gx;
+                // Room for every candidate of this cell at once: its own flights and those
+                // of the forward neighbours (the row above's three cells are contiguous).
+                let east = if right {
+                    start[c + 2] - start[c + 1]
+                } else {
+                    0
+                };
+                let north = if cy + 1 < gy {
+                    let up = c + gx;
+                    start[up + 1 + usize::from(right)] - start[up - usize::from(cx > 0)]
+                } else {
+                    0
+                };
+                out.room((b - a) * (b - a + (east + north) as usize));
                 for k in a..b {
                     let me = (ids_s[k], xs[k], ys[k]);
                     push_within(out, me, &ids_s[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
                 }
-                let right = cx + 1 < gx;
                 if right {
                     cell_against_cell(out, sorted, start, (a, b), c + 1, r2);
                 }

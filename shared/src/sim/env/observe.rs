@@ -30,22 +30,22 @@ fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
     use std::f64::consts::{PI, TAU};
     let rel = seen - own.pos;
     let t = atan2_approx(rel.x, rel.y) - own.track_rad;
-    let t = if t <= -PI { t + TAU } else { t };
+    // A product rather than a select, which would be a coin-toss branch.
+    let t = t + TAU * f64::from(u8::from(t <= -PI));
     // Rounding is monotone: when both ends of the interval round to the same f32, so
     // does theta_rad, which lies inside it.
     let same = (t - THETA_TOL_RAD) as f32 == (t + THETA_TOL_RAD) as f32;
-    let inside = t.abs() < PI - 1e-9 && (0.0..TAU).contains(&own.track_rad);
-    (same && inside).then_some(t)
+    let inside = (t.abs() < PI - 1e-9) & (0.0..TAU).contains(&own.track_rad);
+    (same & inside).then_some(t)
 }
 
 /// Lowers `x` to `v` if `v` is smaller: `f64::min` without its NaN handling (a few
 /// instructions a call in the pair loop), the same bits for the distances here, which
-/// are never NaN nor -0.
+/// are never NaN nor -0. Always stored, so that it compiles to a `minsd` and not to a
+/// branch that mispredicts about every other pair in dense traffic.
 #[inline(always)]
 fn lower(x: &mut f64, v: f64) {
-    if v < *x {
-        *x = v;
-    }
+    *x = if v < *x { v } else { *x };
 }
 
 /// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
@@ -67,10 +67,13 @@ fn see(
     let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
         .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
     let slot = &mut slots[sector];
-    // Ties broken by id so the grid's pair order cannot change the result.
-    if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
-        *slot = (d_seen, other as u32, 0.0);
-    }
+    // Ties broken by id so the grid's pair order cannot change the result. Both fields
+    // are always stored (a minimum and a conditional move, not a branch): the distance
+    // is the smaller of the two either way, equal ones included; theta stays 0 until the
+    // winners are known.
+    let take = (d_seen < slot.0) | ((d_seen == slot.0) & ((other as u32) < slot.1));
+    slot.1 = if take { other as u32 } else { slot.1 };
+    lower(&mut slot.0, d_seen);
 }
 
 impl Env {

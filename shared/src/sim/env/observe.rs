@@ -9,6 +9,7 @@ use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
 use super::{Env, Flight, FlightStatus};
+use crate::sim::spatial::Pair;
 
 /// The relative bearing of a flight seen at `seen` from ownship `own`, rad in (-pi, pi].
 #[inline]
@@ -49,20 +50,23 @@ fn lower(x: &mut f64, v: f64) {
 }
 
 /// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
-/// perceived distance and, per sector, its closest intruder (theta filled in later).
+/// perceived distance (kept apart only under surveillance noise, `NOISY`: without it the
+/// perceived distance is the true one) and, per sector, its closest intruder (theta
+/// filled in later).
 #[inline(always)]
-fn see(
+fn see<const NOISY: bool>(
     fo: &Flight,
     seen: Vec2,
     other: usize,
     d: f64,
-    noisy: bool,
     slots: &mut [(f64, u32, f64); NUM_SECTORS],
     d_seen_min: &mut f64,
 ) {
     let rel = seen - fo.pos;
-    let d_seen = if noisy { rel.norm() } else { d };
-    lower(d_seen_min, d_seen);
+    let d_seen = if NOISY { rel.norm() } else { d };
+    if NOISY {
+        lower(d_seen_min, d_seen);
+    }
     // The sector from products with the velocity; atan2 only on a boundary.
     let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
         .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
@@ -74,6 +78,60 @@ fn see(
     let take = (d_seen < slot.0) | ((d_seen == slot.0) & ((other as u32) < slot.1));
     slot.1 = if take { other as u32 } else { slot.1 };
     lower(&mut slot.0, d_seen);
+}
+
+/// The buffers the pair loop writes, cut to the flight count: disjoint borrows, so that
+/// the loop keeps their bases in registers and the compiler drops most bounds checks
+/// (in dense traffic it runs ~7 times per flight and step).
+struct PairScan<'a> {
+    flights: &'a [Flight],
+    /// The flights as perceived (`flights` itself without noise).
+    seen: &'a [Flight],
+    d_closest: &'a mut [f64],
+    d_seen_min: &'a mut [f64],
+    best: &'a mut [[(f64, u32, f64); NUM_SECTORS]],
+    conflict_pairs: &'a mut Vec<(u32, u32)>,
+    conflict_d: &'a mut Vec<((u32, u32), f64)>,
+    ever_in_conflict: &'a mut [u64],
+}
+
+impl PairScan<'_> {
+    /// Every pair's separation, conflict and sightings (both ways); the smallest
+    /// separation, m. `NOISY` is whether surveillance noise is on.
+    fn run<const NOISY: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
+        let n = self.flights.len();
+        let mut min_sep_m = f64::INFINITY;
+        for p in pairs {
+            let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
+            lower(&mut min_sep_m, d);
+            lower(&mut self.d_closest[i], d);
+            lower(&mut self.d_closest[j], d);
+            if d < d_min_m {
+                self.conflict_pairs.push((p.i, p.j));
+                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
+                let bit = i * n + j;
+                self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
+            }
+            let (si_pos, sj_pos) = (self.seen[i].pos, self.seen[j].pos);
+            see::<NOISY>(
+                &self.flights[i],
+                sj_pos,
+                j,
+                d,
+                &mut self.best[i],
+                &mut self.d_seen_min[i],
+            );
+            see::<NOISY>(
+                &self.flights[j],
+                si_pos,
+                i,
+                d,
+                &mut self.best[j],
+                &mut self.d_seen_min[j],
+            );
+        }
+        min_sep_m
+    }
 }
 
 impl Env {
@@ -97,50 +155,26 @@ impl Env {
             self.best[i as usize] = [EMPTY; NUM_SECTORS];
         }
         let noisy = self.surveillance.is_on();
-        let mut min_sep_m = f64::INFINITY;
-        // Disjoint borrows of the buffers, cut to the flight count, so that the pair loop
-        // keeps their bases in registers and the compiler can drop most bounds checks:
-        // in dense traffic this loop runs ~15 times per flight and step.
         let flights = &self.flights[..n];
-        let seen_fl: &[Flight] = if noisy {
-            &self.surveillance.seen_all()[..n]
-        } else {
-            flights
+        let mut scan = PairScan {
+            flights,
+            seen: if noisy {
+                &self.surveillance.seen_all()[..n]
+            } else {
+                flights
+            },
+            d_closest: &mut self.d_closest_m[..n],
+            d_seen_min: &mut self.d_closest_seen_m[..n],
+            best: &mut self.best[..n],
+            conflict_pairs: &mut self.conflict_pairs,
+            conflict_d: &mut self.conflict_d,
+            ever_in_conflict: &mut self.ever_in_conflict,
         };
-        let d_closest = &mut self.d_closest_m[..n];
-        let d_seen_min = &mut self.d_closest_seen_m[..n];
-        let best = &mut self.best[..n];
-        for p in &self.pairs {
-            let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
-            lower(&mut min_sep_m, d);
-            lower(&mut d_closest[i], d);
-            lower(&mut d_closest[j], d);
-            if d < si.d_min_m {
-                self.conflict_pairs.push((p.i, p.j));
-                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
-                let bit = i * n + j;
-                self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
-            }
-            let (si_pos, sj_pos) = (seen_fl[i].pos, seen_fl[j].pos);
-            see(
-                &flights[i],
-                sj_pos,
-                j,
-                d,
-                noisy,
-                &mut best[i],
-                &mut d_seen_min[i],
-            );
-            see(
-                &flights[j],
-                si_pos,
-                i,
-                d,
-                noisy,
-                &mut best[j],
-                &mut d_seen_min[j],
-            );
-        }
+        let min_sep_m = if noisy {
+            scan.run::<true>(&self.pairs, si.d_min_m)
+        } else {
+            scan.run::<false>(&self.pairs, si.d_min_m)
+        };
         // The relative bearing of each sector's closest intruder: as the same expression a
         // boundary case classifies with would give it, to the f32 the observation holds.
         for &id in &self.active_ids {

@@ -105,7 +105,9 @@ pub fn atan2_approx(y: f64, x: f64) -> f64 {
     // keeps selects of floats as branches, and which way they go is a coin toss here.
     let flag = |b: bool| f64::from(u8::from(b));
     let (ax, ay) = (x.abs(), y.abs());
-    let (lo, hi) = (ax.min(ay), ax.max(ay));
+    // Compares rather than `f64::min`/`max`, whose NaN handling costs a dozen
+    // instructions and a branch: a NaN gives a NaN result either way.
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
     // Cephes' approximation holds on [0, 0.66]; above it, atan(a) = pi/4 + atan((a-1)/(a+1)),
     // taken as one quotient of the two magnitudes.
     let mid = flag(lo > 0.66 * hi);

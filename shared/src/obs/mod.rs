@@ -153,12 +153,11 @@ pub fn sector_of_offset(rel: Vec2, heading: Vec2, scale: f64) -> Option<usize> {
     let (s110, c110) = 110f64.to_radians().sin_cos();
     let past15 = c15 * side - s15 * ahead;
     let past110 = c110 * side - s110 * ahead;
-    // Negated so that NaN falls back as well.
-    if !(side > m && past15.abs() > m && past110.abs() > m) {
-        return None;
-    }
+    // Comparisons that are false for NaN, so that NaN falls back as well; `&` rather
+    // than `&&`, which would branch on each.
+    let clear = (side > m) & (past15.abs() > m) & (past110.abs() > m);
     let k = usize::from(past15 > 0.0) + usize::from(past110 > 0.0);
-    Some(if right > 0.0 { k } else { 5 - k })
+    clear.then_some(if right > 0.0 { k } else { 5 - k })
 }
 
 /// The middle angle of sector `k`, radians: the theta of an empty sector's filler.

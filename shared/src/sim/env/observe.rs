@@ -99,36 +99,34 @@ impl PairScan<'_> {
     /// Every pair's separation, conflict and sightings (both ways); the smallest
     /// separation, m. `NOISY` is whether surveillance noise is on.
     fn run<const NOISY: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
-        let n = self.flights.len();
+        // Locals, not fields behind `self`: a store through one slice could otherwise,
+        // as far as the compiler knows, move the others, and it reloads them every pair.
+        let PairScan {
+            flights,
+            seen,
+            d_closest,
+            d_seen_min,
+            best,
+            conflict_pairs,
+            conflict_d,
+            ever_in_conflict,
+        } = self;
+        let n = flights.len();
         let mut min_sep_m = f64::INFINITY;
         for p in pairs {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
             lower(&mut min_sep_m, d);
-            lower(&mut self.d_closest[i], d);
-            lower(&mut self.d_closest[j], d);
+            lower(&mut d_closest[i], d);
+            lower(&mut d_closest[j], d);
             if d < d_min_m {
-                self.conflict_pairs.push((p.i, p.j));
-                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
+                conflict_pairs.push((p.i, p.j));
+                conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
                 let bit = i * n + j;
-                self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
+                ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
-            let (si_pos, sj_pos) = (self.seen[i].pos, self.seen[j].pos);
-            see::<NOISY>(
-                &self.flights[i],
-                sj_pos,
-                j,
-                d,
-                &mut self.best[i],
-                &mut self.d_seen_min[i],
-            );
-            see::<NOISY>(
-                &self.flights[j],
-                si_pos,
-                i,
-                d,
-                &mut self.best[j],
-                &mut self.d_seen_min[j],
-            );
+            let (si_pos, sj_pos) = (seen[i].pos, seen[j].pos);
+            see::<NOISY>(&flights[i], sj_pos, j, d, &mut best[i], &mut d_seen_min[i]);
+            see::<NOISY>(&flights[j], si_pos, i, d, &mut best[j], &mut d_seen_min[j]);
         }
         min_sep_m
     }

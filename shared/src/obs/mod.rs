@@ -302,6 +302,12 @@ pub fn write_observation(
             ),
         }
     }
+    write_own_rows(row, layout, sc, own);
+}
+
+/// Writes what follows the sector rows of a sector `layout`'s observation: the ownship
+/// row and the layout's extra rows.
+pub fn write_own_rows(row: &mut [f32], layout: ObsLayout, sc: &ObsScales, own: &OwnView) {
     write_own_row(
         &mut row[NUM_SECTORS * SECTOR_FEATURES..THESIS35_DIM],
         sc,

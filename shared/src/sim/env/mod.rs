@@ -48,9 +48,8 @@ pub struct Env {
     grid: NeighbourGrid,
     pairs: Vec<Pair>,
     d_closest_m: Vec<f64>,
-    /// Per flight and sector: (distance, intruder, theta) of the closest intruder, as seen
-    /// (theta to the observation's f32: its last f64 bits may differ from `theta_rad`'s).
-    best: Vec<[(f64, u32, f64); NUM_SECTORS]>,
+    /// Per flight and sector: (distance, intruder) of the closest intruder, as seen.
+    best: Vec<[(f64, u32); NUM_SECTORS]>,
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,
     /// Per flight: the bearing to its target as of its last reward, rad.
@@ -179,7 +178,7 @@ impl Env {
         self.d_closest_m.resize(n, 0.0);
         self.d_closest_seen_m.resize(n, 0.0);
         self.bearing_tgt_rad.resize(n, 0.0);
-        self.best.resize(n, [(0.0, 0, 0.0); NUM_SECTORS]);
+        self.best.resize(n, [(0.0, 0); NUM_SECTORS]);
         self.obs.clear();
         self.obs.resize(n * self.layout.dim(), 0.0);
         self.rewards.clear();

@@ -4,7 +4,10 @@
 
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
-use crate::obs::{Contact, NUM_SECTORS, OwnView, sector_of, sector_of_offset, write_observation};
+use crate::obs::{
+    NUM_SECTORS, OwnView, SECTOR_FEATURES, sector_of, sector_of_offset, write_empty_row,
+    write_own_rows, write_sector_row,
+};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
@@ -51,15 +54,14 @@ fn lower(x: &mut f64, v: f64) {
 
 /// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
 /// perceived distance (kept apart only under surveillance noise, `NOISY`: without it the
-/// perceived distance is the true one) and, per sector, its closest intruder (theta
-/// filled in later).
+/// perceived distance is the true one) and, per sector, its closest intruder.
 #[inline(always)]
 fn see<const NOISY: bool>(
     fo: &Flight,
     seen: Vec2,
     other: usize,
     d: f64,
-    slots: &mut [(f64, u32, f64); NUM_SECTORS],
+    slots: &mut [(f64, u32); NUM_SECTORS],
     d_seen_min: &mut f64,
 ) {
     let rel = seen - fo.pos;
@@ -73,8 +75,7 @@ fn see<const NOISY: bool>(
     let slot = &mut slots[sector];
     // Ties broken by id so the grid's pair order cannot change the result. Both fields
     // are always stored (a minimum and a conditional move, not a branch): the distance
-    // is the smaller of the two either way, equal ones included; theta stays 0 until the
-    // winners are known.
+    // is the smaller of the two either way, equal ones included.
     let take = (d_seen < slot.0) | ((d_seen == slot.0) & ((other as u32) < slot.1));
     slot.1 = if take { other as u32 } else { slot.1 };
     lower(&mut slot.0, d_seen);
@@ -89,7 +90,7 @@ struct PairScan<'a> {
     seen: &'a [Flight],
     d_closest: &'a mut [f64],
     d_seen_min: &'a mut [f64],
-    best: &'a mut [[(f64, u32, f64); NUM_SECTORS]],
+    best: &'a mut [[(f64, u32); NUM_SECTORS]],
     conflict_pairs: &'a mut Vec<(u32, u32)>,
     conflict_d: &'a mut Vec<((u32, u32), f64)>,
     ever_in_conflict: &'a mut [u64],
@@ -146,7 +147,7 @@ impl Env {
         );
         self.conflict_pairs.clear();
         self.conflict_d.clear();
-        const EMPTY: (f64, u32, f64) = (f64::INFINITY, u32::MAX, 0.0);
+        const EMPTY: (f64, u32) = (f64::INFINITY, u32::MAX);
         for &i in &self.active_ids {
             self.d_closest_m[i as usize] = si.d_det_m;
             self.d_closest_seen_m[i as usize] = si.d_det_m;
@@ -173,25 +174,6 @@ impl Env {
         } else {
             scan.run::<false>(&self.pairs, si.d_min_m)
         };
-        // The relative bearing of each sector's closest intruder: as the same expression a
-        // boundary case classifies with would give it, to the f32 the observation holds.
-        for &id in &self.active_ids {
-            let fo = &self.flights[id as usize];
-            debug_assert!(
-                (fo.vel - velocity(fo.speed_mps, fo.track_rad)).norm() <= 1e-9 * fo.speed_mps,
-                "velocity out of step with track and speed: sectors would be misread"
-            );
-            for slot in self.best[id as usize].iter_mut() {
-                if slot.1 != u32::MAX {
-                    let seen = if noisy {
-                        self.surveillance.seen(slot.1 as usize).pos
-                    } else {
-                        self.flights[slot.1 as usize].pos
-                    };
-                    slot.2 = theta_fast(fo, seen).unwrap_or_else(|| theta_rad(fo, seen));
-                }
-            }
-        }
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
         self.traffic.update_los(&self.conflict_d, self.step);
@@ -259,9 +241,18 @@ impl Env {
                 self.obs[i * dim..(i + 1) * dim].fill(0.0);
             }
         }
+        if self.layout.knn_shape().is_some() {
+            // The knn pass writes those rows.
+            return;
+        }
+        let sc = &si.scales;
         for &id in &self.active_ids {
             let i = id as usize;
             let f = self.flights[i];
+            debug_assert!(
+                (f.vel - velocity(f.speed_mps, f.track_rad)).norm() <= 1e-9 * f.speed_mps,
+                "velocity out of step with track and speed: sectors would be misread"
+            );
             let row = &mut self.obs[i * dim..(i + 1) * dim];
             // A flight that acted has not moved since its reward took the bearing.
             let bearing = if self.acted[i] {
@@ -269,22 +260,34 @@ impl Env {
             } else {
                 bearing_rad(f.pos, f.target)
             };
-            let mut contacts = [None; NUM_SECTORS];
-            for (c, &(d, j, theta)) in contacts.iter_mut().zip(&self.best[i]) {
-                if j != u32::MAX {
-                    let g = if noisy {
-                        self.surveillance.seen(j as usize)
-                    } else {
-                        &self.flights[j as usize]
-                    };
-                    *c = Some(Contact {
-                        rel_pos: g.pos - f.pos,
-                        rel_vel: g.vel - f.vel,
-                        theta_rad: theta,
-                        d_m: d,
-                        speed_mps: g.speed_mps,
-                    });
+            // Each sector's row as it is found, theta included: one test of whether the
+            // sector has an intruder, where three passes over the sectors each had one
+            // (it goes either way in dense traffic).
+            for (s, &(d, j)) in self.best[i].iter().enumerate() {
+                let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
+                if j == u32::MAX {
+                    write_empty_row(out, sc, s);
+                    continue;
                 }
+                let g = if noisy {
+                    self.surveillance.seen(j as usize)
+                } else {
+                    &self.flights[j as usize]
+                };
+                // As the expression a boundary case classifies with gives it, to the f32
+                // the observation holds.
+                let theta = theta_fast(&f, g.pos).unwrap_or_else(|| theta_rad(&f, g.pos));
+                let (rel_pos, rel_vel) = (g.pos - f.pos, g.vel - f.vel);
+                write_sector_row(
+                    out,
+                    sc,
+                    rel_pos,
+                    rel_vel,
+                    theta,
+                    d,
+                    f.speed_mps,
+                    g.speed_mps,
+                );
             }
             let own = OwnView {
                 pos: f.pos,
@@ -299,7 +302,7 @@ impl Env {
                 },
                 vertices: airspace.vertices(),
             };
-            write_observation(row, self.layout, &si.scales, &own, &contacts);
+            write_own_rows(row, self.layout, sc, &own);
         }
     }
 }

@@ -76,7 +76,14 @@ impl Mul<f64> for Vec2 {
 /// Compass bearing from `p` to `q`, in [0, 2pi).
 #[inline]
 pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
-    wrap_2pi((q.x - p.x).atan2(q.y - p.y))
+    let a = (q.x - p.x).atan2(q.y - p.y);
+    // `wrap_2pi(a)` for atan2's range [-pi, pi], to the bit (`bearing_wraps_as_wrap_2pi`),
+    // by masks rather than its branch on the sign, which is a coin toss for bearings:
+    // a + 2pi below zero (0 where that rounds up to 2pi), `a` itself otherwise (-0 kept).
+    let neg = u64::from(a < 0.0).wrapping_neg();
+    let w = f64::from_bits((a.to_bits() & !neg) | ((a + std::f64::consts::TAU).to_bits() & neg));
+    let full = u64::from(w >= std::f64::consts::TAU).wrapping_neg();
+    f64::from_bits(w.to_bits() & !full)
 }
 
 /// `atan2(y, x)` from selects and two divisions, without branches: Cephes' rational atan
@@ -213,6 +220,36 @@ mod tests {
         assert!((bearing_rad(o, Vec2::new(-1.0, 0.0)) - 1.5 * PI).abs() < 1e-12);
         let v = velocity(10.0, PI / 2.0);
         assert!((v.x - 10.0).abs() < 1e-12 && v.y.abs() < 1e-9);
+    }
+
+    #[test]
+    fn bearing_wraps_as_wrap_2pi() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+        let o = Vec2::new(0.0, 0.0);
+        let mut cases = vec![
+            Vec2::new(0.0, 1.0),
+            Vec2::new(-0.0, 1.0),
+            Vec2::new(0.0, -1.0),
+            Vec2::new(-0.0, -1.0),
+            Vec2::new(-1e-300, 1.0),
+            Vec2::new(-1e-17, 1.0),
+            Vec2::new(1e-300, -1.0),
+            Vec2::new(-1.0, 0.0),
+            Vec2::new(0.0, 0.0),
+            Vec2::new(-0.0, -0.0),
+        ];
+        for _ in 0..200_000 {
+            let scale = 10f64.powf(rng.random_range(-20.0..6.0));
+            cases.push(Vec2::new(
+                rng.random_range(-1.0..1.0) * scale,
+                rng.random_range(-1.0..1.0),
+            ));
+        }
+        for q in cases {
+            let want = wrap_2pi(q.x.atan2(q.y));
+            assert_eq!(bearing_rad(o, q).to_bits(), want.to_bits(), "{q:?}");
+        }
     }
 
     #[test]

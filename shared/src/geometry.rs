@@ -4,8 +4,6 @@ use std::ops::{Add, Mul, Sub};
 
 use serde::{Deserialize, Serialize};
 
-use crate::units::wrap_2pi;
-
 /// A point or vector on the plane, metres (x east, y north).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Vec2 {
@@ -209,6 +207,7 @@ pub fn signed_area(poly: &[Vec2]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::units::wrap_2pi;
     use std::f64::consts::PI;
 
     #[test]

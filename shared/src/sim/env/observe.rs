@@ -97,9 +97,10 @@ struct PairScan<'a> {
 }
 
 impl PairScan<'_> {
-    /// Every pair's separation, conflict and sightings (both ways); the smallest
-    /// separation, m. `NOISY` is whether surveillance noise is on.
-    fn run<const NOISY: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
+    /// Every pair's separation, conflict and, for a sector layout (`SECTORS`), sightings
+    /// both ways; the smallest separation, m. `NOISY` is whether surveillance noise is on.
+    /// The knn layouts read the pairs themselves: they never used the sector winners.
+    fn run<const NOISY: bool, const SECTORS: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
         // Locals, not fields behind `self`: a store through one slice could otherwise,
         // as far as the compiler knows, move the others, and it reloads them every pair.
         let PairScan {
@@ -125,9 +126,11 @@ impl PairScan<'_> {
                 let bit = i * n + j;
                 ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
-            let (si_pos, sj_pos) = (seen[i].pos, seen[j].pos);
-            see::<NOISY>(&flights[i], sj_pos, j, d, &mut best[i], &mut d_seen_min[i]);
-            see::<NOISY>(&flights[j], si_pos, i, d, &mut best[j], &mut d_seen_min[j]);
+            if SECTORS {
+                let (si_pos, sj_pos) = (seen[i].pos, seen[j].pos);
+                see::<NOISY>(&flights[i], sj_pos, j, d, &mut best[i], &mut d_seen_min[i]);
+                see::<NOISY>(&flights[j], si_pos, i, d, &mut best[j], &mut d_seen_min[j]);
+            }
         }
         min_sep_m
     }
@@ -169,10 +172,10 @@ impl Env {
             conflict_d: &mut self.conflict_d,
             ever_in_conflict: &mut self.ever_in_conflict,
         };
-        let min_sep_m = if noisy {
-            scan.run::<true>(&self.pairs, si.d_min_m)
-        } else {
-            scan.run::<false>(&self.pairs, si.d_min_m)
+        let min_sep_m = match (noisy, self.layout.knn_shape().is_none()) {
+            (true, true) => scan.run::<true, true>(&self.pairs, si.d_min_m),
+            (false, true) => scan.run::<false, true>(&self.pairs, si.d_min_m),
+            (_, false) => scan.run::<false, false>(&self.pairs, si.d_min_m),
         };
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));

@@ -84,11 +84,12 @@ pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
     f64::from_bits(w.to_bits() & !full)
 }
 
-/// `atan2(y, x)` from selects and two divisions, without branches: Cephes' rational atan
-/// (Moshier) on `min(|x|, |y|) / max(|x|, |y|)`, folded back to the quadrant. Within a few
-/// 1e-16 rad of libm's for finite arguments not both zero (`atan2_approx_is_close`), NaN
-/// for (0, 0); the sign of a zero `y` is the result's. Its last bits differ from libm's: callers that need libm's bits must check
-/// its result against a tolerance (the observation's theta does) and fall back to `atan2`.
+/// `atan2(y, x)` from products and two divisions, without branches: Cephes' rational
+/// atan (Moshier) on `min(|x|, |y|) / max(|x|, |y|)`, folded back to the quadrant. Within
+/// 2e-15 rad of libm's for finite arguments not both zero (`atan2_approx_is_close`), NaN
+/// for (0, 0); the sign of a zero `y` is the result's. Its last bits differ from libm's:
+/// callers that need libm's bits must check its result against a tolerance (the
+/// observation's theta does) and fall back to `atan2`.
 #[inline]
 pub fn atan2_approx(y: f64, x: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};

@@ -21,7 +21,7 @@ fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
 }
 
 /// How far `theta_fast` may be from `theta_rad`: the two differ by libm's atan2 error
-/// (under 1 ulp), `atan2_approx`'s (a few 1e-16, tested) and a few roundings of angles
+/// (under 1 ulp), `atan2_approx`'s (under 2e-15, tested) and a few roundings of angles
 /// below 2pi (each under 5e-16), so under 1e-14 rad; this is 100 times that.
 const THETA_TOL_RAD: f64 = 1e-12;
 

@@ -4,8 +4,6 @@ use std::ops::{Add, Mul, Sub};
 
 use serde::{Deserialize, Serialize};
 
-use crate::units::wrap_2pi;
-
 /// A point or vector on the plane, metres (x east, y north).
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Vec2 {
@@ -76,7 +74,59 @@ impl Mul<f64> for Vec2 {
 /// Compass bearing from `p` to `q`, in [0, 2pi).
 #[inline]
 pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
-    wrap_2pi((q.x - p.x).atan2(q.y - p.y))
+    let a = (q.x - p.x).atan2(q.y - p.y);
+    // `wrap_2pi(a)` for atan2's range [-pi, pi], to the bit (`bearing_wraps_as_wrap_2pi`),
+    // by masks rather than its branch on the sign, which is a coin toss for bearings:
+    // a + 2pi below zero (0 where that rounds up to 2pi), `a` itself otherwise (-0 kept).
+    let neg = u64::from(a < 0.0).wrapping_neg();
+    let w = f64::from_bits((a.to_bits() & !neg) | ((a + std::f64::consts::TAU).to_bits() & neg));
+    let full = u64::from(w >= std::f64::consts::TAU).wrapping_neg();
+    f64::from_bits(w.to_bits() & !full)
+}
+
+/// `atan2(y, x)` from products and two divisions, without branches: Cephes' rational
+/// atan (Moshier) on `min(|x|, |y|) / max(|x|, |y|)`, folded back to the quadrant. Within
+/// 2e-15 rad of libm's for finite arguments not both zero (`atan2_approx_is_close`), NaN
+/// for (0, 0); the sign of a zero `y` is the result's. Its last bits differ from libm's:
+/// callers that need libm's bits must check its result against a tolerance (the
+/// observation's theta does) and fall back to `atan2`.
+#[inline]
+pub fn atan2_approx(y: f64, x: f64) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+    const P: [f64; 5] = [
+        -0.875_060_860_003_190_4,
+        -16.157_537_187_333_652,
+        -75.008_557_923_147_05,
+        -122.886_668_449_013_61,
+        -64.850_219_049_420_25,
+    ];
+    const Q: [f64; 5] = [
+        24.858_464_901_423_062,
+        165.027_009_831_698_85,
+        432.881_060_491_290_27,
+        485.390_399_635_913_7,
+        194.550_657_148_261_4,
+    ];
+    // Each fold is a product with 0 or 1 (or +-1) rather than a select: the compiler
+    // keeps selects of floats as branches, and which way they go is a coin toss here.
+    let flag = |b: bool| f64::from(u8::from(b));
+    let (ax, ay) = (x.abs(), y.abs());
+    // Compares rather than `f64::min`/`max`, whose NaN handling costs a dozen
+    // instructions and a branch: a NaN gives a NaN result either way.
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    // Cephes' approximation holds on [0, 0.66]; above it, atan(a) = pi/4 + atan((a-1)/(a+1)),
+    // taken as one quotient of the two magnitudes.
+    let mid = flag(lo > 0.66 * hi);
+    let t = (lo - mid * hi) / (hi + mid * lo);
+    let z = t * t;
+    let p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
+    let q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
+    let a = mid * FRAC_PI_4 + (t + t * z * (p / q));
+    let swap = flag(ay > ax);
+    let a = swap * FRAC_PI_2 + (1.0 - 2.0 * swap) * a;
+    let neg_x = flag(x < 0.0);
+    let a = neg_x * PI + (1.0 - 2.0 * neg_x) * a;
+    a.copysign(y)
 }
 
 /// Velocity of a flight with speed `v_mps` on compass track `track_rad`.
@@ -158,6 +208,7 @@ pub fn signed_area(poly: &[Vec2]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::units::wrap_2pi;
     use std::f64::consts::PI;
 
     #[test]
@@ -169,6 +220,69 @@ mod tests {
         assert!((bearing_rad(o, Vec2::new(-1.0, 0.0)) - 1.5 * PI).abs() < 1e-12);
         let v = velocity(10.0, PI / 2.0);
         assert!((v.x - 10.0).abs() < 1e-12 && v.y.abs() < 1e-9);
+    }
+
+    #[test]
+    fn bearing_wraps_as_wrap_2pi() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(22);
+        let o = Vec2::new(0.0, 0.0);
+        let mut cases = vec![
+            Vec2::new(0.0, 1.0),
+            Vec2::new(-0.0, 1.0),
+            Vec2::new(0.0, -1.0),
+            Vec2::new(-0.0, -1.0),
+            Vec2::new(-1e-300, 1.0),
+            Vec2::new(-1e-17, 1.0),
+            Vec2::new(1e-300, -1.0),
+            Vec2::new(-1.0, 0.0),
+            Vec2::new(0.0, 0.0),
+            Vec2::new(-0.0, -0.0),
+        ];
+        for _ in 0..200_000 {
+            let scale = 10f64.powf(rng.random_range(-20.0..6.0));
+            cases.push(Vec2::new(
+                rng.random_range(-1.0..1.0) * scale,
+                rng.random_range(-1.0..1.0),
+            ));
+        }
+        for q in cases {
+            let want = wrap_2pi(q.x.atan2(q.y));
+            assert_eq!(bearing_rad(o, q).to_bits(), want.to_bits(), "{q:?}");
+        }
+    }
+
+    #[test]
+    fn atan2_approx_is_close() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let mut worst = 0f64;
+        for k in 0..2_000_000 {
+            let scale = 10f64.powf(rng.random_range(-6.0..7.0));
+            let (mut y, mut x) = (
+                rng.random_range(-1.0..1.0) * scale,
+                rng.random_range(-1.0..1.0) * scale,
+            );
+            // Axes, diagonals and the 0.66 switch, where the folds meet.
+            match k % 8 {
+                0 => y = 0.0,
+                1 => x = 0.0,
+                2 => y = x,
+                3 => y = -x * 0.66,
+                _ => {}
+            }
+            if x == 0.0 && y == 0.0 {
+                continue;
+            }
+            let (got, want) = (atan2_approx(y, x), y.atan2(x));
+            // Dead astern both +pi and -pi are right; libm picks by the sign of zero.
+            let err = (got - want)
+                .abs()
+                .min((got.abs() - PI).abs() + (want.abs() - PI).abs());
+            worst = worst.max(err);
+        }
+        assert!(worst < 2e-15, "worst error {worst:e} rad");
+        assert!(atan2_approx(0.0, 0.0).is_nan());
     }
 
     #[test]

@@ -2,13 +2,17 @@
 //! and loss-of-separation events from the true state, then each flight's reward and
 //! observation from what it perceives of the others.
 
-use crate::geometry::{Vec2, bearing_rad, velocity};
+use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
-use crate::obs::{Contact, NUM_SECTORS, OwnView, sector_of, sector_of_offset, write_observation};
+use crate::obs::{
+    NUM_SECTORS, OwnView, SECTOR_FEATURES, sector_of, sector_of_offset, write_empty_row,
+    write_own_rows, write_sector_row,
+};
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
 use super::{Env, Flight, FlightStatus};
+use crate::sim::spatial::Pair;
 
 /// The relative bearing of a flight seen at `seen` from ownship `own`, rad in (-pi, pi].
 #[inline]
@@ -16,38 +20,119 @@ fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
     wrap_pi(bearing_rad(own.pos, seen) - own.track_rad)
 }
 
+/// How far `theta_fast` may be from `theta_rad`: the two differ by libm's atan2 error
+/// (under 1 ulp), `atan2_approx`'s (under 2e-15, tested) and a few roundings of angles
+/// below 2pi (each under 5e-16), so under 1e-14 rad; this is 100 times that.
+const THETA_TOL_RAD: f64 = 1e-12;
+
+/// `theta_rad(own, seen)` to the observation's precision, without libm's atan2 and its
+/// branches: a value that rounds to the same f32 as `theta_rad`, or `None` where that is
+/// not certain (within `THETA_TOL_RAD` of an f32 rounding boundary or of +-pi, where the
+/// wrap could go either way), and the caller must take `theta_rad`.
+#[inline]
+fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
+    use std::f64::consts::{PI, TAU};
+    let rel = seen - own.pos;
+    let t = atan2_approx(rel.x, rel.y) - own.track_rad;
+    // A product rather than a select, which would be a coin-toss branch.
+    let t = t + TAU * f64::from(u8::from(t <= -PI));
+    // Rounding is monotone: when both ends of the interval round to the same f32, so
+    // does theta_rad, which lies inside it.
+    let same = (t - THETA_TOL_RAD) as f32 == (t + THETA_TOL_RAD) as f32;
+    let inside = (t.abs() < PI - 1e-9) & (0.0..TAU).contains(&own.track_rad);
+    (same & inside).then_some(t)
+}
+
 /// Lowers `x` to `v` if `v` is smaller: `f64::min` without its NaN handling (a few
 /// instructions a call in the pair loop), the same bits for the distances here, which
-/// are never NaN nor -0.
+/// are never NaN nor -0. Always stored, so that it compiles to a `minsd` and not to a
+/// branch that mispredicts about every other pair in dense traffic.
 #[inline(always)]
 fn lower(x: &mut f64, v: f64) {
-    if v < *x {
-        *x = v;
-    }
+    *x = if v < *x { v } else { *x };
 }
 
 /// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
-/// perceived distance and, per sector, its closest intruder (theta filled in later).
+/// perceived distance (kept apart only under surveillance noise, `NOISY`: without it the
+/// perceived distance is the true one) and, per sector, its closest intruder.
 #[inline(always)]
-fn see(
+fn see<const NOISY: bool>(
     fo: &Flight,
     seen: Vec2,
     other: usize,
     d: f64,
-    noisy: bool,
-    slots: &mut [(f64, u32, f64); NUM_SECTORS],
+    slots: &mut [(f64, u32); NUM_SECTORS],
     d_seen_min: &mut f64,
 ) {
     let rel = seen - fo.pos;
-    let d_seen = if noisy { rel.norm() } else { d };
-    lower(d_seen_min, d_seen);
+    let d_seen = if NOISY { rel.norm() } else { d };
+    if NOISY {
+        lower(d_seen_min, d_seen);
+    }
     // The sector from products with the velocity; atan2 only on a boundary.
     let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
         .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
     let slot = &mut slots[sector];
-    // Ties broken by id so the grid's pair order cannot change the result.
-    if d_seen < slot.0 || (d_seen == slot.0 && (other as u32) < slot.1) {
-        *slot = (d_seen, other as u32, 0.0);
+    // Ties broken by id so the grid's pair order cannot change the result. Both fields
+    // are always stored (a minimum and a conditional move, not a branch): the distance
+    // is the smaller of the two either way, equal ones included.
+    let take = (d_seen < slot.0) | ((d_seen == slot.0) & ((other as u32) < slot.1));
+    slot.1 = if take { other as u32 } else { slot.1 };
+    lower(&mut slot.0, d_seen);
+}
+
+/// The buffers the pair loop writes, cut to the flight count: disjoint borrows, so that
+/// the loop keeps their bases in registers and the compiler drops most bounds checks
+/// (in dense traffic it runs ~7 times per flight and step).
+struct PairScan<'a> {
+    flights: &'a [Flight],
+    /// The flights as perceived (`flights` itself without noise).
+    seen: &'a [Flight],
+    d_closest: &'a mut [f64],
+    d_seen_min: &'a mut [f64],
+    best: &'a mut [[(f64, u32); NUM_SECTORS]],
+    conflict_pairs: &'a mut Vec<(u32, u32)>,
+    conflict_d: &'a mut Vec<((u32, u32), f64)>,
+    ever_in_conflict: &'a mut [u64],
+}
+
+impl PairScan<'_> {
+    /// Every pair's separation, conflict and, for a sector layout (`SECTORS`), sightings
+    /// both ways; the smallest separation, m. `NOISY` is whether surveillance noise is on.
+    /// The knn layouts read the pairs themselves: they never used the sector winners.
+    fn run<const NOISY: bool, const SECTORS: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
+        // Locals, not fields behind `self`: a store through one slice could otherwise,
+        // as far as the compiler knows, move the others, and it reloads them every pair.
+        let PairScan {
+            flights,
+            seen,
+            d_closest,
+            d_seen_min,
+            best,
+            conflict_pairs,
+            conflict_d,
+            ever_in_conflict,
+        } = self;
+        let n = flights.len();
+        let mut min_sep_m = f64::INFINITY;
+        for p in pairs {
+            let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
+            lower(&mut min_sep_m, d);
+            lower(&mut d_closest[i], d);
+            lower(&mut d_closest[j], d);
+            if d < d_min_m {
+                conflict_pairs.push((p.i, p.j));
+                conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
+                let bit = i * n + j;
+                ever_in_conflict[bit / 64] |= 1 << (bit % 64);
+            }
+            if SECTORS {
+                let (si_pos, sj_pos) = (seen[i].pos, seen[j].pos);
+                see::<NOISY>(&flights[i], sj_pos, j, d, &mut best[i], &mut d_seen_min[i]);
+                see::<NOISY>(&flights[j], si_pos, i, d, &mut best[j], &mut d_seen_min[j]);
+            }
+        }
+        min_sep_m
     }
 }
 
@@ -65,76 +150,33 @@ impl Env {
         );
         self.conflict_pairs.clear();
         self.conflict_d.clear();
-        const EMPTY: (f64, u32, f64) = (f64::INFINITY, u32::MAX, 0.0);
+        const EMPTY: (f64, u32) = (f64::INFINITY, u32::MAX);
         for &i in &self.active_ids {
             self.d_closest_m[i as usize] = si.d_det_m;
             self.d_closest_seen_m[i as usize] = si.d_det_m;
             self.best[i as usize] = [EMPTY; NUM_SECTORS];
         }
         let noisy = self.surveillance.is_on();
-        let mut min_sep_m = f64::INFINITY;
-        // Disjoint borrows of the buffers, cut to the flight count, so that the pair loop
-        // keeps their bases in registers and the compiler can drop most bounds checks:
-        // in dense traffic this loop runs ~15 times per flight and step.
         let flights = &self.flights[..n];
-        let seen_fl: &[Flight] = if noisy {
-            &self.surveillance.seen_all()[..n]
-        } else {
-            flights
+        let mut scan = PairScan {
+            flights,
+            seen: if noisy {
+                &self.surveillance.seen_all()[..n]
+            } else {
+                flights
+            },
+            d_closest: &mut self.d_closest_m[..n],
+            d_seen_min: &mut self.d_closest_seen_m[..n],
+            best: &mut self.best[..n],
+            conflict_pairs: &mut self.conflict_pairs,
+            conflict_d: &mut self.conflict_d,
+            ever_in_conflict: &mut self.ever_in_conflict,
         };
-        let d_closest = &mut self.d_closest_m[..n];
-        let d_seen_min = &mut self.d_closest_seen_m[..n];
-        let best = &mut self.best[..n];
-        for p in &self.pairs {
-            let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
-            lower(&mut min_sep_m, d);
-            lower(&mut d_closest[i], d);
-            lower(&mut d_closest[j], d);
-            if d < si.d_min_m {
-                self.conflict_pairs.push((p.i, p.j));
-                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
-                let bit = i * n + j;
-                self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
-            }
-            let (si_pos, sj_pos) = (seen_fl[i].pos, seen_fl[j].pos);
-            see(
-                &flights[i],
-                sj_pos,
-                j,
-                d,
-                noisy,
-                &mut best[i],
-                &mut d_seen_min[i],
-            );
-            see(
-                &flights[j],
-                si_pos,
-                i,
-                d,
-                noisy,
-                &mut best[j],
-                &mut d_seen_min[j],
-            );
-        }
-        // The relative bearing of each sector's closest intruder, by the same expression
-        // a boundary case classifies with.
-        for &id in &self.active_ids {
-            let fo = &self.flights[id as usize];
-            debug_assert!(
-                (fo.vel - velocity(fo.speed_mps, fo.track_rad)).norm() <= 1e-9 * fo.speed_mps,
-                "velocity out of step with track and speed: sectors would be misread"
-            );
-            for slot in self.best[id as usize].iter_mut() {
-                if slot.1 != u32::MAX {
-                    let seen = if noisy {
-                        self.surveillance.seen(slot.1 as usize).pos
-                    } else {
-                        self.flights[slot.1 as usize].pos
-                    };
-                    slot.2 = theta_rad(fo, seen);
-                }
-            }
-        }
+        let min_sep_m = match (noisy, self.layout.knn_shape().is_none()) {
+            (true, true) => scan.run::<true, true>(&self.pairs, si.d_min_m),
+            (false, true) => scan.run::<false, true>(&self.pairs, si.d_min_m),
+            (_, false) => scan.run::<false, false>(&self.pairs, si.d_min_m),
+        };
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
         self.traffic.update_los(&self.conflict_d, self.step);
@@ -202,9 +244,18 @@ impl Env {
                 self.obs[i * dim..(i + 1) * dim].fill(0.0);
             }
         }
+        if self.layout.knn_shape().is_some() {
+            // The knn pass writes those rows.
+            return;
+        }
+        let sc = &si.scales;
         for &id in &self.active_ids {
             let i = id as usize;
             let f = self.flights[i];
+            debug_assert!(
+                (f.vel - velocity(f.speed_mps, f.track_rad)).norm() <= 1e-9 * f.speed_mps,
+                "velocity out of step with track and speed: sectors would be misread"
+            );
             let row = &mut self.obs[i * dim..(i + 1) * dim];
             // A flight that acted has not moved since its reward took the bearing.
             let bearing = if self.acted[i] {
@@ -212,22 +263,34 @@ impl Env {
             } else {
                 bearing_rad(f.pos, f.target)
             };
-            let mut contacts = [None; NUM_SECTORS];
-            for (c, &(d, j, theta)) in contacts.iter_mut().zip(&self.best[i]) {
-                if j != u32::MAX {
-                    let g = if noisy {
-                        self.surveillance.seen(j as usize)
-                    } else {
-                        &self.flights[j as usize]
-                    };
-                    *c = Some(Contact {
-                        rel_pos: g.pos - f.pos,
-                        rel_vel: g.vel - f.vel,
-                        theta_rad: theta,
-                        d_m: d,
-                        speed_mps: g.speed_mps,
-                    });
+            // Each sector's row as it is found, theta included: one test of whether the
+            // sector has an intruder, where three passes over the sectors each had one
+            // (it goes either way in dense traffic).
+            for (s, &(d, j)) in self.best[i].iter().enumerate() {
+                let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
+                if j == u32::MAX {
+                    write_empty_row(out, sc, s);
+                    continue;
                 }
+                let g = if noisy {
+                    self.surveillance.seen(j as usize)
+                } else {
+                    &self.flights[j as usize]
+                };
+                // As the expression a boundary case classifies with gives it, to the f32
+                // the observation holds.
+                let theta = theta_fast(&f, g.pos).unwrap_or_else(|| theta_rad(&f, g.pos));
+                let (rel_pos, rel_vel) = (g.pos - f.pos, g.vel - f.vel);
+                write_sector_row(
+                    out,
+                    sc,
+                    rel_pos,
+                    rel_vel,
+                    theta,
+                    d,
+                    f.speed_mps,
+                    g.speed_mps,
+                );
             }
             let own = OwnView {
                 pos: f.pos,
@@ -242,7 +305,71 @@ impl Env {
                 },
                 vertices: airspace.vertices(),
             };
-            write_observation(row, self.layout, &si.scales, &own, &contacts);
+            write_own_rows(row, self.layout, sc, &own);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::velocity;
+    use rand::{Rng, SeedableRng};
+
+    /// A flight at `pos` on `track_rad`, the rest irrelevant to theta.
+    fn at(pos: Vec2, track_rad: f64) -> Flight {
+        Flight {
+            pos,
+            vel: velocity(230.0, track_rad),
+            speed_mps: 230.0,
+            track_rad,
+            target: Vec2::default(),
+            status: FlightStatus::Active,
+            flown_m: 0.0,
+            planned_m: 0.0,
+            cmd_track_rad: track_rad,
+            cmd_speed_mps: 230.0,
+            entry_step: 0,
+            responding: true,
+        }
+    }
+
+    #[test]
+    fn theta_fast_rounds_to_the_same_f32_as_theta_rad() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(31);
+        let (mut fast, mut fallback) = (0u32, 0u32);
+        for k in 0..1_000_000 {
+            let track = match k % 5 {
+                0 => 0.0,
+                1 => std::f64::consts::TAU.next_down(),
+                _ => rng.random_range(0.0..std::f64::consts::TAU),
+            };
+            let own = at(
+                Vec2::new(rng.random_range(-3e5..3e5), rng.random_range(-3e5..3e5)),
+                track,
+            );
+            // Offsets at any distance, some dead ahead or astern, some along an axis.
+            let d = 10f64.powf(rng.random_range(0.0..5.5));
+            let dir = match k % 7 {
+                0 => track,
+                1 => track + std::f64::consts::PI,
+                2 => 0.0,
+                3 => std::f64::consts::FRAC_PI_2 * f64::from(rng.random_range(0..4u8)),
+                _ => rng.random_range(0.0..std::f64::consts::TAU),
+            } + rng.random_range(-1e-6..1e-6) * f64::from(u8::from(k % 3 == 0));
+            let seen = own.pos + Vec2::from_compass(dir) * d;
+            let random = k % 7 >= 4 && k % 5 >= 2;
+            match theta_fast(&own, seen) {
+                Some(t) => {
+                    let want = theta_rad(&own, seen);
+                    assert_eq!(t as f32, want as f32, "{own:?} {seen:?}: {t} vs {want}");
+                    fast += u32::from(random);
+                }
+                None => fallback += u32::from(random),
+            }
+        }
+        // In general position the atan2 route is the exception (near f32 midpoints); dead
+        // ahead, astern and along the axes it is the rule.
+        assert!(fallback * 1000 < fast, "{fallback} fallbacks, {fast} fast");
     }
 }

@@ -1,0 +1,86 @@
+//! The sweep behind `mvp_bs_veto`'s horizon (docs/results-dense.md, "mvp_bs_veto"): `mvp_bs`
+//! (horizon 0) and `mvp_bs_veto` probing each horizon H given, on the same seeds, in the
+//! issue's units, with the share of `mvp_bs`'s commands the veto dropped.
+//!
+//! `cargo run --release -p airsep --example brush_veto -- EPISODES PRESET H1,H2,.. [--set K=V ...]`
+//! (defaults: 100 episodes, realistic-50, horizons 30,60,120 s).
+
+use airsep::policy::mvp_bs_veto::MvpBsVetoPolicy;
+use airsep::run_config::RunConfig;
+use airsep::sim::Env;
+
+fn main() {
+    let mut args: Vec<String> = std::env::args().skip(1).collect();
+    let mut sets = Vec::new();
+    if let Some(k) = args.iter().position(|a| a == "--set") {
+        sets = args.split_off(k)[1..].to_vec();
+    }
+    let episodes: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(100);
+    let preset = args
+        .get(1)
+        .cloned()
+        .unwrap_or_else(|| "realistic-50".into());
+    let horizons: Vec<f64> = args
+        .get(2)
+        .map(|s| {
+            s.split(',')
+                .map(|h| h.parse().expect("horizon, s"))
+                .collect()
+        })
+        .unwrap_or_else(|| vec![30.0, 60.0, 120.0]);
+    let mut all = airsep::preset::overrides(&preset).expect("preset");
+    all.extend(sets.iter().cloned());
+    let cfg = RunConfig::load(None, &all).expect("config");
+    let d_min_m = cfg.sim.min_separation_nm * 1852.0;
+    println!(
+        "{preset}, {episodes} episodes\n| veto horizon (s) | LoS / flight-h | events | severity | arrived / flight | exited / flight | turns / flight-h | commands vetoed |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
+    let cases: Vec<f64> = std::iter::once(0.0).chain(horizons).collect();
+    std::thread::scope(|s| {
+        let rows: Vec<_> = cases
+            .iter()
+            .map(|&h| {
+                let cfg = &cfg;
+                s.spawn(move || {
+                    let mut p = MvpBsVetoPolicy::with_horizon(h);
+                    let mut env = Env::new(cfg.sim.clone()).expect("config");
+                    let (mut events, mut sev, mut hours) = (0usize, 0.0, 0.0);
+                    let (mut flights, mut arrived, mut exited, mut turns) = (0, 0, 0, 0);
+                    for seed in 1..=episodes {
+                        env.reset(seed).expect("scenario");
+                        airsep::eval::fly_episode(&mut env, &mut p, |_, _| {});
+                        let t = env.traffic_stats();
+                        events += t.events.len();
+                        sev += t.severity_sum(d_min_m);
+                        hours += t.flight_hours();
+                        flights += t.flights as u64;
+                        arrived += t.arrived_all as u64;
+                        exited += t.exited as u64;
+                        turns += t.turns;
+                    }
+                    format!(
+                        "| {} | {:.3} | {events} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1}% |",
+                        if h > 0.0 {
+                            format!("{h}")
+                        } else {
+                            "none (mvp_bs)".into()
+                        },
+                        events as f64 / hours,
+                        sev / events.max(1) as f64,
+                        arrived as f64 / flights as f64,
+                        exited as f64 / flights as f64,
+                        turns as f64 / hours,
+                        {
+                            let (given, vetoed) = p.veto_counts();
+                            100.0 * vetoed as f64 / given.max(1) as f64
+                        },
+                    )
+                })
+            })
+            .collect();
+        for r in rows {
+            println!("{}", r.join().expect("case thread"));
+        }
+    });
+}

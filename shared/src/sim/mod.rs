@@ -12,6 +12,7 @@ pub mod scenario;
 pub mod shield;
 pub mod si_config;
 pub mod spatial;
+mod spatial_lanes;
 
 pub use action::{Action, NUM_ACTIONS};
 pub use airspace::{Airspace, AirspaceError};

@@ -3,10 +3,13 @@
 //! Density is fixed by the configuration, so a uniform grid with cells of the detection
 //! radius keeps the work per flight constant as the flight count grows.
 
+use super::spatial_lanes;
 use crate::geometry::Vec2;
 
 /// Two flights `i < j` at distance `d_m` within the search radius.
+// repr(C): the AVX2 candidate test writes pairs as (ids, distance) 16-byte lanes.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
 pub struct Pair {
     /// The lower flight id.
     pub i: u32,
@@ -45,9 +48,11 @@ struct Found<'a> {
 }
 
 impl Found<'_> {
-    /// Room for `more` candidates past the pairs found.
+    /// Room for `more` candidates past the pairs found, and the three slots past them
+    /// that the AVX2 test's last four lanes may write.
     #[inline]
     fn room(&mut self, more: usize) {
+        let more = more + 4;
         if self.buf.len() < self.len + more {
             let blank = Pair {
                 i: 0,
@@ -96,10 +101,31 @@ fn push_within(
     out.len = len;
 }
 
+/// `push_within`, on AVX2 lanes when `AVX2` (the same pairs, bits and order).
+#[inline(always)]
+fn push<const AVX2: bool>(
+    out: &mut Found,
+    me: (u32, f64, f64),
+    ids: &[u32],
+    xs: &[f64],
+    ys: &[f64],
+    r2: f64,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 && ids.len() >= spatial_lanes::MIN_LANES {
+        // SAFETY: `AVX2` is true only in the search `NeighbourGrid::search` runs where
+        // `spatial_lanes::available` found the feature.
+        out.len =
+            unsafe { spatial_lanes::push_within(&mut out.buf[..], out.len, me, (ids, xs, ys), r2) };
+        return;
+    }
+    push_within(out, me, ids, xs, ys, r2);
+}
+
 /// Keeps the pairs between the flights at `a..b` of the cell-sorted arrays `sorted`
 /// (ids, x, y) and those of cell `n` (its range in `start`) within `r2`.
 #[inline(always)]
-fn cell_against_cell(
+fn cell_against_cell<const AVX2: bool>(
     out: &mut Found,
     (ids, xs, ys): (&[u32], &[f64], &[f64]),
     start: &[u32],
@@ -113,7 +139,7 @@ fn cell_against_cell(
     }
     let (ni, nx, ny) = (&ids[na..nb], &xs[na..nb], &ys[na..nb]);
     for ((&i, &x), &y) in ids[a..b].iter().zip(&xs[a..b]).zip(&ys[a..b]) {
-        push_within(out, (i, x, y), ni, nx, ny, r2);
+        push::<AVX2>(out, (i, x, y), ni, nx, ny, r2);
     }
 }
 
@@ -122,18 +148,58 @@ impl NeighbourGrid {
     /// at most `radius_m`, in the order of the cells (row-major), each cell's own pairs
     /// first, then those with its four forward neighbours.
     pub fn pairs_within(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Vec<Pair>) {
+        self.pairs_within_lanes(pos, ids, radius_m, out, spatial_lanes::available());
+    }
+
+    /// `pairs_within`, on AVX2 lanes only if `simd` (tests compare the two).
+    fn pairs_within_lanes(
+        &mut self,
+        pos: &[Vec2],
+        ids: &[u32],
+        radius_m: f64,
+        out: &mut Vec<Pair>,
+        simd: bool,
+    ) {
         let mut buf = std::mem::take(&mut self.found);
         let mut found = Found {
             buf: &mut buf,
             len: 0,
         };
-        self.search(pos, ids, radius_m, &mut found);
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2.
+            unsafe { self.search_avx2(pos, ids, radius_m, &mut found) };
+        } else {
+            self.search::<false>(pos, ids, radius_m, &mut found);
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = simd;
+            self.search::<false>(pos, ids, radius_m, &mut found);
+        }
         found.finish(out);
         self.found = buf;
     }
 
-    /// `pairs_within` into `out`, squared distances.
-    fn search(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Found) {
+    /// `search` with its candidate test on AVX2 lanes.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn search_avx2(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Found) {
+        self.search::<true>(pos, ids, radius_m, out);
+    }
+
+    /// `pairs_within` into `out`, squared distances; `AVX2` only inside `search_avx2`.
+    #[inline(always)]
+    fn search<const AVX2: bool>(
+        &mut self,
+        pos: &[Vec2],
+        ids: &[u32],
+        radius_m: f64,
+        out: &mut Found,
+    ) {
         let r2 = radius_m * radius_m;
         if ids.len() <= BRUTE_FORCE_MAX {
             self.sorted_x.clear();
@@ -144,7 +210,7 @@ impl NeighbourGrid {
             out.room(ids.len() * ids.len() / 2);
             for (k, &i) in ids.iter().enumerate() {
                 let me = (i, xs[k], ys[k]);
-                push_within(out, me, &ids[k + 1..], &xs[k + 1..], &ys[k + 1..], r2);
+                push::<AVX2>(out, me, &ids[k + 1..], &xs[k + 1..], &ys[k + 1..], r2);
             }
             return;
         }
@@ -226,19 +292,19 @@ impl NeighbourGrid {
                 out.room((b - a) * (b - a + (east + north) as usize));
                 for k in a..b {
                     let me = (ids_s[k], xs[k], ys[k]);
-                    push_within(out, me, &ids_s[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
+                    push::<AVX2>(out, me, &ids_s[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
                 }
                 if right {
-                    cell_against_cell(out, sorted, start, (a, b), c + 1, r2);
+                    cell_against_cell::<AVX2>(out, sorted, start, (a, b), c + 1, r2);
                 }
                 if cy + 1 < gy {
                     let up = c + gx;
                     if cx > 0 {
-                        cell_against_cell(out, sorted, start, (a, b), up - 1, r2);
+                        cell_against_cell::<AVX2>(out, sorted, start, (a, b), up - 1, r2);
                     }
-                    cell_against_cell(out, sorted, start, (a, b), up, r2);
+                    cell_against_cell::<AVX2>(out, sorted, start, (a, b), up, r2);
                     if right {
-                        cell_against_cell(out, sorted, start, (a, b), up + 1, r2);
+                        cell_against_cell::<AVX2>(out, sorted, start, (a, b), up + 1, r2);
                     }
                 }
             }
@@ -281,5 +347,48 @@ mod tests {
         got.sort();
         assert!(!want.is_empty());
         assert_eq!(got, want);
+    }
+
+    /// The AVX2 candidate test finds the same pairs, in the same order, with the same
+    /// distance bits as the scalar one: grid and brute force, radii that put flights
+    /// exactly on the circle, and coincident flights.
+    #[test]
+    fn lanes_give_the_scalar_pairs_bit_for_bit() {
+        if !spatial_lanes::available() {
+            eprintln!("no AVX2 on this CPU: the scalar test is the only one");
+            return;
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let (mut a, mut b) = (NeighbourGrid::default(), NeighbourGrid::default());
+        let (mut got, mut want) = (Vec::new(), Vec::new());
+        for round in 0..300 {
+            let n = rng.random_range(1..120usize);
+            let side = rng.random_range(1e4..4e5);
+            let mut pos: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(0.0..side), rng.random_range(0.0..side)))
+                .collect();
+            // On a grid of 10 km some flights sit exactly one radius apart; some coincide.
+            if round % 3 == 0 {
+                for p in &mut pos {
+                    *p = Vec2::new((p.x / 1e4).round() * 1e4, (p.y / 1e4).round() * 1e4);
+                }
+            }
+            let ids: Vec<u32> = (0..n as u32)
+                .filter(|_| rng.random_range(0..5) != 0)
+                .collect();
+            let radius = if round % 3 == 0 {
+                1e4
+            } else {
+                rng.random_range(1e3..6e4)
+            };
+            a.pairs_within_lanes(&pos, &ids, radius, &mut got, true);
+            b.pairs_within_lanes(&pos, &ids, radius, &mut want, false);
+            let key = |v: &[Pair]| {
+                v.iter()
+                    .map(|p| (p.i, p.j, p.d_m.to_bits()))
+                    .collect::<Vec<_>>()
+            };
+            assert_eq!(key(&got), key(&want), "round {round}");
+        }
     }
 }

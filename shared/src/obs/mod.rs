@@ -133,7 +133,14 @@ pub fn sector_of(theta_rad: f64) -> usize {
 /// How close (as the sine of the angle) an offset may come to a sector boundary before
 /// `sector_of_offset` declines to classify it: far above the ~1e-14 rad by which the
 /// atan2 route can differ from the exact angle, plus `BOUNDARY_SNAP_RAD`.
-const OFFSET_MARGIN: f64 = 1e-7;
+pub(crate) const OFFSET_MARGIN: f64 = 1e-7;
+
+/// (sin, cos) of the 15 and 110 degree sector boundaries, as `sector_of_offset` weighs
+/// them: one definition, so that the SIMD classifier multiplies by the same bits.
+#[inline]
+pub(crate) fn boundary_sin_cos() -> [(f64, f64); 2] {
+    [15f64.to_radians().sin_cos(), 110f64.to_radians().sin_cos()]
+}
 
 /// The sector of an intruder at offset `rel` from an ownship heading along `heading`
 /// (any length; `scale` is `|rel| |heading|`), without atan2: the same answer as
@@ -149,8 +156,7 @@ pub fn sector_of_offset(rel: Vec2, heading: Vec2, scale: f64) -> Option<usize> {
     let side = right.abs();
     // |r||h| sin(|theta| - 15 deg) and sin(|theta| - 110 deg): each changes sign only at
     // its boundary while |theta| is in (0, pi).
-    let (s15, c15) = 15f64.to_radians().sin_cos();
-    let (s110, c110) = 110f64.to_radians().sin_cos();
+    let [(s15, c15), (s110, c110)] = boundary_sin_cos();
     let past15 = c15 * side - s15 * ahead;
     let past110 = c110 * side - s110 * ahead;
     // Comparisons that are false for NaN, so that NaN falls back as well; `&` rather

@@ -23,6 +23,7 @@ use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi};
 mod motion;
 use motion::advance;
 mod observe;
+mod sightings;
 
 pub use super::flight::{Flight, FlightStatus};
 pub use super::si_config::SiConfig;
@@ -47,6 +48,8 @@ pub struct Env {
     acted_ids: Vec<u32>,
     grid: NeighbourGrid,
     pairs: Vec<Pair>,
+    /// The sector of each sighting of `pairs`, classified before the pair loop.
+    sightings: sightings::Sightings,
     d_closest_m: Vec<f64>,
     /// Per flight and sector: (distance, intruder) of the closest intruder, as seen.
     best: Vec<[(f64, u32); NUM_SECTORS]>,
@@ -106,6 +109,7 @@ impl Env {
             acted_ids: Vec::new(),
             grid: NeighbourGrid::default(),
             pairs: Vec::new(),
+            sightings: sightings::Sightings::default(),
             d_closest_m: Vec::new(),
             best: Vec::new(),
             d_closest_seen_m: Vec::new(),

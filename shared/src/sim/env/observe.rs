@@ -5,12 +5,13 @@
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
 use crate::obs::{
-    NUM_SECTORS, OwnView, SECTOR_FEATURES, sector_of, sector_of_offset, write_empty_row,
-    write_own_rows, write_sector_row,
+    NUM_SECTORS, OwnView, SECTOR_FEATURES, sector_of, write_empty_row, write_own_rows,
+    write_sector_row,
 };
 use crate::reward::{shaping_reward, step_reward, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
+use super::sightings::Sightings;
 use super::{Env, Flight, FlightStatus};
 use crate::sim::spatial::Pair;
 
@@ -52,26 +53,27 @@ fn lower(x: &mut f64, v: f64) {
     *x = if v < *x { v } else { *x };
 }
 
-/// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
-/// perceived distance (kept apart only under surveillance noise, `NOISY`: without it the
-/// perceived distance is the true one) and, per sector, its closest intruder.
+/// Ownship `fo` perceiving flight `other` at `seen` (perceived distance `d_seen`) in
+/// `sector` (`Sightings`' answer, `DECLINED` near a boundary): its closest perceived
+/// distance (kept apart only under surveillance noise, `NOISY`: without it the perceived
+/// distance is the true one) and, per sector, its closest intruder.
 #[inline(always)]
 fn see<const NOISY: bool>(
     fo: &Flight,
-    seen: Vec2,
-    other: usize,
-    d: f64,
+    seen: &Flight,
+    (other, d_seen, sector): (usize, f64, u32),
     slots: &mut [(f64, u32); NUM_SECTORS],
     d_seen_min: &mut f64,
 ) {
-    let rel = seen - fo.pos;
-    let d_seen = if NOISY { rel.norm() } else { d };
     if NOISY {
         lower(d_seen_min, d_seen);
     }
-    // The sector from products with the velocity; atan2 only on a boundary.
-    let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
-        .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
+    // The products' sector; atan2 only on a boundary.
+    let sector = if (sector as usize) < NUM_SECTORS {
+        sector as usize
+    } else {
+        sector_of(theta_rad(fo, seen.pos))
+    };
     let slot = &mut slots[sector];
     // Ties broken by id so the grid's pair order cannot change the result. Both fields
     // are always stored (a minimum and a conditional move, not a branch): the distance
@@ -94,6 +96,8 @@ struct PairScan<'a> {
     conflict_pairs: &'a mut Vec<(u32, u32)>,
     conflict_d: &'a mut Vec<((u32, u32), f64)>,
     ever_in_conflict: &'a mut [u64],
+    /// The sector of each sighting (and perceived distances under noise), per pair.
+    sightings: &'a Sightings,
 }
 
 impl PairScan<'_> {
@@ -112,10 +116,18 @@ impl PairScan<'_> {
             conflict_pairs,
             conflict_d,
             ever_in_conflict,
+            sightings,
         } = self;
         let n = flights.len();
         let mut min_sep_m = f64::INFINITY;
-        for p in pairs {
+        let m = if SECTORS { pairs.len() } else { 0 };
+        let (sec_i, sec_j) = (&sightings.sec_i[..m], &sightings.sec_j[..m]);
+        let (ds_i, ds_j) = if NOISY {
+            (&sightings.d_i[..m], &sightings.d_j[..m])
+        } else {
+            (&[][..], &[][..])
+        };
+        for (k, p) in pairs.iter().enumerate() {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
             lower(&mut min_sep_m, d);
             lower(&mut d_closest[i], d);
@@ -127,9 +139,22 @@ impl PairScan<'_> {
                 ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
             if SECTORS {
-                let (si_pos, sj_pos) = (seen[i].pos, seen[j].pos);
-                see::<NOISY>(&flights[i], sj_pos, j, d, &mut best[i], &mut d_seen_min[i]);
-                see::<NOISY>(&flights[j], si_pos, i, d, &mut best[j], &mut d_seen_min[j]);
+                let (di, dj) = if NOISY { (ds_i[k], ds_j[k]) } else { (d, d) };
+                let (fi, fj) = (&flights[i], &flights[j]);
+                see::<NOISY>(
+                    fi,
+                    &seen[j],
+                    (j, di, sec_i[k]),
+                    &mut best[i],
+                    &mut d_seen_min[i],
+                );
+                see::<NOISY>(
+                    fj,
+                    &seen[i],
+                    (i, dj, sec_j[k]),
+                    &mut best[j],
+                    &mut d_seen_min[j],
+                );
             }
         }
         min_sep_m
@@ -158,21 +183,27 @@ impl Env {
         }
         let noisy = self.surveillance.is_on();
         let flights = &self.flights[..n];
+        let seen = if noisy {
+            &self.surveillance.seen_all()[..n]
+        } else {
+            flights
+        };
+        let sectors = self.layout.knn_shape().is_none();
+        if sectors {
+            self.sightings.classify(flights, seen, &self.pairs, noisy);
+        }
         let mut scan = PairScan {
             flights,
-            seen: if noisy {
-                &self.surveillance.seen_all()[..n]
-            } else {
-                flights
-            },
+            seen,
             d_closest: &mut self.d_closest_m[..n],
             d_seen_min: &mut self.d_closest_seen_m[..n],
             best: &mut self.best[..n],
             conflict_pairs: &mut self.conflict_pairs,
             conflict_d: &mut self.conflict_d,
             ever_in_conflict: &mut self.ever_in_conflict,
+            sightings: &self.sightings,
         };
-        let min_sep_m = match (noisy, self.layout.knn_shape().is_none()) {
+        let min_sep_m = match (noisy, sectors) {
             (true, true) => scan.run::<true, true>(&self.pairs, si.d_min_m),
             (false, true) => scan.run::<false, true>(&self.pairs, si.d_min_m),
             (_, false) => scan.run::<false, false>(&self.pairs, si.d_min_m),

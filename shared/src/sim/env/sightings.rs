@@ -1,0 +1,380 @@
+//! The sector of every sighting of the pair loop, computed before the loop's minima: in
+//! dense traffic the products of `obs::sector_of_offset` are most of a pair's cost, and
+//! they depend on nothing the loop writes, so four pairs at a time go through AVX2 lanes
+//! (where the CPU has it) doing the same IEEE operations in the same order as the scalar
+//! code. The minima and winners stay in the scalar loop, in pair order.
+
+use crate::obs::sector_of_offset;
+use crate::sim::flight::Flight;
+use crate::sim::spatial::Pair;
+
+/// A sighting `sector_of_offset` declined (near a boundary): the atan2 route decides it.
+pub(super) const DECLINED: u32 = 6;
+
+/// Per pair of the loop: the sector each flight sees the other in (or `DECLINED`) and,
+/// under surveillance noise, the perceived distance (`d_i[k]`: flight `i` seeing `j`).
+#[derive(Debug, Default, Clone)]
+pub(super) struct Sightings {
+    /// Sector in which `pairs[k].i` sees `pairs[k].j`.
+    pub sec_i: Vec<u32>,
+    /// Sector in which `pairs[k].j` sees `pairs[k].i`.
+    pub sec_j: Vec<u32>,
+    /// Perceived distance from `i` to `j` (noisy only; empty otherwise).
+    pub d_i: Vec<f64>,
+    /// Perceived distance from `j` to `i` (noisy only; empty otherwise).
+    pub d_j: Vec<f64>,
+}
+
+/// The sector `fo` sees `seen` in at perceived distance `d_seen`, or `DECLINED`.
+#[inline(always)]
+fn classify(fo: &Flight, seen: &Flight, d_seen: f64) -> u32 {
+    let rel = seen.pos - fo.pos;
+    sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps).map_or(DECLINED, |s| s as u32)
+}
+
+impl Sightings {
+    /// Classifies every sighting of `pairs` (flights as perceived in `seen`; `noisy`:
+    /// perceived distances differ from the true ones), with AVX2 where the CPU has it.
+    pub fn classify(&mut self, flights: &[Flight], seen: &[Flight], pairs: &[Pair], noisy: bool) {
+        self.classify_with(flights, seen, pairs, noisy, simd_available());
+    }
+
+    /// `classify`, with the AVX2 lanes only if `simd` (tests compare the two).
+    pub fn classify_with(
+        &mut self,
+        flights: &[Flight],
+        seen: &[Flight],
+        pairs: &[Pair],
+        noisy: bool,
+        simd: bool,
+    ) {
+        assert_eq!(flights.len(), seen.len(), "one perceived state per flight");
+        let len = pairs.len();
+        // The lanes write whole chunks of four: room for the last one's spare lanes.
+        let room = if simd { len.next_multiple_of(4) } else { len };
+        self.sec_i.resize(room, 0);
+        self.sec_j.resize(room, 0);
+        let droom = if noisy { room } else { 0 };
+        self.d_i.resize(droom, 0.0);
+        self.d_j.resize(droom, 0.0);
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass
+            // it so only on such a CPU); the kernel checks every index it gathers by, and
+            // the buffers hold `room` lanes.
+            unsafe { avx2::classify(flights, seen, pairs, noisy, self) };
+            self.sec_i.truncate(len);
+            self.sec_j.truncate(len);
+            self.d_i.truncate(if noisy { len } else { 0 });
+            self.d_j.truncate(if noisy { len } else { 0 });
+            return;
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = simd;
+        for k in 0..len {
+            let p = pairs[k];
+            let (fi, fj) = (&flights[p.i as usize], &flights[p.j as usize]);
+            let (gi, gj) = (&seen[p.i as usize], &seen[p.j as usize]);
+            let (di, dj) = if noisy {
+                let (di, dj) = ((gj.pos - fi.pos).norm(), (gi.pos - fj.pos).norm());
+                (self.d_i[k], self.d_j[k]) = (di, dj);
+                (di, dj)
+            } else {
+                (p.d_m, p.d_m)
+            };
+            self.sec_i[k] = classify(fi, gj, di);
+            self.sec_j[k] = classify(fj, gi, dj);
+        }
+    }
+}
+
+/// Whether this CPU runs the AVX2 classifier.
+pub(super) fn simd_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+    use std::mem::{offset_of, size_of};
+
+    use super::{DECLINED, Sightings};
+    use crate::geometry::Vec2;
+    use crate::obs::{OFFSET_MARGIN, boundary_sin_cos};
+    use crate::sim::flight::Flight;
+    use crate::sim::spatial::Pair;
+
+    /// A flight's stride in f64s, and a pair's in u32s and f64s (gather indices).
+    const FLIGHT_F64S: usize = size_of::<Flight>() / 8;
+    const PAIR_U32S: i32 = (size_of::<Pair>() / 4) as i32;
+    const PAIR_F64S: i32 = (size_of::<Pair>() / 8) as i32;
+    const _: () = assert!(size_of::<Flight>() % 8 == 0 && size_of::<Pair>() % 8 == 0);
+
+    /// Four lanes of one field of `base[idx]` (indices in flight strides), read at byte
+    /// offset `off` into each flight.
+    ///
+    /// # Safety
+    /// Every lane of `idx` is below the length of the slice `base` starts, and `off` is
+    /// the offset of an f64 field of `Flight`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn field(base: *const Flight, off: usize, idx: __m128i) -> __m256d {
+        // SAFETY: the caller's bounds; the gather reads base + 8 * idx + off.
+        unsafe { _mm256_i32gather_pd::<8>((base as *const u8).add(off) as *const f64, idx) }
+    }
+
+    /// Lanes where `a > b` (false for NaN, as the scalar comparison).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn gt(a: __m256d, b: __m256d) -> __m256d {
+        _mm256_cmp_pd::<_CMP_GT_OQ>(a, b)
+    }
+
+    /// `(q - p).norm()` per lane: the squares summed x first, then the square root.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn dist(p: (__m256d, __m256d), q: (__m256d, __m256d)) -> __m256d {
+        let (rx, ry) = (_mm256_sub_pd(q.0, p.0), _mm256_sub_pd(q.1, p.1));
+        _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(rx, rx), _mm256_mul_pd(ry, ry)))
+    }
+
+    /// The sector lanes of flights at `p` with velocity `v` and speed `sp` seeing flights
+    /// at `q` at perceived distance `d`: `sector_of_offset` on each lane, the same
+    /// operations in the same order, `DECLINED` where it declines.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn sectors(
+        p: (__m256d, __m256d),
+        v: (__m256d, __m256d),
+        sp: __m256d,
+        q: (__m256d, __m256d),
+        d: __m256d,
+        k: &Consts,
+    ) -> __m128i {
+        let (rx, ry) = (_mm256_sub_pd(q.0, p.0), _mm256_sub_pd(q.1, p.1));
+        let ahead = _mm256_add_pd(_mm256_mul_pd(rx, v.0), _mm256_mul_pd(ry, v.1));
+        let right = _mm256_sub_pd(_mm256_mul_pd(rx, v.1), _mm256_mul_pd(ry, v.0));
+        let m = _mm256_mul_pd(k.margin, _mm256_mul_pd(d, sp));
+        let side = _mm256_andnot_pd(k.sign, right);
+        let p15 = _mm256_sub_pd(_mm256_mul_pd(k.c15, side), _mm256_mul_pd(k.s15, ahead));
+        let p110 = _mm256_sub_pd(_mm256_mul_pd(k.c110, side), _mm256_mul_pd(k.s110, ahead));
+        let clear = _mm256_and_pd(
+            gt(side, m),
+            _mm256_and_pd(
+                gt(_mm256_andnot_pd(k.sign, p15), m),
+                gt(_mm256_andnot_pd(k.sign, p110), m),
+            ),
+        );
+        let zero = _mm256_setzero_pd();
+        let kk = _mm256_add_pd(
+            _mm256_and_pd(gt(p15, zero), k.one),
+            _mm256_and_pd(gt(p110, zero), k.one),
+        );
+        // right > 0 ? k : 5 - k, then DECLINED where not clear.
+        let s = _mm256_blendv_pd(_mm256_sub_pd(k.five, kk), kk, gt(right, zero));
+        _mm256_cvttpd_epi32(_mm256_blendv_pd(k.declined, s, clear))
+    }
+
+    /// The constants of `sectors`, broadcast.
+    struct Consts {
+        margin: __m256d,
+        sign: __m256d,
+        s15: __m256d,
+        c15: __m256d,
+        s110: __m256d,
+        c110: __m256d,
+        one: __m256d,
+        five: __m256d,
+        declined: __m256d,
+    }
+
+    /// Classifies the pairs of `pairs` four at a time into `out`, whose buffers the caller
+    /// sized to `pairs.len()` rounded up to four (`d_i`, `d_j` only if `noisy`): the last
+    /// chunk's spare lanes repeat its first pair, and their answers are past the end.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn classify(
+        flights: &[Flight],
+        seen: &[Flight],
+        pairs: &[Pair],
+        noisy: bool,
+        out: &mut Sightings,
+    ) {
+        let n = flights.len();
+        let len = pairs.len();
+        if len == 0 {
+            return;
+        }
+        let room = len.next_multiple_of(4);
+        assert!(out.sec_i.len() >= room && out.sec_j.len() >= room);
+        assert!(!noisy || (out.d_i.len() >= room && out.d_j.len() >= room));
+        // Gather indices are i32 in f64 strides: flights beyond that are not simulated.
+        assert!(n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
+        let [(s15, c15), (s110, c110)] = boundary_sin_cos();
+        let k = Consts {
+            margin: _mm256_set1_pd(OFFSET_MARGIN),
+            sign: _mm256_set1_pd(-0.0),
+            s15: _mm256_set1_pd(s15),
+            c15: _mm256_set1_pd(c15),
+            s110: _mm256_set1_pd(s110),
+            c110: _mm256_set1_pd(c110),
+            one: _mm256_set1_pd(1.0),
+            five: _mm256_set1_pd(5.0),
+            declined: _mm256_set1_pd(f64::from(DECLINED)),
+        };
+        let pos = offset_of!(Flight, pos);
+        let (ox, oy) = (pos + offset_of!(Vec2, x), pos + offset_of!(Vec2, y));
+        let vel = offset_of!(Flight, vel);
+        let (ovx, ovy) = (vel + offset_of!(Vec2, x), vel + offset_of!(Vec2, y));
+        let osp = offset_of!(Flight, speed_mps);
+        let lim = _mm_set1_epi32(n as i32 - 1);
+        let stride = _mm_set1_epi32(FLIGHT_F64S as i32);
+        let step_u32 = _mm_setr_epi32(0, PAIR_U32S, 2 * PAIR_U32S, 3 * PAIR_U32S);
+        let step_f64 = _mm_setr_epi32(0, PAIR_F64S, 2 * PAIR_F64S, 3 * PAIR_F64S);
+        let (fb, gb) = (flights.as_ptr(), seen.as_ptr());
+        let lanes = _mm_setr_epi32(0, 1, 2, 3);
+        for c in (0..len).step_by(4) {
+            // Lanes past the end read pair c again (offset 0): in bounds, answers unread.
+            let live = _mm_cmpgt_epi32(_mm_set1_epi32((len - c) as i32), lanes);
+            let (step_u32, step_f64) =
+                (_mm_and_si128(step_u32, live), _mm_and_si128(step_f64, live));
+            // SAFETY: the live lanes gather pairs[c..len], the others pairs[c]; the flight
+            // gathers follow the bounds check, and the stores land in `out`'s buffers of
+            // at least `room` lanes (asserted above).
+            unsafe {
+                let pb = pairs.as_ptr().add(c) as *const u8;
+                let vi =
+                    _mm_i32gather_epi32::<4>(pb.add(offset_of!(Pair, i)) as *const i32, step_u32);
+                let vj =
+                    _mm_i32gather_epi32::<4>(pb.add(offset_of!(Pair, j)) as *const i32, step_u32);
+                let d =
+                    _mm256_i32gather_pd::<8>(pb.add(offset_of!(Pair, d_m)) as *const f64, step_f64);
+                // Unsigned max against n - 1: every id below n, or a panic before a read.
+                let top = _mm_max_epu32(_mm_max_epu32(vi, vj), lim);
+                assert!(
+                    _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
+                    "pair of a flight out of range"
+                );
+                let (xi, xj) = (_mm_mullo_epi32(vi, stride), _mm_mullo_epi32(vj, stride));
+                let pi = (field(fb, ox, xi), field(fb, oy, xi));
+                let pj = (field(fb, ox, xj), field(fb, oy, xj));
+                let vel_i = (field(fb, ovx, xi), field(fb, ovy, xi));
+                let vel_j = (field(fb, ovx, xj), field(fb, ovy, xj));
+                let (spi, spj) = (field(fb, osp, xi), field(fb, osp, xj));
+                let (si, sj, di, dj) = if noisy {
+                    let gi = (field(gb, ox, xi), field(gb, oy, xi));
+                    let gj = (field(gb, ox, xj), field(gb, oy, xj));
+                    let (di, dj) = (dist(pi, gj), dist(pj, gi));
+                    _mm256_storeu_pd(out.d_i.as_mut_ptr().add(c), di);
+                    _mm256_storeu_pd(out.d_j.as_mut_ptr().add(c), dj);
+                    (gi, gj, di, dj)
+                } else {
+                    (pi, pj, d, d)
+                };
+                let ci = sectors(pi, vel_i, spi, sj, di, &k);
+                let cj = sectors(pj, vel_j, spj, si, dj, &k);
+                _mm_storeu_si128(out.sec_i.as_mut_ptr().add(c) as *mut __m128i, ci);
+                _mm_storeu_si128(out.sec_j.as_mut_ptr().add(c) as *mut __m128i, cj);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Vec2, velocity};
+    use crate::sim::flight::FlightStatus;
+    use rand::{Rng, SeedableRng};
+
+    fn flight(pos: Vec2, track_rad: f64, speed: f64) -> Flight {
+        Flight {
+            pos,
+            vel: velocity(speed, track_rad),
+            speed_mps: speed,
+            track_rad,
+            target: Vec2::default(),
+            status: FlightStatus::Active,
+            flown_m: 0.0,
+            planned_m: 0.0,
+            cmd_track_rad: track_rad,
+            cmd_speed_mps: speed,
+            entry_step: 0,
+            responding: true,
+        }
+    }
+
+    /// The AVX2 lanes give the scalar route's sectors and perceived distances bit for bit,
+    /// on random traffic with offsets placed on and near the sector boundaries, with and
+    /// without noise and for pair counts that leave a scalar remainder.
+    #[test]
+    fn simd_sightings_match_scalar() {
+        if !simd_available() {
+            eprintln!("no AVX2 on this CPU: the scalar route is the only one");
+            return;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut declined = 0;
+        for round in 0..400 {
+            let n = rng.random_range(2..60usize);
+            let mut flights: Vec<Flight> = (0..n)
+                .map(|_| {
+                    let p = Vec2::new(rng.random_range(-1e5..1e5), rng.random_range(-1e5..1e5));
+                    let track = rng.random_range(0.0..std::f64::consts::TAU);
+                    flight(p, track, rng.random_range(100.0..260.0))
+                })
+                .collect();
+            // Some flights placed exactly on a boundary, dead ahead or on top of another.
+            for k in 1..n {
+                if rng.random_range(0..4) == 0 {
+                    let o = flights[k - 1];
+                    let b = [0.0, 15.0, 110.0, 180.0, -15.0, -110.0][rng.random_range(0..6)];
+                    let dir = o.track_rad + f64::to_radians(b) + rng.random_range(-1e-7..1e-7);
+                    let dist = if rng.random_range(0..10) == 0 {
+                        0.0
+                    } else {
+                        3e4
+                    };
+                    flights[k].pos = o.pos + Vec2::from_compass(dir) * dist;
+                }
+            }
+            let seen: Vec<Flight> = flights
+                .iter()
+                .map(|f| Flight {
+                    pos: f.pos + Vec2::new(rng.random_range(-500.0..500.0), 0.0),
+                    ..*f
+                })
+                .collect();
+            let mut pairs = Vec::new();
+            for i in 0..n as u32 {
+                for j in i + 1..n as u32 {
+                    if rng.random_range(0..3) == 0 {
+                        let d = (flights[i as usize].pos - flights[j as usize].pos).norm();
+                        pairs.push(Pair { i, j, d_m: d });
+                    }
+                }
+            }
+            let noisy = round % 2 == 1;
+            let seen = if noisy { &seen[..] } else { &flights[..] };
+            let (mut a, mut b) = (Sightings::default(), Sightings::default());
+            a.classify_with(&flights, seen, &pairs, noisy, true);
+            b.classify_with(&flights, seen, &pairs, noisy, false);
+            assert_eq!(a.sec_i, b.sec_i);
+            assert_eq!(a.sec_j, b.sec_j);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a.d_i), bits(&b.d_i));
+            assert_eq!(bits(&a.d_j), bits(&b.d_j));
+            declined += a.sec_i.iter().filter(|&&s| s == DECLINED).count();
+        }
+        assert!(declined > 0, "the boundary cases were exercised");
+    }
+}

@@ -51,8 +51,8 @@ pub struct Env {
     /// The sector of each sighting of `pairs`, classified before the pair loop.
     sightings: sightings::Sightings,
     d_closest_m: Vec<f64>,
-    /// Per flight and sector: (distance, intruder) of the closest intruder, as seen.
-    best: Vec<[(f64, u32); NUM_SECTORS]>,
+    /// Per flight and sector: the closest intruder as seen (`observe::Winner`: distance, id).
+    best: Vec<[observe::Winner; NUM_SECTORS]>,
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,
     /// Per flight: the bearing to its target as of its last reward, rad.
@@ -182,7 +182,7 @@ impl Env {
         self.d_closest_m.resize(n, 0.0);
         self.d_closest_seen_m.resize(n, 0.0);
         self.bearing_tgt_rad.resize(n, 0.0);
-        self.best.resize(n, [(0.0, 0); NUM_SECTORS]);
+        self.best.resize(n, [observe::NO_WINNER; NUM_SECTORS]);
         self.obs.clear();
         self.obs.resize(n * self.layout.dim(), 0.0);
         self.rewards.clear();

@@ -53,6 +53,22 @@ fn lower(x: &mut f64, v: f64) {
     *x = if v < *x { v } else { *x };
 }
 
+/// A sector's closest intruder as one key: the distance's bits above the intruder's id.
+/// Distances are never negative nor NaN, so their bits order as the distances do, and one
+/// unsigned minimum (a compare, a subtract with borrow and two conditional moves) keeps
+/// the nearer intruder and, between equal distances, the lower id, as the pair of
+/// compares it replaced did.
+pub(super) type Winner = u128;
+
+/// The winner key of intruder `id` at distance `d`.
+#[inline(always)]
+const fn winner(d: f64, id: u32) -> Winner {
+    ((d.to_bits() as u128) << 64) | id as u128
+}
+
+/// A sector with no intruder: infinitely far, id `u32::MAX`.
+pub(super) const NO_WINNER: Winner = winner(f64::INFINITY, u32::MAX);
+
 /// Ownship `fo` perceiving flight `other` at `seen` (perceived distance `d_seen`) in
 /// `sector` (`Sightings`' answer, `DECLINED` near a boundary): its closest perceived
 /// distance (kept apart only under surveillance noise, `NOISY`: without it the perceived
@@ -62,7 +78,7 @@ fn see<const NOISY: bool>(
     fo: &Flight,
     seen: &Flight,
     (other, d_seen, sector): (usize, f64, u32),
-    slots: &mut [(f64, u32); NUM_SECTORS],
+    slots: &mut [Winner; NUM_SECTORS],
     d_seen_min: &mut f64,
 ) {
     if NOISY {
@@ -74,13 +90,11 @@ fn see<const NOISY: bool>(
     } else {
         sector_of(theta_rad(fo, seen.pos))
     };
+    debug_assert!(d_seen >= 0.0 && d_seen.is_sign_positive(), "{d_seen}");
+    // Ties broken by id so the grid's pair order cannot change the result; always
+    // stored, a minimum rather than a branch that goes either way in dense traffic.
     let slot = &mut slots[sector];
-    // Ties broken by id so the grid's pair order cannot change the result. Both fields
-    // are always stored (a minimum and a conditional move, not a branch): the distance
-    // is the smaller of the two either way, equal ones included.
-    let take = (d_seen < slot.0) | ((d_seen == slot.0) & ((other as u32) < slot.1));
-    slot.1 = if take { other as u32 } else { slot.1 };
-    lower(&mut slot.0, d_seen);
+    *slot = (*slot).min(winner(d_seen, other as u32));
 }
 
 /// The buffers the pair loop writes, cut to the flight count: disjoint borrows, so that
@@ -92,7 +106,7 @@ struct PairScan<'a> {
     seen: &'a [Flight],
     d_closest: &'a mut [f64],
     d_seen_min: &'a mut [f64],
-    best: &'a mut [[(f64, u32); NUM_SECTORS]],
+    best: &'a mut [[Winner; NUM_SECTORS]],
     conflict_pairs: &'a mut Vec<(u32, u32)>,
     conflict_d: &'a mut Vec<((u32, u32), f64)>,
     ever_in_conflict: &'a mut [u64],
@@ -175,11 +189,10 @@ impl Env {
         );
         self.conflict_pairs.clear();
         self.conflict_d.clear();
-        const EMPTY: (f64, u32) = (f64::INFINITY, u32::MAX);
         for &i in &self.active_ids {
             self.d_closest_m[i as usize] = si.d_det_m;
             self.d_closest_seen_m[i as usize] = si.d_det_m;
-            self.best[i as usize] = [EMPTY; NUM_SECTORS];
+            self.best[i as usize] = [NO_WINNER; NUM_SECTORS];
         }
         let noisy = self.surveillance.is_on();
         let flights = &self.flights[..n];
@@ -297,8 +310,9 @@ impl Env {
             // Each sector's row as it is found, theta included: one test of whether the
             // sector has an intruder, where three passes over the sectors each had one
             // (it goes either way in dense traffic).
-            for (s, &(d, j)) in self.best[i].iter().enumerate() {
+            for (s, &w) in self.best[i].iter().enumerate() {
                 let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
+                let (d, j) = (f64::from_bits((w >> 64) as u64), w as u32);
                 if j == u32::MAX {
                     write_empty_row(out, sc, s);
                     continue;

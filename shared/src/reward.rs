@@ -35,6 +35,20 @@ pub fn step_reward(
     left_traffic: bool,
 ) -> f64 {
     let on_track = track_error_rad < k.track_tolerance_deg.to_radians();
+    step_reward_on_track(k, on_track, d_closest, d_min, d_alert, left_traffic)
+}
+
+/// `step_reward` given only whether the track error is within the tolerance, the one
+/// thing it reads of the error (the simulator decides that without the exact bearing).
+#[inline]
+pub fn step_reward_on_track(
+    k: &RewardConfig,
+    on_track: bool,
+    d_closest: f64,
+    d_min: f64,
+    d_alert: f64,
+    left_traffic: bool,
+) -> f64 {
     let bonus = if on_track { k.k_track } else { 0.0 };
     if left_traffic {
         return bonus;

@@ -5,10 +5,10 @@
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
 use crate::obs::{
-    NUM_SECTORS, OwnView, SECTOR_FEATURES, sector_of, write_empty_row, write_own_rows,
+    NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_empty_row, write_own_rows,
     write_sector_row,
 };
-use crate::reward::{shaping_reward, step_reward, workload_penalty};
+use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
 use super::sightings::Sightings;
@@ -42,6 +42,38 @@ fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
     let same = (t - THETA_TOL_RAD) as f32 == (t + THETA_TOL_RAD) as f32;
     let inside = (t.abs() < PI - 1e-9) & (0.0..TAU).contains(&own.track_rad);
     (same & inside).then_some(t)
+}
+
+/// The bearing from `f` to its target and whether its track is within `tol_rad` of it
+/// (the reward's `on_track`), without libm's atan2: `atan2_approx`'s bearing, which rounds
+/// to the same f32 as `bearing_rad` (all the thesis35 observation keeps of it), with the
+/// same `on_track`, or `None` where either is not certain and the caller must take
+/// `bearing_rad`. Sure when both ends of the `THETA_TOL_RAD` band around the approximate
+/// bearing agree: the f32 rounding is monotone, and the track error is monotone in the
+/// bearing between the points where `wrap_pi`'s branches or the sign change, which lie
+/// where the error is about 0 or pi, so both ends say on track or both say off across
+/// those (hence `tol_rad` must lie well inside (0, pi), as `bearing_fast_tol_ok` checks).
+#[inline]
+fn bearing_fast(f: &Flight, tol_rad: f64) -> Option<(f64, bool)> {
+    use std::f64::consts::TAU;
+    let rel = f.target - f.pos;
+    let a = atan2_approx(rel.x, rel.y);
+    // A product rather than a select, which would be a coin-toss branch.
+    let b = a + TAU * f64::from(u8::from(a < 0.0));
+    let (lo, hi) = (b - THETA_TOL_RAD, b + THETA_TOL_RAD);
+    let on = |x: f64| wrap_pi(f.track_rad - x).abs() < tol_rad;
+    // Away from bearing_rad's wrap at 0 / 2pi, a track in [0, 2pi), and a NaN (a flight
+    // on its target) fails every compare.
+    let inside = (lo > 1e-9) & (hi < TAU - 1e-9) & (0.0..TAU).contains(&f.track_rad);
+    let on_lo = on(lo);
+    let same = ((lo as f32) == (hi as f32)) & (on_lo == on(hi));
+    (inside & same).then_some((b, on_lo))
+}
+
+/// Whether `bearing_fast` may decide the reward's `on_track` for tolerance `tol_rad`:
+/// far from 0 and pi, where the track error's branches change, by more than the band.
+fn bearing_fast_tol_ok(tol_rad: f64) -> bool {
+    (1e-6..std::f64::consts::PI - 1e-6).contains(&tol_rad)
 }
 
 /// Lowers `x` to `v` if `v` is smaller: `f64::min` without its NaN handling (a few
@@ -264,15 +296,24 @@ impl Env {
         let k = &self.cfg.reward;
         let airspace = self.airspace.as_ref().expect("reset before observe");
         let noisy = self.surveillance.is_on();
+        let tol_rad = k.track_tolerance_deg.to_radians();
+        // Only thesis35 keeps nothing of the bearing but its f32 (boundary40's row takes
+        // the track error in f64; the knn layouts take their own bearing).
+        let fast = self.layout == ObsLayout::Thesis35 && bearing_fast_tol_ok(tol_rad);
         for &id in &self.acted_ids {
             let i = id as usize;
             let f = &self.flights[i];
-            let bearing = bearing_rad(f.pos, f.target);
+            let (bearing, on_track) = fast
+                .then(|| bearing_fast(f, tol_rad))
+                .flatten()
+                .unwrap_or_else(|| {
+                    let b = bearing_rad(f.pos, f.target);
+                    (b, wrap_pi(f.track_rad - b).abs() < tol_rad)
+                });
             self.bearing_tgt_rad[i] = bearing;
-            let err = wrap_pi(f.track_rad - bearing).abs();
-            let r = step_reward(
+            let r = step_reward_on_track(
                 k,
-                err,
+                on_track,
                 self.d_closest_m[i],
                 si.d_min_m,
                 si.d_alert_m,
@@ -377,6 +418,60 @@ mod tests {
             entry_step: 0,
             responding: true,
         }
+    }
+
+    /// Whenever `bearing_fast` answers, it gives `bearing_rad`'s f32 and the reward's
+    /// `on_track` of the exact bearing: random flights, tracks on the bearing (the
+    /// common case of a flight flying direct), within a hair of the tolerance, bearings
+    /// by 0 / 2pi and north / south of the target, and a flight on its target.
+    #[test]
+    fn bearing_fast_agrees_with_bearing_rad() {
+        use std::f64::consts::TAU;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+        let (mut fast, mut fallback) = (0u32, 0u32);
+        for tol_deg in [1.0, 5.0, 0.01, 179.0] {
+            let tol = f64::to_radians(tol_deg);
+            assert!(bearing_fast_tol_ok(tol));
+            for k in 0..250_000 {
+                let pos = Vec2::new(rng.random_range(-3e5..3e5), rng.random_range(-3e5..3e5));
+                let d = 10f64.powf(rng.random_range(0.0..5.5));
+                let dir = match k % 6 {
+                    0 => 0.0,
+                    1 => std::f64::consts::PI,
+                    _ => rng.random_range(0.0..TAU),
+                } + rng.random_range(-1e-9..1e-9) * f64::from(u8::from(k % 4 == 0));
+                let target = if k % 997 == 0 {
+                    pos
+                } else {
+                    pos + Vec2::from_compass(dir) * d
+                };
+                let exact = bearing_rad(pos, target);
+                let track = match k % 5 {
+                    0 => exact,
+                    1 => crate::units::wrap_2pi(
+                        exact + tol * (1.0 + rng.random_range(-1e-12..1e-12)),
+                    ),
+                    2 => crate::units::wrap_2pi(exact - tol + rng.random_range(-1e-13..1e-13)),
+                    3 => crate::units::wrap_2pi(
+                        exact + std::f64::consts::PI + rng.random_range(-1e-12..1e-12),
+                    ),
+                    _ => rng.random_range(0.0..TAU),
+                };
+                let mut f = at(pos, track);
+                f.target = target;
+                let want_on = wrap_pi(track - exact).abs() < tol;
+                match bearing_fast(&f, tol) {
+                    Some((b, on)) => {
+                        assert_eq!(b as f32, exact as f32, "{f:?}: {b} vs {exact}");
+                        assert_eq!(on, want_on, "{f:?} tol {tol}");
+                        fast += 1;
+                    }
+                    None => fallback += 1,
+                }
+            }
+        }
+        // The exact route is the exception, even with these many cases on the edges.
+        assert!(fallback * 5 < fast, "{fallback} fallbacks, {fast} fast");
     }
 
     #[test]

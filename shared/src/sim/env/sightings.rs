@@ -71,8 +71,7 @@ impl Sightings {
         }
         #[cfg(not(target_arch = "x86_64"))]
         let _ = simd;
-        for k in 0..len {
-            let p = pairs[k];
+        for (k, p) in pairs.iter().enumerate() {
             let (fi, fj) = (&flights[p.i as usize], &flights[p.j as usize]);
             let (gi, gj) = (&seen[p.i as usize], &seen[p.j as usize]);
             let (di, dj) = if noisy {
@@ -115,7 +114,8 @@ mod avx2 {
     const FLIGHT_F64S: usize = size_of::<Flight>() / 8;
     const PAIR_U32S: i32 = (size_of::<Pair>() / 4) as i32;
     const PAIR_F64S: i32 = (size_of::<Pair>() / 8) as i32;
-    const _: () = assert!(size_of::<Flight>() % 8 == 0 && size_of::<Pair>() % 8 == 0);
+    const _: () =
+        assert!(size_of::<Flight>().is_multiple_of(8) && size_of::<Pair>().is_multiple_of(8));
 
     /// Four lanes of one field of `base[idx]` (indices in flight strides), read at byte
     /// offset `off` into each flight.

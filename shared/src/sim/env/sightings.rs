@@ -218,7 +218,8 @@ mod avx2 {
         assert!(out.sec_i.len() >= room && out.sec_j.len() >= room);
         assert!(!noisy || (out.d_i.len() >= room && out.d_j.len() >= room));
         // Gather indices are i32 in f64 strides: flights beyond that are not simulated.
-        assert!(n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
+        // n > 0, or the bounds check against n - 1 would wrap and let any id through.
+        assert!(n > 0 && n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
         let [(s15, c15), (s110, c110)] = boundary_sin_cos();
         let k = Consts {
             margin: _mm256_set1_pd(OFFSET_MARGIN),

@@ -16,7 +16,7 @@ use crate::config::{ConfigError, SimConfig};
 use crate::geometry::{Vec2, velocity};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::knn::KnnPass;
-use crate::obs::{NUM_SECTORS, ObsLayout};
+use crate::obs::{NUM_SECTORS, ObsLayout, SECTOR_FEATURES, write_empty_row};
 use crate::sim::action::Action;
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi};
 
@@ -55,6 +55,9 @@ pub struct Env {
     best: Vec<[observe::Winner; NUM_SECTORS]>,
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,
+    /// Each sector's empty-row filler, written once here rather than once a row (two
+    /// divisions each, for five constants of the configuration).
+    empty_rows: [[f32; SECTOR_FEATURES]; NUM_SECTORS],
     /// Per flight: the bearing to its target as of its last reward, rad.
     bearing_tgt_rad: Vec<f64>,
     obs: Vec<f32>,
@@ -96,6 +99,10 @@ impl Env {
         let layout = cfg.obs_layout;
         let surveillance =
             Surveillance::new(nm_to_m(cfg.noise_pos_nm()), kt_to_mps(cfg.noise_vel_kt()));
+        let mut empty_rows = [[0.0; SECTOR_FEATURES]; NUM_SECTORS];
+        for (s, row) in empty_rows.iter_mut().enumerate() {
+            write_empty_row(row, &si.scales, s);
+        }
         Ok(Self {
             cfg,
             si,
@@ -113,6 +120,7 @@ impl Env {
             d_closest_m: Vec::new(),
             best: Vec::new(),
             d_closest_seen_m: Vec::new(),
+            empty_rows,
             bearing_tgt_rad: Vec::new(),
             obs: Vec::new(),
             knn: KnnPass::default(),

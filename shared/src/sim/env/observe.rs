@@ -5,8 +5,7 @@
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
 use crate::obs::{
-    NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_empty_row, write_own_rows,
-    write_sector_row,
+    NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_own_rows, write_sector_row,
 };
 use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
@@ -355,7 +354,7 @@ impl Env {
                 let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
                 let (d, j) = (f64::from_bits((w >> 64) as u64), w as u32);
                 if j == u32::MAX {
-                    write_empty_row(out, sc, s);
+                    out.copy_from_slice(&self.empty_rows[s]);
                     continue;
                 }
                 let g = if noisy {

@@ -6,6 +6,7 @@ pub mod airspace;
 pub mod dynamics;
 pub mod env;
 pub mod flight;
+pub mod inner_disk;
 pub mod los;
 pub mod noise;
 pub mod scenario;

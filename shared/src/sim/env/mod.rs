@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::airspace::Airspace;
 use super::dynamics::{Command, UnitCache};
+use super::inner_disk::InnerDisk;
 use super::los::TrafficStats;
 use super::noise::Surveillance;
 use super::scenario::{Scenario, ScenarioError};
@@ -38,6 +39,8 @@ pub struct Env {
     si: SiConfig,
     layout: ObsLayout,
     airspace: Option<Airspace>,
+    /// A disk surely inside `airspace`: the exit test skips the edges for flights in it.
+    inner: InnerDisk,
     flights: Vec<Flight>,
     step: u32,
     over: bool,
@@ -108,6 +111,7 @@ impl Env {
             si,
             layout,
             airspace: None,
+            inner: InnerDisk::default(),
             flights: Vec::new(),
             step: 0,
             over: true,
@@ -179,6 +183,7 @@ impl Env {
             .position(|f| f.status == FlightStatus::Pending)
             .unwrap_or(n);
         self.airspace = Some(s.airspace.clone());
+        self.inner = InnerDisk::of(&s.airspace);
         self.step = 0;
         self.over = false;
         self.positions.clear();
@@ -312,7 +317,8 @@ impl Env {
         let mut unit = self.unit_track[i];
         let (pos, ..) = advance(f, a, cmd, &self.si, &mut unit);
         let tol = self.si.tol_m;
-        (f.target - pos).norm2() > tol * tol && !self.airspace().contains(pos)
+        (f.target - pos).norm2() > tol * tol
+            && !(self.inner.surely_inside(pos) || self.airspace().contains(pos))
     }
     /// All flights, by id (the true state).
     pub fn flights(&self) -> &[Flight] {

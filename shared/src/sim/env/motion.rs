@@ -196,6 +196,7 @@ impl Env {
             f.flown_m += flown;
         }
         let airspace = self.airspace.as_ref().expect("reset before step");
+        let inner = self.inner;
         self.active_ids.clear();
         for &id in &self.acted_ids {
             let i = id as usize;
@@ -204,7 +205,7 @@ impl Env {
             if (f.target - f.pos).norm2() <= si.tol_m * si.tol_m {
                 f.status = FlightStatus::Arrived;
                 self.terminal[i] = true;
-            } else if !airspace.contains(f.pos) {
+            } else if !(inner.surely_inside(f.pos) || airspace.contains(f.pos)) {
                 f.status = FlightStatus::Exited;
                 self.terminal[i] = true;
             } else {

@@ -6,12 +6,14 @@ pub mod airspace;
 pub mod dynamics;
 pub mod env;
 pub mod flight;
+pub mod inner_disk;
 pub mod los;
 pub mod noise;
 pub mod scenario;
 pub mod shield;
 pub mod si_config;
 pub mod spatial;
+mod spatial_lanes;
 
 pub use action::{Action, NUM_ACTIONS};
 pub use airspace::{Airspace, AirspaceError};

@@ -8,6 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::airspace::Airspace;
 use super::dynamics::{Command, UnitCache};
+use super::inner_disk::InnerDisk;
 use super::los::TrafficStats;
 use super::noise::Surveillance;
 use super::scenario::{Scenario, ScenarioError};
@@ -16,13 +17,14 @@ use crate::config::{ConfigError, SimConfig};
 use crate::geometry::{Vec2, velocity};
 use crate::metrics::EpisodeMetrics;
 use crate::obs::knn::KnnPass;
-use crate::obs::{NUM_SECTORS, ObsLayout};
+use crate::obs::{NUM_SECTORS, ObsLayout, SECTOR_FEATURES, write_empty_row};
 use crate::sim::action::Action;
 use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi};
 
 mod motion;
 use motion::advance;
 mod observe;
+mod sightings;
 
 pub use super::flight::{Flight, FlightStatus};
 pub use super::si_config::SiConfig;
@@ -37,6 +39,8 @@ pub struct Env {
     si: SiConfig,
     layout: ObsLayout,
     airspace: Option<Airspace>,
+    /// A disk surely inside `airspace`: the exit test skips the edges for flights in it.
+    inner: InnerDisk,
     flights: Vec<Flight>,
     step: u32,
     over: bool,
@@ -47,11 +51,16 @@ pub struct Env {
     acted_ids: Vec<u32>,
     grid: NeighbourGrid,
     pairs: Vec<Pair>,
+    /// The sector of each sighting of `pairs`, classified before the pair loop.
+    sightings: sightings::Sightings,
     d_closest_m: Vec<f64>,
-    /// Per flight and sector: (distance, intruder) of the closest intruder, as seen.
-    best: Vec<[(f64, u32); NUM_SECTORS]>,
+    /// Per flight and sector: the closest intruder as seen (`observe::Winner`: distance, id).
+    best: Vec<[observe::Winner; NUM_SECTORS]>,
     /// Per flight: the closest intruder as seen (differs from `d_closest_m` under noise).
     d_closest_seen_m: Vec<f64>,
+    /// Each sector's empty-row filler, written once here rather than once a row (two
+    /// divisions each, for five constants of the configuration).
+    empty_rows: [[f32; SECTOR_FEATURES]; NUM_SECTORS],
     /// Per flight: the bearing to its target as of its last reward, rad.
     bearing_tgt_rad: Vec<f64>,
     obs: Vec<f32>,
@@ -93,11 +102,16 @@ impl Env {
         let layout = cfg.obs_layout;
         let surveillance =
             Surveillance::new(nm_to_m(cfg.noise_pos_nm()), kt_to_mps(cfg.noise_vel_kt()));
+        let mut empty_rows = [[0.0; SECTOR_FEATURES]; NUM_SECTORS];
+        for (s, row) in empty_rows.iter_mut().enumerate() {
+            write_empty_row(row, &si.scales, s);
+        }
         Ok(Self {
             cfg,
             si,
             layout,
             airspace: None,
+            inner: InnerDisk::default(),
             flights: Vec::new(),
             step: 0,
             over: true,
@@ -106,9 +120,11 @@ impl Env {
             acted_ids: Vec::new(),
             grid: NeighbourGrid::default(),
             pairs: Vec::new(),
+            sightings: sightings::Sightings::default(),
             d_closest_m: Vec::new(),
             best: Vec::new(),
             d_closest_seen_m: Vec::new(),
+            empty_rows,
             bearing_tgt_rad: Vec::new(),
             obs: Vec::new(),
             knn: KnnPass::default(),
@@ -167,6 +183,7 @@ impl Env {
             .position(|f| f.status == FlightStatus::Pending)
             .unwrap_or(n);
         self.airspace = Some(s.airspace.clone());
+        self.inner = InnerDisk::of(&s.airspace);
         self.step = 0;
         self.over = false;
         self.positions.clear();
@@ -178,7 +195,7 @@ impl Env {
         self.d_closest_m.resize(n, 0.0);
         self.d_closest_seen_m.resize(n, 0.0);
         self.bearing_tgt_rad.resize(n, 0.0);
-        self.best.resize(n, [(0.0, 0); NUM_SECTORS]);
+        self.best.resize(n, [observe::NO_WINNER; NUM_SECTORS]);
         self.obs.clear();
         self.obs.resize(n * self.layout.dim(), 0.0);
         self.rewards.clear();
@@ -300,7 +317,8 @@ impl Env {
         let mut unit = self.unit_track[i];
         let (pos, ..) = advance(f, a, cmd, &self.si, &mut unit);
         let tol = self.si.tol_m;
-        (f.target - pos).norm2() > tol * tol && !self.airspace().contains(pos)
+        (f.target - pos).norm2() > tol * tol
+            && !(self.inner.surely_inside(pos) || self.airspace().contains(pos))
     }
     /// All flights, by id (the true state).
     pub fn flights(&self) -> &[Flight] {

@@ -5,12 +5,12 @@
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
 use crate::obs::{
-    NUM_SECTORS, OwnView, SECTOR_FEATURES, sector_of, sector_of_offset, write_empty_row,
-    write_own_rows, write_sector_row,
+    NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_own_rows, write_sector_row,
 };
-use crate::reward::{shaping_reward, step_reward, workload_penalty};
+use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
+use super::sightings::Sightings;
 use super::{Env, Flight, FlightStatus};
 use crate::sim::spatial::Pair;
 
@@ -43,6 +43,38 @@ fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
     (same & inside).then_some(t)
 }
 
+/// The bearing from `f` to its target and whether its track is within `tol_rad` of it
+/// (the reward's `on_track`), without libm's atan2: `atan2_approx`'s bearing, which rounds
+/// to the same f32 as `bearing_rad` (all the thesis35 observation keeps of it), with the
+/// same `on_track`, or `None` where either is not certain and the caller must take
+/// `bearing_rad`. Sure when both ends of the `THETA_TOL_RAD` band around the approximate
+/// bearing agree: the f32 rounding is monotone, and the track error is monotone in the
+/// bearing between the points where `wrap_pi`'s branches or the sign change, which lie
+/// where the error is about 0 or pi, so both ends say on track or both say off across
+/// those (hence `tol_rad` must lie well inside (0, pi), as `bearing_fast_tol_ok` checks).
+#[inline]
+fn bearing_fast(f: &Flight, tol_rad: f64) -> Option<(f64, bool)> {
+    use std::f64::consts::TAU;
+    let rel = f.target - f.pos;
+    let a = atan2_approx(rel.x, rel.y);
+    // A product rather than a select, which would be a coin-toss branch.
+    let b = a + TAU * f64::from(u8::from(a < 0.0));
+    let (lo, hi) = (b - THETA_TOL_RAD, b + THETA_TOL_RAD);
+    let on = |x: f64| wrap_pi(f.track_rad - x).abs() < tol_rad;
+    // Away from bearing_rad's wrap at 0 / 2pi, a track in [0, 2pi), and a NaN (a flight
+    // on its target) fails every compare.
+    let inside = (lo > 1e-9) & (hi < TAU - 1e-9) & (0.0..TAU).contains(&f.track_rad);
+    let on_lo = on(lo);
+    let same = ((lo as f32) == (hi as f32)) & (on_lo == on(hi));
+    (inside & same).then_some((b, on_lo))
+}
+
+/// Whether `bearing_fast` may decide the reward's `on_track` for tolerance `tol_rad`:
+/// far from 0 and pi, where the track error's branches change, by more than the band.
+fn bearing_fast_tol_ok(tol_rad: f64) -> bool {
+    (1e-6..std::f64::consts::PI - 1e-6).contains(&tol_rad)
+}
+
 /// Lowers `x` to `v` if `v` is smaller: `f64::min` without its NaN handling (a few
 /// instructions a call in the pair loop), the same bits for the distances here, which
 /// are never NaN nor -0. Always stored, so that it compiles to a `minsd` and not to a
@@ -52,33 +84,48 @@ fn lower(x: &mut f64, v: f64) {
     *x = if v < *x { v } else { *x };
 }
 
-/// Ownship `fo` perceiving flight `other` at `seen` (true distance `d`): its closest
-/// perceived distance (kept apart only under surveillance noise, `NOISY`: without it the
-/// perceived distance is the true one) and, per sector, its closest intruder.
+/// A sector's closest intruder as one key: the distance's bits above the intruder's id.
+/// Distances are never negative nor NaN, so their bits order as the distances do, and one
+/// unsigned minimum (a compare, a subtract with borrow and two conditional moves) keeps
+/// the nearer intruder and, between equal distances, the lower id, as the pair of
+/// compares it replaced did.
+pub(super) type Winner = u128;
+
+/// The winner key of intruder `id` at distance `d`.
+#[inline(always)]
+const fn winner(d: f64, id: u32) -> Winner {
+    ((d.to_bits() as u128) << 64) | id as u128
+}
+
+/// A sector with no intruder: infinitely far, id `u32::MAX`.
+pub(super) const NO_WINNER: Winner = winner(f64::INFINITY, u32::MAX);
+
+/// Ownship `fo` perceiving flight `other` at `seen` (perceived distance `d_seen`) in
+/// `sector` (`Sightings`' answer, `DECLINED` near a boundary): its closest perceived
+/// distance (kept apart only under surveillance noise, `NOISY`: without it the perceived
+/// distance is the true one) and, per sector, its closest intruder.
 #[inline(always)]
 fn see<const NOISY: bool>(
     fo: &Flight,
-    seen: Vec2,
-    other: usize,
-    d: f64,
-    slots: &mut [(f64, u32); NUM_SECTORS],
+    seen: &Flight,
+    (other, d_seen, sector): (usize, f64, u32),
+    slots: &mut [Winner; NUM_SECTORS],
     d_seen_min: &mut f64,
 ) {
-    let rel = seen - fo.pos;
-    let d_seen = if NOISY { rel.norm() } else { d };
     if NOISY {
         lower(d_seen_min, d_seen);
     }
-    // The sector from products with the velocity; atan2 only on a boundary.
-    let sector = sector_of_offset(rel, fo.vel, d_seen * fo.speed_mps)
-        .unwrap_or_else(|| sector_of(theta_rad(fo, seen)));
+    // The products' sector; atan2 only on a boundary.
+    let sector = if (sector as usize) < NUM_SECTORS {
+        sector as usize
+    } else {
+        sector_of(theta_rad(fo, seen.pos))
+    };
+    debug_assert!(d_seen >= 0.0 && d_seen.is_sign_positive(), "{d_seen}");
+    // Ties broken by id so the grid's pair order cannot change the result; always
+    // stored, a minimum rather than a branch that goes either way in dense traffic.
     let slot = &mut slots[sector];
-    // Ties broken by id so the grid's pair order cannot change the result. Both fields
-    // are always stored (a minimum and a conditional move, not a branch): the distance
-    // is the smaller of the two either way, equal ones included.
-    let take = (d_seen < slot.0) | ((d_seen == slot.0) & ((other as u32) < slot.1));
-    slot.1 = if take { other as u32 } else { slot.1 };
-    lower(&mut slot.0, d_seen);
+    *slot = (*slot).min(winner(d_seen, other as u32));
 }
 
 /// The buffers the pair loop writes, cut to the flight count: disjoint borrows, so that
@@ -90,10 +137,12 @@ struct PairScan<'a> {
     seen: &'a [Flight],
     d_closest: &'a mut [f64],
     d_seen_min: &'a mut [f64],
-    best: &'a mut [[(f64, u32); NUM_SECTORS]],
+    best: &'a mut [[Winner; NUM_SECTORS]],
     conflict_pairs: &'a mut Vec<(u32, u32)>,
     conflict_d: &'a mut Vec<((u32, u32), f64)>,
     ever_in_conflict: &'a mut [u64],
+    /// The sector of each sighting (and perceived distances under noise), per pair.
+    sightings: &'a Sightings,
 }
 
 impl PairScan<'_> {
@@ -112,10 +161,18 @@ impl PairScan<'_> {
             conflict_pairs,
             conflict_d,
             ever_in_conflict,
+            sightings,
         } = self;
         let n = flights.len();
         let mut min_sep_m = f64::INFINITY;
-        for p in pairs {
+        let m = if SECTORS { pairs.len() } else { 0 };
+        let (sec_i, sec_j) = (&sightings.sec_i[..m], &sightings.sec_j[..m]);
+        let (ds_i, ds_j) = if NOISY {
+            (&sightings.d_i[..m], &sightings.d_j[..m])
+        } else {
+            (&[][..], &[][..])
+        };
+        for (k, p) in pairs.iter().enumerate() {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
             lower(&mut min_sep_m, d);
             lower(&mut d_closest[i], d);
@@ -127,9 +184,22 @@ impl PairScan<'_> {
                 ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
             if SECTORS {
-                let (si_pos, sj_pos) = (seen[i].pos, seen[j].pos);
-                see::<NOISY>(&flights[i], sj_pos, j, d, &mut best[i], &mut d_seen_min[i]);
-                see::<NOISY>(&flights[j], si_pos, i, d, &mut best[j], &mut d_seen_min[j]);
+                let (di, dj) = if NOISY { (ds_i[k], ds_j[k]) } else { (d, d) };
+                let (fi, fj) = (&flights[i], &flights[j]);
+                see::<NOISY>(
+                    fi,
+                    &seen[j],
+                    (j, di, sec_i[k]),
+                    &mut best[i],
+                    &mut d_seen_min[i],
+                );
+                see::<NOISY>(
+                    fj,
+                    &seen[i],
+                    (i, dj, sec_j[k]),
+                    &mut best[j],
+                    &mut d_seen_min[j],
+                );
             }
         }
         min_sep_m
@@ -150,29 +220,34 @@ impl Env {
         );
         self.conflict_pairs.clear();
         self.conflict_d.clear();
-        const EMPTY: (f64, u32) = (f64::INFINITY, u32::MAX);
         for &i in &self.active_ids {
             self.d_closest_m[i as usize] = si.d_det_m;
             self.d_closest_seen_m[i as usize] = si.d_det_m;
-            self.best[i as usize] = [EMPTY; NUM_SECTORS];
+            self.best[i as usize] = [NO_WINNER; NUM_SECTORS];
         }
         let noisy = self.surveillance.is_on();
         let flights = &self.flights[..n];
+        let seen = if noisy {
+            &self.surveillance.seen_all()[..n]
+        } else {
+            flights
+        };
+        let sectors = self.layout.knn_shape().is_none();
+        if sectors {
+            self.sightings.classify(flights, seen, &self.pairs, noisy);
+        }
         let mut scan = PairScan {
             flights,
-            seen: if noisy {
-                &self.surveillance.seen_all()[..n]
-            } else {
-                flights
-            },
+            seen,
             d_closest: &mut self.d_closest_m[..n],
             d_seen_min: &mut self.d_closest_seen_m[..n],
             best: &mut self.best[..n],
             conflict_pairs: &mut self.conflict_pairs,
             conflict_d: &mut self.conflict_d,
             ever_in_conflict: &mut self.ever_in_conflict,
+            sightings: &self.sightings,
         };
-        let min_sep_m = match (noisy, self.layout.knn_shape().is_none()) {
+        let min_sep_m = match (noisy, sectors) {
             (true, true) => scan.run::<true, true>(&self.pairs, si.d_min_m),
             (false, true) => scan.run::<false, true>(&self.pairs, si.d_min_m),
             (_, false) => scan.run::<false, false>(&self.pairs, si.d_min_m),
@@ -220,15 +295,24 @@ impl Env {
         let k = &self.cfg.reward;
         let airspace = self.airspace.as_ref().expect("reset before observe");
         let noisy = self.surveillance.is_on();
+        let tol_rad = k.track_tolerance_deg.to_radians();
+        // Only thesis35 keeps nothing of the bearing but its f32 (boundary40's row takes
+        // the track error in f64; the knn layouts take their own bearing).
+        let fast = self.layout == ObsLayout::Thesis35 && bearing_fast_tol_ok(tol_rad);
         for &id in &self.acted_ids {
             let i = id as usize;
             let f = &self.flights[i];
-            let bearing = bearing_rad(f.pos, f.target);
+            let (bearing, on_track) = fast
+                .then(|| bearing_fast(f, tol_rad))
+                .flatten()
+                .unwrap_or_else(|| {
+                    let b = bearing_rad(f.pos, f.target);
+                    (b, wrap_pi(f.track_rad - b).abs() < tol_rad)
+                });
             self.bearing_tgt_rad[i] = bearing;
-            let err = wrap_pi(f.track_rad - bearing).abs();
-            let r = step_reward(
+            let r = step_reward_on_track(
                 k,
-                err,
+                on_track,
                 self.d_closest_m[i],
                 si.d_min_m,
                 si.d_alert_m,
@@ -266,10 +350,11 @@ impl Env {
             // Each sector's row as it is found, theta included: one test of whether the
             // sector has an intruder, where three passes over the sectors each had one
             // (it goes either way in dense traffic).
-            for (s, &(d, j)) in self.best[i].iter().enumerate() {
+            for (s, &w) in self.best[i].iter().enumerate() {
                 let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
+                let (d, j) = (f64::from_bits((w >> 64) as u64), w as u32);
                 if j == u32::MAX {
-                    write_empty_row(out, sc, s);
+                    out.copy_from_slice(&self.empty_rows[s]);
                     continue;
                 }
                 let g = if noisy {
@@ -332,6 +417,63 @@ mod tests {
             entry_step: 0,
             responding: true,
         }
+    }
+
+    /// Whenever `bearing_fast` answers, it gives `bearing_rad`'s f32 and the reward's
+    /// `on_track` of the exact bearing: random flights, tracks on the bearing (the
+    /// common case of a flight flying direct), within a hair of the tolerance, bearings
+    /// by 0 / 2pi and north / south of the target, and a flight on its target.
+    #[test]
+    fn bearing_fast_agrees_with_bearing_rad() {
+        use std::f64::consts::TAU;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(41);
+        let (mut fast, mut fallback) = (0u32, 0u32);
+        for tol_deg in [1.0, 5.0, 0.01, 179.0] {
+            let tol = f64::to_radians(tol_deg);
+            assert!(bearing_fast_tol_ok(tol));
+            for k in 0..250_000 {
+                let pos = Vec2::new(rng.random_range(-3e5..3e5), rng.random_range(-3e5..3e5));
+                let d = 10f64.powf(rng.random_range(0.0..5.5));
+                let dir = match k % 6 {
+                    0 => 0.0,
+                    1 => std::f64::consts::PI,
+                    _ => rng.random_range(0.0..TAU),
+                } + rng.random_range(-1e-9..1e-9) * f64::from(u8::from(k % 4 == 0));
+                let target = if k % 997 == 0 {
+                    pos
+                } else {
+                    pos + Vec2::from_compass(dir) * d
+                };
+                let exact = bearing_rad(pos, target);
+                let track = match k % 5 {
+                    0 => exact,
+                    1 => crate::units::wrap_2pi(
+                        exact + tol * (1.0 + rng.random_range(-1e-12..1e-12)),
+                    ),
+                    2 => crate::units::wrap_2pi(exact - tol + rng.random_range(-1e-13..1e-13)),
+                    3 => crate::units::wrap_2pi(
+                        exact + std::f64::consts::PI + rng.random_range(-1e-12..1e-12),
+                    ),
+                    _ => rng.random_range(0.0..TAU),
+                };
+                let mut f = at(pos, track);
+                f.target = target;
+                let want_on = wrap_pi(track - exact).abs() < tol;
+                // Away from the wrap at north and the tolerance's edges.
+                let general = k % 6 >= 2 && matches!(k % 5, 0 | 3 | 4) && k % 997 != 0;
+                match bearing_fast(&f, tol) {
+                    Some((b, on)) => {
+                        assert_eq!(b as f32, exact as f32, "{f:?}: {b} vs {exact}");
+                        assert_eq!(on, want_on, "{f:?} tol {tol}");
+                        fast += u32::from(general);
+                    }
+                    None => fallback += u32::from(general),
+                }
+            }
+        }
+        // In general position the exact route is the exception (near f32 midpoints);
+        // on the edges it is the rule.
+        assert!(fallback * 50 < fast, "{fallback} fallbacks, {fast} fast");
     }
 
     #[test]

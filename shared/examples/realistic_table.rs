@@ -12,7 +12,7 @@ use airsep::run_config::RunConfig;
 use airsep::sim::{Env, LosEvent, los};
 
 /// The columns of the table, by `policy::by_name`; `none` first (the DEP reference).
-const POLICIES: [&str; 4] = ["none", "roa", "mvp", "mvp_bs"];
+const POLICIES: [&str; 5] = ["none", "roa", "mvp", "mvp_bs", "mvp_bs_veto"];
 
 #[derive(Default)]
 struct Totals {

@@ -290,13 +290,11 @@ impl RunConfig {
         if !t.residual_keep_bias.is_finite() {
             return bad("residual_keep_bias", "a finite number");
         }
-        if t.residual == crate::policy::residual::Residual::MvpBs
-            && self.sim.dynamics() != crate::config::Dynamics::Bank
-        {
+        if t.residual.flies_commands() && self.sim.dynamics() != crate::config::Dynamics::Bank {
             return bad(
                 "residual",
-                "not \"mvp_bs\" under sim.dynamics = \"instant\": mvp_bs flies continuous \
-                 commands, which need sim.dynamics = \"bank\" (e.g. --preset realistic-25)",
+                "not \"mvp_bs\" or \"mvp_bs_veto\" under sim.dynamics = \"instant\": they fly \
+                 continuous commands, which need sim.dynamics = \"bank\" (e.g. --preset realistic-25)",
             );
         }
         if !(t.residual_correction_cost.is_finite() && t.residual_correction_cost >= 0.0) {

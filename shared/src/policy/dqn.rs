@@ -292,7 +292,7 @@ impl Policy for DqnPolicy {
 
     fn check_config(&self, cfg: &SimConfig) -> Result<(), PolicyError> {
         if self.levers.commands_flown() {
-            return needs_bank("dqn (residual over mvp_bs)", cfg);
+            return needs_bank("dqn (residual over a policy of commands)", cfg);
         }
         Ok(())
     }
@@ -349,6 +349,7 @@ mod lever_tests {
     use crate::eval::evaluate;
     use crate::policy::mvp::MvpPolicy;
     use crate::policy::mvp_bs::MvpBsPolicy;
+    use crate::policy::mvp_bs_veto::MvpBsVetoPolicy;
     use crate::run_config::RunConfig;
     use crate::test_util::{env_with, flight};
 
@@ -403,6 +404,30 @@ mod lever_tests {
         // Instant turns cannot fly commands: refused, as mvp_bs is.
         let e = p.check_config(&SimConfig::default()).unwrap_err();
         assert!(e.to_string().contains("sim.dynamics"), "{e}");
+    }
+
+    #[test]
+    fn a_residual_network_over_mvp_bs_veto_that_always_keeps_flies_its_episodes() {
+        let mut set = crate::preset::overrides("realistic-50").unwrap();
+        set.push("sim.duration_min=10.0".into());
+        let cfg = RunConfig::load(None, &set).unwrap().sim;
+        let dim = cfg.obs_layout.dim();
+        let zero = || Mlp::zeros(&[dim, 16, NUM_ACTIONS]).unwrap();
+        let over = |residual| DqnLevers {
+            residual,
+            ..DqnLevers::default()
+        };
+        let mut p = DqnPolicy::new(zero(), dim)
+            .unwrap()
+            .with_levers(over(Residual::MvpBsVeto));
+        assert!(p.check_config(&cfg).is_ok());
+        let got = evaluate(&cfg, &mut p, 1, 1, |_, _| {}).unwrap();
+        let veto = evaluate(&cfg, &mut MvpBsVetoPolicy::new(), 1, 1, |_, _| {}).unwrap();
+        assert_eq!(got, veto);
+        // In a crowd the veto drops some of mvp_bs's commands: another episode.
+        let bs = evaluate(&cfg, &mut MvpBsPolicy::new(), 1, 1, |_, _| {}).unwrap();
+        assert_ne!(veto, bs);
+        assert!(p.check_config(&SimConfig::default()).is_err());
     }
 
     /// Two flights northbound at 450 kt, the intruder 8 NM to the east: turning right

@@ -1,4 +1,4 @@
-//! The residual policy over MVP (`train.residual = "mvp"` or `"mvp_bs"`, docs/model.md,
+//! The residual policy over MVP (`train.residual = "mvp"`, `"mvp_bs"` or `"mvp_bs_veto"`, docs/model.md,
 //! Levers for dense traffic): the network's action 0 ("keep") stands for "fly the base's
 //! decision for this flight", actions 1-9 override it. The base decides from the same
 //! state with the simulator's own MVP settings (the preset's), exactly as `--policy mvp`
@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use super::Policy;
 use super::mvp::MvpPolicy;
 use super::mvp_bs::MvpBsPolicy;
+use super::mvp_bs_veto::MvpBsVetoPolicy;
 use crate::sim::Env;
 use crate::sim::dynamics::Command;
 
@@ -27,6 +28,10 @@ pub enum Residual {
     /// `sim.dynamics = "bank"`. Appended last: the variant index is the bincode layout.
     #[serde(rename = "mvp_bs")]
     MvpBs,
+    /// Action 0 is `mvp_bs_veto`'s continuous command (`mvp_bs` with its brushes vetoed).
+    /// Needs bank dynamics; appended after `MvpBs` for the same reason.
+    #[serde(rename = "mvp_bs_veto")]
+    MvpBsVeto,
 }
 
 impl Residual {
@@ -36,12 +41,18 @@ impl Residual {
             Residual::None => "none",
             Residual::Mvp => "mvp",
             Residual::MvpBs => "mvp_bs",
+            Residual::MvpBsVeto => "mvp_bs_veto",
         }
     }
 
     /// Whether action 0 means a base's decision (any residual but `none`).
     pub fn is_set(self) -> bool {
         self != Residual::None
+    }
+
+    /// Whether the base flies continuous commands, which need bank dynamics.
+    pub fn flies_commands(self) -> bool {
+        matches!(self, Residual::MvpBs | Residual::MvpBsVeto)
     }
 }
 
@@ -50,6 +61,7 @@ impl Residual {
 enum Base {
     Mvp(MvpPolicy),
     MvpBs(MvpBsPolicy),
+    MvpBsVeto(MvpBsVetoPolicy),
 }
 
 impl Default for Base {
@@ -79,6 +91,7 @@ impl ResidualBase {
             Residual::None => return None,
             Residual::Mvp => Base::Mvp(MvpPolicy::new()),
             Residual::MvpBs => Base::MvpBs(MvpBsPolicy::new()),
+            Residual::MvpBsVeto => Base::MvpBsVeto(MvpBsVetoPolicy::new()),
         };
         Some(Self {
             base,
@@ -88,7 +101,7 @@ impl ResidualBase {
 
     /// Whether the base flies continuous commands (`mvp_bs`) rather than actions.
     pub fn commands_flown(&self) -> bool {
-        matches!(self.base, Base::MvpBs(_))
+        matches!(self.base, Base::MvpBs(_) | Base::MvpBsVeto(_))
     }
 
     /// The base's decision for every flight of `env`'s current state.
@@ -98,6 +111,7 @@ impl ResidualBase {
         match &mut self.base {
             Base::Mvp(p) => p.act(env, &mut self.actions),
             Base::MvpBs(p) => p.act(env, &mut self.actions),
+            Base::MvpBsVeto(p) => p.act(env, &mut self.actions),
         }
     }
 
@@ -106,6 +120,7 @@ impl ResidualBase {
     pub fn command(&self, i: usize, net_action: u8) -> Option<Command> {
         match &self.base {
             Base::MvpBs(p) if net_action == 0 => p.commands().get(i).copied().flatten(),
+            Base::MvpBsVeto(p) if net_action == 0 => p.commands().get(i).copied().flatten(),
             _ => None,
         }
     }
@@ -162,6 +177,8 @@ mod tests {
         assert_eq!(t.r, Residual::Mvp);
         let t: T = toml::from_str("r = \"mvp_bs\"").unwrap();
         assert_eq!((t.r, t.r.name()), (Residual::MvpBs, "mvp_bs"));
+        let t: T = toml::from_str("r = \"mvp_bs_veto\"").unwrap();
+        assert_eq!((t.r, t.r.name()), (Residual::MvpBsVeto, "mvp_bs_veto"));
         assert!(toml::from_str::<T>("r = \"roa\"").is_err());
         assert_eq!(Residual::default().name(), "none");
     }

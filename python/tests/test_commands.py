@@ -75,13 +75,19 @@ def test_vecenv_step_policy_flies_the_episodes_evaluate_flies():
 
 def test_mvp_bs_veto_flies_by_name_and_vetoes_in_a_crowd():
     # Dense continuous traffic, where mvp_bs's resolutions run into third flights.
-    cfg = dict(dynamics="bank", traffic="continuous", density=50.0, duration_min=20.0)
+    cfg = dict(
+        dynamics="bank",
+        traffic="continuous",
+        density=50.0,
+        duration_min=20.0,
+        spawn_separation_nm=10.0,
+    )
     assert "mvp_bs_veto" in airsep.POLICY_NAMES
     mine = airsep.evaluate("mvp_bs_veto", 2, seed=1, **cfg)["metrics"]
     base = airsep.evaluate("mvp_bs", 2, seed=1, **cfg)["metrics"]
     # Same scenarios (same flights), other decisions: the veto dropped some commands.
     assert mine["turns"] != base["turns"]
+    s = airsep.Simulator(**cfg)
+    s.reset(1)
     with pytest.raises(ValueError, match=r"mvp_bs_veto.*continuous"):
-        s = airsep.Simulator(**cfg)
-        s.reset(1)
         s.policy_actions("mvp_bs_veto")

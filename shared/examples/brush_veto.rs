@@ -5,32 +5,21 @@
 //! `cargo run --release -p airsep --example brush_veto -- EPISODES PRESET H1,H2,.. [--set K=V ...]`
 //! (defaults: 100 episodes, realistic-50, horizons 30,60,120 s).
 
+mod common;
+
 use airsep::policy::mvp_bs_veto::MvpBsVetoPolicy;
-use airsep::run_config::RunConfig;
 use airsep::sim::Env;
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    let mut sets = Vec::new();
-    if let Some(k) = args.iter().position(|a| a == "--set") {
-        sets = args.split_off(k)[1..].to_vec();
-    }
-    let episodes: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(100);
-    let preset = args
-        .get(1)
-        .cloned()
-        .unwrap_or_else(|| "realistic-50".into());
+    let args = common::Args::from_env();
+    let episodes = args.episodes(100);
+    let preset = args.get(1, "realistic-50");
     let horizons: Vec<f64> = args
-        .get(2)
-        .map(|s| {
-            s.split(',')
-                .map(|h| h.parse().expect("horizon, s"))
-                .collect()
-        })
-        .unwrap_or_else(|| vec![30.0, 60.0, 120.0]);
-    let mut all = airsep::preset::overrides(&preset).expect("preset");
-    all.extend(sets.iter().cloned());
-    let cfg = RunConfig::load(None, &all).expect("config");
+        .get(2, "30,60,120")
+        .split(',')
+        .map(|h| h.parse().expect("horizon, s"))
+        .collect();
+    let cfg = args.config(&preset);
     let d_min_m = cfg.sim.min_separation_nm * 1852.0;
     println!(
         "{preset}, {episodes} episodes\n| veto horizon (s) | LoS / flight-h | events | severity | arrived / flight | exited / flight | turns / flight-h | commands vetoed |"

@@ -8,9 +8,10 @@
 //! `cargo run --release -p airsep --example los_anatomy -- EPISODES PRESET POLICY [--set K=V ...]`
 //! (defaults: 100 episodes, realistic-25, mvp_bs).
 
+mod common;
+
 use airsep::geometry::{Vec2, cpa};
 use airsep::policy::{Named, Policy, by_name};
-use airsep::run_config::RunConfig;
 use airsep::sim::dynamics::Bank;
 use airsep::sim::{Env, LosEvent};
 
@@ -109,21 +110,11 @@ fn best_miss_m(a: (Vec2, Vec2), b: (Vec2, Vec2), bank: &Bank, v_lim: (f64, f64))
 }
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    let mut sets = Vec::new();
-    if let Some(k) = args.iter().position(|a| a == "--set") {
-        sets = args.split_off(k)[1..].to_vec();
-    }
-    let episodes: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(100);
-    let preset = args
-        .get(1)
-        .cloned()
-        .unwrap_or_else(|| "realistic-25".into());
-    let policy = args.get(2).cloned().unwrap_or_else(|| "mvp_bs".into());
-
-    let mut all = airsep::preset::overrides(&preset).expect("preset");
-    all.extend(sets.iter().cloned());
-    let cfg = RunConfig::load(None, &all).expect("config");
+    let args = common::Args::from_env();
+    let episodes = args.episodes(100);
+    let preset = args.get(1, "realistic-25");
+    let policy = args.get(2, "mvp_bs");
+    let cfg = args.config(&preset);
     let mut env = Env::new(cfg.sim.clone()).expect("config");
     let (dt, d_min) = (env.si().dt_s, env.si().d_min_m);
     let lookahead_s = 300.0;
@@ -188,10 +179,10 @@ fn main() {
     let n = ages.len();
     println!(
         "{policy} at {preset}{}: {n} LoS events in {episodes} episodes, {:.1} flight-hours, {:.3} per flight-hour",
-        if sets.is_empty() {
+        if args.sets().is_empty() {
             String::new()
         } else {
-            format!(" ({})", sets.join(" "))
+            format!(" ({})", args.sets().join(" "))
         },
         hours,
         n as f64 / hours

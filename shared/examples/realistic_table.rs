@@ -7,8 +7,9 @@
 //! `--set`-style overrides after `--set`, e.g. `--set sim.mvp_lookahead_s=120`. Two
 //! threads, one per half of the presets; the rows do not depend on them.
 
+mod common;
+
 use airsep::policy::{Named, Policy, by_name};
-use airsep::run_config::RunConfig;
 use airsep::sim::{Env, LosEvent, los};
 
 /// The columns of the table, by `policy::by_name`; `none` first (the DEP reference).
@@ -46,13 +47,9 @@ fn rule(name: &str) -> Box<dyn Policy + Send + Sync> {
 }
 
 fn main() {
-    let mut args: Vec<String> = std::env::args().skip(1).collect();
-    let mut sets = Vec::new();
-    if let Some(k) = args.iter().position(|a| a == "--set") {
-        sets = args.split_off(k)[1..].to_vec();
-    }
-    let episodes: u64 = args.first().and_then(|s| s.parse().ok()).unwrap_or(100);
-    let mut presets: Vec<String> = args.iter().skip(1).cloned().collect();
+    let args = common::Args::from_env();
+    let episodes = args.episodes(100);
+    let mut presets: Vec<String> = args.rest(1).to_vec();
     if presets.is_empty() {
         for d in [10, 25, 50] {
             for m in ["", "+noise", "+delay"] {
@@ -67,7 +64,7 @@ fn main() {
     let rows: Vec<(usize, String)> = std::thread::scope(|s| {
         let halves: Vec<_> = (0..2)
             .map(|t| {
-                let (presets, sets) = (&presets, &sets);
+                let (presets, args) = (&presets, &args);
                 s.spawn(move || {
                     presets
                         .iter()
@@ -75,7 +72,7 @@ fn main() {
                         .skip(t)
                         .step_by(2)
                         .map(|(k, p)| {
-                            let rows = preset_rows(p, sets, episodes);
+                            let rows = preset_rows(p, args, episodes);
                             eprintln!("{p} done");
                             (k, rows)
                         })
@@ -96,13 +93,11 @@ fn main() {
 }
 
 /// The table rows of one preset, one per policy.
-fn preset_rows(preset: &str, sets: &[String], episodes: u64) -> String {
+fn preset_rows(preset: &str, args: &common::Args, episodes: u64) -> String {
     use std::fmt::Write;
     let mut out = String::new();
     {
-        let mut all = airsep::preset::overrides(preset).expect("preset");
-        all.extend(sets.iter().cloned());
-        let cfg = RunConfig::load(None, &all).expect("config");
+        let cfg = args.config(preset);
         let d_min_m = cfg.sim.min_separation_nm * 1852.0;
         let mut env = Env::new(cfg.sim.clone()).expect("config");
         let names = POLICIES;

@@ -84,6 +84,23 @@ pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
     f64::from_bits(w.to_bits() & !full)
 }
 
+/// Numerator of Cephes' rational atan on [0, 0.66] (`atan2_approx`; the lanes share it).
+pub(crate) const ATAN_P: [f64; 5] = [
+    -0.875_060_860_003_190_4,
+    -16.157_537_187_333_652,
+    -75.008_557_923_147_05,
+    -122.886_668_449_013_61,
+    -64.850_219_049_420_25,
+];
+/// Denominator of Cephes' rational atan on [0, 0.66], its leading 1 implied.
+pub(crate) const ATAN_Q: [f64; 5] = [
+    24.858_464_901_423_062,
+    165.027_009_831_698_85,
+    432.881_060_491_290_27,
+    485.390_399_635_913_7,
+    194.550_657_148_261_4,
+];
+
 /// `atan2(y, x)` from products and two divisions, without branches: Cephes' rational
 /// atan (Moshier) on `min(|x|, |y|) / max(|x|, |y|)`, folded back to the quadrant. Within
 /// 2e-15 rad of libm's for finite arguments not both zero (`atan2_approx_is_close`), NaN
@@ -93,20 +110,6 @@ pub fn bearing_rad(p: Vec2, q: Vec2) -> f64 {
 #[inline]
 pub fn atan2_approx(y: f64, x: f64) -> f64 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
-    const P: [f64; 5] = [
-        -0.875_060_860_003_190_4,
-        -16.157_537_187_333_652,
-        -75.008_557_923_147_05,
-        -122.886_668_449_013_61,
-        -64.850_219_049_420_25,
-    ];
-    const Q: [f64; 5] = [
-        24.858_464_901_423_062,
-        165.027_009_831_698_85,
-        432.881_060_491_290_27,
-        485.390_399_635_913_7,
-        194.550_657_148_261_4,
-    ];
     // Each fold is a product with 0 or 1 (or +-1) rather than a select: the compiler
     // keeps selects of floats as branches, and which way they go is a coin toss here.
     let flag = |b: bool| f64::from(u8::from(b));
@@ -119,8 +122,8 @@ pub fn atan2_approx(y: f64, x: f64) -> f64 {
     let mid = flag(lo > 0.66 * hi);
     let t = (lo - mid * hi) / (hi + mid * lo);
     let z = t * t;
-    let p = (((P[0] * z + P[1]) * z + P[2]) * z + P[3]) * z + P[4];
-    let q = ((((z + Q[0]) * z + Q[1]) * z + Q[2]) * z + Q[3]) * z + Q[4];
+    let p = (((ATAN_P[0] * z + ATAN_P[1]) * z + ATAN_P[2]) * z + ATAN_P[3]) * z + ATAN_P[4];
+    let q = ((((z + ATAN_Q[0]) * z + ATAN_Q[1]) * z + ATAN_Q[2]) * z + ATAN_Q[3]) * z + ATAN_Q[4];
     let a = mid * FRAC_PI_4 + (t + t * z * (p / q));
     let swap = flag(ay > ax);
     let a = swap * FRAC_PI_2 + (1.0 - 2.0 * swap) * a;

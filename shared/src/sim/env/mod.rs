@@ -24,6 +24,7 @@ use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi};
 mod motion;
 use motion::advance;
 mod observe;
+mod rows;
 mod sightings;
 
 pub use super::flight::{Flight, FlightStatus};
@@ -63,6 +64,8 @@ pub struct Env {
     empty_rows: [[f32; SECTOR_FEATURES]; NUM_SECTORS],
     /// Per flight: the bearing to its target as of its last reward, rad.
     bearing_tgt_rad: Vec<f64>,
+    /// This step's filled sector rows, written after the walk over the sectors.
+    filled: Vec<rows::FilledRow>,
     obs: Vec<f32>,
     /// Buffers of the knn layouts' observation pass.
     knn: KnnPass,
@@ -126,6 +129,7 @@ impl Env {
             d_closest_seen_m: Vec::new(),
             empty_rows,
             bearing_tgt_rad: Vec::new(),
+            filled: Vec::new(),
             obs: Vec::new(),
             knn: KnnPass::default(),
             rewards: Vec::new(),

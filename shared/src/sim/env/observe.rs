@@ -4,33 +4,32 @@
 
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
-use crate::obs::{
-    NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_own_rows, write_sector_row,
-};
+use crate::obs::{NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_own_rows};
 use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
+use super::rows::{FilledRow, fill as fill_rows};
 use super::sightings::Sightings;
 use super::{Env, Flight, FlightStatus};
 use crate::sim::spatial::Pair;
 
 /// The relative bearing of a flight seen at `seen` from ownship `own`, rad in (-pi, pi].
 #[inline]
-fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
+pub(super) fn theta_rad(own: &Flight, seen: Vec2) -> f64 {
     wrap_pi(bearing_rad(own.pos, seen) - own.track_rad)
 }
 
 /// How far `theta_fast` may be from `theta_rad`: the two differ by libm's atan2 error
 /// (under 1 ulp), `atan2_approx`'s (under 2e-15, tested) and a few roundings of angles
 /// below 2pi (each under 5e-16), so under 1e-14 rad; this is 100 times that.
-const THETA_TOL_RAD: f64 = 1e-12;
+pub(super) const THETA_TOL_RAD: f64 = 1e-12;
 
 /// `theta_rad(own, seen)` to the observation's precision, without libm's atan2 and its
 /// branches: a value that rounds to the same f32 as `theta_rad`, or `None` where that is
 /// not certain (within `THETA_TOL_RAD` of an f32 rounding boundary or of +-pi, where the
 /// wrap could go either way), and the caller must take `theta_rad`.
 #[inline]
-fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
+pub(super) fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
     use std::f64::consts::{PI, TAU};
     let rel = seen - own.pos;
     let t = atan2_approx(rel.x, rel.y) - own.track_rad;
@@ -333,6 +332,7 @@ impl Env {
             return;
         }
         let sc = &si.scales;
+        self.filled.clear();
         for &id in &self.active_ids {
             let i = id as usize;
             let f = self.flights[i];
@@ -340,43 +340,31 @@ impl Env {
                 (f.vel - velocity(f.speed_mps, f.track_rad)).norm() <= 1e-9 * f.speed_mps,
                 "velocity out of step with track and speed: sectors would be misread"
             );
-            let row = &mut self.obs[i * dim..(i + 1) * dim];
             // A flight that acted has not moved since its reward took the bearing.
             let bearing = if self.acted[i] {
                 self.bearing_tgt_rad[i]
             } else {
                 bearing_rad(f.pos, f.target)
             };
-            // Each sector's row as it is found, theta included: one test of whether the
-            // sector has an intruder, where three passes over the sectors each had one
-            // (it goes either way in dense traffic).
+            // Each filled sector's row is listed, to be written four at a time after
+            // the loop; an empty one copies its filler. One test of whether the sector
+            // has an intruder (it goes either way in dense traffic).
             for (s, &w) in self.best[i].iter().enumerate() {
-                let out = &mut row[s * SECTOR_FEATURES..(s + 1) * SECTOR_FEATURES];
                 let (d, j) = (f64::from_bits((w >> 64) as u64), w as u32);
+                let off = i * dim + s * SECTOR_FEATURES;
                 if j == u32::MAX {
-                    out.copy_from_slice(&self.empty_rows[s]);
+                    self.obs[off..off + SECTOR_FEATURES].copy_from_slice(&self.empty_rows[s]);
                     continue;
                 }
-                let g = if noisy {
-                    self.surveillance.seen(j as usize)
-                } else {
-                    &self.flights[j as usize]
-                };
-                // As the expression a boundary case classifies with gives it, to the f32
-                // the observation holds.
-                let theta = theta_fast(&f, g.pos).unwrap_or_else(|| theta_rad(&f, g.pos));
-                let (rel_pos, rel_vel) = (g.pos - f.pos, g.vel - f.vel);
-                write_sector_row(
-                    out,
-                    sc,
-                    rel_pos,
-                    rel_vel,
-                    theta,
-                    d,
-                    f.speed_mps,
-                    g.speed_mps,
-                );
+                self.filled.push(FilledRow {
+                    d_m: d,
+                    own: id,
+                    intr: j,
+                    off: off as u32,
+                    pad: 0,
+                });
             }
+            let row = &mut self.obs[i * dim..(i + 1) * dim];
             let own = OwnView {
                 pos: f.pos,
                 d_target_m: (f.target - f.pos).norm(),
@@ -392,6 +380,13 @@ impl Env {
             };
             write_own_rows(row, self.layout, sc, &own);
         }
+        let n = self.flights.len();
+        let seen = if noisy {
+            &self.surveillance.seen_all()[..n]
+        } else {
+            &self.flights
+        };
+        fill_rows(&self.flights, seen, sc, &self.filled, &mut self.obs);
     }
 }
 

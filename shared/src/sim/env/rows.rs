@@ -1,0 +1,425 @@
+//! The observation rows of filled sectors, four at a time: at realistic-50 a flight has
+//! about 4.4 of them a step, each an approximate atan2, a closest approach and five f32
+//! conversions, and none depends on another. `observe` lists them as it walks the
+//! sectors; `fill` then writes them through AVX2 lanes (where the CPU has it) doing the
+//! same IEEE operations in the same order as `fill_one`, and hands `fill_one` every lane
+//! whose bits the lanes cannot vouch for (theta near an f32 rounding boundary or +-pi,
+//! as `theta_fast` declines, or a time to closest approach of zero or NaN, where
+//! `f64::max`'s choice between signed zeros is not the lanes' to copy).
+
+use super::observe::{theta_fast, theta_rad};
+use crate::obs::{ObsScales, SECTOR_FEATURES, write_sector_row};
+use crate::sim::flight::Flight;
+
+/// One filled sector's row to write: the ownship, its closest intruder in the sector,
+/// the perceived distance and where the row starts in the observation buffer.
+#[derive(Debug, Clone, Copy)]
+#[repr(C)]
+pub(super) struct FilledRow {
+    /// Perceived distance, m.
+    pub d_m: f64,
+    /// The ownship's index.
+    pub own: u32,
+    /// The intruder's index.
+    pub intr: u32,
+    /// Offset of the row's first feature in the observation buffer.
+    pub off: u32,
+    /// Keeps the stride a whole number of f64s (gathers index by it).
+    pub pad: u32,
+}
+
+/// Writes the row of `r`, `own` in `flights` seeing `r.intr` in `seen`: theta as the
+/// expression a boundary case classifies with gives it, to the f32 the observation holds.
+#[inline]
+fn fill_one(flights: &[Flight], seen: &[Flight], sc: &ObsScales, r: &FilledRow, obs: &mut [f32]) {
+    let (f, g) = (&flights[r.own as usize], &seen[r.intr as usize]);
+    let theta = theta_fast(f, g.pos).unwrap_or_else(|| theta_rad(f, g.pos));
+    let off = r.off as usize;
+    write_sector_row(
+        &mut obs[off..off + SECTOR_FEATURES],
+        sc,
+        g.pos - f.pos,
+        g.vel - f.vel,
+        theta,
+        r.d_m,
+        f.speed_mps,
+        g.speed_mps,
+    );
+}
+
+/// Writes every row of `rows` into `obs` (ownships in `flights`, intruders as perceived
+/// in `seen`), with AVX2 where the CPU has it.
+pub(super) fn fill(
+    flights: &[Flight],
+    seen: &[Flight],
+    sc: &ObsScales,
+    rows: &[FilledRow],
+    obs: &mut [f32],
+) {
+    fill_with(
+        flights,
+        seen,
+        sc,
+        rows,
+        obs,
+        super::sightings::simd_available(),
+    );
+}
+
+/// `fill`, with the AVX2 lanes only if `simd` (tests compare the two).
+pub(super) fn fill_with(
+    flights: &[Flight],
+    seen: &[Flight],
+    sc: &ObsScales,
+    rows: &[FilledRow],
+    obs: &mut [f32],
+    simd: bool,
+) {
+    // The lanes' time to closest approach takes min(t, cap) as a compare, which is
+    // `f64::min` only for a positive cap (the configuration's is 300 s or so).
+    #[cfg(target_arch = "x86_64")]
+    if simd && sc.tcpa_cap_s > 0.0 && !rows.is_empty() {
+        // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass it
+        // so only on such a CPU); the kernel checks every index it gathers by and writes
+        // through bounds-checked slices.
+        unsafe { avx2::fill(flights, seen, sc, rows, obs) };
+        return;
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = simd;
+    for r in rows {
+        fill_one(flights, seen, sc, r, obs);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::*;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
+    use std::mem::{offset_of, size_of};
+
+    use super::{FilledRow, fill_one};
+    use crate::geometry::{ATAN_P, ATAN_Q, Vec2};
+    use crate::obs::{ObsScales, SECTOR_FEATURES};
+    use crate::sim::env::observe::THETA_TOL_RAD;
+    use crate::sim::flight::Flight;
+
+    /// A flight's stride in f64s, and a row's in u32s and f64s (gather indices).
+    const FLIGHT_F64S: usize = size_of::<Flight>() / 8;
+    const ROW_U32S: i32 = (size_of::<FilledRow>() / 4) as i32;
+    const ROW_F64S: i32 = (size_of::<FilledRow>() / 8) as i32;
+    const _: () =
+        assert!(size_of::<Flight>().is_multiple_of(8) && size_of::<FilledRow>().is_multiple_of(8));
+
+    /// Four lanes of one f64 field of `base[idx]` (indices in flight strides), at byte
+    /// offset `off` into each flight.
+    ///
+    /// # Safety
+    /// Every lane of `idx` is below the length of the slice `base` starts, and `off` is
+    /// the offset of an f64 field of `Flight`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn field(base: *const Flight, off: usize, idx: __m128i) -> __m256d {
+        // SAFETY: the caller's bounds; the gather reads base + 8 * idx + off.
+        unsafe { _mm256_i32gather_pd::<8>((base as *const u8).add(off) as *const f64, idx) }
+    }
+
+    /// 1.0 where `mask` is set, 0.0 elsewhere: `atan2_approx`'s flags.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn flag(mask: __m256d) -> __m256d {
+        _mm256_and_pd(mask, _mm256_set1_pd(1.0))
+    }
+
+    /// `geometry::atan2_approx(y, x)` per lane, its operations in its order.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn atan2_approx(y: __m256d, x: __m256d) -> __m256d {
+        let sign = _mm256_set1_pd(-0.0);
+        let (ax, ay) = (_mm256_andnot_pd(sign, x), _mm256_andnot_pd(sign, y));
+        let ax_lt_ay = _mm256_cmp_pd::<_CMP_LT_OQ>(ax, ay);
+        let lo = _mm256_blendv_pd(ay, ax, ax_lt_ay);
+        let hi = _mm256_blendv_pd(ax, ay, ax_lt_ay);
+        let mid = flag(_mm256_cmp_pd::<_CMP_GT_OQ>(
+            lo,
+            _mm256_mul_pd(_mm256_set1_pd(0.66), hi),
+        ));
+        let t = _mm256_div_pd(
+            _mm256_sub_pd(lo, _mm256_mul_pd(mid, hi)),
+            _mm256_add_pd(hi, _mm256_mul_pd(mid, lo)),
+        );
+        let z = _mm256_mul_pd(t, t);
+        let k = _mm256_set1_pd;
+        let mut p = _mm256_add_pd(_mm256_mul_pd(k(ATAN_P[0]), z), k(ATAN_P[1]));
+        for &c in &ATAN_P[2..] {
+            p = _mm256_add_pd(_mm256_mul_pd(p, z), k(c));
+        }
+        let mut q = _mm256_add_pd(z, k(ATAN_Q[0]));
+        for &c in &ATAN_Q[1..] {
+            q = _mm256_add_pd(_mm256_mul_pd(q, z), k(c));
+        }
+        let a = _mm256_add_pd(
+            _mm256_mul_pd(mid, k(FRAC_PI_4)),
+            _mm256_add_pd(t, _mm256_mul_pd(_mm256_mul_pd(t, z), _mm256_div_pd(p, q))),
+        );
+        let fold = |a: __m256d, f: __m256d, angle: f64| {
+            _mm256_add_pd(
+                _mm256_mul_pd(f, k(angle)),
+                _mm256_mul_pd(_mm256_sub_pd(k(1.0), _mm256_mul_pd(k(2.0), f)), a),
+            )
+        };
+        let a = fold(a, flag(_mm256_cmp_pd::<_CMP_GT_OQ>(ay, ax)), FRAC_PI_2);
+        let a = fold(
+            a,
+            flag(_mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_setzero_pd())),
+            PI,
+        );
+        // copysign(a, y)
+        _mm256_or_pd(_mm256_andnot_pd(sign, a), _mm256_and_pd(sign, y))
+    }
+
+    /// Writes `rows` four at a time; lanes the lanes cannot vouch for go to `fill_one`.
+    /// The last chunk's spare lanes repeat its first row and write nothing.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) unsafe fn fill(
+        flights: &[Flight],
+        seen: &[Flight],
+        sc: &ObsScales,
+        rows: &[FilledRow],
+        obs: &mut [f32],
+    ) {
+        let n = flights.len();
+        // Gather indices are i32 in f64 strides; n > 0, or the bounds check against
+        // n - 1 would wrap and let any id through.
+        assert!(n > 0 && n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
+        let k = _mm256_set1_pd;
+        let pos = offset_of!(Flight, pos);
+        let (ox, oy) = (pos + offset_of!(Vec2, x), pos + offset_of!(Vec2, y));
+        let vel = offset_of!(Flight, vel);
+        let (ovx, ovy) = (vel + offset_of!(Vec2, x), vel + offset_of!(Vec2, y));
+        let (osp, otr) = (offset_of!(Flight, speed_mps), offset_of!(Flight, track_rad));
+        let lim = _mm_set1_epi32(n as i32 - 1);
+        let stride = _mm_set1_epi32(FLIGHT_F64S as i32);
+        let step_u32 = _mm_setr_epi32(0, ROW_U32S, 2 * ROW_U32S, 3 * ROW_U32S);
+        let step_f64 = _mm_setr_epi32(0, ROW_F64S, 2 * ROW_F64S, 3 * ROW_F64S);
+        let lanes = _mm_setr_epi32(0, 1, 2, 3);
+        let (fb, gb) = (flights.as_ptr(), seen.as_ptr());
+        let zero = _mm256_setzero_pd();
+        let v_span = sc.v_max_mps - sc.v_min_mps;
+        for c in (0..rows.len()).step_by(4) {
+            let live_n = (rows.len() - c).min(4);
+            let live = _mm_cmpgt_epi32(_mm_set1_epi32(live_n as i32), lanes);
+            let (su, sf) = (_mm_and_si128(step_u32, live), _mm_and_si128(step_f64, live));
+            // SAFETY: the live lanes gather rows[c..c + live_n], the others rows[c]; the
+            // flight gathers follow the bounds check below.
+            let (d, f, g) = unsafe {
+                let rb = rows.as_ptr().add(c) as *const u8;
+                let own =
+                    _mm_i32gather_epi32::<4>(rb.add(offset_of!(FilledRow, own)) as *const i32, su);
+                let intr =
+                    _mm_i32gather_epi32::<4>(rb.add(offset_of!(FilledRow, intr)) as *const i32, su);
+                let d =
+                    _mm256_i32gather_pd::<8>(rb.add(offset_of!(FilledRow, d_m)) as *const f64, sf);
+                // Unsigned max against n - 1: every id below n, or a panic before a read.
+                let top = _mm_max_epu32(_mm_max_epu32(own, intr), lim);
+                assert!(
+                    _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
+                    "row of a flight out of range"
+                );
+                let (xf, xg) = (_mm_mullo_epi32(own, stride), _mm_mullo_epi32(intr, stride));
+                let f = [
+                    field(fb, ox, xf),
+                    field(fb, oy, xf),
+                    field(fb, ovx, xf),
+                    field(fb, ovy, xf),
+                    field(fb, osp, xf),
+                    field(fb, otr, xf),
+                ];
+                let g = [
+                    field(gb, ox, xg),
+                    field(gb, oy, xg),
+                    field(gb, ovx, xg),
+                    field(gb, ovy, xg),
+                    field(gb, osp, xg),
+                ];
+                (d, f, g)
+            };
+            let (rx, ry) = (_mm256_sub_pd(g[0], f[0]), _mm256_sub_pd(g[1], f[1]));
+            // theta_fast: the approximate bearing less the track, wrapped by a product.
+            let t = _mm256_sub_pd(atan2_approx(rx, ry), f[5]);
+            let wrap = flag(_mm256_cmp_pd::<_CMP_LE_OQ>(t, k(-PI)));
+            let t = _mm256_add_pd(t, _mm256_mul_pd(k(TAU), wrap));
+            let same = _mm_cmpeq_ps(
+                _mm256_cvtpd_ps(_mm256_sub_pd(t, k(THETA_TOL_RAD))),
+                _mm256_cvtpd_ps(_mm256_add_pd(t, k(THETA_TOL_RAD))),
+            );
+            let abs_t = _mm256_andnot_pd(k(-0.0), t);
+            let inside = _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LT_OQ>(abs_t, k(PI - 1e-9)),
+                _mm256_and_pd(
+                    _mm256_cmp_pd::<_CMP_LE_OQ>(zero, f[5]),
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(f[5], k(TAU)),
+                ),
+            );
+            // geometry::cpa on the relative velocity.
+            let (wx, wy) = (_mm256_sub_pd(g[2], f[2]), _mm256_sub_pd(g[3], f[3]));
+            let w2 = _mm256_add_pd(_mm256_mul_pd(wx, wx), _mm256_mul_pd(wy, wy));
+            let dot = _mm256_add_pd(_mm256_mul_pd(rx, wx), _mm256_mul_pd(ry, wy));
+            let x = _mm256_div_pd(_mm256_xor_pd(dot, k(-0.0)), w2);
+            let tiny = _mm256_cmp_pd::<_CMP_LT_OQ>(w2, k(1e-6));
+            let pos_x = _mm256_cmp_pd::<_CMP_GT_OQ>(x, zero);
+            let neg_x = _mm256_cmp_pd::<_CMP_LT_OQ>(x, zero);
+            // max(x, 0) for a nonzero x; +0 in formation.
+            let tc = _mm256_andnot_pd(tiny, _mm256_and_pd(pos_x, x));
+            let cap = k(sc.tcpa_cap_s);
+            let tc = _mm256_blendv_pd(cap, tc, _mm256_cmp_pd::<_CMP_LT_OQ>(tc, cap));
+            let ex = _mm256_add_pd(rx, _mm256_mul_pd(wx, tc));
+            let ey = _mm256_add_pd(ry, _mm256_mul_pd(wy, tc));
+            let d_cpa = _mm256_sqrt_pd(_mm256_add_pd(_mm256_mul_pd(ex, ex), _mm256_mul_pd(ey, ey)));
+            let ok_t = _mm256_or_pd(tiny, _mm256_or_pd(pos_x, neg_x));
+            let ok = _mm256_movemask_pd(_mm256_and_pd(inside, ok_t)) & _mm_movemask_ps(same);
+            let v_r = _mm256_div_pd(
+                _mm256_sub_pd(k(sc.v_max_mps), _mm256_sub_pd(f[4], g[4])),
+                k(v_span),
+            );
+            let feats = [
+                _mm256_cvtpd_ps(_mm256_div_pd(d_cpa, k(sc.d_min_m))),
+                _mm256_cvtpd_ps(_mm256_div_pd(tc, k(60.0))),
+                _mm256_cvtpd_ps(t),
+                _mm256_cvtpd_ps(_mm256_div_pd(d, k(sc.d_min_m))),
+                _mm256_cvtpd_ps(v_r),
+            ];
+            let mut lanes_out = [[0f32; 4]; SECTOR_FEATURES];
+            for (o, &v) in lanes_out.iter_mut().zip(&feats) {
+                // SAFETY: `o` holds four f32s.
+                unsafe { _mm_storeu_ps(o.as_mut_ptr(), v) };
+            }
+            for (l, r) in rows[c..c + live_n].iter().enumerate() {
+                if ok & (1 << l) == 0 {
+                    fill_one(flights, seen, sc, r, obs);
+                    continue;
+                }
+                let off = r.off as usize;
+                let out = &mut obs[off..off + SECTOR_FEATURES];
+                for (o, v) in out.iter_mut().zip(&lanes_out) {
+                    *o = v[l];
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::{Vec2, velocity};
+    use crate::sim::flight::FlightStatus;
+    use rand::{Rng, SeedableRng};
+    use std::f64::consts::{FRAC_PI_2, PI, TAU};
+
+    fn flight(pos: Vec2, track_rad: f64, speed: f64) -> Flight {
+        Flight {
+            pos,
+            vel: velocity(speed, track_rad),
+            speed_mps: speed,
+            track_rad,
+            target: Vec2::default(),
+            status: FlightStatus::Active,
+            flown_m: 0.0,
+            planned_m: 0.0,
+            cmd_track_rad: track_rad,
+            cmd_speed_mps: speed,
+            entry_step: 0,
+            responding: true,
+        }
+    }
+
+    /// The AVX2 lanes write `fill_one`'s rows bit for bit: random traffic, and intruders
+    /// dead ahead or astern (theta by 0 and +-pi), along the axes, on top of the ownship
+    /// (atan2 of zero), in formation (no relative velocity), crossing square to the offset
+    /// (a time to closest approach of -0) and closing fast (past the cap), tracks at 0 and
+    /// just under 2pi, with and without noise and for row counts that leave spare lanes.
+    #[test]
+    fn simd_rows_match_scalar() {
+        if !super::super::sightings::simd_available() {
+            eprintln!("no AVX2 on this CPU: the scalar route is the only one");
+            return;
+        }
+        let sc = ObsScales {
+            d_min_m: 9260.0,
+            d_det_m: 74080.0,
+            v_min_mps: 100.0,
+            v_max_mps: 260.0,
+            tcpa_cap_s: 300.0,
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
+        for round in 0..3000 {
+            let n = rng.random_range(1..40usize);
+            let mut flights: Vec<Flight> = (0..n)
+                .map(|_| {
+                    let p = Vec2::new(rng.random_range(-1e5..1e5), rng.random_range(-1e5..1e5));
+                    let track = match rng.random_range(0..6) {
+                        0 => 0.0,
+                        1 => TAU.next_down(),
+                        _ => rng.random_range(0.0..TAU),
+                    };
+                    flight(p, track, rng.random_range(100.0..260.0))
+                })
+                .collect();
+            for k in 1..n {
+                let o = flights[k - 1];
+                let d = 10f64.powf(rng.random_range(0.0..5.0));
+                match rng.random_range(0..9) {
+                    0 => flights[k].pos = o.pos + Vec2::from_compass(o.track_rad) * d,
+                    1 => flights[k].pos = o.pos + Vec2::from_compass(o.track_rad + PI) * d,
+                    2 => {
+                        let axis = FRAC_PI_2 * f64::from(rng.random_range(0..4u8));
+                        flights[k].pos = o.pos + Vec2::from_compass(axis) * d;
+                    }
+                    3 => flights[k].pos = o.pos,
+                    4 => flights[k].vel = o.vel,
+                    5 => {
+                        // Offset along x, relative velocity along y: a dot product of 0.
+                        flights[k].pos = o.pos + Vec2::new(d, 0.0);
+                        flights[k].vel = o.vel + Vec2::new(0.0, rng.random_range(-50.0..50.0));
+                    }
+                    6 => flights[k].vel = o.vel * -1.0,
+                    _ => {}
+                }
+            }
+            let noisy = round % 2 == 1;
+            let seen: Vec<Flight> = flights
+                .iter()
+                .map(|f| {
+                    let e = Vec2::new(rng.random_range(-500.0..500.0), 0.0);
+                    Flight {
+                        pos: f.pos + e * f64::from(u8::from(noisy)),
+                        ..*f
+                    }
+                })
+                .collect();
+            let m = rng.random_range(0..30usize);
+            let rows: Vec<FilledRow> = (0..m)
+                .map(|k| {
+                    let (own, intr) = (rng.random_range(0..n), rng.random_range(0..n));
+                    FilledRow {
+                        d_m: (seen[intr].pos - flights[own].pos).norm(),
+                        own: own as u32,
+                        intr: intr as u32,
+                        off: (k * SECTOR_FEATURES) as u32,
+                        pad: 0,
+                    }
+                })
+                .collect();
+            let mut a = vec![f32::NAN; m * SECTOR_FEATURES];
+            let mut b = a.clone();
+            fill_with(&flights, &seen, &sc, &rows, &mut a, true);
+            fill_with(&flights, &seen, &sc, &rows, &mut b, false);
+            let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&a), bits(&b), "round {round}");
+        }
+    }
+}

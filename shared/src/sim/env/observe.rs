@@ -99,14 +99,14 @@ const fn winner(d: f64, id: u32) -> Winner {
 /// A sector with no intruder: infinitely far, id `u32::MAX`.
 pub(super) const NO_WINNER: Winner = winner(f64::INFINITY, u32::MAX);
 
-/// Ownship `fo` perceiving flight `other` at `seen` (perceived distance `d_seen`) in
+/// Ownship `fo` perceiving flight `other` at `seen[other]` (perceived distance `d_seen`) in
 /// `sector` (`Sightings`' answer, `DECLINED` near a boundary): its closest perceived
 /// distance (kept apart only under surveillance noise, `NOISY`: without it the perceived
 /// distance is the true one) and, per sector, its closest intruder.
 #[inline(always)]
 fn see<const NOISY: bool>(
     fo: &Flight,
-    seen: &Flight,
+    seen: &[Flight],
     (other, d_seen, sector): (usize, f64, u32),
     slots: &mut [Winner; NUM_SECTORS],
     d_seen_min: &mut f64,
@@ -118,7 +118,7 @@ fn see<const NOISY: bool>(
     let sector = if (sector as usize) < NUM_SECTORS {
         sector as usize
     } else {
-        sector_of(theta_rad(fo, seen.pos))
+        sector_of(theta_rad(fo, seen[other].pos))
     };
     debug_assert!(d_seen >= 0.0 && d_seen.is_sign_positive(), "{d_seen}");
     // Ties broken by id so the grid's pair order cannot change the result; always
@@ -163,6 +163,10 @@ impl PairScan<'_> {
             sightings,
         } = self;
         let n = flights.len();
+        // Every per-flight slice cut to exactly n: one bounds check of i and one of j
+        // then covers all their reads (the compiler knows the lengths are equal).
+        let (seen, d_closest) = (&seen[..n], &mut d_closest[..n]);
+        let (d_seen_min, best) = (&mut d_seen_min[..n], &mut best[..n]);
         let mut min_sep_m = f64::INFINITY;
         let m = if SECTORS { pairs.len() } else { 0 };
         let (sec_i, sec_j) = (&sightings.sec_i[..m], &sightings.sec_j[..m]);
@@ -184,17 +188,19 @@ impl PairScan<'_> {
             }
             if SECTORS {
                 let (di, dj) = if NOISY { (ds_i[k], ds_j[k]) } else { (d, d) };
+                // The intruder's perceived state is read only on a boundary
+                // (`DECLINED`): `see` takes the slice, not an eager index.
                 let (fi, fj) = (&flights[i], &flights[j]);
                 see::<NOISY>(
                     fi,
-                    &seen[j],
+                    seen,
                     (j, di, sec_i[k]),
                     &mut best[i],
                     &mut d_seen_min[i],
                 );
                 see::<NOISY>(
                     fj,
-                    &seen[i],
+                    seen,
                     (i, dj, sec_j[k]),
                     &mut best[j],
                     &mut d_seen_min[j],
@@ -349,22 +355,28 @@ impl Env {
             // Each filled sector's row is listed, to be written four at a time after
             // the loop; an empty one copies its filler. One test of whether the sector
             // has an intruder (it goes either way in dense traffic).
-            for (s, &w) in self.best[i].iter().enumerate() {
+            // Cut once: the sectors' chunks then need no bounds checks of their own.
+            let row = &mut self.obs[i * dim..(i + 1) * dim];
+            let sectors = row[..NUM_SECTORS * SECTOR_FEATURES].chunks_exact_mut(SECTOR_FEATURES);
+            for (s, ((&w, out), empty)) in self.best[i]
+                .iter()
+                .zip(sectors)
+                .zip(&self.empty_rows)
+                .enumerate()
+            {
                 let (d, j) = (f64::from_bits((w >> 64) as u64), w as u32);
-                let off = i * dim + s * SECTOR_FEATURES;
                 if j == u32::MAX {
-                    self.obs[off..off + SECTOR_FEATURES].copy_from_slice(&self.empty_rows[s]);
+                    out.copy_from_slice(empty);
                     continue;
                 }
                 self.filled.push(FilledRow {
                     d_m: d,
                     own: id,
                     intr: j,
-                    off: off as u32,
+                    off: (i * dim + s * SECTOR_FEATURES) as u32,
                     pad: 0,
                 });
             }
-            let row = &mut self.obs[i * dim..(i + 1) * dim];
             let own = OwnView {
                 pos: f.pos,
                 d_target_m: (f.target - f.pos).norm(),

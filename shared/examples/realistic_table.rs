@@ -6,6 +6,8 @@
 //! (defaults: 100 episodes; realistic-10/25/50, each plain, +noise and +delay). Extra
 //! `--set`-style overrides after `--set`, e.g. `--set sim.mvp_lookahead_s=120`. Two
 //! threads, one per half of the presets; the rows do not depend on them.
+//! `AIRSEP_TABLE_POLICIES=mvp_bs_veto` flies only those (and `none`, which DEP is
+//! measured against), to add a policy's rows to the table without flying the others again.
 
 mod common;
 
@@ -100,7 +102,13 @@ fn preset_rows(preset: &str, args: &common::Args, episodes: u64) -> String {
         let cfg = args.config(preset);
         let d_min_m = cfg.sim.min_separation_nm * 1852.0;
         let mut env = Env::new(cfg.sim.clone()).expect("config");
-        let names = POLICIES;
+        let chosen = std::env::var("AIRSEP_TABLE_POLICIES").ok();
+        let names: Vec<&str> = match &chosen {
+            Some(list) => std::iter::once("none")
+                .chain(list.split(',').filter(|n| *n != "none"))
+                .collect(),
+            None => POLICIES.to_vec(),
+        };
         let mut policies: Vec<_> = names.iter().map(|n| rule(n)).collect();
         let mut totals: Vec<Totals> = names.iter().map(|_| Totals::default()).collect();
         for e in 0..episodes {

@@ -2,11 +2,31 @@
 //! flights placed in NM, degrees and knots.
 
 use crate::config::SimConfig;
-use crate::geometry::Vec2;
+use crate::geometry::{Vec2, velocity};
 use crate::metrics::EpisodeMetrics;
 use crate::policy::Policy;
+use crate::sim::flight::{Flight, FlightStatus};
 use crate::sim::{Airspace, Env, FlightInit, Scenario};
 use crate::units::{M_PER_NM, kt_to_mps};
+
+/// An active flight at `pos` (m) flying `track_rad` at `speed` m/s, commanded to keep it:
+/// the state the observation and sighting kernels' tests feed in.
+pub fn active_flight(pos: Vec2, track_rad: f64, speed: f64) -> Flight {
+    Flight {
+        pos,
+        vel: velocity(speed, track_rad),
+        speed_mps: speed,
+        track_rad,
+        target: Vec2::default(),
+        status: FlightStatus::Active,
+        flown_m: 0.0,
+        planned_m: 0.0,
+        cmd_track_rad: track_rad,
+        cmd_speed_mps: speed,
+        entry_step: 0,
+        responding: true,
+    }
+}
 
 /// A point in NM.
 pub fn nm(x: f64, y: f64) -> Vec2 {

@@ -23,6 +23,8 @@ use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi};
 
 mod motion;
 use motion::advance;
+#[cfg(target_arch = "x86_64")]
+mod lanes;
 mod observe;
 mod rows;
 mod sightings;

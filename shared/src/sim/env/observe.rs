@@ -405,25 +405,11 @@ impl Env {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::velocity;
     use rand::{Rng, SeedableRng};
 
     /// A flight at `pos` on `track_rad`, the rest irrelevant to theta.
     fn at(pos: Vec2, track_rad: f64) -> Flight {
-        Flight {
-            pos,
-            vel: velocity(230.0, track_rad),
-            speed_mps: 230.0,
-            track_rad,
-            target: Vec2::default(),
-            status: FlightStatus::Active,
-            flown_m: 0.0,
-            planned_m: 0.0,
-            cmd_track_rad: track_rad,
-            cmd_speed_mps: 230.0,
-            entry_step: 0,
-            responding: true,
-        }
+        crate::test_util::active_flight(pos, track_rad, 230.0)
     }
 
     /// Whenever `bearing_fast` answers, it gives `bearing_rad`'s f32 and the reward's

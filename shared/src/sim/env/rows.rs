@@ -98,31 +98,17 @@ mod avx2 {
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
     use std::mem::{offset_of, size_of};
 
+    use super::super::lanes::{FLIGHT_F64S, field};
     use super::{FilledRow, fill_one};
     use crate::geometry::{ATAN_P, ATAN_Q, Vec2};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
 
-    /// A flight's stride in f64s, and a row's in u32s and f64s (gather indices).
-    const FLIGHT_F64S: usize = size_of::<Flight>() / 8;
+    /// A row's stride in u32s and f64s (gather indices).
     const ROW_U32S: i32 = (size_of::<FilledRow>() / 4) as i32;
     const ROW_F64S: i32 = (size_of::<FilledRow>() / 8) as i32;
-    const _: () =
-        assert!(size_of::<Flight>().is_multiple_of(8) && size_of::<FilledRow>().is_multiple_of(8));
-
-    /// Four lanes of one f64 field of `base[idx]` (indices in flight strides), at byte
-    /// offset `off` into each flight.
-    ///
-    /// # Safety
-    /// Every lane of `idx` is below the length of the slice `base` starts, and `off` is
-    /// the offset of an f64 field of `Flight`.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    unsafe fn field(base: *const Flight, off: usize, idx: __m128i) -> __m256d {
-        // SAFETY: the caller's bounds; the gather reads base + 8 * idx + off.
-        unsafe { _mm256_i32gather_pd::<8>((base as *const u8).add(off) as *const f64, idx) }
-    }
+    const _: () = assert!(size_of::<FilledRow>().is_multiple_of(8));
 
     /// 1.0 where `mask` is set, 0.0 elsewhere: `atan2_approx`'s flags.
     #[target_feature(enable = "avx2")]
@@ -315,27 +301,11 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Vec2, velocity};
-    use crate::sim::flight::FlightStatus;
+    use crate::geometry::Vec2;
     use rand::{Rng, SeedableRng};
     use std::f64::consts::{FRAC_PI_2, PI, TAU};
 
-    fn flight(pos: Vec2, track_rad: f64, speed: f64) -> Flight {
-        Flight {
-            pos,
-            vel: velocity(speed, track_rad),
-            speed_mps: speed,
-            track_rad,
-            target: Vec2::default(),
-            status: FlightStatus::Active,
-            flown_m: 0.0,
-            planned_m: 0.0,
-            cmd_track_rad: track_rad,
-            cmd_speed_mps: speed,
-            entry_step: 0,
-            responding: true,
-        }
-    }
+    use crate::test_util::active_flight as flight;
 
     /// The AVX2 lanes write `fill_one`'s rows bit for bit: random traffic, and intruders
     /// dead ahead or astern (theta by 0 and +-pi), along the axes, on top of the ownship

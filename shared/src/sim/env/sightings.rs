@@ -104,31 +104,17 @@ mod avx2 {
     use std::arch::x86_64::*;
     use std::mem::{offset_of, size_of};
 
+    use super::super::lanes::{FLIGHT_F64S, field};
     use super::{DECLINED, Sightings};
     use crate::geometry::Vec2;
     use crate::obs::{OFFSET_MARGIN, boundary_sin_cos};
     use crate::sim::flight::Flight;
     use crate::sim::spatial::Pair;
 
-    /// A flight's stride in f64s, and a pair's in u32s and f64s (gather indices).
-    const FLIGHT_F64S: usize = size_of::<Flight>() / 8;
+    /// A pair's stride in u32s and f64s (gather indices).
     const PAIR_U32S: i32 = (size_of::<Pair>() / 4) as i32;
     const PAIR_F64S: i32 = (size_of::<Pair>() / 8) as i32;
-    const _: () =
-        assert!(size_of::<Flight>().is_multiple_of(8) && size_of::<Pair>().is_multiple_of(8));
-
-    /// Four lanes of one field of `base[idx]` (indices in flight strides), read at byte
-    /// offset `off` into each flight.
-    ///
-    /// # Safety
-    /// Every lane of `idx` is below the length of the slice `base` starts, and `off` is
-    /// the offset of an f64 field of `Flight`.
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    unsafe fn field(base: *const Flight, off: usize, idx: __m128i) -> __m256d {
-        // SAFETY: the caller's bounds; the gather reads base + 8 * idx + off.
-        unsafe { _mm256_i32gather_pd::<8>((base as *const u8).add(off) as *const f64, idx) }
-    }
+    const _: () = assert!(size_of::<Pair>().is_multiple_of(8));
 
     /// Lanes where `a > b` (false for NaN, as the scalar comparison).
     #[target_feature(enable = "avx2")]
@@ -293,26 +279,10 @@ mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geometry::{Vec2, velocity};
-    use crate::sim::flight::FlightStatus;
+    use crate::geometry::Vec2;
     use rand::{Rng, SeedableRng};
 
-    fn flight(pos: Vec2, track_rad: f64, speed: f64) -> Flight {
-        Flight {
-            pos,
-            vel: velocity(speed, track_rad),
-            speed_mps: speed,
-            track_rad,
-            target: Vec2::default(),
-            status: FlightStatus::Active,
-            flown_m: 0.0,
-            planned_m: 0.0,
-            cmd_track_rad: track_rad,
-            cmd_speed_mps: speed,
-            entry_step: 0,
-            responding: true,
-        }
-    }
+    use crate::test_util::active_flight as flight;
 
     /// The AVX2 lanes give the scalar route's sectors and perceived distances bit for bit,
     /// on random traffic with offsets placed on and near the sector boundaries, with and

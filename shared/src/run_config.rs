@@ -65,7 +65,8 @@ pub struct TrainConfig {
     pub los_entry_penalty: f64,
     /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
     /// `los` (exit, and no action that creates a loss of separation within
-    /// `shield_horizon_s` that keeping would not). `exit_shield = true` with
+    /// `shield_horizon_s` that keeping would not), or `los_base` (as `los`, judging a
+    /// correction against the residual base's decision). `exit_shield = true` with
     /// `shield = "none"` means `exit`.
     pub shield: crate::policy::shield::ShieldMode,
     /// Look-ahead of the LoS shield, s (default 60).

@@ -10,6 +10,7 @@ use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by};
 use super::{Command, NUM_ACTIONS, Policy, PolicyError};
 use crate::acting::explore::greedy;
 use crate::config::SimConfig;
+use crate::geometry::{Vec2, velocity};
 use crate::nn::{Mlp, MlpWorkspace, NnError};
 use crate::sim::Env;
 
@@ -48,7 +49,9 @@ impl DqnLevers {
     /// A short description for logs, e.g. `residual=mvp shield=los/60s`.
     pub fn describe(&self) -> String {
         let shield = match self.shield {
-            ShieldMode::Los => format!("los/{}s", self.shield_horizon_s),
+            ShieldMode::Los | ShieldMode::LosBase => {
+                format!("{}/{}s", self.shield.name(), self.shield_horizon_s)
+            }
             s => s.name().to_string(),
         };
         format!("residual={} shield={shield}", self.residual.name())
@@ -71,7 +74,7 @@ impl LeverState {
         Self {
             levers,
             base: ResidualBase::of(levers.residual),
-            los: (levers.shield == ShieldMode::Los)
+            los: matches!(levers.shield, ShieldMode::Los | ShieldMode::LosBase)
                 .then(|| LosShield::new(levers.shield_horizon_s)),
         }
     }
@@ -109,6 +112,19 @@ impl LeverState {
         self.base.as_ref().is_some_and(ResidualBase::commands_flown)
     }
 
+    /// The velocity flight `i` flies straight on under the residual base's decision (the
+    /// command in force without a base), m/s: what `los_base` judges corrections against.
+    fn base_velocity(&self, env: &Env, i: usize, l: &LosShield) -> Vec2 {
+        match (&self.base, self.command(i, 0)) {
+            (Some(_), Some(c)) => {
+                let (track, speed) = c.applied(&env.si().steps());
+                velocity(speed, track)
+            }
+            (Some(b), None) if !b.commands_flown() => l.velocity_after(env, i, b.base(i)),
+            _ => l.velocity_after(env, i, 0),
+        }
+    }
+
     /// The network action flight `i` takes behind the shield when the network prefers
     /// `preferred` and values the actions at `q`: `preferred` if the shield lets it
     /// through, else (residual: MVP's action first) the best-valued one it lets
@@ -134,6 +150,15 @@ impl LeverState {
                             && match (&self.los, shield) {
                                 (Some(l), ShieldMode::Los) => {
                                     !l.creates_los(env, i, self.flown(i, a))
+                                }
+                                (Some(l), ShieldMode::LosBase) => {
+                                    a == 0
+                                        || !l.creates_los_against(
+                                            env,
+                                            i,
+                                            self.flown(i, a),
+                                            self.base_velocity(env, i, l),
+                                        )
                                 }
                                 _ => true,
                             }
@@ -486,6 +511,53 @@ mod lever_tests {
         });
         short.prepare(&env);
         assert_eq!(short.shielded(&env, 0, 4, &q_ranking(&[4])), 4);
+    }
+
+    #[test]
+    fn los_base_judges_corrections_against_the_bases_command() {
+        // Head-on at 450 kt, 14 NM apart: keeping loses separation within 60 s, and
+        // mvp_bs's resolution (flown straight on) does not.
+        use crate::config::Dynamics;
+        use crate::sim::Scenario;
+        let cfg = SimConfig {
+            dynamics: Some(Dynamics::Bank),
+            mvp_lookahead_s: Some(300.0),
+            mvp_rpz_nm: Some(5.0),
+            mvp_margin: Some(1.2),
+            mvp_hold_until_cpa: Some(true),
+            ..SimConfig::with_flights(2)
+        };
+        let mut env = Env::new(cfg).unwrap();
+        env.reset_to(&Scenario::new(
+            crate::test_util::big_square(),
+            vec![
+                flight(0.0, 0.0, 0.0, 450.0),
+                flight(0.0, 14.0, 180.0, 450.0),
+            ],
+        ));
+        let levers = |shield| DqnLevers {
+            residual: Residual::MvpBs,
+            shield,
+            ..DqnLevers::default()
+        };
+        let (mut los, mut base) = (
+            LeverState::new(levers(ShieldMode::Los)),
+            LeverState::new(levers(ShieldMode::LosBase)),
+        );
+        los.prepare(&env);
+        base.prepare(&env);
+        assert!(base.command(0, 0).is_some(), "mvp_bs resolves the pair");
+        // "Faster" stays head-on. Keeping loses too, so `los` lets it through; the
+        // base's resolution does not, so `los_base` falls back on the base (action 0).
+        let faster = q_ranking(&[8]);
+        assert_eq!(los.shielded(&env, 0, 8, &faster), 8);
+        assert_eq!(base.shielded(&env, 0, 8, &faster), 0);
+        // A correction that clears the intruder as the base does passes both.
+        assert_eq!(base.shielded(&env, 0, 4, &q_ranking(&[4])), 4);
+        assert_eq!(
+            DqnLevers::describe(base.levers()),
+            "residual=mvp_bs shield=los_base/60s"
+        );
     }
 
     #[test]

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::roa::{Neighbours, action_outcome};
 use super::{NUM_ACTIONS, Policy};
-use crate::geometry::{cpa, velocity};
+use crate::geometry::{Vec2, cpa, velocity};
 use crate::sim::Env;
 use crate::sim::shield::keep_inside;
 
@@ -31,6 +31,12 @@ pub enum ShieldMode {
     /// The exit shield plus the LoS shield ([`LosShield`]): no action that leaves the
     /// sector, nor one that creates a loss of separation keeping would not.
     Los,
+    /// As `Los`, but a correction is judged against the residual base's decision rather
+    /// than the command in force: no correction may lose separation where the base would
+    /// not (without a residual, the same as `Los`). Appended: the variant index is the
+    /// bincode layout of model files.
+    #[serde(rename = "los_base")]
+    LosBase,
 }
 
 impl ShieldMode {
@@ -40,6 +46,7 @@ impl ShieldMode {
             ShieldMode::None => "none",
             ShieldMode::Exit => "exit",
             ShieldMode::Los => "los",
+            ShieldMode::LosBase => "los_base",
         }
     }
 }
@@ -77,19 +84,26 @@ impl LosShield {
         if a == 0 {
             return false;
         }
+        self.creates_los_against(env, i, a, self.velocity_after(env, i, 0))
+    }
+
+    /// The velocity flight `i` flies straight on after simulator action `a`, m/s.
+    pub fn velocity_after(&self, env: &Env, i: usize, a: u8) -> Vec2 {
+        let (track, speed) = action_outcome(&env.flights()[i], a, env.si());
+        velocity(speed, track)
+    }
+
+    /// Whether simulator action `a` of flight `i` creates a loss of separation within
+    /// the horizon that flying `v_ref` (m/s) straight on would not.
+    pub fn creates_los_against(&self, env: &Env, i: usize, a: u8, v_ref: Vec2) -> bool {
         let f = &env.flights()[i];
-        let si = env.si();
-        let vel_after = |a: u8| {
-            let (track, speed) = action_outcome(f, a, si);
-            velocity(speed, track)
-        };
-        let (v_a, v_keep) = (vel_after(a), vel_after(0));
+        let v_a = self.velocity_after(env, i, a);
         let seen = env.seen_flights();
-        let loses = |r, w| cpa(r, w, self.horizon_s).d_m < si.d_min_m;
+        let loses = |r, w| cpa(r, w, self.horizon_s).d_m < env.si().d_min_m;
         self.nb.of(i).iter().any(|&j| {
             let g = &seen[j as usize];
             let r = g.pos - f.pos;
-            loses(r, g.vel - v_a) && !loses(r, g.vel - v_keep)
+            loses(r, g.vel - v_a) && !loses(r, g.vel - v_ref)
         })
     }
 }

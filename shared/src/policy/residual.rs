@@ -56,6 +56,16 @@ impl Residual {
     }
 }
 
+/// The base's decisions for one simulator, refreshed every step: what a residual
+/// network's action 0 maps to. MVP keeps per-flight state (it holds a resolution until
+/// CPA), so it must see every step of the episode, whichever action the network then takes.
+#[derive(Debug, Clone)]
+pub struct ResidualBase {
+    residual: Residual,
+    base: Base,
+    actions: Vec<u8>,
+}
+
 /// The policy a residual network's action 0 stands for.
 #[derive(Debug, Clone)]
 enum Base {
@@ -64,19 +74,28 @@ enum Base {
     MvpBsVeto(MvpBsVetoPolicy),
 }
 
-impl Default for Base {
-    fn default() -> Self {
-        Base::Mvp(MvpPolicy::new())
+impl Base {
+    fn policy(&mut self) -> &mut dyn Policy {
+        match self {
+            Base::Mvp(p) => p,
+            Base::MvpBs(p) => p,
+            Base::MvpBsVeto(p) => p,
+        }
+    }
+
+    fn commands(&self) -> &[Option<Command>] {
+        match self {
+            Base::Mvp(p) => p.commands(),
+            Base::MvpBs(p) => p.commands(),
+            Base::MvpBsVeto(p) => p.commands(),
+        }
     }
 }
 
-/// The base's decisions for one simulator, refreshed every step: what a residual
-/// network's action 0 maps to. MVP keeps per-flight state (it holds a resolution until
-/// CPA), so it must see every step of the episode, whichever action the network then takes.
-#[derive(Debug, Clone, Default)]
-pub struct ResidualBase {
-    base: Base,
-    actions: Vec<u8>,
+impl Default for ResidualBase {
+    fn default() -> Self {
+        Self::of(Residual::Mvp).expect("mvp is a residual")
+    }
 }
 
 impl ResidualBase {
@@ -94,6 +113,7 @@ impl ResidualBase {
             Residual::MvpBsVeto => Base::MvpBsVeto(MvpBsVetoPolicy::new()),
         };
         Some(Self {
+            residual,
             base,
             actions: Vec::new(),
         })
@@ -101,28 +121,23 @@ impl ResidualBase {
 
     /// Whether the base flies continuous commands (`mvp_bs`) rather than actions.
     pub fn commands_flown(&self) -> bool {
-        matches!(self.base, Base::MvpBs(_) | Base::MvpBsVeto(_))
+        self.residual.flies_commands()
     }
 
     /// The base's decision for every flight of `env`'s current state.
     pub fn update(&mut self, env: &Env) {
         self.actions.clear();
         self.actions.resize(env.flights().len(), 0);
-        match &mut self.base {
-            Base::Mvp(p) => p.act(env, &mut self.actions),
-            Base::MvpBs(p) => p.act(env, &mut self.actions),
-            Base::MvpBsVeto(p) => p.act(env, &mut self.actions),
-        }
+        self.base.policy().act(env, &mut self.actions);
     }
 
     /// The continuous command flight `i` flies when the network picks `net_action`: the
     /// base's (if it gave one) for action 0 over `mvp_bs`, else none.
     pub fn command(&self, i: usize, net_action: u8) -> Option<Command> {
-        match &self.base {
-            Base::MvpBs(p) if net_action == 0 => p.commands().get(i).copied().flatten(),
-            Base::MvpBsVeto(p) if net_action == 0 => p.commands().get(i).copied().flatten(),
-            _ => None,
+        if net_action != 0 {
+            return None;
         }
+        self.base.commands().get(i).copied().flatten()
     }
 
     /// MVP's action for flight `i` at the last update.

@@ -208,4 +208,12 @@ fn dqn_under_a_realistic_preset_flies_the_model_shipped_for_it() {
         err.contains("airsep-dqn-realistic-10.bin") && err.contains("realistic-25"),
         "{err}"
     );
+    // realistic-50 has its own model, and flies it without a note.
+    let shipped50 = ws.join("models/airsep-dqn-realistic-50.bin");
+    let (own50, err50) = fly("realistic-50", None, "own50.json");
+    let (named50, _) = fly("realistic-50", Some(&shipped50), "named50.json");
+    let (r25_at_50, _) = fly("realistic-50", Some(&shipped25), "r25at50.json");
+    assert_eq!(own50["metrics"], named50["metrics"]);
+    assert_ne!(own50["metrics"], r25_at_50["metrics"]);
+    assert!(!err50.contains("note: no model"), "{err50}");
 }

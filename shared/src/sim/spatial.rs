@@ -122,6 +122,10 @@ fn push<const AVX2: bool>(
     push_within(out, me, ids, xs, ys, r2);
 }
 
+/// Cells of at most this many flights go through the lanes' block kernels, which load
+/// the cell once for all the flights tested against it.
+const BLOCK_MAX: usize = 8;
+
 /// Keeps the pairs between the flights at `a..b` of the cell-sorted arrays `sorted`
 /// (ids, x, y) and those of cell `n` (its range in `start`) within `r2`.
 #[inline(always)]
@@ -138,8 +142,40 @@ fn cell_against_cell<const AVX2: bool>(
         return;
     }
     let (ni, nx, ny) = (&ids[na..nb], &xs[na..nb], &ys[na..nb]);
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 && nb - na <= BLOCK_MAX {
+        let mine = (&ids[a..b], &xs[a..b], &ys[a..b]);
+        // SAFETY: `AVX2` is true only in the search `NeighbourGrid::search` runs where
+        // `spatial_lanes::available` found the features.
+        out.len = unsafe {
+            spatial_lanes::cell_against_cell(&mut out.buf[..], out.len, mine, (ni, nx, ny), r2)
+        };
+        return;
+    }
     for ((&i, &x), &y) in ids[a..b].iter().zip(&xs[a..b]).zip(&ys[a..b]) {
         push::<AVX2>(out, (i, x, y), ni, nx, ny, r2);
+    }
+}
+
+/// Keeps the pairs among the flights at `a..b` of the cell-sorted arrays (one cell),
+/// each with those after it, within `r2`.
+#[inline(always)]
+fn own_cell<const AVX2: bool>(
+    out: &mut Found,
+    (ids, xs, ys): (&[u32], &[f64], &[f64]),
+    (a, b): (usize, usize),
+    r2: f64,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 && b - a <= BLOCK_MAX {
+        let cell = (&ids[a..b], &xs[a..b], &ys[a..b]);
+        // SAFETY: as in `cell_against_cell`.
+        out.len = unsafe { spatial_lanes::own_cell(&mut out.buf[..], out.len, cell, r2) };
+        return;
+    }
+    for k in a..b {
+        let me = (ids[k], xs[k], ys[k]);
+        push::<AVX2>(out, me, &ids[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
     }
 }
 
@@ -167,7 +203,7 @@ impl NeighbourGrid {
         };
         #[cfg(target_arch = "x86_64")]
         if simd {
-            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2.
+            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2 and POPCNT.
             unsafe { self.search_avx2(pos, ids, radius_m, &mut found) };
         } else {
             self.search::<false>(pos, ids, radius_m, &mut found);
@@ -184,9 +220,9 @@ impl NeighbourGrid {
     /// `search` with its candidate test on AVX2 lanes.
     ///
     /// # Safety
-    /// The CPU has AVX2.
+    /// The CPU has AVX2 and POPCNT.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,popcnt")]
     unsafe fn search_avx2(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Found) {
         self.search::<true>(pos, ids, radius_m, out);
     }
@@ -214,52 +250,67 @@ impl NeighbourGrid {
             }
             return;
         }
+        let n = ids.len();
         let (mut lo_x, mut lo_y, mut hi_x, mut hi_y) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
         for &i in ids {
             let p = pos[i as usize];
-            lo_x = lo_x.min(p.x);
-            lo_y = lo_y.min(p.y);
-            hi_x = hi_x.max(p.x);
-            hi_y = hi_y.max(p.y);
+            // `f64::min` and `max` without their NaN handling (the bounds start finite,
+            // and a NaN coordinate fails the compare as `min` ignores it), as `minsd`
+            // and `maxsd` compute them: the same bounds, in fewer instructions a flight.
+            lo_x = if p.x < lo_x { p.x } else { lo_x };
+            lo_y = if p.y < lo_y { p.y } else { lo_y };
+            hi_x = if p.x > hi_x { p.x } else { hi_x };
+            hi_y = if p.y > hi_y { p.y } else { hi_y };
         }
         let gx = (((hi_x - lo_x) / radius_m) as usize + 1).max(1);
         let gy = (((hi_y - lo_y) / radius_m) as usize + 1).max(1);
         let cells = gx * gy;
+        // The quotients are at least 0 (or NaN): through i64 they truncate to the same
+        // cell as straight to usize (both saturate and clamp to the last cell, NaN goes
+        // to 0), with a shorter conversion.
         let cell = |p: Vec2| {
-            let cx = (((p.x - lo_x) / radius_m) as usize).min(gx - 1);
-            let cy = (((p.y - lo_y) / radius_m) as usize).min(gy - 1);
-            (cx, cy)
+            let cx = ((((p.x - lo_x) / radius_m) as i64) as usize).min(gx - 1);
+            let cy = ((((p.y - lo_y) / radius_m) as i64) as usize).min(gy - 1);
+            cy * gx + cx
         };
-        // Counting sort of the flights by cell (stable: ascending ids within a cell).
+        // Counting sort of the flights by cell (stable: ascending ids within a cell),
+        // through slices cut to length once: no reloads of the vectors, few bounds checks.
         self.cell_start.clear();
         self.cell_start.resize(cells + 1, 0);
         self.cell_of.clear();
-        for &i in ids {
-            let (cx, cy) = cell(pos[i as usize]);
-            let c = (cy * gx + cx) as u32;
-            self.cell_of.push(c);
-            self.cell_start[c as usize + 1] += 1;
+        self.cell_of.resize(n, 0);
+        let counts = &mut self.cell_start[..cells + 1];
+        for (c_of, &i) in self.cell_of.iter_mut().zip(ids) {
+            let c = cell(pos[i as usize]);
+            *c_of = c as u32;
+            counts[c + 1] += 1;
         }
         let mut total = 0;
-        for s in &mut self.cell_start {
+        for s in counts.iter_mut() {
             total += *s;
             *s = total;
         }
         self.sorted.clear();
-        self.sorted.resize(ids.len(), 0);
+        self.sorted.resize(n, 0);
         self.sorted_x.clear();
-        self.sorted_x.resize(ids.len(), 0.0);
+        self.sorted_x.resize(n, 0.0);
         self.sorted_y.clear();
-        self.sorted_y.resize(ids.len(), 0.0);
+        self.sorted_y.resize(n, 0.0);
         self.fill.clear();
         self.fill.extend_from_slice(&self.cell_start);
-        for (k, &i) in ids.iter().enumerate() {
-            let c = self.cell_of[k] as usize;
-            let slot = self.fill[c] as usize;
-            self.sorted[slot] = i;
-            self.sorted_x[slot] = pos[i as usize].x;
-            self.sorted_y[slot] = pos[i as usize].y;
-            self.fill[c] += 1;
+        let fill = &mut self.fill[..cells + 1];
+        let (sorted, sorted_x, sorted_y) = (
+            &mut self.sorted[..n],
+            &mut self.sorted_x[..n],
+            &mut self.sorted_y[..n],
+        );
+        for (&c, &i) in self.cell_of.iter().zip(ids) {
+            let p = pos[i as usize];
+            let slot = fill[c as usize] as usize;
+            sorted[slot] = i;
+            sorted_x[slot] = p.x;
+            sorted_y[slot] = p.y;
+            fill[c as usize] += 1;
         }
         // Each pair once: same cell (k < l), then the four forward neighbours in the
         // order (1, 0), (-1, 1), (0, 1), (1, 1). Empty cells are skipped before any
@@ -290,10 +341,7 @@ impl NeighbourGrid {
                     0
                 };
                 out.room((b - a) * (b - a + (east + north) as usize));
-                for k in a..b {
-                    let me = (ids_s[k], xs[k], ys[k]);
-                    push::<AVX2>(out, me, &ids_s[k + 1..b], &xs[k + 1..b], &ys[k + 1..b], r2);
-                }
+                own_cell::<AVX2>(out, sorted, (a, b), r2);
                 if right {
                     cell_against_cell::<AVX2>(out, sorted, start, (a, b), c + 1, r2);
                 }
@@ -351,7 +399,8 @@ mod tests {
 
     /// The AVX2 candidate test finds the same pairs, in the same order, with the same
     /// distance bits as the scalar one: grid and brute force, radii that put flights
-    /// exactly on the circle, and coincident flights.
+    /// exactly on the circle, coincident flights, and dense cells (the block kernels
+    /// and their fallback past eight flights a cell).
     #[test]
     fn lanes_give_the_scalar_pairs_bit_for_bit() {
         if !spatial_lanes::available() {
@@ -361,7 +410,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let (mut a, mut b) = (NeighbourGrid::default(), NeighbourGrid::default());
         let (mut got, mut want) = (Vec::new(), Vec::new());
-        for round in 0..300 {
+        for round in 0..600 {
             let n = rng.random_range(1..120usize);
             let side = rng.random_range(1e4..4e5);
             let mut pos: Vec<Vec2> = (0..n)
@@ -381,6 +430,19 @@ mod tests {
             } else {
                 rng.random_range(1e3..6e4)
             };
+            // Dense rounds: a few radii across, so that cells hold from one flight to
+            // well past the block kernels' eight (their fallback), some coincident.
+            if round % 3 == 1 {
+                let span = radius * rng.random_range(1.0..4.0);
+                for p in &mut pos {
+                    *p = Vec2::new(p.x / side * span, p.y / side * span);
+                }
+                for k in 1..n {
+                    if rng.random_range(0..8) == 0 {
+                        pos[k] = pos[k - 1];
+                    }
+                }
+            }
             a.pairs_within_lanes(&pos, &ids, radius, &mut got, true);
             b.pairs_within_lanes(&pos, &ids, radius, &mut want, false);
             let key = |v: &[Pair]| {

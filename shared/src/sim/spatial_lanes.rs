@@ -8,32 +8,93 @@ use std::arch::x86_64::*;
 use super::spatial::Pair;
 
 /// Per mask of kept lanes, the 32-bit lane indices that move the kept 64-bit lanes to the
-/// front in order (the rest repeat lane 0, and are written past the pairs kept).
+/// front in order (the rest repeat lane 0, and are written past the pairs kept), and
+/// that in the order (0, 2, 1, 3): one unpack of the ids and distances so moved then
+/// gives the pairs (ids, distance) of slots 0 and 1, the other those of slots 2 and 3.
 #[cfg(target_arch = "x86_64")]
 static KEEP: [[u32; 8]; 16] = {
     let mut t = [[0u32; 8]; 16];
     let mut m = 0;
     while m < 16 {
-        let (mut k, mut l) = (0, 0);
+        let (mut order, mut k, mut l) = ([0u32; 4], 0, 0);
         while l < 4 {
             if m & (1 << l) != 0 {
-                t[m][2 * k] = 2 * l as u32;
-                t[m][2 * k + 1] = 2 * l as u32 + 1;
+                order[k] = l as u32;
                 k += 1;
             }
             l += 1;
         }
-        while k < 4 {
-            t[m][2 * k + 1] = 1;
-            k += 1;
+        let mut slot = 0;
+        while slot < 4 {
+            let q = order[[0, 2, 1, 3][slot]];
+            t[m][2 * slot] = 2 * q;
+            t[m][2 * slot + 1] = 2 * q + 1;
+            slot += 1;
         }
         m += 1;
     }
     t
 };
 
+/// The 32-bit lane indices that spread four ids over the halves of four 64-bit lanes.
+#[cfg(target_arch = "x86_64")]
+static SPREAD: [u32; 8] = [0, 0, 1, 1, 2, 2, 3, 3];
+
 /// Below this many candidates the scalar test is cheaper than the lanes' setup.
 pub(super) const MIN_LANES: usize = 3;
+
+/// Each candidate of `jid` spread over the two halves of its 64-bit lane (`SPREAD`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn spread(jid: __m128i) -> __m256i {
+    // SAFETY: SPREAD is eight u32s.
+    let idx = unsafe { _mm256_loadu_si256(SPREAD.as_ptr() as *const __m256i) };
+    _mm256_permutevar8x32_epi32(_mm256_castsi128_si256(jid), idx)
+}
+
+/// Writes the pairs of `vi` (the flight's id in all eight 32-bit lanes) and the four
+/// candidates `jid2` (`spread`) at squared distances `d2` at `out[2 * len..]` (f64 units),
+/// moving the lanes of `bits` (those kept) to the front in order; returns the length
+/// advanced past them.
+///
+/// # Safety
+/// The CPU has AVX2 and POPCNT; `out` has room for four pairs at `len`; `bits` < 16.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[inline]
+unsafe fn keep(
+    out: *mut f64,
+    len: usize,
+    vi: __m256i,
+    jid2: __m256i,
+    d2: __m256d,
+    bits: usize,
+) -> usize {
+    // Lower id in the low half (Pair::i), higher in the high one (Pair::j).
+    let ids =
+        _mm256_blend_epi32::<0b1010_1010>(_mm256_min_epu32(vi, jid2), _mm256_max_epu32(vi, jid2));
+    // The kept candidates moved to the front, in order, then written as pairs (ids, d2)
+    // all four at once; the length advances past the kept ones only.
+    // SAFETY: `bits` < 16 indexes KEEP; the caller's room for the two stores.
+    unsafe {
+        let perm = _mm256_loadu_si256(KEEP.get_unchecked(bits).as_ptr() as *const __m256i);
+        let ids = _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(ids, perm));
+        let d2 = _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(d2), perm));
+        _mm256_storeu_pd(out.add(2 * len), _mm256_unpacklo_pd(ids, d2));
+        _mm256_storeu_pd(out.add(2 * len + 4), _mm256_unpackhi_pd(ids, d2));
+    }
+    len + bits.count_ones() as usize
+}
+
+/// `(xj - x)^2 + (yj - y)^2` per lane: the scalar loop's subtractions, squares and sum.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn dist2(jx: __m256d, jy: __m256d, x: __m256d, y: __m256d) -> __m256d {
+    let (dx, dy) = (_mm256_sub_pd(jx, x), _mm256_sub_pd(jy, y));
+    _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy))
+}
 
 /// `spatial::push_within` on four lanes: writes the pair of `i` (at `x`, `y`) and each
 /// flight of `ids` (at `xs`, `ys`) at `buf[len..]`, advancing `len` past those within
@@ -41,9 +102,9 @@ pub(super) const MIN_LANES: usize = 3;
 /// (masked from the advance), so `buf` needs room for `ids.len()` rounded up to four.
 ///
 /// # Safety
-/// The CPU has AVX2.
+/// The CPU has AVX2 and POPCNT.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,popcnt")]
 #[inline]
 pub(super) unsafe fn push_within(
     buf: &mut [Pair],
@@ -55,7 +116,7 @@ pub(super) unsafe fn push_within(
     let n = ids.len();
     assert!(xs.len() == n && ys.len() == n && len + n.next_multiple_of(4) <= buf.len());
     let (vx, vy, vr2) = (_mm256_set1_pd(x), _mm256_set1_pd(y), _mm256_set1_pd(r2));
-    let vi = _mm_set1_epi32(i as i32);
+    let vi = _mm256_set1_epi32(i as i32);
     let lanes = _mm_setr_epi32(0, 1, 2, 3);
     let out = buf.as_mut_ptr() as *mut f64;
     for c in (0..n).step_by(4) {
@@ -64,35 +125,193 @@ pub(super) unsafe fn push_within(
         let m32 = _mm_cmpgt_epi32(_mm_set1_epi32((n - c) as i32), lanes);
         let m64 = _mm256_cvtepi32_epi64(m32);
         // SAFETY: the masks cover only lanes below n - c, inside the three slices; the
-        // two 32-byte stores land at buf[len..len + 4], inside `buf` because len has
-        // advanced at most c from its start and the assert holds (repr(C) Pair: i, j as
-        // the first eight bytes, d_m the next); `bits` is below 16.
+        // stores land at buf[len..len + 4], inside `buf` because len has advanced at
+        // most c from its start and the assert holds (repr(C) Pair: i, j as the first
+        // eight bytes, d_m the next); `bits` is below 16.
         unsafe {
             let jid = _mm_maskload_epi32(ids.as_ptr().add(c) as *const i32, m32);
             let jx = _mm256_maskload_pd(xs.as_ptr().add(c), m64);
             let jy = _mm256_maskload_pd(ys.as_ptr().add(c), m64);
-            let (dx, dy) = (_mm256_sub_pd(jx, vx), _mm256_sub_pd(jy, vy));
-            let d2 = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            let d2 = dist2(jx, jy, vx, vy);
             let within = _mm256_and_pd(
                 _mm256_cmp_pd::<_CMP_LE_OQ>(d2, vr2),
                 _mm256_castsi256_pd(m64),
             );
             let bits = _mm256_movemask_pd(within) as usize;
-            let (lo, hi) = (_mm_min_epu32(vi, jid), _mm_max_epu32(vi, jid));
-            let ids01 = _mm_unpacklo_epi32(lo, hi);
-            let ids23 = _mm_unpackhi_epi32(lo, hi);
-            let ids = _mm256_set_m128i(ids23, ids01);
-            // The kept candidates moved to the front, in order, then written as pairs
-            // (ids, d2) all four at once; the length advances past the kept ones only.
-            let perm = _mm256_loadu_si256(KEEP[bits].as_ptr() as *const __m256i);
-            let ids = _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(ids, perm));
-            let d2 =
-                _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(d2), perm));
-            let a = _mm256_unpacklo_pd(ids, d2);
-            let b = _mm256_unpackhi_pd(ids, d2);
-            _mm256_storeu_pd(out.add(2 * len), _mm256_permute2f128_pd::<0x20>(a, b));
-            _mm256_storeu_pd(out.add(2 * len + 4), _mm256_permute2f128_pd::<0x31>(a, b));
-            len += bits.count_ones() as usize;
+            len = keep(out, len, vi, spread(jid), d2, bits);
+        }
+    }
+    len
+}
+
+/// Up to `4 * N` flights of one cell in lanes, loaded once for all the flights they are
+/// tested against; lanes past the cell's end hold NaN coordinates, which no compare keeps.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+struct Lanes<const N: usize> {
+    /// The ids, `spread`.
+    ids: [__m256i; N],
+    x: [__m256d; N],
+    y: [__m256d; N],
+}
+
+#[cfg(target_arch = "x86_64")]
+impl<const N: usize> Lanes<N> {
+    /// The flights `ids` (at `xs`, `ys`), at most `4 * N` of them.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    unsafe fn load((ids, xs, ys): (&[u32], &[f64], &[f64])) -> Self {
+        let n = ids.len();
+        assert!(n <= 4 * N && xs.len() == n && ys.len() == n);
+        let lanes = _mm_setr_epi32(0, 1, 2, 3);
+        let nan = _mm256_set1_pd(f64::NAN);
+        let mut l = Lanes {
+            ids: [_mm256_setzero_si256(); N],
+            x: [nan; N],
+            y: [nan; N],
+        };
+        for c in 0..N {
+            let left = n.saturating_sub(4 * c) as i32;
+            let m32 = _mm_cmpgt_epi32(_mm_set1_epi32(left), lanes);
+            let m64 = _mm256_cvtepi32_epi64(m32);
+            let off = (4 * c).min(n);
+            // SAFETY: the masks cover only lanes below n - 4c, inside the slices.
+            unsafe {
+                l.ids[c] = spread(_mm_maskload_epi32(ids.as_ptr().add(off) as *const i32, m32));
+                let (mx, my) = (
+                    _mm256_maskload_pd(xs.as_ptr().add(off), m64),
+                    _mm256_maskload_pd(ys.as_ptr().add(off), m64),
+                );
+                l.x[c] = _mm256_blendv_pd(nan, mx, _mm256_castsi256_pd(m64));
+                l.y[c] = _mm256_blendv_pd(nan, my, _mm256_castsi256_pd(m64));
+            }
+        }
+        l
+    }
+}
+
+/// The pairs of every flight of `mine` with every flight of the cell `theirs` (at most
+/// eight), within `r2`, in the order of `spatial::cell_against_cell` (each of `mine`, its
+/// candidates in cell order), written at `buf[len..]`; returns the new length. `buf`
+/// needs room for the candidates plus four.
+///
+/// # Safety
+/// The CPU has AVX2 and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[inline]
+pub(super) unsafe fn cell_against_cell(
+    buf: &mut [Pair],
+    len: usize,
+    mine: (&[u32], &[f64], &[f64]),
+    theirs: (&[u32], &[f64], &[f64]),
+    r2: f64,
+) -> usize {
+    let n = theirs.0.len();
+    assert!(n <= 8 && mine.1.len() == mine.0.len() && mine.2.len() == mine.0.len());
+    assert!(len + mine.0.len() * n + 4 <= buf.len());
+    // SAFETY: the CPU has AVX2 and POPCNT (the caller's); room asserted above.
+    unsafe {
+        if n <= 4 {
+            against::<1>(buf, len, mine, Lanes::load(theirs), r2)
+        } else {
+            against::<2>(buf, len, mine, Lanes::load(theirs), r2)
+        }
+    }
+}
+
+/// `cell_against_cell` with the other cell's flights in lanes.
+///
+/// # Safety
+/// The CPU has AVX2 and POPCNT; `buf` has room for every candidate plus four at `len`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[inline]
+unsafe fn against<const N: usize>(
+    buf: &mut [Pair],
+    mut len: usize,
+    (ids, xs, ys): (&[u32], &[f64], &[f64]),
+    theirs: Lanes<N>,
+    r2: f64,
+) -> usize {
+    let vr2 = _mm256_set1_pd(r2);
+    let out = buf.as_mut_ptr() as *mut f64;
+    for ((&i, &x), &y) in ids.iter().zip(xs).zip(ys) {
+        let (vx, vy, vi) = (
+            _mm256_set1_pd(x),
+            _mm256_set1_pd(y),
+            _mm256_set1_epi32(i as i32),
+        );
+        for c in 0..N {
+            let d2 = dist2(theirs.x[c], theirs.y[c], vx, vy);
+            let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(d2, vr2)) as usize;
+            // SAFETY: len has advanced at most over the candidates before this chunk,
+            // of which at least one more is real: the four slots are in the room.
+            len = unsafe { keep(out, len, vi, theirs.ids[c], d2, bits) };
+        }
+    }
+    len
+}
+
+/// The pairs among the flights of one cell (at most eight), each with those after it,
+/// within `r2`, in the order of the scalar loop, written at `buf[len..]`; returns the new
+/// length. `buf` needs room for the candidates plus four.
+///
+/// # Safety
+/// The CPU has AVX2 and POPCNT.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[inline]
+pub(super) unsafe fn own_cell(
+    buf: &mut [Pair],
+    len: usize,
+    cell: (&[u32], &[f64], &[f64]),
+    r2: f64,
+) -> usize {
+    let n = cell.0.len();
+    assert!(n <= 8 && len + n * n / 2 + 4 <= buf.len());
+    // SAFETY: the CPU has AVX2 and POPCNT (the caller's); room asserted above.
+    unsafe {
+        if n <= 4 {
+            among::<1>(buf, len, cell, Lanes::load(cell), r2)
+        } else {
+            among::<2>(buf, len, cell, Lanes::load(cell), r2)
+        }
+    }
+}
+
+/// `own_cell` with the cell's flights in lanes: flight k keeps lanes above k only.
+///
+/// # Safety
+/// The CPU has AVX2 and POPCNT; `buf` has room for every candidate plus four at `len`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+#[inline]
+unsafe fn among<const N: usize>(
+    buf: &mut [Pair],
+    mut len: usize,
+    (ids, xs, ys): (&[u32], &[f64], &[f64]),
+    cell: Lanes<N>,
+    r2: f64,
+) -> usize {
+    let vr2 = _mm256_set1_pd(r2);
+    let out = buf.as_mut_ptr() as *mut f64;
+    let n = ids.len();
+    for k in 0..n.saturating_sub(1) {
+        let (vx, vy) = (_mm256_set1_pd(xs[k]), _mm256_set1_pd(ys[k]));
+        let vi = _mm256_set1_epi32(ids[k] as i32);
+        // Chunks whose lanes are all at or below k have no candidate of k's.
+        for c in (k + 1) / 4..N {
+            let d2 = dist2(cell.x[c], cell.y[c], vx, vy);
+            let bits = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(d2, vr2)) as usize;
+            // Lane l of chunk c is flight 4c + l: keep those after k.
+            let after = (0xFusize << (k + 1).saturating_sub(4 * c).min(4)) & 0xF;
+            // SAFETY: every chunk read holds a candidate of k's, so len has advanced at
+            // most over the candidates before it: the four slots are in the room.
+            len = unsafe { keep(out, len, vi, cell.ids[c], d2, bits & after) };
         }
     }
     len
@@ -102,7 +321,7 @@ pub(super) unsafe fn push_within(
 pub(super) fn available() -> bool {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2")
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("popcnt")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {

@@ -64,9 +64,22 @@ impl Found<'_> {
         }
     }
 
-    /// The pairs found, with their distances, into `out`.
-    fn finish(self, out: &mut Vec<Pair>) {
+    /// The pairs found, with their distances, into `out`; on AVX2 lanes if `simd`.
+    fn finish(self, out: &mut Vec<Pair>, simd: bool) {
         out.clear();
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            out.reserve(self.len);
+            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2; the kernel
+            // writes the first `self.len` slots of the spare capacity (reserved above),
+            // so they are initialised when the length covers them.
+            unsafe {
+                spatial_lanes::sqrt_distances(&self.buf[..self.len], out.spare_capacity_mut());
+                out.set_len(self.len);
+            }
+            return;
+        }
+        let _ = simd;
         out.extend(self.buf[..self.len].iter().map(|p| Pair {
             d_m: p.d_m.sqrt(),
             ..*p
@@ -213,7 +226,7 @@ impl NeighbourGrid {
             let _ = simd;
             self.search::<false>(pos, ids, radius_m, &mut found);
         }
-        found.finish(out);
+        found.finish(out, simd);
         self.found = buf;
     }
 

@@ -4,7 +4,7 @@
 
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
 use crate::obs::knn::{KnnScene, KnnShape};
-use crate::obs::{NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, sector_of, write_own_rows};
+use crate::obs::{NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, write_own_rows};
 use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
@@ -99,31 +99,15 @@ const fn winner(d: f64, id: u32) -> Winner {
 /// A sector with no intruder: infinitely far, id `u32::MAX`.
 pub(super) const NO_WINNER: Winner = winner(f64::INFINITY, u32::MAX);
 
-/// Ownship `fo` perceiving flight `other` at `seen[other]` (perceived distance `d_seen`) in
-/// `sector` (`Sightings`' answer, `DECLINED` near a boundary): its closest perceived
-/// distance (kept apart only under surveillance noise, `NOISY`: without it the perceived
-/// distance is the true one) and, per sector, its closest intruder.
+/// A flight perceiving flight `other` at perceived distance `d_seen`, in the sector of
+/// winner slot `slot` (every sighting's: `Sightings` settled the declined ones) of the
+/// flights' winners `slots`, flat: per sector, its closest intruder.
 #[inline(always)]
-fn see<const NOISY: bool>(
-    fo: &Flight,
-    seen: &[Flight],
-    (other, d_seen, sector): (usize, f64, u32),
-    slots: &mut [Winner; NUM_SECTORS],
-    d_seen_min: &mut f64,
-) {
-    if NOISY {
-        lower(d_seen_min, d_seen);
-    }
-    // The products' sector; atan2 only on a boundary.
-    let sector = if (sector as usize) < NUM_SECTORS {
-        sector as usize
-    } else {
-        sector_of(theta_rad(fo, seen[other].pos))
-    };
+fn see(slots: &mut [Winner], (other, d_seen, slot): (usize, f64, u32)) {
     debug_assert!(d_seen >= 0.0 && d_seen.is_sign_positive(), "{d_seen}");
     // Ties broken by id so the grid's pair order cannot change the result; always
     // stored, a minimum rather than a branch that goes either way in dense traffic.
-    let slot = &mut slots[sector];
+    let slot = &mut slots[slot as usize];
     *slot = (*slot).min(winner(d_seen, other as u32));
 }
 
@@ -131,9 +115,6 @@ fn see<const NOISY: bool>(
 /// the loop keeps their bases in registers and the compiler drops most bounds checks
 /// (in dense traffic it runs ~7 times per flight and step).
 struct PairScan<'a> {
-    flights: &'a [Flight],
-    /// The flights as perceived (`flights` itself without noise).
-    seen: &'a [Flight],
     d_closest: &'a mut [f64],
     d_seen_min: &'a mut [f64],
     best: &'a mut [[Winner; NUM_SECTORS]],
@@ -148,66 +129,66 @@ impl PairScan<'_> {
     /// Every pair's separation, conflict and, for a sector layout (`SECTORS`), sightings
     /// both ways; the smallest separation, m. `NOISY` is whether surveillance noise is on.
     /// The knn layouts read the pairs themselves: they never used the sector winners.
+    /// Two passes over the pairs, separations then sightings: each keeps its few bases
+    /// and running values in registers, where one loop doing both spilled and reloaded
+    /// them every pair. What each writes depends only on its own pass's order.
     fn run<const NOISY: bool, const SECTORS: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
-        // Locals, not fields behind `self`: a store through one slice could otherwise,
-        // as far as the compiler knows, move the others, and it reloads them every pair.
-        let PairScan {
-            flights,
-            seen,
-            d_closest,
-            d_seen_min,
-            best,
-            conflict_pairs,
-            conflict_d,
-            ever_in_conflict,
-            sightings,
-        } = self;
-        let n = flights.len();
-        // Every per-flight slice cut to exactly n: one bounds check of i and one of j
-        // then covers all their reads (the compiler knows the lengths are equal).
-        let (seen, d_closest) = (&seen[..n], &mut d_closest[..n]);
-        let (d_seen_min, best) = (&mut d_seen_min[..n], &mut best[..n]);
+        let min_sep_m = self.separations(pairs, d_min_m);
+        if SECTORS {
+            self.sightings::<NOISY>(pairs);
+        }
+        min_sep_m
+    }
+
+    /// Each pair's separation into the flights' closest distances, and its conflict (in
+    /// pair order); the smallest separation, m.
+    fn separations(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
+        let n = self.d_closest.len();
+        let d_closest = &mut self.d_closest[..n];
         let mut min_sep_m = f64::INFINITY;
-        let m = if SECTORS { pairs.len() } else { 0 };
-        let (sec_i, sec_j) = (&sightings.sec_i[..m], &sightings.sec_j[..m]);
-        let (ds_i, ds_j) = if NOISY {
-            (&sightings.d_i[..m], &sightings.d_j[..m])
-        } else {
-            (&[][..], &[][..])
-        };
-        for (k, p) in pairs.iter().enumerate() {
+        for p in pairs {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
             lower(&mut min_sep_m, d);
             lower(&mut d_closest[i], d);
             lower(&mut d_closest[j], d);
             if d < d_min_m {
-                conflict_pairs.push((p.i, p.j));
-                conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
+                self.conflict_pairs.push((p.i, p.j));
+                self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
                 let bit = i * n + j;
-                ever_in_conflict[bit / 64] |= 1 << (bit % 64);
-            }
-            if SECTORS {
-                let (di, dj) = if NOISY { (ds_i[k], ds_j[k]) } else { (d, d) };
-                // The intruder's perceived state is read only on a boundary
-                // (`DECLINED`): `see` takes the slice, not an eager index.
-                let (fi, fj) = (&flights[i], &flights[j]);
-                see::<NOISY>(
-                    fi,
-                    seen,
-                    (j, di, sec_i[k]),
-                    &mut best[i],
-                    &mut d_seen_min[i],
-                );
-                see::<NOISY>(
-                    fj,
-                    seen,
-                    (i, dj, sec_j[k]),
-                    &mut best[j],
-                    &mut d_seen_min[j],
-                );
+                self.ever_in_conflict[bit / 64] |= 1 << (bit % 64);
             }
         }
         min_sep_m
+    }
+
+    /// Each pair's sightings both ways into the flights' sector winners (and, under
+    /// noise, `NOISY`, their closest perceived distances).
+    fn sightings<const NOISY: bool>(&mut self, pairs: &[Pair]) {
+        let m = pairs.len();
+        let s = self.sightings;
+        // Zipped with the pairs: no index to check against the sightings' lengths.
+        let (sec_i, sec_j) = (&s.sec_i[..m], &s.sec_j[..m]);
+        let n = self.best.len();
+        let best = self.best.as_flattened_mut();
+        if !NOISY {
+            // Without noise the perceived distance is the true one.
+            for ((p, &si), &sj) in pairs.iter().zip(sec_i).zip(sec_j) {
+                let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
+                see(best, (j, d, si));
+                see(best, (i, d, sj));
+            }
+            return;
+        }
+        let d_seen_min = &mut self.d_seen_min[..n];
+        let (ds_i, ds_j) = (&s.d_i[..m], &s.d_j[..m]);
+        let seen = pairs.iter().zip(sec_i).zip(sec_j).zip(ds_i).zip(ds_j);
+        for ((((p, &si), &sj), &di), &dj) in seen {
+            let (i, j) = (p.i as usize, p.j as usize);
+            lower(&mut d_seen_min[i], di);
+            lower(&mut d_seen_min[j], dj);
+            see(best, (j, di, si));
+            see(best, (i, dj, sj));
+        }
     }
 }
 
@@ -242,8 +223,6 @@ impl Env {
             self.sightings.classify(flights, seen, &self.pairs, noisy);
         }
         let mut scan = PairScan {
-            flights,
-            seen,
             d_closest: &mut self.d_closest_m[..n],
             d_seen_min: &mut self.d_closest_seen_m[..n],
             best: &mut self.best[..n],

@@ -2,27 +2,34 @@
 //! dense traffic the products of `obs::sector_of_offset` are most of a pair's cost, and
 //! they depend on nothing the loop writes, so four pairs at a time go through AVX2 lanes
 //! (where the CPU has it) doing the same IEEE operations in the same order as the scalar
-//! code. The minima and winners stay in the scalar loop, in pair order.
+//! code. The few sightings it declines (near a boundary) are then settled by the atan2
+//! route, so that the pair loop, which keeps the minima and winners in pair order, only
+//! reads a sector per sighting and calls nothing.
 
-use crate::obs::sector_of_offset;
+use super::observe::theta_rad;
+use crate::obs::{NUM_SECTORS, sector_of, sector_of_offset};
 use crate::sim::flight::Flight;
 use crate::sim::spatial::Pair;
 
 /// A sighting `sector_of_offset` declined (near a boundary): the atan2 route decides it.
 pub(super) const DECLINED: u32 = 6;
 
-/// Per pair of the loop: the sector each flight sees the other in (or `DECLINED`) and,
-/// under surveillance noise, the perceived distance (`d_i[k]`: flight `i` seeing `j`).
+/// Per pair of the loop: the sector each flight sees the other in (or `DECLINED`), as its
+/// winner slot `flight * NUM_SECTORS + sector` (the pair loop's index into the flights'
+/// winners, flat), and, under surveillance noise, the perceived distance (`d_i[k]`:
+/// flight `i` seeing `j`).
 #[derive(Debug, Default, Clone)]
 pub(super) struct Sightings {
-    /// Sector in which `pairs[k].i` sees `pairs[k].j`.
+    /// Slot of the sector in which `pairs[k].i` sees `pairs[k].j`.
     pub sec_i: Vec<u32>,
-    /// Sector in which `pairs[k].j` sees `pairs[k].i`.
+    /// Slot of the sector in which `pairs[k].j` sees `pairs[k].i`.
     pub sec_j: Vec<u32>,
     /// Perceived distance from `i` to `j` (noisy only; empty otherwise).
     pub d_i: Vec<f64>,
     /// Perceived distance from `j` to `i` (noisy only; empty otherwise).
     pub d_j: Vec<f64>,
+    /// Whether some sighting of the last `classify_with` is `DECLINED`.
+    declined: bool,
 }
 
 /// The sector `fo` sees `seen` in at perceived distance `d_seen`, or `DECLINED`.
@@ -34,12 +41,38 @@ fn classify(fo: &Flight, seen: &Flight, d_seen: f64) -> u32 {
 
 impl Sightings {
     /// Classifies every sighting of `pairs` (flights as perceived in `seen`; `noisy`:
-    /// perceived distances differ from the true ones), with AVX2 where the CPU has it.
+    /// perceived distances differ from the true ones), with AVX2 where the CPU has it,
+    /// the declined ones by the atan2 route: every slot then holds a sector below
+    /// `NUM_SECTORS`.
     pub fn classify(&mut self, flights: &[Flight], seen: &[Flight], pairs: &[Pair], noisy: bool) {
         self.classify_with(flights, seen, pairs, noisy, simd_available());
+        if self.declined {
+            self.resolve(flights, seen, pairs);
+        }
     }
 
-    /// `classify`, with the AVX2 lanes only if `simd` (tests compare the two).
+    /// Each `DECLINED` sighting's sector by the atan2 route (`sector_of(theta_rad)`), as
+    /// the pair loop took it: the ownship as it is, the other flight as perceived.
+    fn resolve(&mut self, flights: &[Flight], seen: &[Flight], pairs: &[Pair]) {
+        let (sec_i, sec_j) = (
+            &mut self.sec_i[..pairs.len()],
+            &mut self.sec_j[..pairs.len()],
+        );
+        for ((p, si), sj) in pairs.iter().zip(sec_i).zip(sec_j) {
+            let (i, j) = (p.i as usize, p.j as usize);
+            // A declined sighting's slot is past the flight's last sector.
+            if *si == slot(p.i, DECLINED) {
+                *si = slot(p.i, sector_of(theta_rad(&flights[i], seen[j].pos)) as u32);
+            }
+            if *sj == slot(p.j, DECLINED) {
+                *sj = slot(p.j, sector_of(theta_rad(&flights[j], seen[i].pos)) as u32);
+            }
+        }
+        self.declined = false;
+    }
+
+    /// `classify`, with the AVX2 lanes only if `simd` (tests compare the two), the
+    /// declined sightings left `DECLINED`.
     pub fn classify_with(
         &mut self,
         flights: &[Flight],
@@ -49,6 +82,8 @@ impl Sightings {
         simd: bool,
     ) {
         assert_eq!(flights.len(), seen.len(), "one perceived state per flight");
+        // Slots are u32: the flights' winners, flat, must be indexable by one.
+        assert!(flights.len() < (u32::MAX as usize) / NUM_SECTORS - 1);
         let len = pairs.len();
         // The lanes write whole chunks of four: room for the last one's spare lanes.
         let room = if simd { len.next_multiple_of(4) } else { len };
@@ -62,7 +97,7 @@ impl Sightings {
             // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass
             // it so only on such a CPU); the kernel checks every index it gathers by, and
             // the buffers hold `room` lanes.
-            unsafe { avx2::classify(flights, seen, pairs, noisy, self) };
+            self.declined = unsafe { avx2::classify(flights, seen, pairs, noisy, self) };
             self.sec_i.truncate(len);
             self.sec_j.truncate(len);
             self.d_i.truncate(if noisy { len } else { 0 });
@@ -71,6 +106,7 @@ impl Sightings {
         }
         #[cfg(not(target_arch = "x86_64"))]
         let _ = simd;
+        let mut declined = false;
         for (k, p) in pairs.iter().enumerate() {
             let (fi, fj) = (&flights[p.i as usize], &flights[p.j as usize]);
             let (gi, gj) = (&seen[p.i as usize], &seen[p.j as usize]);
@@ -81,10 +117,18 @@ impl Sightings {
             } else {
                 (p.d_m, p.d_m)
             };
-            self.sec_i[k] = classify(fi, gj, di);
-            self.sec_j[k] = classify(fj, gi, dj);
+            let (si, sj) = (classify(fi, gj, di), classify(fj, gi, dj));
+            (self.sec_i[k], self.sec_j[k]) = (slot(p.i, si), slot(p.j, sj));
+            declined |= (si == DECLINED) | (sj == DECLINED);
         }
+        self.declined = declined;
     }
+}
+
+/// Flight `i`'s winner slot for `sector` (`DECLINED` is one past its last).
+#[inline(always)]
+fn slot(i: u32, sector: u32) -> u32 {
+    i * NUM_SECTORS as u32 + sector
 }
 
 /// Whether this CPU runs the AVX2 classifier.
@@ -107,6 +151,7 @@ mod avx2 {
     use super::super::lanes::{FLIGHT_F64S, field};
     use super::{DECLINED, Sightings};
     use crate::geometry::Vec2;
+    use crate::obs::NUM_SECTORS;
     use crate::obs::{OFFSET_MARGIN, boundary_sin_cos};
     use crate::sim::flight::Flight;
     use crate::sim::spatial::Pair;
@@ -184,6 +229,7 @@ mod avx2 {
     /// Classifies the pairs of `pairs` four at a time into `out`, whose buffers the caller
     /// sized to `pairs.len()` rounded up to four (`d_i`, `d_j` only if `noisy`): the last
     /// chunk's spare lanes repeat its first pair, and their answers are past the end.
+    /// Returns whether some sighting is `DECLINED`.
     ///
     /// # Safety
     /// The CPU has AVX2.
@@ -194,11 +240,11 @@ mod avx2 {
         pairs: &[Pair],
         noisy: bool,
         out: &mut Sightings,
-    ) {
+    ) -> bool {
         let n = flights.len();
         let len = pairs.len();
         if len == 0 {
-            return;
+            return false;
         }
         let room = len.next_multiple_of(4);
         assert!(out.sec_i.len() >= room && out.sec_j.len() >= room);
@@ -229,6 +275,10 @@ mod avx2 {
         let step_f64 = _mm_setr_epi32(0, PAIR_F64S, 2 * PAIR_F64S, 3 * PAIR_F64S);
         let (fb, gb) = (flights.as_ptr(), seen.as_ptr());
         let lanes = _mm_setr_epi32(0, 1, 2, 3);
+        // The largest sector answered (spare lanes repeat a real pair): DECLINED is the
+        // largest value, so it says whether any sighting was declined.
+        let mut top_sector = _mm_setzero_si128();
+        let sectors_n = _mm_set1_epi32(NUM_SECTORS as i32);
         for c in (0..len).step_by(4) {
             // Lanes past the end read pair c again (offset 0): in bounds, answers unread.
             let live = _mm_cmpgt_epi32(_mm_set1_epi32((len - c) as i32), lanes);
@@ -269,10 +319,18 @@ mod avx2 {
                 };
                 let ci = sectors(pi, vel_i, spi, sj, di, &k);
                 let cj = sectors(pj, vel_j, spj, si, dj, &k);
-                _mm_storeu_si128(out.sec_i.as_mut_ptr().add(c) as *mut __m128i, ci);
-                _mm_storeu_si128(out.sec_j.as_mut_ptr().add(c) as *mut __m128i, cj);
+                // The slots, `slot` on each lane.
+                let (slot_i, slot_j) = (
+                    _mm_add_epi32(_mm_mullo_epi32(vi, sectors_n), ci),
+                    _mm_add_epi32(_mm_mullo_epi32(vj, sectors_n), cj),
+                );
+                _mm_storeu_si128(out.sec_i.as_mut_ptr().add(c) as *mut __m128i, slot_i);
+                _mm_storeu_si128(out.sec_j.as_mut_ptr().add(c) as *mut __m128i, slot_j);
+                top_sector = _mm_max_epu32(top_sector, _mm_max_epu32(ci, cj));
             }
         }
+        let declined = _mm_cmpeq_epi32(top_sector, _mm_set1_epi32(DECLINED as i32));
+        _mm_movemask_epi8(declined) != 0
     }
 }
 
@@ -344,7 +402,8 @@ mod tests {
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
             assert_eq!(bits(&a.d_i), bits(&b.d_i));
             assert_eq!(bits(&a.d_j), bits(&b.d_j));
-            declined += a.sec_i.iter().filter(|&&s| s == DECLINED).count();
+            let declined_at = |k: usize| a.sec_i[k] == slot(pairs[k].i, DECLINED);
+            declined += (0..pairs.len()).filter(|&k| declined_at(k)).count();
         }
         assert!(declined > 0, "the boundary cases were exercised");
     }

@@ -49,9 +49,22 @@ impl TrafficStats {
     /// the previous step opens an event; an open one tracks its smallest distance.
     pub fn update_los(&mut self, conflicts: &[((u32, u32), f64)], step: u32) {
         self.next_open.clear();
+        // Where to look first: past the last open event found. The grid lists the pairs
+        // in nearly the same order from one step to the next, so the search from there
+        // (then from the start) is a probe or two, where one from the start was half the
+        // open events in dense traffic. Each pair is open at most once (a step lists a
+        // pair once), so where the search starts cannot change which event it finds.
+        let mut from = 0;
         for &(pair, d) in conflicts {
-            match self.open.iter().find(|&&e| self.events[e].pair == pair) {
-                Some(&e) => {
+            let (open, events) = (&self.open, &self.events);
+            let is = |&e: &usize| events[e].pair == pair;
+            let at = (open[from..].iter().position(is).map(|k| from + k))
+                .or_else(|| open[..from].iter().position(is));
+            match at.map(|k| {
+                from = k + 1;
+                open[k]
+            }) {
+                Some(e) => {
                     let ev = &mut self.events[e];
                     ev.min_d_m = ev.min_d_m.min(d);
                     self.next_open.push(e);

@@ -30,6 +30,43 @@ pub(super) struct Sightings {
     pub d_j: Vec<f64>,
     /// Whether some sighting of the last `classify_with` is `DECLINED`.
     declined: bool,
+    /// The AVX2 lanes' constants.
+    consts: LaneConsts,
+}
+
+/// The AVX2 classifier's constants, four lanes each, in memory the kernel reads them
+/// from as operands: known to the compiler as constants, each use cost an instruction
+/// to broadcast it from its pool, and built per call, a copy per call.
+#[derive(Debug, Clone)]
+#[repr(C, align(32))]
+pub(super) struct LaneConsts {
+    margin: [f64; 4],
+    sign: [f64; 4],
+    s15: [f64; 4],
+    c15: [f64; 4],
+    s110: [f64; 4],
+    c110: [f64; 4],
+    one: [f64; 4],
+    five: [f64; 4],
+    declined: [f64; 4],
+}
+
+impl Default for LaneConsts {
+    fn default() -> Self {
+        use crate::obs::{OFFSET_MARGIN, boundary_sin_cos};
+        let [(s15, c15), (s110, c110)] = boundary_sin_cos();
+        Self {
+            margin: [OFFSET_MARGIN; 4],
+            sign: [-0.0; 4],
+            s15: [s15; 4],
+            c15: [c15; 4],
+            s110: [s110; 4],
+            c110: [c110; 4],
+            one: [1.0; 4],
+            five: [5.0; 4],
+            declined: [f64::from(DECLINED); 4],
+        }
+    }
 }
 
 /// The sector `fo` sees `seen` in at perceived distance `d_seen`, or `DECLINED`.
@@ -149,10 +186,9 @@ mod avx2 {
     use std::mem::{offset_of, size_of};
 
     use super::super::lanes::{FLIGHT_F64S, field};
-    use super::{DECLINED, Sightings};
+    use super::{DECLINED, LaneConsts, Sightings};
     use crate::geometry::Vec2;
     use crate::obs::NUM_SECTORS;
-    use crate::obs::{OFFSET_MARGIN, boundary_sin_cos};
     use crate::sim::flight::Flight;
     use crate::sim::spatial::Pair;
 
@@ -160,6 +196,13 @@ mod avx2 {
     const PAIR_U32S: i32 = (size_of::<Pair>() / 4) as i32;
     const PAIR_F64S: i32 = (size_of::<Pair>() / 8) as i32;
     const _: () = assert!(size_of::<Pair>().is_multiple_of(8));
+    // The full chunks load pairs whole: ids at 0 and 4, the distance at 8, 16 bytes.
+    const _: () = assert!(
+        offset_of!(Pair, i) == 0
+            && offset_of!(Pair, j) == 4
+            && offset_of!(Pair, d_m) == 8
+            && size_of::<Pair>() == 16
+    );
 
     /// Lanes where `a > b` (false for NaN, as the scalar comparison).
     #[target_feature(enable = "avx2")]
@@ -187,43 +230,40 @@ mod avx2 {
         sp: __m256d,
         q: (__m256d, __m256d),
         d: __m256d,
-        k: &Consts,
+        k: &LaneConsts,
     ) -> __m128i {
+        // Aligned loads (the struct is 32-aligned, its fields 32 bytes), which the
+        // compiler folds into the operations as memory operands.
+        // SAFETY: an aligned read of four f64s.
+        let ld = |a: &[f64; 4]| unsafe { _mm256_load_pd(a.as_ptr()) };
         let (rx, ry) = (_mm256_sub_pd(q.0, p.0), _mm256_sub_pd(q.1, p.1));
         let ahead = _mm256_add_pd(_mm256_mul_pd(rx, v.0), _mm256_mul_pd(ry, v.1));
         let right = _mm256_sub_pd(_mm256_mul_pd(rx, v.1), _mm256_mul_pd(ry, v.0));
-        let m = _mm256_mul_pd(k.margin, _mm256_mul_pd(d, sp));
-        let side = _mm256_andnot_pd(k.sign, right);
-        let p15 = _mm256_sub_pd(_mm256_mul_pd(k.c15, side), _mm256_mul_pd(k.s15, ahead));
-        let p110 = _mm256_sub_pd(_mm256_mul_pd(k.c110, side), _mm256_mul_pd(k.s110, ahead));
+        let m = _mm256_mul_pd(ld(&k.margin), _mm256_mul_pd(d, sp));
+        let side = _mm256_andnot_pd(ld(&k.sign), right);
+        let p15 = _mm256_sub_pd(
+            _mm256_mul_pd(ld(&k.c15), side),
+            _mm256_mul_pd(ld(&k.s15), ahead),
+        );
+        let p110 = _mm256_sub_pd(
+            _mm256_mul_pd(ld(&k.c110), side),
+            _mm256_mul_pd(ld(&k.s110), ahead),
+        );
         let clear = _mm256_and_pd(
             gt(side, m),
             _mm256_and_pd(
-                gt(_mm256_andnot_pd(k.sign, p15), m),
-                gt(_mm256_andnot_pd(k.sign, p110), m),
+                gt(_mm256_andnot_pd(ld(&k.sign), p15), m),
+                gt(_mm256_andnot_pd(ld(&k.sign), p110), m),
             ),
         );
         let zero = _mm256_setzero_pd();
         let kk = _mm256_add_pd(
-            _mm256_and_pd(gt(p15, zero), k.one),
-            _mm256_and_pd(gt(p110, zero), k.one),
+            _mm256_and_pd(gt(p15, zero), ld(&k.one)),
+            _mm256_and_pd(gt(p110, zero), ld(&k.one)),
         );
         // right > 0 ? k : 5 - k, then DECLINED where not clear.
-        let s = _mm256_blendv_pd(_mm256_sub_pd(k.five, kk), kk, gt(right, zero));
-        _mm256_cvttpd_epi32(_mm256_blendv_pd(k.declined, s, clear))
-    }
-
-    /// The constants of `sectors`, broadcast.
-    struct Consts {
-        margin: __m256d,
-        sign: __m256d,
-        s15: __m256d,
-        c15: __m256d,
-        s110: __m256d,
-        c110: __m256d,
-        one: __m256d,
-        five: __m256d,
-        declined: __m256d,
+        let s = _mm256_blendv_pd(_mm256_sub_pd(ld(&k.five), kk), kk, gt(right, zero));
+        _mm256_cvttpd_epi32(_mm256_blendv_pd(ld(&k.declined), s, clear))
     }
 
     /// Classifies the pairs of `pairs` four at a time into `out`, whose buffers the caller
@@ -241,6 +281,28 @@ mod avx2 {
         noisy: bool,
         out: &mut Sightings,
     ) -> bool {
+        // One loop per noise setting: no test of it per chunk.
+        // SAFETY: the caller's AVX2.
+        unsafe {
+            if noisy {
+                classify_as::<true>(flights, seen, pairs, out)
+            } else {
+                classify_as::<false>(flights, seen, pairs, out)
+            }
+        }
+    }
+
+    /// `classify` with the noise setting `NOISY` fixed.
+    ///
+    /// # Safety
+    /// The CPU has AVX2.
+    #[target_feature(enable = "avx2")]
+    unsafe fn classify_as<const NOISY: bool>(
+        flights: &[Flight],
+        seen: &[Flight],
+        pairs: &[Pair],
+        out: &mut Sightings,
+    ) -> bool {
         let n = flights.len();
         let len = pairs.len();
         if len == 0 {
@@ -248,45 +310,56 @@ mod avx2 {
         }
         let room = len.next_multiple_of(4);
         assert!(out.sec_i.len() >= room && out.sec_j.len() >= room);
-        assert!(!noisy || (out.d_i.len() >= room && out.d_j.len() >= room));
+        assert!(!NOISY || (out.d_i.len() >= room && out.d_j.len() >= room));
         // Gather indices are i32 in f64 strides: flights beyond that are not simulated.
         // n > 0, or the bounds check against n - 1 would wrap and let any id through.
         assert!(n > 0 && n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
-        let [(s15, c15), (s110, c110)] = boundary_sin_cos();
-        let k = Consts {
-            margin: _mm256_set1_pd(OFFSET_MARGIN),
-            sign: _mm256_set1_pd(-0.0),
-            s15: _mm256_set1_pd(s15),
-            c15: _mm256_set1_pd(c15),
-            s110: _mm256_set1_pd(s110),
-            c110: _mm256_set1_pd(c110),
-            one: _mm256_set1_pd(1.0),
-            five: _mm256_set1_pd(5.0),
-            declined: _mm256_set1_pd(f64::from(DECLINED)),
+        // Opaque, so that the compiler reads the constants from where they are rather
+        // than copying them per call.
+        let k: &LaneConsts = std::hint::black_box(&out.consts);
+        let outs = Outs {
+            sec_i: out.sec_i.as_mut_ptr(),
+            sec_j: out.sec_j.as_mut_ptr(),
+            d_i: out.d_i.as_mut_ptr(),
+            d_j: out.d_j.as_mut_ptr(),
         };
-        let pos = offset_of!(Flight, pos);
-        let (ox, oy) = (pos + offset_of!(Vec2, x), pos + offset_of!(Vec2, y));
-        let vel = offset_of!(Flight, vel);
-        let (ovx, ovy) = (vel + offset_of!(Vec2, x), vel + offset_of!(Vec2, y));
-        let osp = offset_of!(Flight, speed_mps);
         let lim = _mm_set1_epi32(n as i32 - 1);
-        let stride = _mm_set1_epi32(FLIGHT_F64S as i32);
-        let step_u32 = _mm_setr_epi32(0, PAIR_U32S, 2 * PAIR_U32S, 3 * PAIR_U32S);
-        let step_f64 = _mm_setr_epi32(0, PAIR_F64S, 2 * PAIR_F64S, 3 * PAIR_F64S);
         let (fb, gb) = (flights.as_ptr(), seen.as_ptr());
-        let lanes = _mm_setr_epi32(0, 1, 2, 3);
         // The largest sector answered (spare lanes repeat a real pair): DECLINED is the
         // largest value, so it says whether any sighting was declined.
         let mut top_sector = _mm_setzero_si128();
-        let sectors_n = _mm_set1_epi32(NUM_SECTORS as i32);
-        for c in (0..len).step_by(4) {
+        let full = len - len % 4;
+        // The ids of four pairs, i lanes then j lanes, out of their pairs loaded as two
+        // pairs a 128-bit half: [i0 j0 i2 j2 | i1 j1 i3 j3] once unpacked.
+        let ids = _mm256_setr_epi32(0, 4, 2, 6, 1, 5, 3, 7);
+        for c in (0..full).step_by(4) {
+            // SAFETY: pairs[c..c + 4] are in bounds (c + 4 <= full <= len); the chunk's
+            // bounds and stores as `chunk` asks.
+            unsafe {
+                let pb = pairs.as_ptr().add(c) as *const f64;
+                let (a, b) = (_mm256_loadu_pd(pb), _mm256_loadu_pd(pb.add(4)));
+                let d = _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(a, b));
+                let ij =
+                    _mm256_permutevar8x32_epi32(_mm256_castpd_si256(_mm256_unpacklo_pd(a, b)), ids);
+                let (vi, vj) = (
+                    _mm256_castsi256_si128(ij),
+                    _mm256_extracti128_si256::<1>(ij),
+                );
+                let top = chunk::<NOISY>(fb, gb, vi, vj, d, lim, k, &outs, c);
+                top_sector = _mm_max_epu32(top_sector, top);
+            }
+        }
+        if full < len {
+            let c = full;
             // Lanes past the end read pair c again (offset 0): in bounds, answers unread.
+            let lanes = _mm_setr_epi32(0, 1, 2, 3);
             let live = _mm_cmpgt_epi32(_mm_set1_epi32((len - c) as i32), lanes);
+            let step_u32 = _mm_setr_epi32(0, PAIR_U32S, 2 * PAIR_U32S, 3 * PAIR_U32S);
+            let step_f64 = _mm_setr_epi32(0, PAIR_F64S, 2 * PAIR_F64S, 3 * PAIR_F64S);
             let (step_u32, step_f64) =
                 (_mm_and_si128(step_u32, live), _mm_and_si128(step_f64, live));
-            // SAFETY: the live lanes gather pairs[c..len], the others pairs[c]; the flight
-            // gathers follow the bounds check, and the stores land in `out`'s buffers of
-            // at least `room` lanes (asserted above).
+            // SAFETY: the live lanes gather pairs[c..len], the others pairs[c]; the
+            // chunk's bounds and stores as `chunk` asks.
             unsafe {
                 let pb = pairs.as_ptr().add(c) as *const u8;
                 let vi =
@@ -295,42 +368,85 @@ mod avx2 {
                     _mm_i32gather_epi32::<4>(pb.add(offset_of!(Pair, j)) as *const i32, step_u32);
                 let d =
                     _mm256_i32gather_pd::<8>(pb.add(offset_of!(Pair, d_m)) as *const f64, step_f64);
-                // Unsigned max against n - 1: every id below n, or a panic before a read.
-                let top = _mm_max_epu32(_mm_max_epu32(vi, vj), lim);
-                assert!(
-                    _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
-                    "pair of a flight out of range"
-                );
-                let (xi, xj) = (_mm_mullo_epi32(vi, stride), _mm_mullo_epi32(vj, stride));
-                let pi = (field(fb, ox, xi), field(fb, oy, xi));
-                let pj = (field(fb, ox, xj), field(fb, oy, xj));
-                let vel_i = (field(fb, ovx, xi), field(fb, ovy, xi));
-                let vel_j = (field(fb, ovx, xj), field(fb, ovy, xj));
-                let (spi, spj) = (field(fb, osp, xi), field(fb, osp, xj));
-                let (si, sj, di, dj) = if noisy {
-                    let gi = (field(gb, ox, xi), field(gb, oy, xi));
-                    let gj = (field(gb, ox, xj), field(gb, oy, xj));
-                    let (di, dj) = (dist(pi, gj), dist(pj, gi));
-                    _mm256_storeu_pd(out.d_i.as_mut_ptr().add(c), di);
-                    _mm256_storeu_pd(out.d_j.as_mut_ptr().add(c), dj);
-                    (gi, gj, di, dj)
-                } else {
-                    (pi, pj, d, d)
-                };
-                let ci = sectors(pi, vel_i, spi, sj, di, &k);
-                let cj = sectors(pj, vel_j, spj, si, dj, &k);
-                // The slots, `slot` on each lane.
-                let (slot_i, slot_j) = (
-                    _mm_add_epi32(_mm_mullo_epi32(vi, sectors_n), ci),
-                    _mm_add_epi32(_mm_mullo_epi32(vj, sectors_n), cj),
-                );
-                _mm_storeu_si128(out.sec_i.as_mut_ptr().add(c) as *mut __m128i, slot_i);
-                _mm_storeu_si128(out.sec_j.as_mut_ptr().add(c) as *mut __m128i, slot_j);
-                top_sector = _mm_max_epu32(top_sector, _mm_max_epu32(ci, cj));
+                let top = chunk::<NOISY>(fb, gb, vi, vj, d, lim, k, &outs, c);
+                top_sector = _mm_max_epu32(top_sector, top);
             }
         }
         let declined = _mm_cmpeq_epi32(top_sector, _mm_set1_epi32(DECLINED as i32));
         _mm_movemask_epi8(declined) != 0
+    }
+
+    /// Where `chunk` writes: `out`'s buffers (`d_i`, `d_j` only if noisy).
+    struct Outs {
+        sec_i: *mut u32,
+        sec_j: *mut u32,
+        d_i: *mut f64,
+        d_j: *mut f64,
+    }
+
+    /// One chunk of four pairs (ids `vi`, `vj`, distances `d`) classified into `out` at
+    /// `c`; the largest sector of its lanes.
+    ///
+    /// # Safety
+    /// `fb`, `gb` start slices of `lim + 1` flights, and `out`'s buffers (`d_i`, `d_j`
+    /// if `NOISY`) hold at least `c + 4` lanes. Ids past `lim` panic before any read.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn chunk<const NOISY: bool>(
+        fb: *const Flight,
+        gb: *const Flight,
+        vi: __m128i,
+        vj: __m128i,
+        d: __m256d,
+        lim: __m128i,
+        k: &LaneConsts,
+        out: &Outs,
+        c: usize,
+    ) -> __m128i {
+        let pos = offset_of!(Flight, pos);
+        let (ox, oy) = (pos + offset_of!(Vec2, x), pos + offset_of!(Vec2, y));
+        let vel = offset_of!(Flight, vel);
+        let (ovx, ovy) = (vel + offset_of!(Vec2, x), vel + offset_of!(Vec2, y));
+        let osp = offset_of!(Flight, speed_mps);
+        let stride = _mm_set1_epi32(FLIGHT_F64S as i32);
+        let sectors_n = _mm_set1_epi32(NUM_SECTORS as i32);
+        // Unsigned max against n - 1: every id below n, or a panic before a read.
+        let top = _mm_max_epu32(_mm_max_epu32(vi, vj), lim);
+        assert!(
+            _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
+            "pair of a flight out of range"
+        );
+        // SAFETY: every id is at most `lim` (just checked); the stores land in `out`'s
+        // buffers of at least `c + 4` lanes (the caller's).
+        unsafe {
+            let (xi, xj) = (_mm_mullo_epi32(vi, stride), _mm_mullo_epi32(vj, stride));
+            let pi = (field(fb, ox, xi), field(fb, oy, xi));
+            let pj = (field(fb, ox, xj), field(fb, oy, xj));
+            let vel_i = (field(fb, ovx, xi), field(fb, ovy, xi));
+            let vel_j = (field(fb, ovx, xj), field(fb, ovy, xj));
+            let (spi, spj) = (field(fb, osp, xi), field(fb, osp, xj));
+            let (si, sj, di, dj) = if NOISY {
+                let gi = (field(gb, ox, xi), field(gb, oy, xi));
+                let gj = (field(gb, ox, xj), field(gb, oy, xj));
+                let (di, dj) = (dist(pi, gj), dist(pj, gi));
+                _mm256_storeu_pd(out.d_i.add(c), di);
+                _mm256_storeu_pd(out.d_j.add(c), dj);
+                (gi, gj, di, dj)
+            } else {
+                (pi, pj, d, d)
+            };
+            let ci = sectors(pi, vel_i, spi, sj, di, k);
+            let cj = sectors(pj, vel_j, spj, si, dj, k);
+            // The slots, `slot` on each lane.
+            let (slot_i, slot_j) = (
+                _mm_add_epi32(_mm_mullo_epi32(vi, sectors_n), ci),
+                _mm_add_epi32(_mm_mullo_epi32(vj, sectors_n), cj),
+            );
+            _mm_storeu_si128(out.sec_i.add(c) as *mut __m128i, slot_i);
+            _mm_storeu_si128(out.sec_j.add(c) as *mut __m128i, slot_j);
+            _mm_max_epu32(ci, cj)
+        }
     }
 }
 

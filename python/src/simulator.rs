@@ -16,6 +16,9 @@ use crate::policies::{BoxedPolicy, for_sim};
 use crate::render_scene::{Snap, layout, scene, snapshot};
 
 /// One simulator of one configuration.
+// Python's allocator places a pyclass at 16-byte alignment only: more would fault.
+const _: () = assert!(std::mem::align_of::<Simulator>() <= airsep::sim::env::MAX_ALIGN);
+
 #[pyclass(module = "airsep._airsep", subclass)]
 pub struct Simulator {
     env: Env,

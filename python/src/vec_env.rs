@@ -47,6 +47,9 @@ type StepOutput<'py> = (
 const MAX_OBS_FLOATS: usize = 1 << 30;
 
 /// K simulators of one configuration.
+// Python's allocator places a pyclass at 16-byte alignment only: more would fault.
+const _: () = assert!(std::mem::align_of::<VecEnv>() <= airsep::sim::env::MAX_ALIGN);
+
 #[pyclass(module = "airsep._airsep", subclass)]
 pub struct VecEnv {
     envs: Vec<Env>,

@@ -35,6 +35,12 @@ pub use super::si_config::SiConfig;
 /// A track change below this (rad) is float noise, not a turn.
 pub(super) const TURN_EPS_RAD: f64 = 1e-6;
 
+/// The most an `Env` may be aligned to: Python's allocator, where pyo3 places the Python
+/// package's `Simulator` (an `Env` inline), guarantees 16 bytes, and an over-aligned field
+/// would fault its aligned loads there. SIMD constants belong behind a `Box`.
+pub const MAX_ALIGN: usize = 16;
+const _: () = assert!(std::mem::align_of::<Env>() <= MAX_ALIGN);
+
 /// The simulator: one episode at a time, reused across resets without reallocating.
 #[derive(Debug, Clone)]
 pub struct Env {

@@ -30,8 +30,10 @@ pub(super) struct Sightings {
     pub d_j: Vec<f64>,
     /// Whether some sighting of the last `classify_with` is `DECLINED`.
     declined: bool,
-    /// The AVX2 lanes' constants.
-    consts: LaneConsts,
+    /// The AVX2 lanes' constants. Boxed: inline, their 32-byte alignment would make `Env`
+    /// 32-aligned, and Python's allocator (pyo3 places a `Simulator`, `Env` inline, in
+    /// memory it allocates) guarantees only 16, so the aligned loads faulted there.
+    consts: Box<LaneConsts>,
 }
 
 /// The AVX2 classifier's constants, four lanes each, in memory the kernel reads them

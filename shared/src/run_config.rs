@@ -42,7 +42,7 @@ pub struct TrainConfig {
     /// the single-threaded learner; each other count is deterministic but rounds
     /// differently.
     pub learner_threads: usize,
-    /// Product kernel of the networks: `auto` (default: AVX-512, else AVX2, else
+    /// Product kernel of the networks: `auto` (default: AVX2, else AVX-512, else
     /// portable), `avx512`, `avx2` or `portable`. AVX-512 and AVX2 give the same
     /// bits; `portable` (nalgebra) rounds differently.
     pub kernel: crate::nn::Kernel,

@@ -7,8 +7,8 @@
 //! - [`Kernel::Portable`]: nalgebra's `gemm` (the `matrixmultiply` kernels), any CPU.
 //!
 //! The two SIMD kernels accumulate every output entry by the same FMA sequence, so
-//! they give bit-identical results (a test checks it) and `auto` can pick AVX-512
-//! without moving a trained model by one bit. The portable kernel agrees with them
+//! they give bit-identical results (a test checks it) and `auto` can pick either
+//! without moving a trained model by one bit; it picks AVX2 (below). The portable kernel agrees with them
 //! to rounding only.
 //!
 //! Measured side by side on the learn bench (`cargo bench -p airsep --bench learn`,
@@ -24,6 +24,12 @@
 //! loaded by other work, 2026-12-18, five alternating runs: AVX2 ran 1.31-1.39x
 //! nalgebra (median 1.36x) per CPU second, the learn step spending ~87% of its
 //! samples in the products and ~7% in Adam (its square roots and divisions).
+//!
+//! On a 2-core AMD EPYC with AVX-512 (Zen 4: its 512-bit operations run as two 256-bit
+//! halves), quiet, 2026-12-20, three runs: AVX-512 ran 0.55-0.66x AVX2 (6.4-7.3k against
+//! 9.7-13.0k learn steps/s) and below nalgebra. `auto` chose AVX-512 until then, which
+//! cost the learner that much; it now prefers AVX2, which ties AVX-512 on Ice Lake and
+//! wins on Zen 4. `train.kernel = "avx512"` still asks for the wide kernel.
 
 use std::sync::atomic::{AtomicU8, Ordering};
 
@@ -46,7 +52,8 @@ pub(crate) use transpose::{row_sums, transpose};
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Kernel {
-    /// The fastest this CPU supports: AVX-512, else AVX2, else portable.
+    /// AVX2 where the CPU has it, else AVX-512, else portable: AVX2 was never slower
+    /// than AVX-512 where both were measured (module docs).
     #[default]
     Auto,
     /// AVX-512F register tiles (bit-identical to `avx2`).
@@ -90,7 +97,7 @@ impl Kernel {
     /// The concrete kernel `auto` stands for on this CPU; any other kernel is itself.
     pub fn resolve(self) -> Kernel {
         match self {
-            Kernel::Auto => [Kernel::Avx512, Kernel::Avx2]
+            Kernel::Auto => Self::PREFERENCE
                 .into_iter()
                 .find(|k| k.available())
                 .unwrap_or(Kernel::Portable),
@@ -98,11 +105,13 @@ impl Kernel {
         }
     }
 
-    /// The concrete kernels this CPU runs, fastest first.
+    /// The concrete kernels in the order `auto` prefers them.
+    const PREFERENCE: [Kernel; 3] = [Kernel::Avx2, Kernel::Avx512, Kernel::Portable];
+
+    /// The concrete kernels this CPU runs, `auto`'s choice first.
     pub fn available_kernels() -> Vec<Kernel> {
-        Kernel::ALL[1..]
-            .iter()
-            .copied()
+        Self::PREFERENCE
+            .into_iter()
             .filter(|k| k.available())
             .collect()
     }

@@ -20,7 +20,6 @@ fn main() {
         .map(|h| h.parse().expect("horizon, s"))
         .collect();
     let cfg = args.config(&preset);
-    let d_min_m = cfg.sim.min_separation_nm * 1852.0;
     println!(
         "{preset}, {episodes} episodes\n| veto horizon (s) | LoS / flight-h | events | severity | arrived / flight | exited / flight | turns / flight-h | commands vetoed |"
     );
@@ -34,32 +33,26 @@ fn main() {
                 s.spawn(move || {
                     let mut p = MvpBsVetoPolicy::with_horizon(h);
                     let mut env = Env::new(cfg.sim.clone()).expect("config");
-                    let (mut events, mut sev, mut hours) = (0usize, 0.0, 0.0);
-                    let (mut flights, mut arrived, mut exited, mut turns) = (0, 0, 0, 0);
+                    let mut eps = Vec::new();
                     for seed in 1..=episodes {
                         env.reset(seed).expect("scenario");
                         airsep::eval::fly_episode(&mut env, &mut p, |_, _| {});
-                        let t = env.traffic_stats();
-                        events += t.events.len();
-                        sev += t.severity_sum(d_min_m);
-                        hours += t.flight_hours();
-                        flights += t.flights as u64;
-                        arrived += t.arrived_all as u64;
-                        exited += t.exited as u64;
-                        turns += t.turns;
+                        eps.push(*env.metrics());
                     }
+                    let t = common::Traffic::of(&eps);
                     format!(
-                        "| {} | {:.3} | {events} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1}% |",
+                        "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1}% |",
                         if h > 0.0 {
                             format!("{h}")
                         } else {
                             "none (mvp_bs)".into()
                         },
-                        events as f64 / hours,
-                        sev / events.max(1) as f64,
-                        arrived as f64 / flights as f64,
-                        exited as f64 / flights as f64,
-                        turns as f64 / hours,
+                        t.get("los_per_flight_hour"),
+                        t.events,
+                        t.get("los_severity"),
+                        t.get("arrived_per_flight"),
+                        t.get("exited_per_flight"),
+                        t.get("turns_per_flight_hour"),
                         {
                             let (given, vetoed) = p.veto_counts();
                             100.0 * vetoed as f64 / given.max(1) as f64

@@ -65,7 +65,6 @@ fn main() {
     let loaded = load_policy_with_levers(Path::new(&model)).expect("a model file");
     let mut sim = cfg.sim.clone();
     sim.obs_layout = loaded.layout;
-    let d_min_m = sim.min_separation_nm * 1852.0;
     let spawn_m = sim.spawn_separation_nm * 1852.0;
     println!("{preset}, {episodes} episodes, model {model}");
     println!(
@@ -92,9 +91,7 @@ fn main() {
                         ),
                     };
                     let mut env = Env::new(sim.clone()).expect("config");
-                    let (mut events, mut sev, mut hours, mut extra) = (0usize, 0.0, 0.0, 0.0);
-                    let (mut flights, mut arrived, mut arrived_resp, mut exited, mut turns) =
-                        (0u64, 0u64, 0u64, 0u64, 0u64);
+                    let mut eps = Vec::new();
                     let mut flight_steps = 0.0;
                     for seed in 1..=episodes {
                         let base = Scenario::generate(sim, seed).expect("scenario");
@@ -103,28 +100,21 @@ fn main() {
                             flight_steps += e.flights().iter().filter(|f| f.is_active()).count()
                                 as f64;
                         });
-                        let t = env.traffic_stats();
-                        events += t.events.len();
-                        sev += t.severity_sum(d_min_m);
-                        hours += t.flight_hours();
-                        flights += u64::from(t.flights);
-                        arrived += u64::from(t.arrived_all);
-                        arrived_resp += u64::from(t.arrived);
-                        exited += u64::from(t.exited);
-                        turns += t.turns;
-                        extra += t.extra_nm;
+                        eps.push(*env.metrics());
                     }
+                    let t = common::Traffic::of(&eps);
                     let steps = episodes as f64 * f64::from(sim.episode_steps());
                     format!(
-                        "| {a} ({:.2}) | {name} | {:.1} | {:.3} | {events} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} |",
+                        "| {a} ({:.2}) | {name} | {:.1} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} |",
                         a * a,
                         flight_steps / steps,
-                        events as f64 / hours,
-                        sev / events.max(1) as f64,
-                        arrived as f64 / flights as f64,
-                        exited as f64 / flights as f64,
-                        extra / arrived_resp.max(1) as f64,
-                        turns as f64 / hours,
+                        t.get("los_per_flight_hour"),
+                        t.events,
+                        t.get("los_severity"),
+                        t.get("arrived_per_flight"),
+                        t.get("exited_per_flight"),
+                        t.get("extra_nm_per_flight"),
+                        t.get("turns_per_flight_hour"),
                     )
                 })
             })

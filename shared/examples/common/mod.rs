@@ -1,10 +1,35 @@
-//! What the examples' command lines share: `POSITIONAL... [--set K=V ...]`, and the
-//! configuration of a preset with those `--set`s on top.
+//! What the examples share: the command line `POSITIONAL... [--set K=V ...]`, the
+//! configuration of a preset with those `--set`s on top, and the traffic figures
+//! over episodes as `eval` computes them.
 
 // Compiled into each example on its own, and no example uses every method.
 #![allow(dead_code)]
 
+use airsep::metrics::{EpisodeMetrics, MetricsSummary};
 use airsep::run_config::RunConfig;
+
+/// The traffic figures of `eps` (each from `Env::metrics` after an episode), by `eval`'s
+/// own definitions (ratios of totals).
+pub struct Traffic {
+    summary: MetricsSummary,
+    /// LoS events in all episodes.
+    pub events: u64,
+}
+
+impl Traffic {
+    /// The figures of `eps`.
+    pub fn of(eps: &[EpisodeMetrics]) -> Self {
+        Self {
+            summary: MetricsSummary::from_episodes(eps),
+            events: eps.iter().map(|m| u64::from(m.los_events)).sum(),
+        }
+    }
+
+    /// The value of `eval`'s column `name` (e.g. `los_per_flight_hour`).
+    pub fn get(&self, name: &str) -> f64 {
+        self.summary.value(name).expect("an eval column")
+    }
+}
 
 /// An example's arguments: the positional ones, then everything after `--set`.
 pub struct Args {

@@ -6,7 +6,7 @@ use serde::{Deserialize, Serialize};
 
 use super::mvp_bs::needs_bank;
 use super::residual::{Residual, ResidualBase};
-use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by};
+use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by, velocity_after};
 use super::{Command, NUM_ACTIONS, Policy, PolicyError};
 use crate::acting::explore::greedy;
 use crate::config::SimConfig;
@@ -114,14 +114,14 @@ impl LeverState {
 
     /// The velocity flight `i` flies straight on under the residual base's decision (the
     /// command in force without a base), m/s: what `los_base` judges corrections against.
-    fn base_velocity(&self, env: &Env, i: usize, l: &LosShield) -> Vec2 {
+    fn base_velocity(&self, env: &Env, i: usize) -> Vec2 {
         match (&self.base, self.command(i, 0)) {
             (Some(_), Some(c)) => {
                 let (track, speed) = c.applied(&env.si().steps());
                 velocity(speed, track)
             }
-            (Some(b), None) if !b.commands_flown() => l.velocity_after(env, i, b.base(i)),
-            _ => l.velocity_after(env, i, 0),
+            (Some(b), None) if !b.commands_flown() => velocity_after(env, i, b.base(i)),
+            _ => velocity_after(env, i, 0),
         }
     }
 
@@ -142,6 +142,8 @@ impl LeverState {
                 let base = if self.base.is_some() { &[0u8][..] } else { &[] };
                 let ranked = ranked_by(q);
                 let candidates = || first.iter().chain(base).chain(&ranked).copied();
+                // The base's velocity once per flight, not once per candidate.
+                let v_base = (shield == ShieldMode::LosBase).then(|| self.base_velocity(env, i));
                 let commanded = |a: u8| a == 0 && self.commands_flown();
                 let inside = |a: u8| commanded(a) || !env.would_exit(i, self.flown(i, a));
                 let safe = |a: u8| {
@@ -157,7 +159,7 @@ impl LeverState {
                                             env,
                                             i,
                                             self.flown(i, a),
-                                            self.base_velocity(env, i, l),
+                                            v_base.expect("computed under los_base"),
                                         )
                                 }
                                 _ => true,

@@ -84,20 +84,14 @@ impl LosShield {
         if a == 0 {
             return false;
         }
-        self.creates_los_against(env, i, a, self.velocity_after(env, i, 0))
-    }
-
-    /// The velocity flight `i` flies straight on after simulator action `a`, m/s.
-    pub fn velocity_after(&self, env: &Env, i: usize, a: u8) -> Vec2 {
-        let (track, speed) = action_outcome(&env.flights()[i], a, env.si());
-        velocity(speed, track)
+        self.creates_los_against(env, i, a, velocity_after(env, i, 0))
     }
 
     /// Whether simulator action `a` of flight `i` creates a loss of separation within
     /// the horizon that flying `v_ref` (m/s) straight on would not.
     pub fn creates_los_against(&self, env: &Env, i: usize, a: u8, v_ref: Vec2) -> bool {
         let f = &env.flights()[i];
-        let v_a = self.velocity_after(env, i, a);
+        let v_a = velocity_after(env, i, a);
         let seen = env.seen_flights();
         let loses = |r, w| cpa(r, w, self.horizon_s).d_m < env.si().d_min_m;
         self.nb.of(i).iter().any(|&j| {
@@ -106,6 +100,12 @@ impl LosShield {
             loses(r, g.vel - v_a) && !loses(r, g.vel - v_ref)
         })
     }
+}
+
+/// The velocity flight `i` of `env` flies straight on after simulator action `a`, m/s.
+pub fn velocity_after(env: &Env, i: usize, a: u8) -> Vec2 {
+    let (track, speed) = action_outcome(&env.flights()[i], a, env.si());
+    velocity(speed, track)
 }
 
 /// Action 1, "direct": the fallback of policies that do not rank their actions.

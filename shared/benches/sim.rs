@@ -4,7 +4,9 @@
 //! thesis mode at 10 flights. Prints `name: value unit` lines; medians of repeated runs.
 //!
 //! `AIRSEP_SIM_BENCH_ONLY=realistic-50` runs one case (`thesis-N` or a preset name) once,
-//! for a profiler; `AIRSEP_SIM_BENCH_REPS` sets the repetitions (default 7).
+//! for a profiler; `AIRSEP_SIM_BENCH_REPS` sets the repetitions (default 7). Both together
+//! with `thesis-N` print that case's figure alone, a median (scripts/bench.sh measures
+//! thesis-10 so beside a peer).
 //! `AIRSEP_SIM_BENCH_HASH=1` prints instead a digest of every step's full output in each
 //! mode (random actions and commands): equal digests before and after a speed change
 //! show the simulator's results did not move by a single bit.
@@ -195,11 +197,18 @@ fn main() {
         digests();
         return;
     }
-    let reps: u64 = std::env::var("AIRSEP_SIM_BENCH_REPS")
+    let given_reps: Option<u64> = std::env::var("AIRSEP_SIM_BENCH_REPS")
         .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(7);
+        .and_then(|s| s.parse().ok());
+    let reps = given_reps.unwrap_or(7);
     if let Ok(only) = std::env::var("AIRSEP_SIM_BENCH_ONLY") {
+        if let (Some(n), Some(reps)) = (only.strip_prefix("thesis-"), given_reps) {
+            let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
+            let budget = 4_000_000 / n as u64;
+            let ns = median((0..reps).map(|k| 1e9 / rates(n, budget, k * 1000).1).collect());
+            println!("aircraft_step_cost_n{n}: {ns:.1} ns");
+            return;
+        }
         // One case, one repetition: for callgrind / perf, not for figures.
         if let Some(n) = only.strip_prefix("thesis-") {
             let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
@@ -216,36 +225,55 @@ fn main() {
         }
         return;
     }
-    let r10 = median((0..reps).map(|k| rates(10, 400_000, k * 1000).0).collect());
-    println!("env_steps_per_s: {r10:.0} steps/s");
-    let mut per_flight = Vec::new();
-    for n in [10usize, 50, 200] {
-        let budget = 4_000_000 / n as u64;
-        let r = median((0..reps).map(|k| rates(n, budget, k * 1000).1).collect());
-        let ns = 1e9 / r;
-        per_flight.push(ns);
-        println!("aircraft_step_cost_n{n}: {ns:.1} ns");
-    }
-    println!(
-        "aircraft_step_cost_ratio_200_vs_10: {:.2} x",
-        per_flight[2] / per_flight[0]
-    );
-    // Realistic traffic: bank turns, continuous entries, 60 simulated minutes.
-    for preset in [
+    // Every ratio pairs a repetition of its case with a thesis-10 repetition run just
+    // before it, and is the median of those per-pair ratios: these machines' speed drifts
+    // by 2x within a minute, which a ratio of two medians measured seconds apart (the
+    // cases one after another) takes in full, and a pair a fraction of a second apart
+    // mostly does not.
+    let presets = [
         "realistic-10",
         "realistic-25",
         "realistic-50",
         "realistic-50+noise",
-    ] {
-        let runs: Vec<(f64, f64)> = (0..reps).map(|k| realistic(preset, 4, k * 100)).collect();
-        let ns = median(runs.iter().map(|r| r.0).collect());
-        let ep_s = median(runs.iter().map(|r| r.1).collect());
+    ];
+    let (mut steps_10, mut thesis) = (Vec::new(), vec![Vec::new(); 3]);
+    let mut ratio_200 = Vec::new();
+    let mut real = vec![Vec::new(); presets.len()];
+    let ns_10 = |k: u64| {
+        let (steps, flights) = rates(10, 400_000, k * 1000);
+        (steps, 1e9 / flights)
+    };
+    for k in 0..reps {
+        let (steps, ns10) = ns_10(k);
+        steps_10.push(steps);
+        thesis[0].push(ns10);
+        for (m, n) in [(1, 50usize), (2, 200)] {
+            thesis[m].push(1e9 / rates(n, 4_000_000 / n as u64, k * 1000).1);
+        }
+        ratio_200.push(thesis[2][k as usize] / ns10);
+        // Realistic traffic: bank turns, continuous entries, 60 simulated minutes.
+        for (p, preset) in presets.iter().enumerate() {
+            let (_, ns10) = ns_10(k);
+            let (ns, ep_s) = realistic(preset, 4, k * 100);
+            real[p].push((ns, ep_s, ns / ns10));
+        }
+    }
+    println!("env_steps_per_s: {:.0} steps/s", median(steps_10));
+    for (n, ns) in [10, 50, 200].iter().zip(thesis) {
+        println!("aircraft_step_cost_n{n}: {:.1} ns", median(ns));
+    }
+    println!(
+        "aircraft_step_cost_ratio_200_vs_10: {:.2} x",
+        median(ratio_200)
+    );
+    for (preset, runs) in presets.iter().zip(real) {
         let tag = tag(preset);
-        println!("aircraft_step_cost_{tag}: {ns:.1} ns");
-        println!("episode_60min_s_{tag}: {ep_s:.4} s");
+        let pick = |f: fn(&(f64, f64, f64)) -> f64| median(runs.iter().map(f).collect());
+        println!("aircraft_step_cost_{tag}: {:.1} ns", pick(|r| r.0));
+        println!("episode_60min_s_{tag}: {:.4} s", pick(|r| r.1));
         println!(
             "aircraft_step_cost_ratio_{tag}_vs_thesis_n10: {:.2} x",
-            ns / per_flight[0]
+            pick(|r| r.2)
         );
     }
 }

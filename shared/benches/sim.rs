@@ -5,8 +5,8 @@
 //!
 //! `AIRSEP_SIM_BENCH_ONLY=realistic-50` runs one case (`thesis-N` or a preset name) once,
 //! for a profiler; `AIRSEP_SIM_BENCH_REPS` sets the repetitions (default 7). Both together
-//! with `thesis-N` print that case's figure alone, a median (scripts/bench.sh measures
-//! thesis-10 so beside a peer).
+//! print that case's figure alone, a median (scripts/bench.sh measures thesis-10 so beside
+//! a peer).
 //! `AIRSEP_SIM_BENCH_HASH=1` prints instead a digest of every step's full output in each
 //! mode (random actions and commands): equal digests before and after a speed change
 //! show the simulator's results did not move by a single bit.
@@ -202,11 +202,16 @@ fn main() {
         .and_then(|s| s.parse().ok());
     let reps = given_reps.unwrap_or(7);
     if let Ok(only) = std::env::var("AIRSEP_SIM_BENCH_ONLY") {
-        if let (Some(n), Some(reps)) = (only.strip_prefix("thesis-"), given_reps) {
-            let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
-            let budget = 4_000_000 / n as u64;
-            let ns = median((0..reps).map(|k| 1e9 / rates(n, budget, k * 1000).1).collect());
-            println!("aircraft_step_cost_n{n}: {ns:.1} ns");
+        if let Some(reps) = given_reps {
+            if let Some(n) = only.strip_prefix("thesis-") {
+                let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
+                let budget = 4_000_000 / n as u64;
+                let ns = median((0..reps).map(|k| 1e9 / rates(n, budget, k * 1000).1).collect());
+                println!("aircraft_step_cost_n{n}: {ns:.1} ns");
+            } else {
+                let ns = median((0..reps).map(|k| realistic(&only, 4, k * 100).0).collect());
+                println!("aircraft_step_cost_{}: {ns:.1} ns", tag(&only));
+            }
             return;
         }
         // One case, one repetition: for callgrind / perf, not for figures.

@@ -353,7 +353,6 @@ impl Env {
                     own: id,
                     intr: j,
                     off: (i * dim + s * SECTOR_FEATURES) as u32,
-                    pad: 0,
                 });
             }
             let own = OwnView {

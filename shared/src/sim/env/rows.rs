@@ -24,8 +24,6 @@ pub(super) struct FilledRow {
     pub intr: u32,
     /// Offset of the row's first feature in the observation buffer.
     pub off: u32,
-    /// Keeps the stride a whole number of f64s (gathers index by it).
-    pub pad: u32,
 }
 
 /// Writes the row of `r`, `own` in `flights` seeing `r.intr` in `seen`: theta as the
@@ -80,7 +78,7 @@ pub(super) fn fill_with(
     #[cfg(target_arch = "x86_64")]
     if simd && sc.tcpa_cap_s > 0.0 && !rows.is_empty() {
         // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass it
-        // so only on such a CPU); the kernel checks every index it gathers by and writes
+        // so only on such a CPU); the kernel indexes the flights through their slices and writes
         // through bounds-checked slices.
         unsafe { avx2::fill(flights, seen, sc, rows, obs) };
         return;
@@ -96,19 +94,14 @@ pub(super) fn fill_with(
 mod avx2 {
     use std::arch::x86_64::*;
     use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
-    use std::mem::{offset_of, size_of};
-
-    use super::super::lanes::{FLIGHT_F64S, field};
+    use super::super::lanes::kinematics;
     use super::{FilledRow, fill_one};
-    use crate::geometry::{ATAN_P, ATAN_Q, Vec2};
+    use crate::geometry::{ATAN_P, ATAN_Q};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
 
-    /// A row's stride in u32s and f64s (gather indices).
-    const ROW_U32S: i32 = (size_of::<FilledRow>() / 4) as i32;
-    const ROW_F64S: i32 = (size_of::<FilledRow>() / 8) as i32;
-    const _: () = assert!(size_of::<FilledRow>().is_multiple_of(8));
+    const _: () = assert!(SECTOR_FEATURES == 5, "fill writes rows as four features and one");
 
     /// 1.0 where `mask` is set, 0.0 elsewhere: `atan2_approx`'s flags.
     #[target_feature(enable = "avx2")]
@@ -177,62 +170,18 @@ mod avx2 {
         rows: &[FilledRow],
         obs: &mut [f32],
     ) {
-        let n = flights.len();
-        // Gather indices are i32 in f64 strides; n > 0, or the bounds check against
-        // n - 1 would wrap and let any id through.
-        assert!(n > 0 && n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
         let k = _mm256_set1_pd;
-        let pos = offset_of!(Flight, pos);
-        let (ox, oy) = (pos + offset_of!(Vec2, x), pos + offset_of!(Vec2, y));
-        let vel = offset_of!(Flight, vel);
-        let (ovx, ovy) = (vel + offset_of!(Vec2, x), vel + offset_of!(Vec2, y));
-        let (osp, otr) = (offset_of!(Flight, speed_mps), offset_of!(Flight, track_rad));
-        let lim = _mm_set1_epi32(n as i32 - 1);
-        let stride = _mm_set1_epi32(FLIGHT_F64S as i32);
-        let step_u32 = _mm_setr_epi32(0, ROW_U32S, 2 * ROW_U32S, 3 * ROW_U32S);
-        let step_f64 = _mm_setr_epi32(0, ROW_F64S, 2 * ROW_F64S, 3 * ROW_F64S);
-        let lanes = _mm_setr_epi32(0, 1, 2, 3);
-        let (fb, gb) = (flights.as_ptr(), seen.as_ptr());
         let zero = _mm256_setzero_pd();
         let v_span = sc.v_max_mps - sc.v_min_mps;
         for c in (0..rows.len()).step_by(4) {
             let live_n = (rows.len() - c).min(4);
-            let live = _mm_cmpgt_epi32(_mm_set1_epi32(live_n as i32), lanes);
-            let (su, sf) = (_mm_and_si128(step_u32, live), _mm_and_si128(step_f64, live));
-            // SAFETY: the live lanes gather rows[c..c + live_n], the others rows[c]; the
-            // flight gathers follow the bounds check below.
-            let (d, f, g) = unsafe {
-                let rb = rows.as_ptr().add(c) as *const u8;
-                let own =
-                    _mm_i32gather_epi32::<4>(rb.add(offset_of!(FilledRow, own)) as *const i32, su);
-                let intr =
-                    _mm_i32gather_epi32::<4>(rb.add(offset_of!(FilledRow, intr)) as *const i32, su);
-                let d =
-                    _mm256_i32gather_pd::<8>(rb.add(offset_of!(FilledRow, d_m)) as *const f64, sf);
-                // Unsigned max against n - 1: every id below n, or a panic before a read.
-                let top = _mm_max_epu32(_mm_max_epu32(own, intr), lim);
-                assert!(
-                    _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
-                    "row of a flight out of range"
-                );
-                let (xf, xg) = (_mm_mullo_epi32(own, stride), _mm_mullo_epi32(intr, stride));
-                let f = [
-                    field(fb, ox, xf),
-                    field(fb, oy, xf),
-                    field(fb, ovx, xf),
-                    field(fb, ovy, xf),
-                    field(fb, osp, xf),
-                    field(fb, otr, xf),
-                ];
-                let g = [
-                    field(gb, ox, xg),
-                    field(gb, oy, xg),
-                    field(gb, ovx, xg),
-                    field(gb, ovy, xg),
-                    field(gb, osp, xg),
-                ];
-                (d, f, g)
-            };
+            let r: [&FilledRow; 4] = std::array::from_fn(|l| &rows[c + l * usize::from(l < live_n)]);
+            let d = _mm256_setr_pd(r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m);
+            // Indexed, so a row of a flight out of range panics before any read.
+            let own = std::array::from_fn(|l| &flights[r[l].own as usize] as *const Flight);
+            let intr = std::array::from_fn(|l| &seen[r[l].intr as usize] as *const Flight);
+            // SAFETY: pointers to flights of the two slices.
+            let (f, g) = unsafe { (kinematics(own), kinematics(intr)) };
             let (rx, ry) = (_mm256_sub_pd(g[0], f[0]), _mm256_sub_pd(g[1], f[1]));
             // theta_fast: the approximate bearing less the track, wrapped by a product.
             let t = _mm256_sub_pd(atan2_approx(rx, ry), f[5]);
@@ -278,11 +227,25 @@ mod avx2 {
                 _mm256_cvtpd_ps(_mm256_div_pd(d, k(sc.d_min_m))),
                 _mm256_cvtpd_ps(v_r),
             ];
-            let mut lanes_out = [[0f32; 4]; SECTOR_FEATURES];
-            for (o, &v) in lanes_out.iter_mut().zip(&feats) {
-                // SAFETY: `o` holds four f32s.
-                unsafe { _mm_storeu_ps(o.as_mut_ptr(), v) };
-            }
+            // Transposed to a row a lane: its first four features in one store, the fifth
+            // beside them.
+            let (t0, t1) = (
+                _mm_unpacklo_ps(feats[0], feats[1]),
+                _mm_unpacklo_ps(feats[2], feats[3]),
+            );
+            let (t2, t3) = (
+                _mm_unpackhi_ps(feats[0], feats[1]),
+                _mm_unpackhi_ps(feats[2], feats[3]),
+            );
+            let by_lane = [
+                _mm_movelh_ps(t0, t1),
+                _mm_movehl_ps(t1, t0),
+                _mm_movelh_ps(t2, t3),
+                _mm_movehl_ps(t3, t2),
+            ];
+            let mut fifth = [0f32; 4];
+            // SAFETY: `fifth` holds four f32s.
+            unsafe { _mm_storeu_ps(fifth.as_mut_ptr(), feats[4]) };
             for (l, r) in rows[c..c + live_n].iter().enumerate() {
                 if ok & (1 << l) == 0 {
                     fill_one(flights, seen, sc, r, obs);
@@ -290,9 +253,9 @@ mod avx2 {
                 }
                 let off = r.off as usize;
                 let out = &mut obs[off..off + SECTOR_FEATURES];
-                for (o, v) in out.iter_mut().zip(&lanes_out) {
-                    *o = v[l];
-                }
+                // SAFETY: `out` holds five f32s; the store writes the first four.
+                unsafe { _mm_storeu_ps(out.as_mut_ptr(), by_lane[l]) };
+                out[4] = fifth[l];
             }
         }
     }
@@ -380,7 +343,6 @@ mod tests {
                         own: own as u32,
                         intr: intr as u32,
                         off: (k * SECTOR_FEATURES) as u32,
-                        pad: 0,
                     }
                 })
                 .collect();

@@ -134,7 +134,7 @@ impl Sightings {
         #[cfg(target_arch = "x86_64")]
         if simd {
             // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass
-            // it so only on such a CPU); the kernel checks every index it gathers by, and
+            // it so only on such a CPU); the kernel checks every id it reads flights by, and
             // the buffers hold `room` lanes.
             self.declined = unsafe { avx2::classify(flights, seen, pairs, noisy, self) };
             self.sec_i.truncate(len);
@@ -187,9 +187,8 @@ mod avx2 {
     use std::arch::x86_64::*;
     use std::mem::{offset_of, size_of};
 
-    use super::super::lanes::{FLIGHT_F64S, field};
+    use super::super::lanes::{kinematics, positions};
     use super::{DECLINED, LaneConsts, Sightings};
-    use crate::geometry::Vec2;
     use crate::obs::NUM_SECTORS;
     use crate::sim::flight::Flight;
     use crate::sim::spatial::Pair;
@@ -313,9 +312,9 @@ mod avx2 {
         let room = len.next_multiple_of(4);
         assert!(out.sec_i.len() >= room && out.sec_j.len() >= room);
         assert!(!NOISY || (out.d_i.len() >= room && out.d_j.len() >= room));
-        // Gather indices are i32 in f64 strides: flights beyond that are not simulated.
-        // n > 0, or the bounds check against n - 1 would wrap and let any id through.
-        assert!(n > 0 && n * FLIGHT_F64S < i32::MAX as usize && seen.len() == n);
+        // Ids are checked as i32 lanes against n - 1: n > 0, or that would wrap and let
+        // any id through; `seen` is read by the same ids.
+        assert!(n > 0 && n < i32::MAX as usize && seen.len() == n);
         // Opaque, so that the compiler reads the constants from where they are rather
         // than copying them per call.
         let k: &LaneConsts = std::hint::black_box(&out.consts);
@@ -406,12 +405,6 @@ mod avx2 {
         out: &Outs,
         c: usize,
     ) -> __m128i {
-        let pos = offset_of!(Flight, pos);
-        let (ox, oy) = (pos + offset_of!(Vec2, x), pos + offset_of!(Vec2, y));
-        let vel = offset_of!(Flight, vel);
-        let (ovx, ovy) = (vel + offset_of!(Vec2, x), vel + offset_of!(Vec2, y));
-        let osp = offset_of!(Flight, speed_mps);
-        let stride = _mm_set1_epi32(FLIGHT_F64S as i32);
         let sectors_n = _mm_set1_epi32(NUM_SECTORS as i32);
         // Unsigned max against n - 1: every id below n, or a panic before a read.
         let top = _mm_max_epu32(_mm_max_epu32(vi, vj), lim);
@@ -419,18 +412,20 @@ mod avx2 {
             _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
             "pair of a flight out of range"
         );
+        let (mut ids_i, mut ids_j) = ([0u32; 4], [0u32; 4]);
         // SAFETY: every id is at most `lim` (just checked); the stores land in `out`'s
         // buffers of at least `c + 4` lanes (the caller's).
         unsafe {
-            let (xi, xj) = (_mm_mullo_epi32(vi, stride), _mm_mullo_epi32(vj, stride));
-            let pi = (field(fb, ox, xi), field(fb, oy, xi));
-            let pj = (field(fb, ox, xj), field(fb, oy, xj));
-            let vel_i = (field(fb, ovx, xi), field(fb, ovy, xi));
-            let vel_j = (field(fb, ovx, xj), field(fb, ovy, xj));
-            let (spi, spj) = (field(fb, osp, xi), field(fb, osp, xj));
+            _mm_storeu_si128(ids_i.as_mut_ptr() as *mut __m128i, vi);
+            _mm_storeu_si128(ids_j.as_mut_ptr() as *mut __m128i, vj);
+            let at = |base: *const Flight, ids: &[u32; 4]| ids.map(|i| base.add(i as usize));
+            let (fi, fj) = (at(fb, &ids_i), at(fb, &ids_j));
+            let [xi, yi, vxi, vyi, spi, _] = kinematics(fi);
+            let [xj, yj, vxj, vyj, spj, _] = kinematics(fj);
+            let (pi, pj) = ((xi, yi), (xj, yj));
+            let (vel_i, vel_j) = ((vxi, vyi), (vxj, vyj));
             let (si, sj, di, dj) = if NOISY {
-                let gi = (field(gb, ox, xi), field(gb, oy, xi));
-                let gj = (field(gb, ox, xj), field(gb, oy, xj));
+                let (gi, gj) = (positions(at(gb, &ids_i)), positions(at(gb, &ids_j)));
                 let (di, dj) = (dist(pi, gj), dist(pj, gi));
                 _mm256_storeu_pd(out.d_i.add(c), di);
                 _mm256_storeu_pd(out.d_j.add(c), dj);

@@ -22,6 +22,43 @@ pub struct Pair {
 /// Below this many active flights, all pairs are cheaper than building a grid.
 const BRUTE_FORCE_MAX: usize = 24;
 
+/// Up to this many active flights (the thesis scenario's ten and fewer), all pairs go
+/// straight into the output in one scalar pass: for so few pairs the lanes' set-up, the
+/// candidate buffer and its copy cost more than the pairs themselves.
+const SMALL_MAX: usize = 12;
+
+/// Every pair among `ids` (ascending flight ids, at most `SMALL_MAX`) within `r2`
+/// (squared radius) into `out`, in the brute-force order: (ids[k], ids[l]) for k < l.
+fn small_pairs(pos: &[Vec2], ids: &[u32], r2: f64, out: &mut Vec<Pair>) {
+    let n = ids.len();
+    assert!(n <= SMALL_MAX);
+    let mut p = [Vec2::default(); SMALL_MAX];
+    for (q, &i) in p.iter_mut().zip(ids) {
+        *q = pos[i as usize];
+    }
+    out.clear();
+    out.reserve(SMALL_MAX * (SMALL_MAX - 1) / 2);
+    let spare = &mut out.spare_capacity_mut()[..SMALL_MAX * (SMALL_MAX - 1) / 2];
+    let mut len = 0;
+    for k in 0..n {
+        let (i, a) = (ids[k], p[k]);
+        for (&j, &b) in ids[k + 1..n].iter().zip(&p[k + 1..n]) {
+            // As `push_within` computes it: the other flight's coordinate less this one's.
+            let (dx, dy) = (b.x - a.x, b.y - a.y);
+            let d2 = dx * dx + dy * dy;
+            // Every candidate written, kept by advancing past it: no branch on a test
+            // that goes either way.
+            spare[len].write(Pair { i, j, d_m: d2 });
+            len += usize::from(d2 <= r2);
+        }
+    }
+    // SAFETY: slots 0..len of the spare capacity were written above.
+    unsafe { out.set_len(len) };
+    for q in out.iter_mut() {
+        q.d_m = q.d_m.sqrt();
+    }
+}
+
 /// Reusable buffers for the grid search.
 #[derive(Debug, Default, Clone)]
 pub struct NeighbourGrid {
@@ -209,6 +246,10 @@ impl NeighbourGrid {
         out: &mut Vec<Pair>,
         simd: bool,
     ) {
+        if ids.len() <= SMALL_MAX {
+            small_pairs(pos, ids, radius_m * radius_m, out);
+            return;
+        }
         let mut buf = std::mem::take(&mut self.found);
         let mut found = Found {
             buf: &mut buf,

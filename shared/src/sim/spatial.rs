@@ -28,17 +28,20 @@ const BRUTE_FORCE_MAX: usize = 24;
 const SMALL_MAX: usize = 12;
 
 /// Every pair among `ids` (ascending flight ids, at most `SMALL_MAX`) within `r2`
-/// (squared radius) into `out`, in the brute-force order: (ids[k], ids[l]) for k < l.
-fn small_pairs(pos: &[Vec2], ids: &[u32], r2: f64, out: &mut Vec<Pair>) {
+/// (squared radius) at the start of `buf`, in the brute-force order: (ids[k], ids[l]) for
+/// k < l. Returns how many.
+fn small_pairs(pos: &[Vec2], ids: &[u32], r2: f64, buf: &mut Vec<Pair>) -> usize {
+    const MOST: usize = SMALL_MAX * (SMALL_MAX - 1) / 2;
     let n = ids.len();
     assert!(n <= SMALL_MAX);
     let mut p = [Vec2::default(); SMALL_MAX];
     for (q, &i) in p.iter_mut().zip(ids) {
         *q = pos[i as usize];
     }
-    out.clear();
-    out.reserve(SMALL_MAX * (SMALL_MAX - 1) / 2);
-    let spare = &mut out.spare_capacity_mut()[..SMALL_MAX * (SMALL_MAX - 1) / 2];
+    if buf.len() < MOST {
+        buf.resize(MOST, BLANK);
+    }
+    let slots = &mut buf[..MOST];
     let mut len = 0;
     for k in 0..n {
         let (i, a) = (ids[k], p[k]);
@@ -48,16 +51,22 @@ fn small_pairs(pos: &[Vec2], ids: &[u32], r2: f64, out: &mut Vec<Pair>) {
             let d2 = dx * dx + dy * dy;
             // Every candidate written, kept by advancing past it: no branch on a test
             // that goes either way.
-            spare[len].write(Pair { i, j, d_m: d2 });
+            slots[len] = Pair { i, j, d_m: d2 };
             len += usize::from(d2 <= r2);
         }
     }
-    // SAFETY: slots 0..len of the spare capacity were written above.
-    unsafe { out.set_len(len) };
-    for q in out.iter_mut() {
+    for q in &mut slots[..len] {
         q.d_m = q.d_m.sqrt();
     }
+    len
 }
+
+/// An unused slot of the pair buffer.
+const BLANK: Pair = Pair {
+    i: 0,
+    j: 0,
+    d_m: 0.0,
+};
 
 /// Reusable buffers for the grid search.
 #[derive(Debug, Default, Clone)]
@@ -70,8 +79,11 @@ pub struct NeighbourGrid {
     sorted: Vec<u32>,
     sorted_x: Vec<f64>,
     sorted_y: Vec<f64>,
-    /// Candidate pairs, written before they are tested (`Found`).
+    /// Candidate pairs, written before they are tested (`Found`); the first `pairs_len`
+    /// are the last search's pairs, their distances made whole in place (no second
+    /// buffer to copy them into; the same speed at realistic-50, one array fewer).
     found: Vec<Pair>,
+    pairs_len: usize,
 }
 
 /// The pairs found so far: a buffer written past its end and advanced only over pairs
@@ -91,36 +103,26 @@ impl Found<'_> {
     fn room(&mut self, more: usize) {
         let more = more + 4;
         if self.buf.len() < self.len + more {
-            let blank = Pair {
-                i: 0,
-                j: 0,
-                d_m: 0.0,
-            };
             self.buf
-                .resize((self.len + more).max(2 * self.buf.len()), blank);
+                .resize((self.len + more).max(2 * self.buf.len()), BLANK);
         }
     }
 
-    /// The pairs found, with their distances, into `out`; on AVX2 lanes if `simd`.
-    fn finish(self, out: &mut Vec<Pair>, simd: bool) {
-        out.clear();
+    /// The pairs found, their squared distances made distances in place (on AVX2 lanes
+    /// if `simd`); how many.
+    fn finish(self, simd: bool) -> usize {
+        let found = &mut self.buf[..self.len];
         #[cfg(target_arch = "x86_64")]
         if simd {
-            out.reserve(self.len);
-            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2; the kernel
-            // writes the first `self.len` slots of the spare capacity (reserved above),
-            // so they are initialised when the length covers them.
-            unsafe {
-                spatial_lanes::sqrt_distances(&self.buf[..self.len], out.spare_capacity_mut());
-                out.set_len(self.len);
-            }
-            return;
+            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2.
+            unsafe { spatial_lanes::sqrt_in_place(found) };
+            return self.len;
         }
         let _ = simd;
-        out.extend(self.buf[..self.len].iter().map(|p| Pair {
-            d_m: p.d_m.sqrt(),
-            ..*p
-        }));
+        for p in found {
+            p.d_m = p.d_m.sqrt();
+        }
+        self.len
     }
 }
 
@@ -230,26 +232,26 @@ fn own_cell<const AVX2: bool>(
 }
 
 impl NeighbourGrid {
-    /// Writes into `out` every pair among `ids` (ascending flight ids) whose distance is
-    /// at most `radius_m`, in the order of the cells (row-major), each cell's own pairs
-    /// first, then those with its four forward neighbours.
-    pub fn pairs_within(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, out: &mut Vec<Pair>) {
-        self.pairs_within_lanes(pos, ids, radius_m, out, spatial_lanes::available());
-    }
-
-    /// `pairs_within`, on AVX2 lanes only if `simd` (tests compare the two).
-    fn pairs_within_lanes(
-        &mut self,
-        pos: &[Vec2],
-        ids: &[u32],
-        radius_m: f64,
-        out: &mut Vec<Pair>,
-        simd: bool,
-    ) {
+    /// Finds every pair among `ids` (ascending flight ids) whose distance is at most
+    /// `radius_m` (read them with `pairs`): up to `SMALL_MAX` flights in the brute-force
+    /// order, more in the order of the cells (row-major), each cell's own pairs first,
+    /// then those with its four forward neighbours.
+    pub fn pairs_within(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64) {
         if ids.len() <= SMALL_MAX {
-            small_pairs(pos, ids, radius_m * radius_m, out);
+            self.pairs_len = small_pairs(pos, ids, radius_m * radius_m, &mut self.found);
             return;
         }
+        self.search_pairs(pos, ids, radius_m, spatial_lanes::available());
+    }
+
+    /// The pairs the last `pairs_within` found.
+    pub fn pairs(&self) -> &[Pair] {
+        &self.found[..self.pairs_len]
+    }
+
+    /// `pairs_within` past the small case (brute force up to `BRUTE_FORCE_MAX`, then the
+    /// grid), on AVX2 lanes only if `simd` (tests compare the two, and the small case).
+    fn search_pairs(&mut self, pos: &[Vec2], ids: &[u32], radius_m: f64, simd: bool) {
         let mut buf = std::mem::take(&mut self.found);
         let mut found = Found {
             buf: &mut buf,
@@ -267,7 +269,7 @@ impl NeighbourGrid {
             let _ = simd;
             self.search::<false>(pos, ids, radius_m, &mut found);
         }
-        found.finish(out, simd);
+        self.pairs_len = found.finish(simd);
         self.found = buf;
     }
 
@@ -434,8 +436,8 @@ mod tests {
         let ids: Vec<u32> = (0..300).filter(|i| i % 7 != 3).collect();
         let radius = 55_560.0;
         let mut grid = NeighbourGrid::default();
-        let mut got = Vec::new();
-        grid.pairs_within(&pos, &ids, radius, &mut got);
+        grid.pairs_within(&pos, &ids, radius);
+        let got = grid.pairs();
         let mut want = Vec::new();
         for (k, &i) in ids.iter().enumerate() {
             for &j in &ids[k + 1..] {
@@ -463,7 +465,6 @@ mod tests {
         }
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         let (mut a, mut b) = (NeighbourGrid::default(), NeighbourGrid::default());
-        let (mut got, mut want) = (Vec::new(), Vec::new());
         for round in 0..600 {
             let n = rng.random_range(1..120usize);
             let side = rng.random_range(1e4..4e5);
@@ -497,14 +498,46 @@ mod tests {
                     }
                 }
             }
-            a.pairs_within_lanes(&pos, &ids, radius, &mut got, true);
-            b.pairs_within_lanes(&pos, &ids, radius, &mut want, false);
-            let key = |v: &[Pair]| {
-                v.iter()
-                    .map(|p| (p.i, p.j, p.d_m.to_bits()))
-                    .collect::<Vec<_>>()
-            };
-            assert_eq!(key(&got), key(&want), "round {round}");
+            a.search_pairs(&pos, &ids, radius, true);
+            b.search_pairs(&pos, &ids, radius, false);
+            assert_eq!(key(a.pairs()), key(b.pairs()), "round {round}");
+        }
+    }
+
+    /// Pairs as their ids and distance bits.
+    fn key(v: &[Pair]) -> Vec<(u32, u32, u64)> {
+        v.iter().map(|p| (p.i, p.j, p.d_m.to_bits())).collect()
+    }
+
+    /// Up to `SMALL_MAX` flights, the one scalar pass gives the brute-force search's pairs
+    /// in its order with its distance bits, lanes or not; a search between two small
+    /// ones leaves no pair of its own behind.
+    #[test]
+    fn small_case_gives_the_brute_force_pairs_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(13);
+        let (mut a, mut b, mut c) = Default::default();
+        let (a, b, c): (&mut NeighbourGrid, &mut NeighbourGrid, &mut NeighbourGrid) =
+            (&mut a, &mut b, &mut c);
+        for round in 0..2000 {
+            let n = rng.random_range(0..30usize);
+            let pos: Vec<Vec2> = (0..n)
+                .map(|_| Vec2::new(rng.random_range(0.0..1e5), rng.random_range(0.0..1e5)))
+                .collect();
+            let ids: Vec<u32> = (0..n as u32)
+                .filter(|_| rng.random_range(0..4) != 0)
+                .take(SMALL_MAX)
+                .collect();
+            let radius = rng.random_range(1e3..1.2e5);
+            a.pairs_within(&pos, &ids, radius);
+            b.search_pairs(&pos, &ids, radius, false);
+            c.search_pairs(&pos, &ids, radius, spatial_lanes::available());
+            assert_eq!(key(a.pairs()), key(b.pairs()), "round {round}");
+            assert_eq!(key(a.pairs()), key(c.pairs()), "round {round}");
+            // A large search in between, then a small one: only the small one's pairs.
+            let all: Vec<u32> = (0..n as u32).collect();
+            a.pairs_within(&pos, &all, radius);
+            a.pairs_within(&pos, &ids, radius);
+            assert_eq!(key(a.pairs()), key(b.pairs()), "round {round}, reused");
         }
     }
 }

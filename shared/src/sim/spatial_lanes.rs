@@ -6,7 +6,6 @@
 use std::arch::x86_64::*;
 
 #[cfg(target_arch = "x86_64")]
-use std::mem::MaybeUninit;
 
 use super::spatial::Pair;
 
@@ -320,41 +319,32 @@ unsafe fn among<const N: usize>(
     len
 }
 
-/// The pairs of `src` with their squared distances made distances, written to the start
-/// of `dst`, four pairs at a time: `vsqrtpd` rounds correctly as `f64::sqrt` does, so the
-/// same bits. Into spare capacity rather than through a copy and a pass in place: the
-/// copy is a `rep movsb`, an instruction a byte under callgrind.
+/// The pairs of `pairs` with their squared distances made distances, in place, four pairs
+/// at a time: `vsqrtpd` rounds correctly as `f64::sqrt` does, so the same bits.
 ///
 /// # Safety
 /// The CPU has AVX2.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-pub(super) unsafe fn sqrt_distances(src: &[Pair], dst: &mut [MaybeUninit<Pair>]) {
-    let n = src.len();
-    assert!(dst.len() >= n);
-    let (s, d) = (src.as_ptr() as *const f64, dst.as_mut_ptr() as *mut f64);
+pub(super) unsafe fn sqrt_in_place(pairs: &mut [Pair]) {
+    let n = pairs.len();
+    let p = pairs.as_mut_ptr() as *mut f64;
     let mut c = 0;
     while c + 4 <= n {
-        // SAFETY: pairs c..c + 4 are 64 bytes inside both slices (repr(C) Pair: ids in
-        // the first eight bytes, the distance in the next).
+        // SAFETY: pairs c..c + 4 are 64 bytes inside the slice (repr(C) Pair: ids in the
+        // first eight bytes, the distance in the next).
         unsafe {
-            let (a, b) = (
-                _mm256_loadu_pd(s.add(2 * c)),
-                _mm256_loadu_pd(s.add(2 * c + 4)),
-            );
+            let (a, b) = (_mm256_loadu_pd(p.add(2 * c)), _mm256_loadu_pd(p.add(2 * c + 4)));
             // Ids of pairs (0, 2, 1, 3) and their distances; unpacked back into pairs.
             let ids = _mm256_unpacklo_pd(a, b);
             let dist = _mm256_sqrt_pd(_mm256_unpackhi_pd(a, b));
-            _mm256_storeu_pd(d.add(2 * c), _mm256_unpacklo_pd(ids, dist));
-            _mm256_storeu_pd(d.add(2 * c + 4), _mm256_unpackhi_pd(ids, dist));
+            _mm256_storeu_pd(p.add(2 * c), _mm256_unpacklo_pd(ids, dist));
+            _mm256_storeu_pd(p.add(2 * c + 4), _mm256_unpackhi_pd(ids, dist));
         }
         c += 4;
     }
-    for (q, o) in src[c..].iter().zip(&mut dst[c..]) {
-        o.write(Pair {
-            d_m: q.d_m.sqrt(),
-            ..*q
-        });
+    for q in &mut pairs[c..] {
+        q.d_m = q.d_m.sqrt();
     }
 }
 

@@ -58,9 +58,9 @@ pub struct Env {
     active_ids: Vec<u32>,
     /// Flights that acted in the last step, ascending.
     acted_ids: Vec<u32>,
+    /// The neighbour search, and this step's pairs within detection range (`pairs()`).
     grid: NeighbourGrid,
-    pairs: Vec<Pair>,
-    /// The sector of each sighting of `pairs`, classified before the pair loop.
+    /// The sector of each sighting of the grid's pairs, classified before the pair loop.
     sightings: sightings::Sightings,
     d_closest_m: Vec<f64>,
     /// Per flight and sector: the closest intruder as seen (`observe::Winner`: distance, id).
@@ -130,7 +130,6 @@ impl Env {
             active_ids: Vec::new(),
             acted_ids: Vec::new(),
             grid: NeighbourGrid::default(),
-            pairs: Vec::new(),
             sightings: sightings::Sightings::default(),
             d_closest_m: Vec::new(),
             best: Vec::new(),
@@ -390,7 +389,7 @@ impl Env {
     }
     /// Pairs of active flights within the detection radius, as of the last step.
     pub fn neighbour_pairs(&self) -> &[Pair] {
-        &self.pairs
+        self.grid.pairs()
     }
     /// Pairs in conflict in the current state.
     pub fn conflict_pairs(&self) -> &[(u32, u32)] {

@@ -198,12 +198,8 @@ impl Env {
     pub(super) fn observe(&mut self) {
         let si = self.si;
         let n = self.flights.len();
-        self.grid.pairs_within(
-            &self.positions,
-            &self.active_ids,
-            si.d_det_m,
-            &mut self.pairs,
-        );
+        self.grid
+            .pairs_within(&self.positions, &self.active_ids, si.d_det_m);
         self.conflict_pairs.clear();
         self.conflict_d.clear();
         for &i in &self.active_ids {
@@ -220,7 +216,7 @@ impl Env {
         };
         let sectors = self.layout.knn_shape().is_none();
         if sectors {
-            self.sightings.classify(flights, seen, &self.pairs, noisy);
+            self.sightings.classify(flights, seen, self.grid.pairs(), noisy);
         }
         let mut scan = PairScan {
             d_closest: &mut self.d_closest_m[..n],
@@ -232,9 +228,9 @@ impl Env {
             sightings: &self.sightings,
         };
         let min_sep_m = match (noisy, sectors) {
-            (true, true) => scan.run::<true, true>(&self.pairs, si.d_min_m),
-            (false, true) => scan.run::<false, true>(&self.pairs, si.d_min_m),
-            (_, false) => scan.run::<false, false>(&self.pairs, si.d_min_m),
+            (true, true) => scan.run::<true, true>(self.grid.pairs(), si.d_min_m),
+            (false, true) => scan.run::<false, true>(self.grid.pairs(), si.d_min_m),
+            (_, false) => scan.run::<false, false>(self.grid.pairs(), si.d_min_m),
         };
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
@@ -268,7 +264,7 @@ impl Env {
             shape,
             &scene,
             &self.active_ids,
-            self.pairs.iter().map(|p| (p.i, p.j)),
+            self.grid.pairs().iter().map(|p| (p.i, p.j)),
         );
     }
 

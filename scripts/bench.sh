@@ -228,8 +228,15 @@ else
 fi
 if [ "$HEAVY" = 1 ]; then
   if "$PY" -c 'import bluesky_gym' 2>/dev/null; then
+    # thesis-10 measured again just before and just after the peer, and their mean set
+    # beside it: the sim section ran minutes earlier, and the machine's speed drifts by
+    # 2x in that time.
+    n10() { AIRSEP_SIM_BENCH_ONLY=thesis-10 AIRSEP_SIM_BENCH_REPS=5 cargo bench --quiet -p airsep --bench sim 2>/dev/null | awk '{ print $2 }'; }
+    before=$(n10)
     "$PY" bench/peers/bluesky_sector_cr.py "${HEAVY_SECONDS:-30}" 2>/dev/null | keep
-    ratio ratio_aircraft_step_vs_bluesky_sector_cr "$(fig bluesky_sector_cr_aircraft_step_cost)" "$(fig aircraft_step_cost_n10)"
+    after=$(n10)
+    awk -v a="$before" -v b="$after" 'BEGIN { if (a > 0 && b > 0) printf "aircraft_step_cost_n10_beside_bluesky: %.1f ns (%.1f before, %.1f after)\n", (a + b) / 2, a, b }' | keep
+    ratio ratio_aircraft_step_vs_bluesky_sector_cr "$(fig bluesky_sector_cr_aircraft_step_cost)" "$(fig aircraft_step_cost_n10_beside_bluesky)"
   else
     echo "bluesky_peer: skipped (bluesky-gym could not be installed into $VENV)"
   fi

@@ -206,7 +206,11 @@ fn main() {
             if let Some(n) = only.strip_prefix("thesis-") {
                 let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
                 let budget = 4_000_000 / n as u64;
-                let ns = median((0..reps).map(|k| 1e9 / rates(n, budget, k * 1000).1).collect());
+                let ns = median(
+                    (0..reps)
+                        .map(|k| 1e9 / rates(n, budget, k * 1000).1)
+                        .collect(),
+                );
                 println!("aircraft_step_cost_n{n}: {ns:.1} ns");
             } else {
                 let ns = median((0..reps).map(|k| realistic(&only, 4, k * 100).0).collect());

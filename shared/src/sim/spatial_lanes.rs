@@ -6,7 +6,6 @@
 use std::arch::x86_64::*;
 
 #[cfg(target_arch = "x86_64")]
-
 use super::spatial::Pair;
 
 /// Per mask of kept lanes, the 32-bit lane indices that move the kept 64-bit lanes to the
@@ -334,7 +333,10 @@ pub(super) unsafe fn sqrt_in_place(pairs: &mut [Pair]) {
         // SAFETY: pairs c..c + 4 are 64 bytes inside the slice (repr(C) Pair: ids in the
         // first eight bytes, the distance in the next).
         unsafe {
-            let (a, b) = (_mm256_loadu_pd(p.add(2 * c)), _mm256_loadu_pd(p.add(2 * c + 4)));
+            let (a, b) = (
+                _mm256_loadu_pd(p.add(2 * c)),
+                _mm256_loadu_pd(p.add(2 * c + 4)),
+            );
             // Ids of pairs (0, 2, 1, 3) and their distances; unpacked back into pairs.
             let ids = _mm256_unpacklo_pd(a, b);
             let dist = _mm256_sqrt_pd(_mm256_unpackhi_pd(a, b));

@@ -216,7 +216,8 @@ impl Env {
         };
         let sectors = self.layout.knn_shape().is_none();
         if sectors {
-            self.sightings.classify(flights, seen, self.grid.pairs(), noisy);
+            self.sightings
+                .classify(flights, seen, self.grid.pairs(), noisy);
         }
         let mut scan = PairScan {
             d_closest: &mut self.d_closest_m[..n],

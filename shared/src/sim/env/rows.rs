@@ -92,16 +92,19 @@ pub(super) fn fill_with(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use std::arch::x86_64::*;
-    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
     use super::super::lanes::kinematics;
     use super::{FilledRow, fill_one};
     use crate::geometry::{ATAN_P, ATAN_Q};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
+    use std::arch::x86_64::*;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
 
-    const _: () = assert!(SECTOR_FEATURES == 5, "fill writes rows as four features and one");
+    const _: () = assert!(
+        SECTOR_FEATURES == 5,
+        "fill writes rows as four features and one"
+    );
 
     /// 1.0 where `mask` is set, 0.0 elsewhere: `atan2_approx`'s flags.
     #[target_feature(enable = "avx2")]
@@ -175,7 +178,8 @@ mod avx2 {
         let v_span = sc.v_max_mps - sc.v_min_mps;
         for c in (0..rows.len()).step_by(4) {
             let live_n = (rows.len() - c).min(4);
-            let r: [&FilledRow; 4] = std::array::from_fn(|l| &rows[c + l * usize::from(l < live_n)]);
+            let r: [&FilledRow; 4] =
+                std::array::from_fn(|l| &rows[c + l * usize::from(l < live_n)]);
             let d = _mm256_setr_pd(r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m);
             // Indexed, so a row of a flight out of range panics before any read.
             let own = std::array::from_fn(|l| &flights[r[l].own as usize] as *const Flight);

@@ -16,7 +16,7 @@ use crate::progress::Progress;
 /// Flags of `eval`.
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Policies to compare, in columns: none, roa, mvp, mvp_bs and mvp_bs_veto (bank dynamics only), dqn
+    /// Policies to compare, in columns: none, roa, mvp, mvp_bs, mvp_bs_veto and mvp_bs_arc (bank dynamics only), dqn
     /// (repeat or comma-separate); a `+shield` suffix (e.g. dqn+shield) flies it behind the
     /// exit shield.
     #[arg(long, value_delimiter = ',', required = true)]

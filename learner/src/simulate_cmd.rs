@@ -31,7 +31,7 @@ pub struct EpisodeArgs {
     /// Scenario file (JSON) to fly instead of a seed.
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
-    /// Policy flying every flight: none, roa, mvp, mvp_bs and mvp_bs_veto (bank dynamics only), dqn; a
+    /// Policy flying every flight: none, roa, mvp, mvp_bs, mvp_bs_veto and mvp_bs_arc (bank dynamics only), dqn; a
     /// `+shield` suffix (e.g. dqn+shield) flies it behind the exit shield.
     #[arg(long, default_value = "none")]
     pub policy: String,

@@ -91,3 +91,20 @@ def test_mvp_bs_veto_flies_by_name_and_vetoes_in_a_crowd():
     s.reset(1)
     with pytest.raises(ValueError, match=r"mvp_bs_veto.*continuous"):
         s.policy_actions("mvp_bs_veto")
+
+
+def test_mvp_bs_arc_flies_by_name_and_loses_separation_less_than_mvp_bs():
+    # Dense continuous traffic: the arc probes' veto and search take decisions of
+    # their own, and on the same scenarios they lose separation less often.
+    cfg = dict(
+        dynamics="bank",
+        traffic="continuous",
+        density=50.0,
+        duration_min=20.0,
+        spawn_separation_nm=10.0,
+    )
+    assert "mvp_bs_arc" in airsep.POLICY_NAMES
+    mine = airsep.evaluate("mvp_bs_arc", 4, seed=1, **cfg)["metrics"]
+    base = airsep.evaluate("mvp_bs", 4, seed=1, **cfg)["metrics"]
+    assert mine["turns"] != base["turns"]
+    assert mine["los_events"] < base["los_events"], (mine["los_events"], base["los_events"])

@@ -47,8 +47,9 @@ pub struct TrainConfig {
     /// bits; `portable` (nalgebra) rounds differently.
     pub kernel: crate::nn::Kernel,
     /// Residual policy (docs/model.md, Levers for dense traffic): `none` (default),
-    /// `mvp`, under which the network's action 0 flies MVP's action, or `mvp_bs`, under
-    /// which it flies `mvp_bs`'s continuous command (needs `sim.dynamics = "bank"`).
+    /// `mvp`, under which the network's action 0 flies MVP's action, or `mvp_bs`,
+    /// `mvp_bs_veto`, `mvp_bs_arc`, under which it flies that policy's continuous command
+    /// (needs `sim.dynamics = "bank"`).
     pub residual: crate::policy::residual::Residual,
     /// Added to the fresh network's output bias of action 0 under a residual, so that
     /// before any learning the greedy policy is the base itself and learning starts from
@@ -294,7 +295,7 @@ impl RunConfig {
         if t.residual.flies_commands() && self.sim.dynamics() != crate::config::Dynamics::Bank {
             return bad(
                 "residual",
-                "not \"mvp_bs\" or \"mvp_bs_veto\" under sim.dynamics = \"instant\": they fly \
+                "not \"mvp_bs\", \"mvp_bs_veto\" or \"mvp_bs_arc\" under sim.dynamics = \"instant\": they fly \
                  continuous commands, which need sim.dynamics = \"bank\" (e.g. --preset realistic-25)",
             );
         }

@@ -4,6 +4,7 @@
 pub mod dqn;
 pub mod mvp;
 pub mod mvp_bs;
+pub mod mvp_bs_arc;
 pub mod mvp_bs_veto;
 pub mod none;
 pub mod residual;
@@ -56,7 +57,15 @@ pub trait Policy {
 }
 
 /// The names of the built-in policies; each may carry [`SHIELD_SUFFIX`].
-pub const POLICY_NAMES: [&str; 6] = ["none", "roa", "mvp", "mvp_bs", "mvp_bs_veto", "dqn"];
+pub const POLICY_NAMES: [&str; 7] = [
+    "none",
+    "roa",
+    "mvp",
+    "mvp_bs",
+    "mvp_bs_veto",
+    "mvp_bs_arc",
+    "dqn",
+];
 
 /// The suffix that puts a policy behind the exit shield ([`shield`]).
 pub const SHIELD_SUFFIX: &str = "+shield";
@@ -89,6 +98,7 @@ pub fn by_name(name: &str) -> Option<Named> {
         ("mvp", true) => Box::new(shield::Shielded::new(mvp::MvpPolicy::new())),
         ("mvp_bs", false) => Box::new(mvp_bs::MvpBsPolicy::new()),
         ("mvp_bs_veto", false) => Box::new(mvp_bs_veto::MvpBsVetoPolicy::new()),
+        ("mvp_bs_arc", false) => Box::new(mvp_bs_arc::MvpBsArcPolicy::new()),
         ("dqn", _) => return Some(Named::Dqn { shield }),
         _ => return None,
     };

@@ -1,4 +1,5 @@
-//! The residual policy over MVP (`train.residual = "mvp"`, `"mvp_bs"` or `"mvp_bs_veto"`, docs/model.md,
+//! The residual policy over MVP (`train.residual = "mvp"`, `"mvp_bs"`, `"mvp_bs_veto"` or
+//! `"mvp_bs_arc"`, docs/model.md,
 //! Levers for dense traffic): the network's action 0 ("keep") stands for "fly the base's
 //! decision for this flight", actions 1-9 override it. The base decides from the same
 //! state with the simulator's own MVP settings (the preset's), exactly as `--policy mvp`
@@ -11,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::Policy;
 use super::mvp::MvpPolicy;
 use super::mvp_bs::MvpBsPolicy;
+use super::mvp_bs_arc::MvpBsArcPolicy;
 use super::mvp_bs_veto::MvpBsVetoPolicy;
 use crate::sim::Env;
 use crate::sim::dynamics::Command;
@@ -32,6 +34,10 @@ pub enum Residual {
     /// Needs bank dynamics; appended after `MvpBs` for the same reason.
     #[serde(rename = "mvp_bs_veto")]
     MvpBsVeto,
+    /// Action 0 is `mvp_bs_arc`'s continuous command (`mvp_bs` checked along the arcs,
+    /// with its search). Needs bank dynamics; appended last for the same reason.
+    #[serde(rename = "mvp_bs_arc")]
+    MvpBsArc,
 }
 
 impl Residual {
@@ -42,6 +48,7 @@ impl Residual {
             Residual::Mvp => "mvp",
             Residual::MvpBs => "mvp_bs",
             Residual::MvpBsVeto => "mvp_bs_veto",
+            Residual::MvpBsArc => "mvp_bs_arc",
         }
     }
 
@@ -52,7 +59,10 @@ impl Residual {
 
     /// Whether the base flies continuous commands, which need bank dynamics.
     pub fn flies_commands(self) -> bool {
-        matches!(self, Residual::MvpBs | Residual::MvpBsVeto)
+        matches!(
+            self,
+            Residual::MvpBs | Residual::MvpBsVeto | Residual::MvpBsArc
+        )
     }
 }
 
@@ -72,6 +82,7 @@ enum Base {
     Mvp(MvpPolicy),
     MvpBs(MvpBsPolicy),
     MvpBsVeto(MvpBsVetoPolicy),
+    MvpBsArc(Box<MvpBsArcPolicy>),
 }
 
 impl Base {
@@ -80,6 +91,7 @@ impl Base {
             Base::Mvp(p) => p,
             Base::MvpBs(p) => p,
             Base::MvpBsVeto(p) => p,
+            Base::MvpBsArc(p) => p.as_mut(),
         }
     }
 
@@ -88,6 +100,7 @@ impl Base {
             Base::Mvp(p) => p.commands(),
             Base::MvpBs(p) => p.commands(),
             Base::MvpBsVeto(p) => p.commands(),
+            Base::MvpBsArc(p) => p.commands(),
         }
     }
 }
@@ -111,6 +124,7 @@ impl ResidualBase {
             Residual::Mvp => Base::Mvp(MvpPolicy::new()),
             Residual::MvpBs => Base::MvpBs(MvpBsPolicy::new()),
             Residual::MvpBsVeto => Base::MvpBsVeto(MvpBsVetoPolicy::new()),
+            Residual::MvpBsArc => Base::MvpBsArc(Box::new(MvpBsArcPolicy::new())),
         };
         Some(Self {
             residual,
@@ -194,6 +208,8 @@ mod tests {
         assert_eq!((t.r, t.r.name()), (Residual::MvpBs, "mvp_bs"));
         let t: T = toml::from_str("r = \"mvp_bs_veto\"").unwrap();
         assert_eq!((t.r, t.r.name()), (Residual::MvpBsVeto, "mvp_bs_veto"));
+        let t: T = toml::from_str("r = \"mvp_bs_arc\"").unwrap();
+        assert_eq!((t.r, t.r.name()), (Residual::MvpBsArc, "mvp_bs_arc"));
         assert!(toml::from_str::<T>("r = \"roa\"").is_err());
         assert_eq!(Residual::default().name(), "none");
     }

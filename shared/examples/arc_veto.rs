@@ -1,0 +1,84 @@
+//! The sweep behind `mvp_bs_arc`'s horizons (docs/results-dense.md, "Probes along the
+//! arcs"): `mvp_bs_veto` (straight probes, 60 s) beside `mvp_bs_arc` at each pair of veto
+//! and search horizons given, on the same seeds, in the issue's units, with the share of
+//! `mvp_bs`'s commands vetoed and the flight-steps searched (and given a clean command).
+//!
+//! `cargo run --release -p airsep --example arc_veto -- EPISODES PRESET V/S,V/S,.. [--set K=V ...]`
+//! (defaults: 100 episodes, realistic-50, `45/0,45/90`: veto 45 s, search off or 90 s).
+
+mod common;
+
+use airsep::policy::Policy;
+use airsep::policy::mvp_bs_arc::MvpBsArcPolicy;
+use airsep::policy::mvp_bs_veto::MvpBsVetoPolicy;
+use airsep::sim::Env;
+
+fn main() {
+    let args = common::Args::from_env();
+    let episodes = args.episodes(100);
+    let preset = args.get(1, "realistic-50");
+    let cases: Vec<(f64, f64)> = std::iter::once("0".to_string())
+        .chain(args.get(2, "45/0,45/90").split(',').map(String::from))
+        .map(|c| {
+            let mut it = c.split('/').map(|h| h.parse::<f64>().expect("horizon, s"));
+            (it.next().unwrap_or(0.0), it.next().unwrap_or(0.0))
+        })
+        .collect();
+    let cfg = args.config(&preset);
+    println!(
+        "{preset}, {episodes} episodes\n| policy | LoS / flight-h | events | severity | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h | commands vetoed | searched / found |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    std::thread::scope(|s| {
+        let rows: Vec<_> = cases
+            .iter()
+            .enumerate()
+            .map(|(k, &(veto_s, search_s))| {
+                let cfg = &cfg;
+                s.spawn(move || {
+                    // The first case is mvp_bs_veto itself.
+                    let (mut straight, mut arc) = (
+                        MvpBsVetoPolicy::new(),
+                        MvpBsArcPolicy::with_horizons(veto_s, search_s),
+                    );
+                    let p: &mut dyn Policy = if k == 0 { &mut straight } else { &mut arc };
+                    let mut env = Env::new(cfg.sim.clone()).expect("config");
+                    let mut eps = Vec::new();
+                    for seed in 1..=episodes {
+                        env.reset(seed).expect("scenario");
+                        airsep::eval::fly_episode(&mut env, p, |_, _| {});
+                        eps.push(*env.metrics());
+                    }
+                    let t = common::Traffic::of(&eps);
+                    let c = arc.counts();
+                    let (given, vetoed) = if k == 0 {
+                        straight.veto_counts()
+                    } else {
+                        (c.given, c.vetoed)
+                    };
+                    format!(
+                        "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1}% | {} / {} |",
+                        if k == 0 {
+                            "mvp_bs_veto (straight, 60 s)".to_string()
+                        } else {
+                            format!("mvp_bs_arc, veto {veto_s} s, search {search_s} s")
+                        },
+                        t.get("los_per_flight_hour"),
+                        t.events,
+                        t.get("los_severity"),
+                        t.get("arrived_per_flight"),
+                        t.get("exited_per_flight"),
+                        t.get("extra_nm_per_flight"),
+                        t.get("turns_per_flight_hour"),
+                        100.0 * vetoed as f64 / given.max(1) as f64,
+                        c.searched,
+                        c.found,
+                    )
+                })
+            })
+            .collect();
+        for r in rows {
+            println!("{}", r.join().expect("case thread"));
+        }
+    });
+}

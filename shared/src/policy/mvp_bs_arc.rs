@@ -180,7 +180,8 @@ impl Policy for MvpBsArcPolicy {
         self.nb.build(env);
         self.stride = kv.max(ks) + 1;
         let (flights, seen) = (env.flights(), env.seen_flights());
-        self.paths.resize(flights.len() * self.stride, Vec2::default());
+        self.paths
+            .resize(flights.len() * self.stride, Vec2::default());
         let mut path = Vec::with_capacity(self.stride);
         for (i, f) in flights.iter().enumerate() {
             if f.is_active() {
@@ -288,19 +289,34 @@ mod tests {
         let mut want = Vec::new();
         let bank = env.si().bank.unwrap();
         let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
-        predict(&bank, env.si().dt_s, &f, in_force, cmd.applied(&st), 0, 30, &mut want);
+        predict(
+            &bank,
+            env.si().dt_s,
+            &f,
+            in_force,
+            cmd.applied(&st),
+            0,
+            30,
+            &mut want,
+        );
         let mut got = vec![f.pos];
         for _ in 0..30 {
             env.step_commands(&[0], &[Some(cmd)]);
             got.push(env.flights()[0].pos);
         }
         for (s, (g, w)) in got.iter().zip(&want).enumerate() {
-            assert!((*g - *w).norm() < 1e-6, "step {s}: flown {g:?}, predicted {w:?}");
+            assert!(
+                (*g - *w).norm() < 1e-6,
+                "step {s}: flown {g:?}, predicted {w:?}"
+            );
         }
         // It did turn (120 deg at the slowest speed takes about 90 s): the last leg heads
         // within a degree of 130.
         let leg = got[30] - got[29];
-        assert!((leg.x.atan2(leg.y).to_degrees() - 130.0).abs() < 1.0, "{leg:?}");
+        assert!(
+            (leg.x.atan2(leg.y).to_degrees() - 130.0).abs() < 1.0,
+            "{leg:?}"
+        );
     }
 
     /// A head-on pair far off, and a third flight where the ownship's resolution (a turn
@@ -392,6 +408,9 @@ mod tests {
             .check_config(&SimConfig::default())
             .unwrap_err()
             .to_string();
-        assert!(e.contains("mvp_bs_arc") && e.contains("sim.dynamics"), "{e}");
+        assert!(
+            e.contains("mvp_bs_arc") && e.contains("sim.dynamics"),
+            "{e}"
+        );
     }
 }

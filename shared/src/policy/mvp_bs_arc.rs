@@ -194,12 +194,11 @@ impl Policy for MvpBsArcPolicy {
         }
         let st = env.si().steps();
         if kv > 0 {
-            for i in 0..self.commands.len() {
+            for (i, f) in flights.iter().enumerate().take(self.commands.len()) {
                 let Some(cmd) = self.commands[i] else {
                     continue;
                 };
                 self.counts.given += 1;
-                let f = &flights[i];
                 let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
                 if self.probe_loses(env, i, cmd.applied(&st), kv)
                     && !self.probe_loses(env, i, in_force, kv)

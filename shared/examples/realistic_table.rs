@@ -1,6 +1,7 @@
 //! The realistic-traffic baseline table (docs/results-realistic.md): none / roa / mvp /
-//! mvp_bs on the same seeds at each preset, with the loss-of-separation figures the
-//! simulator accumulates (`Env::traffic_stats`) and DEP against `none` on the same scenario.
+//! mvp_bs / mvp_bs_veto / mvp_bs_arc on the same seeds at each preset, with the
+//! loss-of-separation figures the simulator accumulates (`Env::traffic_stats`) and DEP
+//! against `none` on the same scenario.
 //!
 //! `cargo run --release -p airsep --example realistic_table -- EPISODES PRESET...`
 //! (defaults: 100 episodes; realistic-10/25/50, each plain, +noise and +delay). Extra
@@ -15,7 +16,7 @@ use airsep::policy::{Named, Policy, by_name};
 use airsep::sim::{Env, LosEvent, los};
 
 /// The columns of the table, by `policy::by_name`; `none` first (the DEP reference).
-const POLICIES: [&str; 5] = ["none", "roa", "mvp", "mvp_bs", "mvp_bs_veto"];
+const POLICIES: [&str; 6] = ["none", "roa", "mvp", "mvp_bs", "mvp_bs_veto", "mvp_bs_arc"];
 
 #[derive(Default)]
 struct Totals {

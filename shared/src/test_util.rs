@@ -75,6 +75,22 @@ pub fn env_with(flights: Vec<FlightInit>) -> Env {
     env
 }
 
+/// A simulator under bank dynamics (MVP looking 300 s ahead, 5 NM x 1.2, held until CPA)
+/// reset to these flights in the big square: the continuous-command policies' scenes.
+pub fn bank_env_with(flights: Vec<FlightInit>) -> Env {
+    let cfg = SimConfig {
+        dynamics: Some(crate::config::Dynamics::Bank),
+        mvp_lookahead_s: Some(300.0),
+        mvp_rpz_nm: Some(5.0),
+        mvp_margin: Some(1.2),
+        mvp_hold_until_cpa: Some(true),
+        ..SimConfig::with_flights(flights.len())
+    };
+    let mut env = Env::new(cfg).unwrap();
+    env.reset_to(&Scenario::new(big_square(), flights));
+    env
+}
+
 /// The actions `policy` chooses in the current state.
 pub fn actions_of(policy: &mut dyn Policy, env: &Env) -> Vec<u8> {
     let mut a = vec![u8::MAX; env.flights().len()];

@@ -113,26 +113,12 @@ impl Policy for MvpBsVetoPolicy {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Dynamics;
     use crate::eval::fly_episode;
-    use crate::sim::{FlightInit, Scenario};
-    use crate::test_util::{big_square, flight};
-
-    fn bank_cfg(n: usize) -> SimConfig {
-        SimConfig {
-            dynamics: Some(Dynamics::Bank),
-            mvp_lookahead_s: Some(300.0),
-            mvp_rpz_nm: Some(5.0),
-            mvp_margin: Some(1.2),
-            mvp_hold_until_cpa: Some(true),
-            ..SimConfig::with_flights(n)
-        }
-    }
+    use crate::sim::FlightInit;
+    use crate::test_util::{bank_env_with, flight};
 
     fn env_of(flights: Vec<FlightInit>) -> Env {
-        let mut env = Env::new(bank_cfg(flights.len())).unwrap();
-        env.reset_to(&Scenario::new(big_square(), flights));
-        env
+        bank_env_with(flights)
     }
 
     /// The first step's commands of `p` in `flights`.

@@ -22,6 +22,7 @@
 //! is shared (as ADS-B's target-state reports share it), positions only as surveilled.
 
 use super::mvp_bs::{MvpBsPolicy, needs_bank};
+use super::mvp_bs_veto::drop_brushes;
 use super::roa::Neighbours;
 use super::{Command, Policy, PolicyError};
 use crate::config::SimConfig;
@@ -192,25 +193,18 @@ impl Policy for MvpBsArcPolicy {
                 self.paths[i * self.stride..(i + 1) * self.stride].copy_from_slice(&path);
             }
         }
-        let st = env.si().steps();
         if kv > 0 {
-            for (i, f) in flights.iter().enumerate().take(self.commands.len()) {
-                let Some(cmd) = self.commands[i] else {
-                    continue;
-                };
-                self.counts.given += 1;
-                let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
-                if self.probe_loses(env, i, cmd.applied(&st), kv)
-                    && !self.probe_loses(env, i, in_force, kv)
-                {
-                    self.commands[i] = None;
-                    self.counts.vetoed += 1;
-                }
-            }
+            let mut commands = std::mem::take(&mut self.commands);
+            let (given, vetoed) =
+                drop_brushes(env, &mut commands, |i, to| self.probe_loses(env, i, to, kv));
+            self.commands = commands;
+            self.counts.given += given;
+            self.counts.vetoed += vetoed;
         }
         if ks == 0 {
             return;
         }
+        let st = env.si().steps();
         for (i, f) in flights.iter().enumerate() {
             if !f.is_active() || !f.responding {
                 continue;
@@ -253,18 +247,13 @@ mod tests {
     use super::*;
     use crate::eval::fly_episode;
     use crate::policy::mvp_bs_veto::MvpBsVetoPolicy;
-    use crate::sim::FlightInit;
     use crate::test_util::{bank_env_with, flight};
-
-    fn env_of(flights: Vec<FlightInit>) -> Env {
-        bank_env_with(flights)
-    }
 
     /// The probe is the simulator: a flight given a 120 deg turn and a speed change is
     /// where `predict` said, step by step, as the simulator flies it.
     #[test]
     fn the_probe_flies_where_the_simulator_flies() {
-        let mut env = env_of(vec![flight(0.0, 0.0, 10.0, 420.0)]);
+        let mut env = bank_env_with(vec![flight(0.0, 0.0, 10.0, 420.0)]);
         let f = env.flights()[0];
         let st = env.si().steps();
         let cmd = Command {
@@ -329,7 +318,7 @@ mod tests {
             ],
         ];
         for (k, scene) in scenes.into_iter().enumerate() {
-            let mut env = env_of(scene);
+            let mut env = bank_env_with(scene);
             let mut p = MvpBsArcPolicy::new();
             fly_episode(&mut env, &mut p, |_, _| {});
             assert_eq!(env.metrics().los_events, 0, "scene {k}: {:?}", p.counts());
@@ -351,7 +340,7 @@ mod tests {
             (lone, MvpBsArcPolicy::new()),
             (brush, MvpBsArcPolicy::with_horizons(0.0, 0.0)),
         ] {
-            let (mut a, mut b) = (env_of(scene.clone()), env_of(scene));
+            let (mut a, mut b) = (bank_env_with(scene.clone()), bank_env_with(scene));
             let (mut p, mut q) = (p, MvpBsPolicy::new());
             let (mut sa, mut sb) = (Vec::new(), Vec::new());
             fly_episode(&mut a, &mut p, |e, _| sa.push(e.flights()[0].pos));
@@ -372,7 +361,7 @@ mod tests {
             flight(7.0, 4.0, 0.0, 300.0),
         ];
         let closest = |p: &mut dyn Policy| {
-            let mut env = env_of(scene.clone());
+            let mut env = bank_env_with(scene.clone());
             let mut d = f64::INFINITY;
             fly_episode(&mut env, p, |e, _| {
                 for q in e.neighbour_pairs() {

@@ -18,6 +18,30 @@ use crate::sim::Env;
 /// realistic-25 and -50, plain, noisy and delayed (docs/results-dense.md).
 pub const VETO_HORIZON_S: f64 = 60.0;
 
+/// The veto's rule, whatever the probe: a command of `commands` is dropped where its flight
+/// flying toward it loses separation and flying toward the command in force does not
+/// (`loses(i, (track_rad, speed_mps))` probes flight `i`; the second probe runs only where
+/// the first lost). Returns how many commands there were and how many were dropped.
+pub(super) fn drop_brushes(
+    env: &Env,
+    commands: &mut [Option<Command>],
+    mut loses: impl FnMut(usize, (f64, f64)) -> bool,
+) -> (u64, u64) {
+    let st = env.si().steps();
+    let (mut given, mut dropped) = (0, 0);
+    for (i, f) in env.flights().iter().enumerate().take(commands.len()) {
+        let Some(cmd) = commands[i] else {
+            continue;
+        };
+        given += 1;
+        if loses(i, cmd.applied(&st)) && !loses(i, (f.cmd_track_rad, f.cmd_speed_mps)) {
+            commands[i] = None;
+            dropped += 1;
+        }
+    }
+    (given, dropped)
+}
+
 /// `mvp_bs` with the brush veto.
 #[derive(Debug, Clone)]
 pub struct MvpBsVetoPolicy {
@@ -82,23 +106,14 @@ impl Policy for MvpBsVetoPolicy {
             return;
         }
         self.nb.build(env);
-        let st = env.si().steps();
-        for i in 0..self.commands.len() {
-            let Some(cmd) = self.commands[i] else {
-                continue;
-            };
-            self.given += 1;
-            let f = &env.flights()[i];
-            let (track, speed) = cmd.applied(&st);
-            let v_new = velocity(speed, track);
-            let v_keep = velocity(f.cmd_speed_mps, f.cmd_track_rad);
-            let near = self.nb.of(i);
-            if self.loses_any(env, f.pos, v_new, near) && !self.loses_any(env, f.pos, v_keep, near)
-            {
-                self.commands[i] = None;
-                self.vetoed += 1;
-            }
-        }
+        let mut commands = std::mem::take(&mut self.commands);
+        let (given, vetoed) = drop_brushes(env, &mut commands, |i, (track, speed)| {
+            let pos = env.flights()[i].pos;
+            self.loses_any(env, pos, velocity(speed, track), self.nb.of(i))
+        });
+        self.commands = commands;
+        self.given += given;
+        self.vetoed += vetoed;
     }
 
     fn commands(&self) -> &[Option<Command>] {
@@ -117,13 +132,9 @@ mod tests {
     use crate::sim::FlightInit;
     use crate::test_util::{bank_env_with, flight};
 
-    fn env_of(flights: Vec<FlightInit>) -> Env {
-        bank_env_with(flights)
-    }
-
     /// The first step's commands of `p` in `flights`.
     fn first_commands(p: &mut dyn Policy, flights: Vec<FlightInit>) -> Vec<Option<Command>> {
-        let env = env_of(flights);
+        let env = bank_env_with(flights);
         let mut actions = vec![0u8; env.flights().len()];
         p.act(&env, &mut actions);
         p.commands().to_vec()
@@ -171,7 +182,7 @@ mod tests {
     #[test]
     fn a_horizon_of_zero_flies_mvp_bs_exactly() {
         let scene = brush_scene(6.0);
-        let (mut a, mut b) = (env_of(scene.clone()), env_of(scene));
+        let (mut a, mut b) = (bank_env_with(scene.clone()), bank_env_with(scene));
         let (mut p, mut q) = (MvpBsPolicy::new(), MvpBsVetoPolicy::with_horizon(0.0));
         let (mut sa, mut sb) = (Vec::new(), Vec::new());
         fly_episode(&mut a, &mut p, |e, _| sa.push(e.flights()[0].pos));

@@ -55,10 +55,24 @@ fn small_pairs(pos: &[Vec2], ids: &[u32], r2: f64, buf: &mut Vec<Pair>) -> usize
             len += usize::from(d2 <= r2);
         }
     }
-    for q in &mut slots[..len] {
-        q.d_m = q.d_m.sqrt();
-    }
+    // So few that the scalar roots beat the lanes' set-up.
+    roots(&mut slots[..len], false);
     len
+}
+
+/// The squared distances of `pairs` made distances, in place: on AVX2 lanes if `simd`
+/// (`vsqrtpd` rounds as `f64::sqrt` does: the same bits either way).
+fn roots(pairs: &mut [Pair], simd: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if simd {
+        // SAFETY: `simd` only where `spatial_lanes::available` found AVX2.
+        unsafe { spatial_lanes::sqrt_in_place(pairs) };
+        return;
+    }
+    let _ = simd;
+    for p in pairs {
+        p.d_m = p.d_m.sqrt();
+    }
 }
 
 /// An unused slot of the pair buffer.
@@ -111,17 +125,7 @@ impl Found<'_> {
     /// The pairs found, their squared distances made distances in place (on AVX2 lanes
     /// if `simd`); how many.
     fn finish(self, simd: bool) -> usize {
-        let found = &mut self.buf[..self.len];
-        #[cfg(target_arch = "x86_64")]
-        if simd {
-            // SAFETY: `simd` only where `spatial_lanes::available` found AVX2.
-            unsafe { spatial_lanes::sqrt_in_place(found) };
-            return self.len;
-        }
-        let _ = simd;
-        for p in found {
-            p.d_m = p.d_m.sqrt();
-        }
+        roots(&mut self.buf[..self.len], simd);
         self.len
     }
 }

@@ -202,35 +202,32 @@ fn main() {
         .and_then(|s| s.parse().ok());
     let reps = given_reps.unwrap_or(7);
     if let Ok(only) = std::env::var("AIRSEP_SIM_BENCH_ONLY") {
-        if let Some(reps) = given_reps {
-            if let Some(n) = only.strip_prefix("thesis-") {
-                let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
-                let budget = 4_000_000 / n as u64;
-                let ns = median(
-                    (0..reps)
-                        .map(|k| 1e9 / rates(n, budget, k * 1000).1)
-                        .collect(),
-                );
-                println!("aircraft_step_cost_n{n}: {ns:.1} ns");
-            } else {
-                let ns = median((0..reps).map(|k| realistic(&only, 4, k * 100).0).collect());
-                println!("aircraft_step_cost_{}: {ns:.1} ns", tag(&only));
+        // Without AIRSEP_SIM_BENCH_REPS, one short repetition for callgrind / perf, with
+        // the aircraft-steps it flew (what a profile's counts divide by); with it, the
+        // case's median over that many full-length repetitions.
+        let profile = given_reps.is_none();
+        let thesis_n: Option<usize> = only
+            .strip_prefix("thesis-")
+            .map(|n| n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N"));
+        // (ns per aircraft-step, aircraft-steps) of repetition k.
+        let rep = |k: u64| match thesis_n {
+            Some(n) => {
+                let budget = if profile { 400_000 } else { 4_000_000 } / n as u64;
+                let (_, flight_steps, elapsed) = run(n, budget, k * 1000);
+                let steps = flight_steps as f64;
+                (1e9 * elapsed / steps, steps)
             }
-            return;
-        }
-        // One case, one repetition: for callgrind / perf, not for figures.
-        if let Some(n) = only.strip_prefix("thesis-") {
-            let n: usize = n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N");
-            let (_, flight_steps, elapsed) = run(n, 400_000 / n as u64, 0);
-            println!(
-                "aircraft_step_cost_n{n}: {:.1} ns",
-                1e9 * elapsed / flight_steps as f64
-            );
-            println!("aircraft_steps: {flight_steps}");
-        } else {
-            let (ns, ep_s) = realistic(&only, 1, 0);
-            println!("aircraft_step_cost_{}: {ns:.1} ns", tag(&only));
-            println!("aircraft_steps: {:.0}", 1e9 * ep_s / ns);
+            None => {
+                let (ns, ep_s) = realistic(&only, if profile { 1 } else { 4 }, k * 100);
+                (ns, 1e9 * ep_s / ns)
+            }
+        };
+        let runs: Vec<(f64, f64)> = (0..given_reps.unwrap_or(1)).map(rep).collect();
+        let name = thesis_n.map_or_else(|| tag(&only), |n| format!("n{n}"));
+        let ns = median(runs.iter().map(|r| r.0).collect());
+        println!("aircraft_step_cost_{name}: {ns:.1} ns");
+        if profile {
+            println!("aircraft_steps: {:.0}", runs[0].1);
         }
         return;
     }

@@ -73,15 +73,19 @@ def test_vecenv_step_policy_flies_the_episodes_evaluate_flies():
         w.step_policy("mvp_bs")
 
 
+# Dense continuous traffic under bank turns, where mvp_bs's resolutions run into third
+# flights.
+DENSE = dict(
+    dynamics="bank",
+    traffic="continuous",
+    density=50.0,
+    duration_min=20.0,
+    spawn_separation_nm=10.0,
+)
+
+
 def test_mvp_bs_veto_flies_by_name_and_vetoes_in_a_crowd():
-    # Dense continuous traffic, where mvp_bs's resolutions run into third flights.
-    cfg = dict(
-        dynamics="bank",
-        traffic="continuous",
-        density=50.0,
-        duration_min=20.0,
-        spawn_separation_nm=10.0,
-    )
+    cfg = DENSE
     assert "mvp_bs_veto" in airsep.POLICY_NAMES
     mine = airsep.evaluate("mvp_bs_veto", 2, seed=1, **cfg)["metrics"]
     base = airsep.evaluate("mvp_bs", 2, seed=1, **cfg)["metrics"]
@@ -94,15 +98,9 @@ def test_mvp_bs_veto_flies_by_name_and_vetoes_in_a_crowd():
 
 
 def test_mvp_bs_arc_flies_by_name_and_loses_separation_less_than_mvp_bs():
-    # Dense continuous traffic: the arc probes' veto and search take decisions of
-    # their own, and on the same scenarios they lose separation less often.
-    cfg = dict(
-        dynamics="bank",
-        traffic="continuous",
-        density=50.0,
-        duration_min=20.0,
-        spawn_separation_nm=10.0,
-    )
+    # The arc probes' veto and search take decisions of their own, and on the same
+    # scenarios they lose separation less often.
+    cfg = DENSE
     assert "mvp_bs_arc" in airsep.POLICY_NAMES
     mine = airsep.evaluate("mvp_bs_arc", 4, seed=1, **cfg)["metrics"]
     base = airsep.evaluate("mvp_bs", 4, seed=1, **cfg)["metrics"]

@@ -11,7 +11,6 @@ mod common;
 use airsep::policy::Policy;
 use airsep::policy::mvp_bs_arc::MvpBsArcPolicy;
 use airsep::policy::mvp_bs_veto::MvpBsVetoPolicy;
-use airsep::sim::Env;
 
 fn main() {
     let args = common::Args::from_env();
@@ -42,14 +41,7 @@ fn main() {
                         MvpBsArcPolicy::with_horizons(veto_s, search_s),
                     );
                     let p: &mut dyn Policy = if k == 0 { &mut straight } else { &mut arc };
-                    let mut env = Env::new(cfg.sim.clone()).expect("config");
-                    let mut eps = Vec::new();
-                    for seed in 1..=episodes {
-                        env.reset(seed).expect("scenario");
-                        airsep::eval::fly_episode(&mut env, p, |_, _| {});
-                        eps.push(*env.metrics());
-                    }
-                    let t = common::Traffic::of(&eps);
+                    let t = common::Traffic::flown(&cfg.sim, p, episodes);
                     let c = arc.counts();
                     let (given, vetoed) = if k == 0 {
                         straight.veto_counts()

@@ -8,7 +8,6 @@
 mod common;
 
 use airsep::policy::mvp_bs_veto::MvpBsVetoPolicy;
-use airsep::sim::Env;
 
 fn main() {
     let args = common::Args::from_env();
@@ -32,14 +31,7 @@ fn main() {
                 let cfg = &cfg;
                 s.spawn(move || {
                     let mut p = MvpBsVetoPolicy::with_horizon(h);
-                    let mut env = Env::new(cfg.sim.clone()).expect("config");
-                    let mut eps = Vec::new();
-                    for seed in 1..=episodes {
-                        env.reset(seed).expect("scenario");
-                        airsep::eval::fly_episode(&mut env, &mut p, |_, _| {});
-                        eps.push(*env.metrics());
-                    }
-                    let t = common::Traffic::of(&eps);
+                    let t = common::Traffic::flown(&cfg.sim, &mut p, episodes);
                     format!(
                         "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {:.1}% |",
                         if h > 0.0 {

@@ -5,8 +5,11 @@
 // Compiled into each example on its own, and no example uses every method.
 #![allow(dead_code)]
 
+use airsep::config::SimConfig;
 use airsep::metrics::{EpisodeMetrics, MetricsSummary};
+use airsep::policy::Policy;
 use airsep::run_config::RunConfig;
+use airsep::sim::Env;
 
 /// The traffic figures of `eps` (each from `Env::metrics` after an episode), by `eval`'s
 /// own definitions (ratios of totals).
@@ -23,6 +26,19 @@ impl Traffic {
             summary: MetricsSummary::from_episodes(eps),
             events: eps.iter().map(|m| u64::from(m.los_events)).sum(),
         }
+    }
+
+    /// The figures of `policy` flown on seeds 1..=`episodes` of `sim`.
+    pub fn flown(sim: &SimConfig, policy: &mut dyn Policy, episodes: u64) -> Self {
+        let mut env = Env::new(sim.clone()).expect("config");
+        let eps: Vec<EpisodeMetrics> = (1..=episodes)
+            .map(|seed| {
+                env.reset(seed).expect("scenario");
+                airsep::eval::fly_episode(&mut env, policy, |_, _| {});
+                *env.metrics()
+            })
+            .collect();
+        Self::of(&eps)
     }
 
     /// The value of `eval`'s column `name` (e.g. `los_per_flight_hour`).

@@ -4,7 +4,8 @@
 //! `mvp_bs`'s commands vetoed and the flight-steps searched (and given a clean command).
 //!
 //! `cargo run --release -p airsep --example arc_veto -- EPISODES PRESET V/S,V/S,.. [--set K=V ...]`
-//! (defaults: 100 episodes, realistic-50, `45/0,45/90`: veto 45 s, search off or 90 s).
+//! (defaults: 100 episodes, realistic-50, `45/0,45/90`: veto 45 s, search off or 90 s); a
+//! case `V/S/single` flies it without the pair search.
 
 mod common;
 
@@ -16,29 +17,34 @@ fn main() {
     let args = common::Args::from_env();
     let episodes = args.episodes(100);
     let preset = args.get(1, "realistic-50");
-    let cases: Vec<(f64, f64)> = std::iter::once("0".to_string())
+    let cases: Vec<(f64, f64, bool)> = std::iter::once("0".to_string())
         .chain(args.get(2, "45/0,45/90").split(',').map(String::from))
         .map(|c| {
-            let mut it = c.split('/').map(|h| h.parse::<f64>().expect("horizon, s"));
-            (it.next().unwrap_or(0.0), it.next().unwrap_or(0.0))
+            let single = c.ends_with("/single");
+            let mut it = c
+                .trim_end_matches("/single")
+                .split('/')
+                .map(|h| h.parse::<f64>().expect("horizon, s"));
+            (it.next().unwrap_or(0.0), it.next().unwrap_or(0.0), !single)
         })
         .collect();
     let cfg = args.config(&preset);
     println!(
-        "{preset}, {episodes} episodes\n| policy | LoS / flight-h | events | severity | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h | commands vetoed | searched / found |"
+        "{preset}, {episodes} episodes\n| policy | LoS / flight-h | events | severity | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h | commands vetoed | searched / found | paired / found |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     std::thread::scope(|s| {
         let rows: Vec<_> = cases
             .iter()
             .enumerate()
-            .map(|(k, &(veto_s, search_s))| {
+            .map(|(k, &(veto_s, search_s, pairs))| {
                 let cfg = &cfg;
                 s.spawn(move || {
                     // The first case is mvp_bs_veto itself.
+                    let arc = MvpBsArcPolicy::with_horizons(veto_s, search_s);
                     let (mut straight, mut arc) = (
                         MvpBsVetoPolicy::new(),
-                        MvpBsArcPolicy::with_horizons(veto_s, search_s),
+                        if pairs { arc } else { arc.without_pair_search() },
                     );
                     let p: &mut dyn Policy = if k == 0 { &mut straight } else { &mut arc };
                     let t = common::Traffic::flown(&cfg.sim, p, episodes);
@@ -49,11 +55,14 @@ fn main() {
                         (c.given, c.vetoed)
                     };
                     format!(
-                        "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1}% | {} / {} |",
+                        "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1}% | {} / {} | {} / {} |",
                         if k == 0 {
                             "mvp_bs_veto (straight, 60 s)".to_string()
                         } else {
-                            format!("mvp_bs_arc, veto {veto_s} s, search {search_s} s")
+                            format!(
+                                "mvp_bs_arc, veto {veto_s} s, search {search_s} s{}",
+                                if pairs { "" } else { ", no pair search" }
+                            )
                         },
                         t.get("los_per_flight_hour"),
                         t.events,
@@ -65,6 +74,8 @@ fn main() {
                         100.0 * vetoed as f64 / given.max(1) as f64,
                         c.searched,
                         c.found,
+                        c.paired,
+                        c.paired_found,
                     )
                 })
             })

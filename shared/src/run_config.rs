@@ -66,8 +66,9 @@ pub struct TrainConfig {
     pub los_entry_penalty: f64,
     /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
     /// `los` (exit, and no action that creates a loss of separation within
-    /// `shield_horizon_s` that keeping would not), or `los_base` (as `los`, judging a
-    /// correction against the residual base's decision). `exit_shield = true` with
+    /// `shield_horizon_s` that keeping would not), `los_base` (as `los`, judging a
+    /// correction against the residual base's decision), or `los_arc` (as `los_base`,
+    /// no correction whose bank-turn arc loses separation; needs bank dynamics). `exit_shield = true` with
     /// `shield = "none"` means `exit`.
     pub shield: crate::policy::shield::ShieldMode,
     /// Look-ahead of the LoS shield, s (default 60).
@@ -308,7 +309,7 @@ impl RunConfig {
         if t.residual_correction_cost != 0.0 && !t.residual.is_set() {
             return bad(
                 "residual_correction_cost",
-                "0 unless train.residual is set (\"mvp\" or \"mvp_bs\")",
+                "0 unless train.residual is set (e.g. \"mvp\" or \"mvp_bs_arc\")",
             );
         }
         if t.residual_keep_bias != 0.0 {
@@ -321,6 +322,15 @@ impl RunConfig {
                     "0 with dqn.dueling (no single output bias)",
                 );
             }
+        }
+        if t.shield == crate::policy::shield::ShieldMode::LosArc
+            && self.sim.dynamics() != crate::config::Dynamics::Bank
+        {
+            return bad(
+                "shield",
+                "not \"los_arc\" under sim.dynamics = \"instant\": it probes bank-turn arcs, \
+                 which need sim.dynamics = \"bank\" (e.g. --preset realistic-25)",
+            );
         }
         if !(t.shield_horizon_s.is_finite() && t.shield_horizon_s > 0.0) {
             return bad("shield_horizon_s", "a number of seconds > 0");
@@ -703,6 +713,11 @@ mod tests {
             (&["train.curriculum_steps=[100]"], "train.curriculum_steps"),
             // mvp_bs flies commands: refused under instant turns (the default).
             (&["train.residual=mvp_bs"], "train.residual"),
+            // So does the arc shield, which probes bank turns.
+            (
+                &["train.residual=mvp", "train.shield=los_arc"],
+                "train.shield",
+            ),
             (
                 &["train.residual_correction_cost=1"],
                 "train.residual_correction_cost",
@@ -730,5 +745,7 @@ mod tests {
         .unwrap();
         assert_eq!(c.train.levers().residual, Residual::MvpBs);
         assert_eq!(c.train.residual_correction_cost, 0.5);
+        let c = set(&["sim.dynamics=bank", "train.shield=los_arc"]).unwrap();
+        assert_eq!(c.train.levers().shield, ShieldMode::LosArc);
     }
 }

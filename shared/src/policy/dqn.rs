@@ -4,8 +4,10 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::arc_probe::ArcProbe;
 use super::mvp_bs::needs_bank;
 use super::residual::{Residual, ResidualBase};
+use super::roa::action_outcome;
 use super::shield::{LosShield, ShieldMode, keep_inside_by_value, ranked_by, velocity_after};
 use super::{Command, NUM_ACTIONS, Policy, PolicyError};
 use crate::acting::explore::greedy;
@@ -49,7 +51,7 @@ impl DqnLevers {
     /// A short description for logs, e.g. `residual=mvp shield=los/60s`.
     pub fn describe(&self) -> String {
         let shield = match self.shield {
-            ShieldMode::Los | ShieldMode::LosBase => {
+            s if s.probes_los() => {
                 format!("{}/{}s", self.shield.name(), self.shield_horizon_s)
             }
             s => s.name().to_string(),
@@ -66,6 +68,7 @@ pub struct LeverState {
     levers: DqnLevers,
     base: Option<ResidualBase>,
     los: Option<LosShield>,
+    arc: Option<ArcProbe>,
 }
 
 impl LeverState {
@@ -76,7 +79,13 @@ impl LeverState {
             base: ResidualBase::of(levers.residual),
             los: matches!(levers.shield, ShieldMode::Los | ShieldMode::LosBase)
                 .then(|| LosShield::new(levers.shield_horizon_s)),
+            arc: (levers.shield == ShieldMode::LosArc).then(ArcProbe::default),
         }
+    }
+
+    /// The arc shield's horizon in steps of `env`.
+    fn arc_steps(&self, env: &Env) -> usize {
+        (self.levers.shield_horizon_s / env.si().dt_s).ceil() as usize
     }
 
     /// The levers.
@@ -91,6 +100,10 @@ impl LeverState {
         }
         if let Some(l) = &mut self.los {
             l.prepare(env);
+        }
+        let k = self.arc_steps(env);
+        if let Some(a) = &mut self.arc {
+            a.prepare(env, k);
         }
     }
 
@@ -132,9 +145,10 @@ impl LeverState {
     /// `preferred` (nothing passes). Over `mvp_bs` the base's command (action 0) always
     /// passes: the shields judge discrete actions, and the base is the policy the
     /// corrections are measured against.
-    pub fn shielded(&self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
+    pub fn shielded(&mut self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
         match self.levers.shield {
             ShieldMode::None => preferred,
+            ShieldMode::LosArc => self.arc_shielded(env, i, preferred, q),
             // The exit shield as it always was (bit for bit) when there is no base.
             ShieldMode::Exit if self.base.is_none() => keep_inside_by_value(env, i, preferred, q),
             shield => {
@@ -171,6 +185,46 @@ impl LeverState {
                     .unwrap_or(preferred)
             }
         }
+    }
+
+    /// [`Self::shielded`] under `los_arc`: the candidates in the same order; one passes
+    /// when it stays inside and either is the base's decision (action 0) or its arc loses
+    /// separation from no intruder within the horizon. Stricter than `los_base`, which
+    /// lets a correction through where the base loses too: judged that way along the
+    /// arcs, corrections lost more (docs/results-dense.md, "Pairs along the arcs").
+    fn arc_shielded(&mut self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
+        let mut order = [0u8; NUM_ACTIONS + 2];
+        order[0] = preferred;
+        let mut n = 1;
+        if self.base.is_some() {
+            n += 1;
+        }
+        order[n..n + NUM_ACTIONS].copy_from_slice(&ranked_by(q));
+        let order = &order[..n + NUM_ACTIONS];
+        let commanded = self.commands_flown();
+        let k = self.arc_steps(env);
+        for &a in order {
+            if a == 0 && commanded {
+                return a;
+            }
+            let flown = self.flown(i, a);
+            if env.would_exit(i, flown) {
+                continue;
+            }
+            if a == 0 {
+                return a;
+            }
+            let to = action_outcome(&env.flights()[i], flown, env.si());
+            let probe = self.arc.as_mut().expect("prepared under los_arc");
+            if !probe.loses(env, i, to, k) {
+                return a;
+            }
+        }
+        order
+            .iter()
+            .copied()
+            .find(|&a| (a == 0 && commanded) || !env.would_exit(i, self.flown(i, a)))
+            .unwrap_or(preferred)
     }
 }
 
@@ -320,6 +374,9 @@ impl Policy for DqnPolicy {
     fn check_config(&self, cfg: &SimConfig) -> Result<(), PolicyError> {
         if self.levers.commands_flown() {
             return needs_bank("dqn (residual over a policy of commands)", cfg);
+        }
+        if self.levers.levers().shield == ShieldMode::LosArc {
+            return needs_bank("dqn (behind the los_arc shield)", cfg);
         }
         Ok(())
     }
@@ -484,7 +541,7 @@ mod lever_tests {
         };
         let mut state = LeverState::new(los);
         state.prepare(&env);
-        let shield = state.los.as_ref().unwrap();
+        let shield = state.los.clone().unwrap();
         assert!(
             shield.creates_los(&env, 0, 4),
             "right 45 closes inside 5 NM"
@@ -560,6 +617,48 @@ mod lever_tests {
             DqnLevers::describe(base.levers()),
             "residual=mvp_bs shield=los_base/60s"
         );
+    }
+
+    #[test]
+    fn los_arc_passes_no_correction_whose_arc_loses_separation() {
+        // Northbound at 450 kt, the intruder 7 NM east: turning right 45 (action 4) swings
+        // into it within two minutes along the bank-turn arc, left 45 (7) away from it.
+        let env = crate::test_util::bank_env_with(vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(7.0, 0.0, 0.0, 450.0),
+        ]);
+        let levers = |residual| DqnLevers {
+            residual,
+            shield: ShieldMode::LosArc,
+            shield_horizon_s: 120.0,
+        };
+        let mut arc = LeverState::new(levers(Residual::MvpBsArc));
+        arc.prepare(&env);
+        let probe = arc.arc.as_mut().unwrap();
+        let k = 24;
+        let to = |a| action_outcome(&env.flights()[0], a, env.si());
+        assert!(probe.loses(&env, 0, to(4), k) && !probe.loses(&env, 0, to(7), k));
+        // The base (action 0, nothing to resolve) comes next after the network's choice.
+        assert_eq!(arc.shielded(&env, 0, 4, &q_ranking(&[4, 7])), 0);
+        assert_eq!(arc.shielded(&env, 0, 7, &q_ranking(&[7])), 7);
+        assert_eq!(
+            arc.levers().describe(),
+            "residual=mvp_bs_arc shield=los_arc/120s"
+        );
+        // Without a base, "keep" is the fallback; the next clean action otherwise.
+        let mut bare = LeverState::new(levers(Residual::None));
+        bare.prepare(&env);
+        assert_eq!(bare.shielded(&env, 0, 4, &q_ranking(&[4, 7])), 7);
+        assert_eq!(bare.shielded(&env, 0, 4, &q_ranking(&[4, 0])), 0);
+        // It needs bank dynamics.
+        let p = DqnPolicy::new(Mlp::zeros(&[35, 4, NUM_ACTIONS]).unwrap(), 35)
+            .unwrap()
+            .with_levers(levers(Residual::None));
+        let e = p
+            .check_config(&SimConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("los_arc") && e.contains("sim.dynamics"), "{e}");
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The policies that choose each flight's action (docs/model.md#policies); the actions themselves
 //! belong to the simulator (`sim::action`).
 
+pub mod arc_probe;
 pub mod dqn;
 pub mod mvp;
 pub mod mvp_bs;

@@ -2,34 +2,31 @@
 //! its decision still loses separation (docs/model.md#mvp_bs_arc).
 //!
 //! `mvp_bs_veto` probes a command by flying it straight from where the flight is, against
-//! intruders flying straight on. Under bank dynamics neither is where the flights go: a
-//! 90 deg turn at 25 deg of bank swings a flight about 6 NM off that line, more than the
-//! minimum separation, and every intruder in a turn is flying toward its own command. Here
-//! each probe flies the simulator's own dynamics step by step: the ownship toward a
-//! candidate command (after the response delay, the command in force until then), each
-//! intruder toward the command it has in force, from where surveillance sees it. A pair
-//! loses separation where a step's closest approach (the relative motion taken as straight
-//! within the step) is under d_min. Then:
+//! intruders flying straight on. Under bank dynamics neither is where the flights go; here
+//! each probe is the arc probe ([`super::arc_probe`]): every flight flown along the
+//! simulator's own dynamics, the ownship toward a candidate command, each intruder toward
+//! the command it has in force. Then:
 //! 1. the veto: a new `mvp_bs` command whose probe over [`VETO_HORIZON_S`] loses
 //!    separation from some intruder, where the command in force loses it from none, is
 //!    dropped;
 //! 2. the search: a responding flight whose decision (the command given, or the one in
 //!    force) still loses separation within [`SEARCH_HORIZON_S`] flies the first of
 //!    [`OFFSETS_DEG`] off the decision's track, each at the decision's speed, the fastest
-//!    and the slowest, that loses it from none; none found, the decision stands.
-//!
-//! The intruders' commands in force are read from the simulator: the probe assumes intent
-//! is shared (as ADS-B's target-state reports share it), positions only as surveilled.
+//!    and the slowest, that loses it from none; none found, the decision stands;
+//! 3. the pair search: a flight the search found nothing for, whose decision loses
+//!    separation from exactly one responding intruder, and that intruder take the first
+//!    pair of those candidates (one around each one's decision) clean of each other and
+//!    of every other intruder. A head-on pair under a minute apart has no single command
+//!    that clears it, but two turns do.
 
+use super::arc_probe::ArcProbe;
 use super::mvp_bs::{MvpBsPolicy, needs_bank};
 use super::mvp_bs_veto::drop_brushes;
-use super::roa::Neighbours;
 use super::{Command, Policy, PolicyError};
 use crate::config::SimConfig;
-use crate::geometry::{Vec2, cpa};
+use crate::geometry::Vec2;
 use crate::sim::Env;
-use crate::sim::dynamics::Bank;
-use crate::sim::flight::Flight;
+use crate::sim::dynamics::Steps;
 
 /// How far ahead the veto probes a new command, s: the best of 30-75 s on 300 episodes
 /// at realistic-50 (docs/results-dense.md, "Probes along the arcs").
@@ -44,6 +41,17 @@ pub const OFFSETS_DEG: [f64; 11] = [
     15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0, 90.0, -90.0, 0.0,
 ];
 
+/// The search's candidate commands around `decided` (track rad, speed m/s), in the order
+/// tried: each of [`OFFSETS_DEG`] at the decision's speed, the fastest and the slowest.
+fn candidates(decided: (f64, f64), st: &Steps) -> impl Iterator<Item = Command> + '_ {
+    OFFSETS_DEG.iter().flat_map(move |&deg| {
+        [decided.1, st.v_max_mps, st.v_min_mps].map(|speed_mps| Command {
+            track_rad: decided.0 + deg.to_radians(),
+            speed_mps,
+        })
+    })
+}
+
 /// What the policy did, since construction.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ArcCounts {
@@ -55,51 +63,28 @@ pub struct ArcCounts {
     pub searched: u64,
     /// Of those, given a command that does not.
     pub found: u64,
+    /// Flight-steps the search found nothing for, tried as a pair with the one
+    /// intruder their decision loses separation from.
+    pub paired: u64,
+    /// Of those, given two commands clean of each other and of every other intruder.
+    pub paired_found: u64,
 }
 
-/// `mvp_bs` with the arc veto and the search.
+/// `mvp_bs` with the arc veto, the search and the pair search.
 #[derive(Debug, Clone)]
 pub struct MvpBsArcPolicy {
     inner: MvpBsPolicy,
     commands: Vec<Option<Command>>,
-    nb: Neighbours,
+    probe: ArcProbe,
     veto_s: f64,
     search_s: f64,
-    /// Every active flight's predicted positions under its command in force, `stride`
-    /// a flight (step 0 = now).
-    paths: Vec<Vec2>,
-    stride: usize,
-    own: Vec<Vec2>,
+    pair_search: bool,
     counts: ArcCounts,
 }
 
 impl Default for MvpBsArcPolicy {
     fn default() -> Self {
         Self::with_horizons(VETO_HORIZON_S, SEARCH_HORIZON_S)
-    }
-}
-
-/// Where `f` is at each step of `dt_s` for `k` steps: toward `in_force` for the first
-/// `delay` steps, then toward `then` (track rad, speed m/s), under `bank`. Into `out`.
-#[allow(clippy::too_many_arguments)]
-fn predict(
-    bank: &Bank,
-    dt_s: f64,
-    f: &Flight,
-    in_force: (f64, f64),
-    then: (f64, f64),
-    delay: usize,
-    k: usize,
-    out: &mut Vec<Vec2>,
-) {
-    out.clear();
-    let (mut pos, mut track, mut speed) = (f.pos, f.track_rad, f.speed_mps);
-    out.push(pos);
-    for s in 0..k {
-        let (ct, cs) = if s < delay { in_force } else { then };
-        let m = bank.fly(pos, track, speed, ct, cs, dt_s);
-        (pos, track, speed) = (m.pos, m.track_rad, m.speed_mps);
-        out.push(pos);
     }
 }
 
@@ -114,48 +99,88 @@ impl MvpBsArcPolicy {
         Self {
             inner: MvpBsPolicy::new(),
             commands: Vec::new(),
-            nb: Neighbours::default(),
+            probe: ArcProbe::default(),
             veto_s,
             search_s,
-            paths: Vec::new(),
-            stride: 0,
-            own: Vec::new(),
+            pair_search: true,
             counts: ArcCounts::default(),
         }
+    }
+
+    /// The same policy without the pair search (for its ablation).
+    pub fn without_pair_search(mut self) -> Self {
+        self.pair_search = false;
+        self
     }
 
     /// What the policy did since construction.
     pub fn counts(&self) -> ArcCounts {
         self.counts
     }
+}
 
-    /// Whether the ownship path `own` comes closer than d_min to the predicted path of
-    /// any of `near`.
-    fn loses_any(&self, env: &Env, own: &[Vec2], near: &[u32]) -> bool {
-        let (dt, d_min) = (env.si().dt_s, env.si().d_min_m);
-        near.iter().any(|&j| {
-            let at = j as usize * self.stride;
-            let other = &self.paths[at..at + self.stride];
-            own.windows(2).zip(other.windows(2)).any(|(o, g)| {
-                let r0 = g[0] - o[0];
-                let r1 = g[1] - o[1];
-                cpa(r0, (r1 - r0) * (1.0 / dt), dt).d_m < d_min
-            })
-        })
+impl MvpBsArcPolicy {
+    /// The decision of flight `i` (track rad, speed m/s): its command given, or in force.
+    fn decision(&self, env: &Env, i: usize) -> (f64, f64) {
+        let f = &env.flights()[i];
+        match self.commands[i] {
+            Some(c) => c.applied(&env.si().steps()),
+            None => (f.cmd_track_rad, f.cmd_speed_mps),
+        }
     }
 
-    /// Whether flight `i` flying toward `then` (after the delay) loses separation within
-    /// `k` steps.
-    fn probe_loses(&mut self, env: &Env, i: usize, then: (f64, f64), k: usize) -> bool {
-        let f = &env.flights()[i];
-        let bank = env.si().bank.expect("bank dynamics (check_config)");
-        let delay = env.config().response_delay_steps();
-        let mut own = std::mem::take(&mut self.own);
-        let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
-        predict(&bank, env.si().dt_s, f, in_force, then, delay, k, &mut own);
-        let loses = self.loses_any(env, &own, self.nb.of(i));
-        self.own = own;
-        loses
+    /// The candidates around flight `i`'s decision, each with its path over `k` steps,
+    /// that lose separation from no intruder but `except`.
+    fn clean_but(&self, env: &Env, i: usize, except: u32, k: usize) -> Vec<(Command, Vec<Vec2>)> {
+        let st = env.si().steps();
+        let mut lost = Vec::new();
+        candidates(self.decision(env, i), &st)
+            .filter_map(|c| {
+                let mut path = Vec::new();
+                ArcProbe::own_path(env, i, c.applied(&st), k, &mut path);
+                self.probe
+                    .lost_with(env, i, &path, Some(except), 1, &mut lost);
+                lost.is_empty().then_some((c, path))
+            })
+            .collect()
+    }
+
+    /// The pair search (step 3 of the module's) for the flights of `failed`, over `k`
+    /// steps.
+    fn search_pairs(&mut self, env: &Env, failed: &[usize], k: usize) {
+        let mut done = vec![false; env.flights().len()];
+        let (mut lost, mut own) = (Vec::new(), Vec::new());
+        for &i in failed {
+            if done[i] {
+                continue;
+            }
+            ArcProbe::own_path(env, i, self.decision(env, i), k, &mut own);
+            self.probe.lost_with(env, i, &own, None, 2, &mut lost);
+            let &[j] = lost.as_slice() else {
+                continue;
+            };
+            let (j, g) = (j as usize, &env.flights()[j as usize]);
+            if !g.is_active() || !g.responding || done[j] {
+                continue;
+            }
+            self.counts.paired += 1;
+            let mine = self.clean_but(env, i, j as u32, k);
+            if mine.is_empty() {
+                continue;
+            }
+            let theirs = self.clean_but(env, j, i as u32, k);
+            let found = mine.iter().find_map(|(ci, pi)| {
+                theirs
+                    .iter()
+                    .find(|(_, pj)| !ArcProbe::paths_lose(env, pi, pj))
+                    .map(|(cj, _)| (*ci, *cj))
+            });
+            if let Some((ci, cj)) = found {
+                (self.commands[i], self.commands[j]) = (Some(ci), Some(cj));
+                (done[i], done[j]) = (true, true);
+                self.counts.paired_found += 1;
+            }
+        }
     }
 }
 
@@ -172,31 +197,17 @@ impl Policy for MvpBsArcPolicy {
         if (self.veto_s <= 0.0 || !any) && self.search_s <= 0.0 {
             return;
         }
-        let Some(bank) = env.si().bank else {
+        if env.si().bank.is_none() {
             return;
-        };
+        }
         let dt = env.si().dt_s;
         let steps = |h: f64| (h.max(0.0) / dt).ceil() as usize;
         let (kv, ks) = (steps(self.veto_s), steps(self.search_s));
-        self.nb.build(env);
-        self.stride = kv.max(ks) + 1;
-        let (flights, seen) = (env.flights(), env.seen_flights());
-        self.paths
-            .resize(flights.len() * self.stride, Vec2::default());
-        let mut path = Vec::with_capacity(self.stride);
-        for (i, f) in flights.iter().enumerate() {
-            if f.is_active() {
-                // From where surveillance sees it, toward the command it has in force.
-                let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
-                let k = self.stride - 1;
-                predict(&bank, dt, &seen[i], in_force, in_force, 0, k, &mut path);
-                self.paths[i * self.stride..(i + 1) * self.stride].copy_from_slice(&path);
-            }
-        }
+        self.probe.prepare(env, kv.max(ks));
         if kv > 0 {
             let mut commands = std::mem::take(&mut self.commands);
             let (given, vetoed) =
-                drop_brushes(env, &mut commands, |i, to| self.probe_loses(env, i, to, kv));
+                drop_brushes(env, &mut commands, |i, to| self.probe.loses(env, i, to, kv));
             self.commands = commands;
             self.counts.given += given;
             self.counts.vetoed += vetoed;
@@ -205,31 +216,28 @@ impl Policy for MvpBsArcPolicy {
             return;
         }
         let st = env.si().steps();
-        for (i, f) in flights.iter().enumerate() {
+        let mut failed = Vec::new();
+        for (i, f) in env.flights().iter().enumerate() {
             if !f.is_active() || !f.responding {
                 continue;
             }
-            let decided = match self.commands[i] {
-                Some(c) => c.applied(&st),
-                None => (f.cmd_track_rad, f.cmd_speed_mps),
-            };
-            if !self.probe_loses(env, i, decided, ks) {
+            let decided = self.decision(env, i);
+            if !self.probe.loses(env, i, decided, ks) {
                 continue;
             }
             self.counts.searched += 1;
-            let candidates = OFFSETS_DEG.iter().flat_map(|&deg| {
-                [decided.1, st.v_max_mps, st.v_min_mps].map(|speed_mps| Command {
-                    track_rad: decided.0 + deg.to_radians(),
-                    speed_mps,
-                })
-            });
-            for c in candidates {
-                if !self.probe_loses(env, i, c.applied(&st), ks) {
+            let clean =
+                candidates(decided, &st).find(|c| !self.probe.loses(env, i, c.applied(&st), ks));
+            match clean {
+                Some(c) => {
                     self.commands[i] = Some(c);
                     self.counts.found += 1;
-                    break;
                 }
+                None => failed.push(i),
             }
+        }
+        if self.pair_search {
+            self.search_pairs(env, &failed, ks);
         }
     }
 
@@ -246,6 +254,7 @@ impl Policy for MvpBsArcPolicy {
 mod tests {
     use super::*;
     use crate::eval::fly_episode;
+    use crate::policy::arc_probe::predict;
     use crate::policy::mvp_bs_veto::MvpBsVetoPolicy;
     use crate::test_util::{bank_env_with, flight};
 
@@ -374,6 +383,32 @@ mod tests {
         let veto = closest(&mut MvpBsVetoPolicy::new());
         assert!(arc >= 9260.0, "arc: closest {arc} m");
         assert!(arc + 1.0 >= veto.min(9260.0), "arc {arc} m, veto {veto} m");
+    }
+
+    /// Head-on at 450 kt, 12.25 NM apart (under a minute to go): no command of one flight
+    /// alone clears the other in time, so the single search finds none; the pair search
+    /// gives both a command, and the pair keeps separation it loses without it.
+    #[test]
+    fn the_pair_search_clears_a_head_on_pair_no_single_command_clears() {
+        let scene = vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(0.0, 12.25, 180.0, 450.0),
+        ];
+        let fly = |p: &mut MvpBsArcPolicy| {
+            let mut env = bank_env_with(scene.clone());
+            fly_episode(&mut env, p, |_, _| {});
+            env.metrics().los_events
+        };
+        let (mut pair, mut single) = (
+            MvpBsArcPolicy::new(),
+            MvpBsArcPolicy::new().without_pair_search(),
+        );
+        assert_eq!(fly(&mut single), 1);
+        let c = single.counts();
+        assert!(c.searched > 0 && c.found == 0 && c.paired == 0, "{c:?}");
+        assert_eq!(fly(&mut pair), 0);
+        let c = pair.counts();
+        assert!(c.found == 0 && c.paired_found > 0, "{c:?}");
     }
 
     #[test]

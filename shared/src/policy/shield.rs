@@ -37,6 +37,12 @@ pub enum ShieldMode {
     /// bincode layout of model files.
     #[serde(rename = "los_base")]
     LosBase,
+    /// Over a residual base: no correction whose bank-turn arc ([`super::arc_probe`])
+    /// loses separation from an intruder within the horizon, whether the base's would or
+    /// not (the base's decision always passes). Needs bank dynamics. Appended for the
+    /// same reason.
+    #[serde(rename = "los_arc")]
+    LosArc,
 }
 
 impl ShieldMode {
@@ -47,7 +53,16 @@ impl ShieldMode {
             ShieldMode::Exit => "exit",
             ShieldMode::Los => "los",
             ShieldMode::LosBase => "los_base",
+            ShieldMode::LosArc => "los_arc",
         }
+    }
+
+    /// Whether the shield probes losses of separation (and so has a horizon).
+    pub fn probes_los(self) -> bool {
+        matches!(
+            self,
+            ShieldMode::Los | ShieldMode::LosBase | ShieldMode::LosArc
+        )
     }
 }
 

@@ -114,31 +114,19 @@ impl ArcProbe {
         })
     }
 
-    /// The intruders of `i` (ids) whose predicted paths `own` (a path of flight `i`)
-    /// comes closer than d_min to, but `except`; at most `max` are looked for.
-    pub fn lost_with(
-        &self,
-        env: &Env,
+    /// The intruders of `i` (ids), but `except`, whose predicted paths `own` (a path of
+    /// flight `i`, at most [`Self::steps`] steps) comes closer than d_min to, lazily.
+    pub fn lost_with<'a>(
+        &'a self,
+        env: &'a Env,
         i: usize,
-        own: &[Vec2],
+        own: &'a [Vec2],
         except: Option<u32>,
-        max: usize,
-        out: &mut Vec<u32>,
-    ) {
-        out.clear();
-        let k = own.len();
-        for &j in self.nb.of(i) {
-            if Some(j) == except {
-                continue;
-            }
+    ) -> impl Iterator<Item = u32> + 'a {
+        self.nb.of(i).iter().copied().filter(move |&j| {
             let at = j as usize * self.stride;
-            if Self::paths_lose(env, own, &self.paths[at..at + k]) {
-                out.push(j);
-                if out.len() >= max {
-                    return;
-                }
-            }
-        }
+            Some(j) != except && Self::paths_lose(env, own, &self.paths[at..at + own.len()])
+        })
     }
 
     /// Whether flight `i` flying toward `then` (track rad, speed m/s; after the response
@@ -152,10 +140,7 @@ impl ArcProbe {
         );
         let mut own = std::mem::take(&mut self.own);
         Self::own_path(env, i, then, k, &mut own);
-        let loses = self.nb.of(i).iter().any(|&j| {
-            let at = j as usize * self.stride;
-            Self::paths_lose(env, &own, &self.paths[at..at + k + 1])
-        });
+        let loses = self.lost_with(env, i, &own, None).next().is_some();
         self.own = own;
         loses
     }

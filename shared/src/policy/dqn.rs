@@ -144,11 +144,13 @@ impl LeverState {
     /// through; under the LoS shield an action that only stays inside comes next, then
     /// `preferred` (nothing passes). Over `mvp_bs` the base's command (action 0) always
     /// passes: the shields judge discrete actions, and the base is the policy the
-    /// corrections are measured against.
+    /// corrections are measured against. Under `los_arc` a correction passes only if its
+    /// own arc is clean: stricter than `los_base`, which also lets one through where the
+    /// base loses too; judged that way along the arcs, corrections lost more
+    /// (docs/results-dense.md, "Pairs along the arcs").
     pub fn shielded(&mut self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
         match self.levers.shield {
             ShieldMode::None => preferred,
-            ShieldMode::LosArc => self.arc_shielded(env, i, preferred, q),
             // The exit shield as it always was (bit for bit) when there is no base.
             ShieldMode::Exit if self.base.is_none() => keep_inside_by_value(env, i, preferred, q),
             shield => {
@@ -158,9 +160,12 @@ impl LeverState {
                 let candidates = || first.iter().chain(base).chain(&ranked).copied();
                 // The base's velocity once per flight, not once per candidate.
                 let v_base = (shield == ShieldMode::LosBase).then(|| self.base_velocity(env, i));
+                let k = self.arc_steps(env);
+                // Out of `self` while the closures borrow it: its probe writes a buffer.
+                let mut arc = self.arc.take();
                 let commanded = |a: u8| a == 0 && self.commands_flown();
                 let inside = |a: u8| commanded(a) || !env.would_exit(i, self.flown(i, a));
-                let safe = |a: u8| {
+                let mut safe = |a: u8| {
                     commanded(a)
                         || inside(a)
                             && match (&self.los, shield) {
@@ -176,55 +181,30 @@ impl LeverState {
                                             v_base.expect("computed under los_base"),
                                         )
                                 }
+                                // Strict: the correction's own arc must be clean.
+                                (_, ShieldMode::LosArc) => {
+                                    let to = action_outcome(
+                                        &env.flights()[i],
+                                        self.flown(i, a),
+                                        env.si(),
+                                    );
+                                    a == 0
+                                        || !arc
+                                            .as_mut()
+                                            .expect("prepared under los_arc")
+                                            .loses(env, i, to, k)
+                                }
                                 _ => true,
                             }
                 };
-                candidates()
+                let chosen = candidates()
                     .find(|&a| safe(a))
                     .or_else(|| candidates().find(|&a| inside(a)))
-                    .unwrap_or(preferred)
+                    .unwrap_or(preferred);
+                self.arc = arc;
+                chosen
             }
         }
-    }
-
-    /// [`Self::shielded`] under `los_arc`: the candidates in the same order; one passes
-    /// when it stays inside and either is the base's decision (action 0) or its arc loses
-    /// separation from no intruder within the horizon. Stricter than `los_base`, which
-    /// lets a correction through where the base loses too: judged that way along the
-    /// arcs, corrections lost more (docs/results-dense.md, "Pairs along the arcs").
-    fn arc_shielded(&mut self, env: &Env, i: usize, preferred: u8, q: &[f32]) -> u8 {
-        let mut order = [0u8; NUM_ACTIONS + 2];
-        order[0] = preferred;
-        let mut n = 1;
-        if self.base.is_some() {
-            n += 1;
-        }
-        order[n..n + NUM_ACTIONS].copy_from_slice(&ranked_by(q));
-        let order = &order[..n + NUM_ACTIONS];
-        let commanded = self.commands_flown();
-        let k = self.arc_steps(env);
-        for &a in order {
-            if a == 0 && commanded {
-                return a;
-            }
-            let flown = self.flown(i, a);
-            if env.would_exit(i, flown) {
-                continue;
-            }
-            if a == 0 {
-                return a;
-            }
-            let to = action_outcome(&env.flights()[i], flown, env.si());
-            let probe = self.arc.as_mut().expect("prepared under los_arc");
-            if !probe.loses(env, i, to, k) {
-                return a;
-            }
-        }
-        order
-            .iter()
-            .copied()
-            .find(|&a| (a == 0 && commanded) || !env.would_exit(i, self.flown(i, a)))
-            .unwrap_or(preferred)
     }
 }
 

@@ -117,9 +117,7 @@ impl MvpBsArcPolicy {
     pub fn counts(&self) -> ArcCounts {
         self.counts
     }
-}
 
-impl MvpBsArcPolicy {
     /// The decision of flight `i` (track rad, speed m/s): its command given, or in force.
     fn decision(&self, env: &Env, i: usize) -> (f64, f64) {
         let f = &env.flights()[i];
@@ -133,14 +131,16 @@ impl MvpBsArcPolicy {
     /// that lose separation from no intruder but `except`.
     fn clean_but(&self, env: &Env, i: usize, except: u32, k: usize) -> Vec<(Command, Vec<Vec2>)> {
         let st = env.si().steps();
-        let mut lost = Vec::new();
         candidates(self.decision(env, i), &st)
             .filter_map(|c| {
                 let mut path = Vec::new();
                 ArcProbe::own_path(env, i, c.applied(&st), k, &mut path);
-                self.probe
-                    .lost_with(env, i, &path, Some(except), 1, &mut lost);
-                lost.is_empty().then_some((c, path))
+                let clean = self
+                    .probe
+                    .lost_with(env, i, &path, Some(except))
+                    .next()
+                    .is_none();
+                clean.then_some((c, path))
             })
             .collect()
     }
@@ -149,14 +149,14 @@ impl MvpBsArcPolicy {
     /// steps.
     fn search_pairs(&mut self, env: &Env, failed: &[usize], k: usize) {
         let mut done = vec![false; env.flights().len()];
-        let (mut lost, mut own) = (Vec::new(), Vec::new());
+        let mut own = Vec::new();
         for &i in failed {
             if done[i] {
                 continue;
             }
             ArcProbe::own_path(env, i, self.decision(env, i), k, &mut own);
-            self.probe.lost_with(env, i, &own, None, 2, &mut lost);
-            let &[j] = lost.as_slice() else {
+            let mut lost = self.probe.lost_with(env, i, &own, None);
+            let (Some(j), None) = (lost.next(), lost.next()) else {
                 continue;
             };
             let (j, g) = (j as usize, &env.flights()[j as usize]);

@@ -7,7 +7,7 @@
 //! change it either. Both are what a permutation-invariant encoder (nn::deepsets) relies on.
 
 use super::{BOUNDARY_FEATURES, ObsScales, boundary_distances, write_boundary_row};
-use crate::geometry::{Vec2, bearing_rad, cpa};
+use crate::geometry::{Cpa, Vec2, bearing_rad, cpa};
 use crate::sim::Flight;
 use crate::units::wrap_pi;
 
@@ -46,11 +46,25 @@ impl KnnShape {
 /// One candidate intruder with its sort key, as the ownship perceives it.
 #[derive(Debug, Clone, Copy)]
 struct Ranked {
-    /// Not closing (its CPA is now): ranked after every closing intruder.
-    diverging: bool,
-    tcpa_s: f64,
-    d_m: f64,
+    /// The order (closing before diverging, then time to CPA, then distance) as one
+    /// integer: see [`rank_key`].
+    key: u128,
     id: u32,
+    /// Its CPA, kept for its row.
+    cpa: Cpa,
+}
+
+/// `(diverging, t_cpa, d)` in their order as one integer, for a sort whose comparisons
+/// are an integer's instead of three chained ones: the top bit is `diverging`, then
+/// `t_cpa_s` in `f64::total_cmp`'s order (64 bits), then `d_m`'s bits (63: a distance is
+/// never negative, and a non-negative f64's bits sort as the number does).
+#[inline]
+fn rank_key(diverging: bool, t_cpa_s: f64, d_m: f64) -> u128 {
+    let t = t_cpa_s.to_bits();
+    // total_cmp's order as an unsigned integer: negatives reversed below the positives.
+    let t_ord = if t >> 63 == 1 { !t } else { t | 1 << 63 };
+    debug_assert!(d_m.to_bits() >> 63 == 0, "a distance is not negative");
+    (u128::from(diverging) << 127) | (u128::from(t_ord) << 63) | u128::from(d_m.to_bits())
 }
 
 /// The knn pass's buffers, reused across steps: each flight's candidate intruders (the
@@ -127,10 +141,11 @@ impl KnnPass {
     }
 }
 
-/// Components of `v` in the frame of a flight on compass track `track_rad`: (ahead, right).
+/// Components of `v` in the frame of a flight whose unit track vector is `ahead`
+/// (`Vec2::from_compass` of its track): (ahead, right).
 #[inline]
-fn own_frame(v: Vec2, track_rad: f64) -> (f64, f64) {
-    let (s, c) = track_rad.sin_cos();
+fn own_frame(v: Vec2, ahead: Vec2) -> (f64, f64) {
+    let (s, c) = (ahead.x, ahead.y);
     // Ahead is (sin t, cos t) in (east, north); right is ahead turned 90 degrees clockwise.
     (v.x * s + v.y * c, v.x * c - v.y * s)
 }
@@ -155,29 +170,24 @@ fn write_knn_row(
         let d_m = r.norm();
         d_closest_m = d_closest_m.min(d_m);
         ranked.push(Ranked {
-            diverging: c.t_s <= 0.0,
-            tcpa_s: c.t_s,
-            d_m,
+            key: rank_key(c.t_s <= 0.0, c.t_s, d_m),
             id: j,
+            cpa: c,
         });
     }
     // Ids only break exact ties, which real encounters do not produce.
-    ranked.sort_unstable_by(|a, b| {
-        a.diverging
-            .cmp(&b.diverging)
-            .then(a.tcpa_s.total_cmp(&b.tcpa_s))
-            .then(a.d_m.total_cmp(&b.d_m))
-            .then(a.id.cmp(&b.id))
-    });
+    ranked.sort_unstable_by(|a, b| a.key.cmp(&b.key).then(a.id.cmp(&b.id)));
     let (intruders, own_row) = row.split_at_mut(shape.k * KNN_ROW_FEATURES);
     intruders.fill(0.0);
+    // One sin_cos of the ownship's track for all its rows.
+    let ahead = Vec2::from_compass(f.track_rad);
     for (out, c) in intruders
         .chunks_exact_mut(KNN_ROW_FEATURES)
         .zip(ranked.iter())
     {
-        write_intruder(out, sc, f, &scene.seen[c.id as usize]);
+        write_intruder(out, sc, f, ahead, &scene.seen[c.id as usize], c.cpa);
     }
-    write_own(own_row, sc, f, d_closest_m, scene.vertices);
+    write_own(own_row, sc, f, ahead, d_closest_m, scene.vertices);
 }
 
 /// Scaled speed in [0, 1] over the configured speed range.
@@ -189,12 +199,11 @@ fn speed_unit(sc: &ObsScales, v_mps: f64) -> f32 {
 /// One intruder row: present flag 1, position (ahead, right) / d_det, velocity relative to
 /// the ownship (ahead, right) / v_max, distance / d_det, time to CPA / cap, distance at CPA /
 /// d_det, sin and cos of its commanded track relative to the ownship's track, its commanded
-/// speed over the speed range.
-fn write_intruder(out: &mut [f32], sc: &ObsScales, f: &Flight, g: &Flight) {
+/// speed over the speed range. `ahead` is the ownship's unit track vector and `c` the pair's CPA, as ranked.
+fn write_intruder(out: &mut [f32], sc: &ObsScales, f: &Flight, ahead: Vec2, g: &Flight, c: Cpa) {
     let (r, w) = (g.pos - f.pos, g.vel - f.vel);
-    let c = cpa(r, w, sc.tcpa_cap_s);
-    let (ra, rr) = own_frame(r, f.track_rad);
-    let (wa, wr) = own_frame(w, f.track_rad);
+    let (ra, rr) = own_frame(r, ahead);
+    let (wa, wr) = own_frame(w, ahead);
     let rel_cmd = g.cmd_track_rad - f.track_rad;
     out[0] = 1.0;
     out[1] = (ra / sc.d_det_m) as f32;
@@ -213,7 +222,15 @@ fn write_intruder(out: &mut [f32], sc: &ObsScales, f: &Flight, g: &Flight) {
 /// none), flown speed over the speed range, sin and cos of the commanded track's error
 /// against the bearing to target, commanded speed over the speed range; then the boundary40
 /// row (whose sin and cos are of the flown track's error).
-fn write_own(out: &mut [f32], sc: &ObsScales, f: &Flight, d_closest_m: f64, vertices: &[Vec2]) {
+/// `ahead` is the ownship's unit track vector.
+fn write_own(
+    out: &mut [f32],
+    sc: &ObsScales,
+    f: &Flight,
+    ahead: Vec2,
+    d_closest_m: f64,
+    vertices: &[Vec2],
+) {
     let d_target_m = (f.target - f.pos).norm();
     let bearing = bearing_rad(f.pos, f.target);
     let cmd_err = wrap_pi(f.cmd_track_rad - bearing);
@@ -223,7 +240,7 @@ fn write_own(out: &mut [f32], sc: &ObsScales, f: &Flight, d_closest_m: f64, vert
     out[3] = cmd_err.sin() as f32;
     out[4] = cmd_err.cos() as f32;
     out[5] = speed_unit(sc, f.cmd_speed_mps);
-    let (d_exit, d_edge) = boundary_distances(vertices, f.pos, Vec2::from_compass(f.track_rad));
+    let (d_exit, d_edge) = boundary_distances(vertices, f.pos, ahead);
     write_boundary_row(
         &mut out[6..],
         sc,

@@ -201,7 +201,7 @@ fn noise_moves_the_intruders_rows_and_leaves_the_ownships_own_features() {
     // The head-on intruder's row is what the ownship perceives of it.
     let seen = env.seen_flights()[1];
     let me = env.flights()[0];
-    let (ahead, right) = own_frame(seen.pos - me.pos, me.track_rad);
+    let (ahead, right) = own_frame(seen.pos - me.pos, Vec2::from_compass(me.track_rad));
     let d_det_m = 30.0 * crate::units::M_PER_NM;
     assert!((o[1] as f64 - ahead / d_det_m).abs() < 1e-6);
     assert!((o[2] as f64 - right / d_det_m).abs() < 1e-6);
@@ -246,4 +246,30 @@ fn layout_and_encoder_are_config_values_that_peers_and_validation_compare() {
         assert!(l.dim() <= crate::ipc::MAX_OBS_DIM, "{}", l.name());
     }
     assert_eq!(knn.hello(1).unwrap().obs_dim, 99);
+}
+
+#[test]
+fn the_rank_key_orders_as_the_chained_comparison() {
+    // Closing before diverging, then time to CPA in total_cmp's order (-0 before +0),
+    // then distance: the order the rows were sorted in before the key existed.
+    let ts: [f64; 8] = [-0.0, 0.0, 1e-300, 0.5, 3.0, 80.0, 300.0, f64::MAX];
+    let ds: [f64; 6] = [0.0, 1e-12, 1.0, 5_000.0, 55_560.0, 1e300];
+    let mut all = Vec::new();
+    for &t in &ts {
+        for &d in &ds {
+            for diverging in [false, true] {
+                all.push((diverging, t, d));
+            }
+        }
+    }
+    for a in &all {
+        for b in &all {
+            let chained =
+                a.0.cmp(&b.0)
+                    .then(a.1.total_cmp(&b.1))
+                    .then(a.2.total_cmp(&b.2));
+            let keyed = rank_key(a.0, a.1, a.2).cmp(&rank_key(b.0, b.1, b.2));
+            assert_eq!(chained, keyed, "{a:?} against {b:?}");
+        }
+    }
 }

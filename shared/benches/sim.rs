@@ -50,11 +50,17 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
     (steps as f64 / elapsed, flight_steps as f64 / elapsed)
 }
 
-/// Realistic traffic (`preset`, e.g. "realistic-50"): (cost per active aircraft-step in
-/// ns, mean seconds per 60-minute episode), flying `episodes` episodes with action 0.
+/// Realistic traffic (`preset`, e.g. "realistic-50", optionally "realistic-50/knn8"):
+/// (cost per active aircraft-step in ns, mean seconds per 60-minute episode), flying
+/// `episodes` episodes with action 0. The observation layout is thesis-10's (thesis35)
+/// unless the name gives one after a `/`: the presets' own knn8 (what their training
+/// reads) is computed on top of the thesis35 rows, and a ratio to thesis-10 is to
+/// measure the traffic, not a bigger observation.
 fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
+    let (preset, layout) = preset.split_once('/').unwrap_or((preset, "thesis35"));
     let sets = airsep::preset::overrides(preset).expect("shipped preset");
-    let cfg = airsep::run_config::RunConfig::load(None, &sets).expect("preset loads");
+    let mut cfg = airsep::run_config::RunConfig::load(None, &sets).expect("preset loads");
+    cfg.sim.obs_layout = ObsLayout::from_name(layout).expect("a layout name");
     let mut env = Env::new(cfg.sim.clone()).expect("valid config");
     let (mut elapsed, mut flight_steps) = (0.0, 0.0);
     for e in 0..episodes {
@@ -76,9 +82,10 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// The figure's name for a preset: "realistic-50+noise" -> "realistic_50_noise".
+/// The figure's name for a preset: "realistic-50+noise" -> "realistic_50_noise",
+/// "realistic-50/knn8" -> "realistic_50_knn8".
 fn tag(preset: &str) -> String {
-    preset.replace(['-', '+'], "_")
+    preset.replace(['-', '+', '/'], "_")
 }
 
 /// A seeded stream of draws for the digest's actions (splitmix64).
@@ -241,6 +248,7 @@ fn main() {
         "realistic-25",
         "realistic-50",
         "realistic-50+noise",
+        "realistic-50/knn8",
     ];
     let (mut steps_10, mut thesis) = (Vec::new(), vec![Vec::new(); 3]);
     let mut ratio_200 = Vec::new();

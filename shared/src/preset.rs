@@ -119,6 +119,25 @@ mod tests {
     }
 
     #[test]
+    fn the_dense_presets_train_the_recipe_of_their_shipped_model() {
+        // A default training run (`scripts/train.sh --preset realistic-25`) is to fly
+        // what the shipped model flies: its layout and its levers.
+        let ws = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        for (preset, model) in [
+            ("realistic-25", "airsep-dqn-realistic-25.bin"),
+            ("realistic-50", "airsep-dqn-realistic-50.bin"),
+        ] {
+            let c = RunConfig::load(None, &overrides(preset).unwrap()).unwrap();
+            let m = crate::checkpoint::ModelFile::read(&ws.join("models").join(model)).unwrap();
+            assert_eq!(c.sim.obs_layout.name(), m.layout, "{preset}");
+            assert_eq!(c.train.levers(), m.levers, "{preset}");
+        }
+        let thesis = RunConfig::load(None, &overrides("thesis").unwrap()).unwrap();
+        assert_eq!(thesis.train, RunConfig::default().train);
+        assert_eq!(thesis.dqn, RunConfig::default().dqn);
+    }
+
+    #[test]
     fn unknown_names_are_refused_with_the_flag_named() {
         for bad in ["realistic-30", "thesis+fog", "realistic-25+noise+noise", ""] {
             let e = overrides(bad).unwrap_err().to_string();

@@ -175,22 +175,22 @@ pub fn verify<'b>(bytes: &'b [u8], kind: Kind, origin: &str) -> Result<&'b [u8],
             expected: HEADER_LEN,
         });
     }
-    let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
-    let readable = version == FORMAT_VERSION
-        || (kind == Kind::Model
-            && bytes[12] == Kind::Model as u8
-            && (OLDEST_MODEL_VERSION..FORMAT_VERSION).contains(&version));
-    if !readable {
-        return Err(CheckpointError::Version {
-            path: p(),
-            found: version,
-        });
-    }
+    // The kind first: a model file given where a checkpoint is expected (`export
+    // --checkpoint models/...`) is that mistake, whatever version wrote it.
     if bytes[12] != kind as u8 {
         return Err(CheckpointError::WrongKind {
             path: p(),
             found: bytes[12],
             expected: kind,
+        });
+    }
+    let version = u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes"));
+    let readable = version == FORMAT_VERSION
+        || (kind == Kind::Model && (OLDEST_MODEL_VERSION..FORMAT_VERSION).contains(&version));
+    if !readable {
+        return Err(CheckpointError::Version {
+            path: p(),
+            found: version,
         });
     }
     let len = usize::try_from(u64::from_le_bytes(
@@ -501,6 +501,17 @@ mod tests {
         assert!(
             e.contains("unknown kind of file (kind byte 17)")
                 && e.contains("a training checkpoint"),
+            "{e}"
+        );
+        // A model file of an older format where a checkpoint is asked for: the kind is
+        // the mistake, not the version.
+        let mut old_model = encode(Kind::Model, &state());
+        old_model[8..12].copy_from_slice(&OLDEST_MODEL_VERSION.to_le_bytes());
+        let e = decode::<TrainState>(&old_model, Kind::Train, "m.bin")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("holds a model file, expected a training checkpoint"),
             "{e}"
         );
         let e = read::<TrainState>(Path::new("/"), Kind::Train).unwrap_err();

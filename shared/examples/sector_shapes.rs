@@ -71,7 +71,7 @@ fn main() {
         "| stretch (aspect x) | policy | flights on average | LoS / flight-h | events | severity | arrived / flight | exited / flight | extra NM / arrival | turns / flight-h |"
     );
     println!("|---|---|---|---|---|---|---|---|---|---|");
-    let policies = ["mvp", "mvp_bs", "mvp_bs_veto", "dqn"];
+    let policies = ["mvp", "mvp_bs", "mvp_bs_veto", "mvp_bs_arc", "dqn"];
     let cases: Vec<(f64, &str)> = stretches
         .iter()
         .flat_map(|&a| policies.iter().map(move |&p| (a, p)))

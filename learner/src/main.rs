@@ -82,16 +82,15 @@ impl ConfigArgs {
     }
     /// The configuration these flags select, with extra overrides applied last.
     pub fn load(&self, extra: &[String]) -> anyhow::Result<airsep::run_config::RunConfig> {
-        let mut sets = match &self.preset {
-            Some(name) => airsep::preset::overrides(name)?,
-            None => Vec::new(),
-        };
-        sets.extend_from_slice(&self.set);
-        sets.extend_from_slice(extra);
-        Ok(airsep::run_config::RunConfig::load(
-            self.config.as_deref(),
-            &sets,
-        )?)
+        let sets = [self.set.as_slice(), extra].concat();
+        use airsep::preset::LoadError;
+        // The inner errors themselves, which the exit codes are chosen by.
+        airsep::preset::load(self.preset.as_deref(), self.config.as_deref(), &sets).map_err(|e| {
+            match e {
+                LoadError::Preset(p) => anyhow::Error::new(p),
+                LoadError::Config(c) => anyhow::Error::new(c),
+            }
+        })
     }
 }
 

@@ -15,7 +15,8 @@ const SECTIONS: [&str; 4] = ["sim", "sim.reward", "dqn", "train"];
 
 /// The resolved configuration of `config` (None, a TOML file path, or a dict shaped like
 /// the TOML) with `overrides` (keywords: bare field names, `reward={...}` or
-/// `sim={...}` sub-dicts, or dotted keys) applied on top.
+/// `sim={...}` sub-dicts, or dotted keys) applied on top. The keyword `preset="NAME"`
+/// (as `--preset`: `thesis`, `realistic-25+noise`, ...) lies under both.
 pub fn run_config(
     config: Option<&Bound<'_, PyAny>>,
     overrides: Option<&Bound<'_, PyDict>>,
@@ -23,6 +24,15 @@ pub fn run_config(
     let mut file: Option<PathBuf> = None;
     let mut sets: Vec<String> = Vec::new();
     let defaults = known_keys();
+    let mut preset: Option<String> = None;
+    if let Some(p) = overrides.and_then(|o| o.get_item("preset").ok().flatten()) {
+        preset = Some(p.extract().map_err(|_| {
+            PyValueError::new_err(format!(
+                "preset: expected a preset name such as \"realistic-25\", got {}",
+                type_name(&p)
+            ))
+        })?);
+    }
     if let Some(c) = config.filter(|c| !c.is_none()) {
         if let Ok(d) = c.cast::<PyDict>() {
             for (k, v) in d.iter() {
@@ -43,10 +53,14 @@ pub fn run_config(
     if let Some(o) = overrides {
         for (k, v) in o.iter() {
             let key: String = k.extract()?;
+            if key == "preset" {
+                continue;
+            }
             flatten(&defaults, &key, &v, false, &mut sets)?;
         }
     }
-    RunConfig::load(file.as_deref(), &sets).map_err(|e| PyValueError::new_err(e.to_string()))
+    airsep::preset::load(preset.as_deref(), file.as_deref(), &sets)
+        .map_err(|e| PyValueError::new_err(e.to_string().replace("--preset", "preset")))
 }
 
 /// The resolved configuration as TOML text (what `runs/NAME/config.toml` would hold).

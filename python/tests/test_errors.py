@@ -102,6 +102,26 @@ def test_config_file_and_dict(tmp_path):
         airsep.VecEnv(1, config=str(bad))
 
 
+def test_presets_lie_under_the_file_and_the_keywords(tmp_path):
+    import tomllib
+
+    c = tomllib.loads(airsep.resolve_config(preset="realistic-25+noise"))
+    assert c["sim"]["density"] == 25.0 and c["sim"]["obs_layout"] == "knn8"
+    assert c["sim"]["noise_pos_nm"] > 0 and c["train"]["residual"] == "mvp_bs_arc"
+    f = tmp_path / "c.toml"
+    f.write_text("[sim]\ndensity = 30.0\n")
+    c = tomllib.loads(airsep.resolve_config(str(f), preset="realistic-25"))
+    assert c["sim"]["density"] == 30.0 and c["sim"]["dynamics"] == "bank"
+    c = tomllib.loads(airsep.resolve_config(str(f), preset="realistic-25", density=40.0))
+    assert c["sim"]["density"] == 40.0
+    sim = airsep.Simulator(preset="realistic-25", duration_min=5.0)
+    assert sim.obs_dim == 99
+    with pytest.raises(ValueError, match="preset `realistic-30`"):
+        airsep.Simulator(preset="realistic-30")
+    with pytest.raises(ValueError, match="preset: expected a preset name"):
+        airsep.VecEnv(1, preset=25)
+
+
 def test_policy_errors():
     with pytest.raises(ValueError, match="policy `mvq`"):
         airsep.evaluate("mvq", 1)

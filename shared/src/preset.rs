@@ -41,6 +41,33 @@ pub struct PresetError {
     pub what: String,
 }
 
+/// A configuration that `load` could not build.
+#[derive(Debug, Error)]
+pub enum LoadError {
+    /// The preset's name.
+    #[error(transparent)]
+    Preset(#[from] PresetError),
+    /// The file or an override.
+    #[error(transparent)]
+    Config(#[from] crate::run_config::RunConfigError),
+}
+
+/// The configuration of preset `name` (the defaults without one), with `file` and then
+/// `sets` on top: `--preset`, then `--config`, then `--set`, each overriding the one
+/// before, as the binaries' help says.
+pub fn load(
+    name: Option<&str>,
+    file: Option<&std::path::Path>,
+    sets: &[String],
+) -> Result<crate::run_config::RunConfig, LoadError> {
+    use crate::run_config::RunConfig;
+    let base = match name {
+        Some(n) => RunConfig::load(None, &overrides(n)?)?,
+        None => RunConfig::default(),
+    };
+    Ok(RunConfig::load_onto(&base, file, sets)?)
+}
+
 /// The `--set` overrides (dotted `key=value`, values in TOML syntax) of preset `name`.
 pub fn overrides(name: &str) -> Result<Vec<String>, PresetError> {
     let err = |what: String| PresetError {
@@ -135,6 +162,35 @@ mod tests {
         let thesis = RunConfig::load(None, &overrides("thesis").unwrap()).unwrap();
         assert_eq!(thesis.train, RunConfig::default().train);
         assert_eq!(thesis.dqn, RunConfig::default().dqn);
+    }
+
+    #[test]
+    fn a_config_file_overrides_the_preset_and_a_set_overrides_both() {
+        let dir = std::env::temp_dir().join(format!("airsep-preset-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("c.toml");
+        std::fs::write(&file, "[sim]\ndensity = 30.0\n").unwrap();
+        let c = load(Some("realistic-25"), Some(&file), &[]).unwrap();
+        assert_eq!(c.sim.density(), 30.0, "the file over the preset");
+        // What the file does not name stays the preset's.
+        assert_eq!(c.sim.dynamics(), Dynamics::Bank);
+        let c = load(
+            Some("realistic-25"),
+            Some(&file),
+            &["sim.density=40".into()],
+        )
+        .unwrap();
+        assert_eq!(c.sim.density(), 40.0, "a --set over both");
+        assert_eq!(
+            load(None, None, &[]).unwrap(),
+            RunConfig::default(),
+            "no preset: the defaults"
+        );
+        let e = load(Some("realistic-30"), None, &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("--preset `realistic-30`"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     #[test]

@@ -425,7 +425,9 @@ unsafe fn start(
         .map_err(|e| format!("scenario seed {seed}: {e}"))?;
     if env.flights().len() > f {
         return Err(format!(
-            "scenario seed {seed} has {} flights, more than the {f} slots",
+            "scenario seed {seed} has {} flights, more than the {f} slots (`flights`): give \
+             flights=N with N at least the most an episode holds (under continuous traffic its \
+             initial flights and every entry, e.g. flights=150 for 10 minutes of realistic-25)",
             env.flights().len()
         ));
     }

@@ -120,6 +120,12 @@ def test_presets_lie_under_the_file_and_the_keywords(tmp_path):
         airsep.Simulator(preset="realistic-30")
     with pytest.raises(ValueError, match="preset: expected a preset name"):
         airsep.VecEnv(1, preset=25)
+    # Continuous traffic brings in more flights than the 10 default slots.
+    with pytest.raises(ValueError, match="more than the 10 slots .* give flights=N"):
+        airsep.VecEnv(1, preset="realistic-25", duration_min=5).reset(seed=1)
+    env = airsep.VecEnv(1, preset="realistic-25", duration_min=5, flights=150)
+    obs, active = env.reset(seed=1)
+    assert obs.shape == (1, 150, 99) and active.sum() > 10
 
 
 def test_policy_errors():

@@ -59,8 +59,13 @@ pub fn run_config(
             flatten(&defaults, &key, &v, false, &mut sets)?;
         }
     }
-    airsep::preset::load(preset.as_deref(), file.as_deref(), &sets)
-        .map_err(|e| PyValueError::new_err(e.to_string().replace("--preset", "preset")))
+    airsep::preset::load(preset.as_deref(), file.as_deref(), &sets).map_err(|e| {
+        PyValueError::new_err(match e {
+            // The preset's own message names the CLI's flag; here it is a keyword.
+            airsep::preset::LoadError::Preset(p) => p.to_string().replace("--preset", "preset"),
+            airsep::preset::LoadError::Config(c) => c.to_string(),
+        })
+    })
 }
 
 /// The resolved configuration as TOML text (what `runs/NAME/config.toml` would hold).
@@ -106,8 +111,8 @@ fn flatten(
 /// `Simulator(dynamics="bank")` resolves like `flights=20`.
 fn known_keys() -> toml::Value {
     let mut keys = toml::Value::try_from(RunConfig::default()).expect("config serialises");
-    let sets = airsep::preset::overrides("realistic-50+noise+delay").expect("a shipped preset");
-    let mut set_all = RunConfig::load(None, &sets).expect("a shipped preset loads");
+    let mut set_all = airsep::preset::load(Some("realistic-50+noise+delay"), None, &[])
+        .expect("a shipped preset");
     set_all.sim.non_responding.get_or_insert(0.0);
     let extra = toml::Value::try_from(set_all).expect("config serialises");
     merge_missing(&mut keys, &extra);

@@ -58,8 +58,7 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
 /// measure the traffic, not a bigger observation.
 fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
     let (preset, layout) = preset.split_once('/').unwrap_or((preset, "thesis35"));
-    let sets = airsep::preset::overrides(preset).expect("shipped preset");
-    let mut cfg = airsep::run_config::RunConfig::load(None, &sets).expect("preset loads");
+    let mut cfg = airsep::preset::load(Some(preset), None, &[]).expect("a shipped preset");
     cfg.sim.obs_layout = ObsLayout::from_name(layout).expect("a layout name");
     let mut env = Env::new(cfg.sim.clone()).expect("valid config");
     let (mut elapsed, mut flight_steps) = (0.0, 0.0);
@@ -182,8 +181,7 @@ fn digests() {
     ] {
         for layout in layouts {
             for commands in [false, true] {
-                let sets = airsep::preset::overrides(preset).expect("shipped preset");
-                let rc = airsep::run_config::RunConfig::load(None, &sets).expect("preset loads");
+                let rc = airsep::preset::load(Some(preset), None, &[]).expect("a shipped preset");
                 let mut cfg = rc.sim.clone();
                 cfg.obs_layout = layout;
                 cfg.exit_shield = commands;

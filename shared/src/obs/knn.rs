@@ -199,7 +199,8 @@ fn speed_unit(sc: &ObsScales, v_mps: f64) -> f32 {
 /// One intruder row: present flag 1, position (ahead, right) / d_det, velocity relative to
 /// the ownship (ahead, right) / v_max, distance / d_det, time to CPA / cap, distance at CPA /
 /// d_det, sin and cos of its commanded track relative to the ownship's track, its commanded
-/// speed over the speed range. `ahead` is the ownship's unit track vector and `c` the pair's CPA, as ranked.
+/// speed over the speed range. `ahead` is the ownship's unit track vector and `c` the
+/// pair's CPA, as ranked.
 fn write_intruder(out: &mut [f32], sc: &ObsScales, f: &Flight, ahead: Vec2, g: &Flight, c: Cpa) {
     let (r, w) = (g.pos - f.pos, g.vel - f.vel);
     let (ra, rr) = own_frame(r, ahead);

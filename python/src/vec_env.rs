@@ -6,6 +6,7 @@ use std::collections::HashMap;
 use airsep::metrics::EpisodeMetrics;
 use airsep::run_config::RunConfig;
 use airsep::sim::Env;
+use airsep::sim::scenario::Scenario;
 use numpy::{PyArray1, PyArray2, PyArray3, PyArrayMethods};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -90,7 +91,10 @@ impl VecEnv {
         let k = num_envs as usize;
         let cfg = run_config(config, overrides)?;
         let env = Env::new(cfg.sim.clone()).map_err(|e| PyValueError::new_err(e.to_string()))?;
-        let (f, d) = (cfg.sim.flights, env.obs_dim());
+        // Under continuous traffic `flights` is only a floor: the slots hold any episode.
+        let most =
+            Scenario::max_flights(&cfg.sim).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let (f, d) = (most.max(cfg.sim.flights), env.obs_dim());
         if k.saturating_mul(f).saturating_mul(d) > MAX_OBS_FLOATS {
             return Err(PyValueError::new_err(format!(
                 "num_envs x flights: {k} x {f} observations of {d} floats exceed the \
@@ -427,7 +431,8 @@ unsafe fn start(
         return Err(format!(
             "scenario seed {seed} has {} flights, more than the {f} slots (`flights`): give \
              flights=N with N at least the most an episode holds (under continuous traffic its \
-             initial flights and every entry, e.g. flights=150 for 10 minutes of realistic-25)",
+             initial flights and every entry, which the default slots bound from sample \
+             scenarios)",
             env.flights().len()
         ));
     }

@@ -120,12 +120,16 @@ def test_presets_lie_under_the_file_and_the_keywords(tmp_path):
         airsep.Simulator(preset="realistic-30")
     with pytest.raises(ValueError, match="preset: expected a preset name"):
         airsep.VecEnv(1, preset=25)
-    # Continuous traffic brings in more flights than the 10 default slots.
-    with pytest.raises(ValueError, match="more than the 10 slots .* give flights=N"):
-        airsep.VecEnv(1, preset="realistic-25", duration_min=5).reset(seed=1)
-    env = airsep.VecEnv(1, preset="realistic-25", duration_min=5, flights=150)
+    # Under continuous traffic the slots hold any episode (initial flights and every
+    # entry) without being told; a larger `flights` is kept.
+    env = airsep.VecEnv(2, preset="realistic-25", duration_min=5)
     obs, active = env.reset(seed=1)
-    assert obs.shape == (1, 150, 99) and active.sum() > 10
+    slots = env.max_flights
+    assert slots > 40 and obs.shape == (2, slots, 99) and active.sum() > 20
+    for _ in range(70):
+        env.step(np.zeros((2, slots), np.int64))
+    assert len(env.pop_finished()) == 2
+    assert airsep.VecEnv(1, preset="realistic-25", duration_min=5, flights=400).max_flights == 400
 
 
 def test_policy_errors():

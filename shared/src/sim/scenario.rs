@@ -91,6 +91,9 @@ pub enum ScenarioError {
     },
 }
 
+/// The sample scenarios [`Scenario::max_flights`] draws on under continuous traffic.
+pub const SLOT_SAMPLES: u64 = 256;
+
 impl Scenario {
     /// A scenario of these flights in this sector (noise stream 0).
     pub fn new(airspace: Airspace, flights: Vec<FlightInit>) -> Self {
@@ -131,6 +134,24 @@ impl Scenario {
         }
         s.noise_seed = extra.random();
         Ok(s)
+    }
+
+    /// How many flights an episode of `cfg` may hold, for buffers with a slot a flight
+    /// (Python's `VecEnv`): `cfg.flights` for a fixed count. Under continuous traffic the
+    /// count is random (the initial flights, set by a random sector's area, and every
+    /// Poisson entry), so this is the most of [`SLOT_SAMPLES`] sample scenarios (seeds from
+    /// `u64::MAX` down, which training and evaluation do not fly first) plus four times
+    /// its square root, a Poisson count's standard deviation at that size: about six
+    /// standard deviations above the mean count of the largest sector.
+    pub fn max_flights(cfg: &SimConfig) -> Result<usize, ScenarioError> {
+        if cfg.traffic() != Traffic::Continuous {
+            return Ok(cfg.flights);
+        }
+        let mut most = 0;
+        for k in 0..SLOT_SAMPLES {
+            most = most.max(Self::generate(cfg, u64::MAX - k)?.flights.len());
+        }
+        Ok(most + (4.0 * (most as f64).sqrt()).ceil() as usize)
     }
 
     /// The mean time a flight entering on the boundary takes to cross the sector, s,
@@ -543,6 +564,32 @@ mod tests {
         let e = Scenario::generate(&cfg, 3).unwrap_err();
         assert!(matches!(e, ScenarioError::Spawn { .. }), "{e}");
         assert!(e.to_string().contains("spawn_separation_nm"));
+    }
+
+    /// The slot bound holds every episode of 4,000 seeds training and evaluation fly
+    /// (0..4000, none of the bound's samples) at realistic-10 / 25 / 50, for 10 and 60
+    /// minutes, without being loose (under 1.5x the most of them); a fixed count is its
+    /// own bound.
+    #[test]
+    fn max_flights_bounds_the_flights_of_unseen_seeds() {
+        for preset in ["realistic-10", "realistic-25", "realistic-50"] {
+            for minutes in [10.0, 60.0] {
+                let mut cfg = crate::preset::load(Some(preset), None, &[]).unwrap().sim;
+                cfg.duration_min = Some(minutes);
+                let bound = Scenario::max_flights(&cfg).unwrap();
+                let most = (0..4000)
+                    .map(|seed| Scenario::generate(&cfg, seed).unwrap().flights.len())
+                    .max()
+                    .unwrap();
+                assert!(most <= bound, "{preset}, {minutes} min: {most} > {bound}");
+                assert!(
+                    2 * bound < 3 * most,
+                    "{preset}, {minutes} min: {bound} for {most}"
+                );
+            }
+        }
+        let cfg = SimConfig::with_flights(13);
+        assert_eq!(Scenario::max_flights(&cfg).unwrap(), 13);
     }
 
     #[test]

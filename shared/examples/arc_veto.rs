@@ -5,7 +5,7 @@
 //!
 //! `cargo run --release -p airsep --example arc_veto -- EPISODES PRESET V/S,V/S,.. [--set K=V ...]`
 //! (defaults: 100 episodes, realistic-50, `45/0,45/90`: veto 45 s, search off or 90 s); a
-//! case `V/S/single` flies it without the pair search.
+//! case `V/S/single` flies it without the pair search, `V/S/xE` with the exit guard over E s.
 
 mod common;
 
@@ -17,31 +17,39 @@ fn main() {
     let args = common::Args::from_env();
     let episodes = args.episodes(100);
     let preset = args.get(1, "realistic-50");
-    let cases: Vec<(f64, f64, bool)> = std::iter::once("0".to_string())
+    let cases: Vec<(f64, f64, bool, f64)> = std::iter::once("0".to_string())
         .chain(args.get(2, "45/0,45/90").split(',').map(String::from))
         .map(|c| {
-            let single = c.ends_with("/single");
-            let mut it = c
-                .trim_end_matches("/single")
-                .split('/')
-                .map(|h| h.parse::<f64>().expect("horizon, s"));
-            (it.next().unwrap_or(0.0), it.next().unwrap_or(0.0), !single)
+            let mut parts = c.split('/');
+            let mut horizon = || {
+                parts
+                    .next()
+                    .map_or(0.0, |h| h.parse::<f64>().expect("horizon, s"))
+            };
+            let (veto_s, search_s) = (horizon(), horizon());
+            let rest: Vec<&str> = c.split('/').skip(2).collect();
+            let single = rest.contains(&"single");
+            let exit_s = rest
+                .iter()
+                .find_map(|r| r.strip_prefix('x'))
+                .map_or(0.0, |e| e.parse().expect("exit horizon, s"));
+            (veto_s, search_s, !single, exit_s)
         })
         .collect();
     let cfg = args.config(&preset);
     println!(
-        "{preset}, {episodes} episodes\n| policy | LoS / flight-h | events | severity | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h | commands vetoed | searched / found | paired / found |"
+        "{preset}, {episodes} episodes\n| policy | LoS / flight-h | events | severity | arrived / flight | exited / flight | extra NM / arrived | turns / flight-h | commands vetoed | searched / found | paired / found | exiting / kept in |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     std::thread::scope(|s| {
         let rows: Vec<_> = cases
             .iter()
             .enumerate()
-            .map(|(k, &(veto_s, search_s, pairs))| {
+            .map(|(k, &(veto_s, search_s, pairs, exit_s))| {
                 let cfg = &cfg;
                 s.spawn(move || {
                     // The first case is mvp_bs_veto itself.
-                    let arc = MvpBsArcPolicy::with_horizons(veto_s, search_s);
+                    let arc = MvpBsArcPolicy::with_horizons(veto_s, search_s).with_exit_guard(exit_s);
                     let (mut straight, mut arc) = (
                         MvpBsVetoPolicy::new(),
                         if pairs { arc } else { arc.without_pair_search() },
@@ -55,13 +63,14 @@ fn main() {
                         (c.given, c.vetoed)
                     };
                     format!(
-                        "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1}% | {} / {} | {} / {} |",
+                        "| {} | {:.3} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.1} | {:.1}% | {} / {} | {} / {} | {} / {} |",
                         if k == 0 {
                             "mvp_bs_veto (straight, 60 s)".to_string()
                         } else {
                             format!(
-                                "mvp_bs_arc, veto {veto_s} s, search {search_s} s{}",
-                                if pairs { "" } else { ", no pair search" }
+                                "mvp_bs_arc, veto {veto_s} s, search {search_s} s{}{}",
+                                if pairs { "" } else { ", no pair search" },
+                                if exit_s > 0.0 { format!(", exit guard {exit_s} s") } else { String::new() }
                             )
                         },
                         t.get("los_per_flight_hour"),
@@ -76,6 +85,8 @@ fn main() {
                         c.found,
                         c.paired,
                         c.paired_found,
+                        c.exiting,
+                        c.kept_in,
                     )
                 })
             })

@@ -24,8 +24,9 @@ use super::mvp_bs::{MvpBsPolicy, needs_bank};
 use super::mvp_bs_veto::drop_brushes;
 use super::{Command, Policy, PolicyError};
 use crate::config::SimConfig;
-use crate::geometry::Vec2;
+use crate::geometry::{Vec2, bearing_rad};
 use crate::sim::Env;
+use crate::sim::airspace::Airspace;
 use crate::sim::dynamics::Steps;
 
 /// How far ahead the veto probes a new command, s: the best of 30-75 s on 300 episodes
@@ -40,6 +41,9 @@ pub const SEARCH_HORIZON_S: f64 = 90.0;
 pub const OFFSETS_DEG: [f64; 11] = [
     15.0, -15.0, 30.0, -30.0, 45.0, -45.0, 60.0, -60.0, 90.0, -90.0, 0.0,
 ];
+
+/// The exit guard's track offsets from direct-to-target, deg, in the order tried.
+pub const EXIT_OFFSETS_DEG: [f64; 7] = [0.0, 15.0, -15.0, 30.0, -30.0, 45.0, -45.0];
 
 /// The search's candidate commands around `decided` (track rad, speed m/s), in the order
 /// tried: each of [`OFFSETS_DEG`] at the decision's speed, the fastest and the slowest.
@@ -68,6 +72,10 @@ pub struct ArcCounts {
     pub paired: u64,
     /// Of those, given two commands clean of each other and of every other intruder.
     pub paired_found: u64,
+    /// Flight-steps whose decision's arc left the sector within the exit horizon.
+    pub exiting: u64,
+    /// Of those, given a command around direct-to-target that stays inside and is clean.
+    pub kept_in: u64,
 }
 
 /// `mvp_bs` with the arc veto, the search and the pair search.
@@ -79,6 +87,7 @@ pub struct MvpBsArcPolicy {
     veto_s: f64,
     search_s: f64,
     pair_search: bool,
+    exit_s: f64,
     counts: ArcCounts,
 }
 
@@ -103,6 +112,7 @@ impl MvpBsArcPolicy {
             veto_s,
             search_s,
             pair_search: true,
+            exit_s: 0.0,
             counts: ArcCounts::default(),
         }
     }
@@ -110,6 +120,12 @@ impl MvpBsArcPolicy {
     /// The same policy without the pair search (for its ablation).
     pub fn without_pair_search(mut self) -> Self {
         self.pair_search = false;
+        self
+    }
+
+    /// The same policy with the exit guard over `exit_s` (step 4; 0 turns it off).
+    pub fn with_exit_guard(mut self, exit_s: f64) -> Self {
+        self.exit_s = exit_s;
         self
     }
 
@@ -184,6 +200,60 @@ impl MvpBsArcPolicy {
     }
 }
 
+/// Whether `path` (from now, step 0) leaves `airspace` before it comes within `tol_m` of
+/// `target`.
+fn leaves(path: &[Vec2], target: Vec2, tol_m: f64, airspace: &Airspace) -> bool {
+    for p in &path[1..] {
+        if (target - *p).norm2() <= tol_m * tol_m {
+            return false;
+        }
+        if !airspace.contains(*p) {
+            return true;
+        }
+    }
+    false
+}
+
+impl MvpBsArcPolicy {
+    /// The exit guard (step 4): a responding flight whose decision's arc leaves the sector
+    /// within `ke` steps flies the first of [`EXIT_OFFSETS_DEG`] off direct-to-target, at
+    /// the decision's speed, whose arc stays inside over `ke` steps and loses separation
+    /// from no intruder over `ks`; none found, the decision stands.
+    fn guard_exits(&mut self, env: &Env, ke: usize, ks: usize) {
+        let st = env.si().steps();
+        let (airspace, tol_m) = (env.airspace(), env.si().tol_m);
+        let mut path = Vec::new();
+        for (i, f) in env.flights().iter().enumerate() {
+            if !f.is_active() || !f.responding {
+                continue;
+            }
+            let decided = self.decision(env, i);
+            ArcProbe::own_path(env, i, decided, ke, &mut path);
+            if !leaves(&path, f.target, tol_m, airspace) {
+                continue;
+            }
+            self.counts.exiting += 1;
+            let direct = bearing_rad(f.pos, f.target);
+            let probe = &mut self.probe;
+            let found = EXIT_OFFSETS_DEG
+                .iter()
+                .map(|deg| Command {
+                    track_rad: direct + deg.to_radians(),
+                    speed_mps: decided.1,
+                })
+                .find(|c| {
+                    ArcProbe::own_path(env, i, c.applied(&st), ke, &mut path);
+                    !leaves(&path, f.target, tol_m, airspace)
+                        && !probe.loses(env, i, c.applied(&st), ks)
+                });
+            if let Some(c) = found {
+                self.commands[i] = Some(c);
+                self.counts.kept_in += 1;
+            }
+        }
+    }
+}
+
 impl Policy for MvpBsArcPolicy {
     fn name(&self) -> &str {
         "mvp_bs_arc"
@@ -238,6 +308,9 @@ impl Policy for MvpBsArcPolicy {
         }
         if self.pair_search {
             self.search_pairs(env, &failed, ks);
+        }
+        if self.exit_s > 0.0 {
+            self.guard_exits(env, steps(self.exit_s), ks);
         }
     }
 
@@ -409,6 +482,65 @@ mod tests {
         assert_eq!(fly(&mut pair), 0);
         let c = pair.counts();
         assert!(c.found == 0 && c.paired_found > 0, "{c:?}");
+    }
+
+    /// 10 NM inside the east edge, heading north-east with its target due north: the
+    /// command in force leaves the sector within two minutes, so the guard over 120 s
+    /// gives direct-to-target (the first candidate, whose arc stays inside); the same
+    /// flight heading north, or the guard off, is left alone.
+    #[test]
+    fn the_exit_guard_turns_a_flight_heading_out_back_to_its_target() {
+        use crate::test_util::flight_off_course;
+        let guarded = |scene: Vec<crate::sim::FlightInit>, exit_s: f64| {
+            let env = bank_env_with(scene);
+            let mut p = MvpBsArcPolicy::new().with_exit_guard(exit_s);
+            p.commands = vec![None];
+            p.probe.prepare(&env, 18);
+            p.guard_exits(&env, (exit_s / env.si().dt_s) as usize, 18);
+            (p.commands[0], p.counts)
+        };
+        let (c, n) = guarded(vec![flight_off_course(190.0, 0.0, 45.0, 0.0, 450.0)], 120.0);
+        assert_eq!((n.exiting, n.kept_in), (1, 1));
+        let c = c.expect("a command");
+        assert!(c.track_rad.abs() < 1e-9, "{c:?}");
+        // Heading out, but the boundary is more than a minute away.
+        let (c, n) = guarded(vec![flight_off_course(190.0, 0.0, 45.0, 0.0, 450.0)], 60.0);
+        assert_eq!((c, n.exiting), (None, 0));
+        let (c, n) = guarded(vec![flight_off_course(190.0, 0.0, 0.0, 0.0, 450.0)], 120.0);
+        assert_eq!((c, n.exiting), (None, 0));
+    }
+
+    /// Flown over realistic-25 (20-minute episodes), the guard lands flights that
+    /// `mvp_bs_arc`'s resolutions would take out of the sector: fewer exits, more arrivals.
+    #[test]
+    fn the_exit_guard_keeps_flights_in_the_sector() {
+        let mut cfg = crate::preset::load(Some("realistic-25"), None, &[])
+            .unwrap()
+            .sim;
+        cfg.duration_min = Some(20.0);
+        let fly = |p: &mut MvpBsArcPolicy| {
+            let mut env = Env::new(cfg.clone()).unwrap();
+            let (mut exited, mut arrived) = (0, 0);
+            for seed in 1..=6 {
+                env.reset(seed).unwrap();
+                fly_episode(&mut env, p, |_, _| {});
+                exited += env.metrics().exited;
+                arrived += env.metrics().arrived;
+            }
+            (exited, arrived)
+        };
+        let plain = fly(&mut MvpBsArcPolicy::new());
+        let mut g = MvpBsArcPolicy::new().with_exit_guard(120.0);
+        let guarded = fly(&mut g);
+        assert!(
+            2 * guarded.0 < plain.0,
+            "exits {guarded:?} against {plain:?}"
+        );
+        assert!(
+            guarded.1 > plain.1,
+            "arrivals {guarded:?} against {plain:?}"
+        );
+        assert!(g.counts().kept_in > 0);
     }
 
     #[test]

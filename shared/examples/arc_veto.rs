@@ -5,7 +5,8 @@
 //!
 //! `cargo run --release -p airsep --example arc_veto -- EPISODES PRESET V/S,V/S,.. [--set K=V ...]`
 //! (defaults: 100 episodes, realistic-50, `45/0,45/90`: veto 45 s, search off or 90 s); a
-//! case `V/S/single` flies it without the pair search, `V/S/xE` with the exit guard over E s.
+//! case `V/S/single` flies it without the pair search, `V/S/xE` with the exit guard over E s, `V/S/held` with intents held (each
+//! probe flies the others toward their commands in force, the base before stop 24).
 
 mod common;
 
@@ -17,7 +18,7 @@ fn main() {
     let args = common::Args::from_env();
     let episodes = args.episodes(100);
     let preset = args.get(1, "realistic-50");
-    let cases: Vec<(f64, f64, bool, f64)> = std::iter::once("0".to_string())
+    let cases: Vec<(f64, f64, bool, f64, bool)> = std::iter::once("0".to_string())
         .chain(args.get(2, "45/0,45/90").split(',').map(String::from))
         .map(|c| {
             let mut parts = c.split('/');
@@ -29,11 +30,12 @@ fn main() {
             let (veto_s, search_s) = (horizon(), horizon());
             let rest: Vec<&str> = c.split('/').skip(2).collect();
             let single = rest.contains(&"single");
+            let commit = !rest.contains(&"held");
             let exit_s = rest
                 .iter()
                 .find_map(|r| r.strip_prefix('x'))
                 .map_or(0.0, |e| e.parse().expect("exit horizon, s"));
-            (veto_s, search_s, !single, exit_s)
+            (veto_s, search_s, !single, exit_s, commit)
         })
         .collect();
     let cfg = args.config(&preset);
@@ -45,11 +47,13 @@ fn main() {
         let rows: Vec<_> = cases
             .iter()
             .enumerate()
-            .map(|(k, &(veto_s, search_s, pairs, exit_s))| {
+            .map(|(k, &(veto_s, search_s, pairs, exit_s, commit))| {
                 let cfg = &cfg;
                 s.spawn(move || {
                     // The first case is mvp_bs_veto itself.
-                    let arc = MvpBsArcPolicy::with_horizons(veto_s, search_s).with_exit_guard(exit_s);
+                    let arc = MvpBsArcPolicy::with_horizons(veto_s, search_s)
+                        .with_exit_guard(exit_s)
+                        .with_commit(commit);
                     let (mut straight, mut arc) = (
                         MvpBsVetoPolicy::new(),
                         if pairs { arc } else { arc.without_pair_search() },
@@ -68,8 +72,9 @@ fn main() {
                             "mvp_bs_veto (straight, 60 s)".to_string()
                         } else {
                             format!(
-                                "mvp_bs_arc, veto {veto_s} s, search {search_s} s{}{}",
+                                "mvp_bs_arc, veto {veto_s} s, search {search_s} s{}{}{}",
                                 if pairs { "" } else { ", no pair search" },
+                                if commit { "" } else { ", intents held (before stop 24)" },
                                 if exit_s > 0.0 { format!(", exit guard {exit_s} s") } else { String::new() }
                             )
                         },

@@ -85,6 +85,31 @@ impl ArcProbe {
         self.own = path;
     }
 
+    /// Flight `i`'s path as the others' probes see it, re-predicted toward `then` (track
+    /// rad, speed m/s) after the response delay, from where surveillance sees it: a
+    /// command given this step is where the flight will go, not the one in force.
+    pub fn commit(&mut self, env: &Env, i: usize, then: (f64, f64)) {
+        let Some(bank) = env.si().bank else {
+            return;
+        };
+        let (f, seen) = (&env.flights()[i], &env.seen_flights()[i]);
+        let delay = env.config().response_delay_steps();
+        let mut path = std::mem::take(&mut self.own);
+        let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
+        predict(
+            &bank,
+            env.si().dt_s,
+            seen,
+            in_force,
+            then,
+            delay,
+            self.stride - 1,
+            &mut path,
+        );
+        self.paths[i * self.stride..(i + 1) * self.stride].copy_from_slice(&path);
+        self.own = path;
+    }
+
     /// The longest probe [`Self::prepare`] made room for, steps.
     pub fn steps(&self) -> usize {
         self.stride.saturating_sub(1)
@@ -143,5 +168,32 @@ impl ArcProbe {
         let loses = self.lost_with(env, i, &own, None).next().is_some();
         self.own = own;
         loses
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_util::{bank_env_with, flight};
+
+    /// Head-on 30 NM apart at 450 kt: holding its command, the ownship loses separation
+    /// from the other within three minutes; once the other's 90 deg right turn is
+    /// committed, the same probe sees it turn away and loses nothing.
+    #[test]
+    fn a_committed_command_is_the_path_the_other_probes_fly() {
+        let env = bank_env_with(vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(0.0, 30.0, 180.0, 450.0),
+        ]);
+        let (own, other) = (env.flights()[0], env.flights()[1]);
+        let hold = (own.cmd_track_rad, own.cmd_speed_mps);
+        let mut probe = ArcProbe::default();
+        probe.prepare(&env, 36);
+        assert!(probe.loses(&env, 0, hold, 36));
+        probe.commit(&env, 1, (270f64.to_radians(), other.cmd_speed_mps));
+        assert!(!probe.loses(&env, 0, hold, 36));
+        // Committing the command in force puts back the path `prepare` flew.
+        probe.commit(&env, 1, (other.cmd_track_rad, other.cmd_speed_mps));
+        assert!(probe.loses(&env, 0, hold, 36));
     }
 }

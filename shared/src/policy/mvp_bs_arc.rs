@@ -17,7 +17,16 @@
 //!    separation from exactly one responding intruder, and that intruder take the first
 //!    pair of those candidates (one around each one's decision) clean of each other and
 //!    of every other intruder. A head-on pair under a minute apart has no single command
-//!    that clears it, but two turns do.
+//!    that clears it, but two turns do;
+//! 4. optionally ([`MvpBsArcPolicy::with_exit_guard`]), the exit guard: a flight whose
+//!    decision's arc leaves the sector turns back toward its target where that is clean.
+//!
+//! Intents are committed (since stop 24; [`MvpBsArcPolicy::with_commit`]): after the veto,
+//! each command given this step, and then each the searches choose, replaces the flight's
+//! command in force in the path the later probes fly it along. `mvp_bs` resolves a pair
+//! with both flights turning; a search that assumed the other would hold its command
+//! resolved the conflict twice. Committed, the base loses 16% less at realistic-50 and
+//! flies 8% less extra distance at realistic-25 (docs/results-dense.md).
 
 use super::arc_probe::ArcProbe;
 use super::mvp_bs::{MvpBsPolicy, needs_bank};
@@ -88,6 +97,7 @@ pub struct MvpBsArcPolicy {
     search_s: f64,
     pair_search: bool,
     exit_s: f64,
+    commit: bool,
     counts: ArcCounts,
 }
 
@@ -113,6 +123,7 @@ impl MvpBsArcPolicy {
             search_s,
             pair_search: true,
             exit_s: 0.0,
+            commit: true,
             counts: ArcCounts::default(),
         }
     }
@@ -126,6 +137,15 @@ impl MvpBsArcPolicy {
     /// The same policy with the exit guard over `exit_s` (step 4; 0 turns it off).
     pub fn with_exit_guard(mut self, exit_s: f64) -> Self {
         self.exit_s = exit_s;
+        self
+    }
+
+    /// The same policy with intents committed or not (the default: committed): each
+    /// command given this step (`mvp_bs`'s after the veto, then each the searches choose,
+    /// in flight order) replaces the flight's command in force in the paths the later
+    /// probes fly it along.
+    pub fn with_commit(mut self, commit: bool) -> Self {
+        self.commit = commit;
         self
     }
 
@@ -175,6 +195,7 @@ impl MvpBsArcPolicy {
             let (Some(j), None) = (lost.next(), lost.next()) else {
                 continue;
             };
+            drop(lost);
             let (j, g) = (j as usize, &env.flights()[j as usize]);
             if !g.is_active() || !g.responding || done[j] {
                 continue;
@@ -193,6 +214,11 @@ impl MvpBsArcPolicy {
             });
             if let Some((ci, cj)) = found {
                 (self.commands[i], self.commands[j]) = (Some(ci), Some(cj));
+                if self.commit {
+                    let st = env.si().steps();
+                    self.probe.commit(env, i, ci.applied(&st));
+                    self.probe.commit(env, j, cj.applied(&st));
+                }
                 (done[i], done[j]) = (true, true);
                 self.counts.paired_found += 1;
             }
@@ -286,6 +312,13 @@ impl Policy for MvpBsArcPolicy {
             return;
         }
         let st = env.si().steps();
+        if self.commit {
+            for i in 0..self.commands.len() {
+                if let Some(c) = self.commands[i] {
+                    self.probe.commit(env, i, c.applied(&st));
+                }
+            }
+        }
         let mut failed = Vec::new();
         for (i, f) in env.flights().iter().enumerate() {
             if !f.is_active() || !f.responding {
@@ -302,6 +335,9 @@ impl Policy for MvpBsArcPolicy {
                 Some(c) => {
                     self.commands[i] = Some(c);
                     self.counts.found += 1;
+                    if self.commit {
+                        self.probe.commit(env, i, c.applied(&st));
+                    }
                 }
                 None => failed.push(i),
             }
@@ -459,8 +495,10 @@ mod tests {
     }
 
     /// Head-on at 450 kt, 12.25 NM apart (under a minute to go): no command of one flight
-    /// alone clears the other in time, so the single search finds none; the pair search
-    /// gives both a command, and the pair keeps separation it loses without it.
+    /// alone clears the other holding its own, so the single search finds none; the pair
+    /// search gives both a command, and the pair keeps separation it loses without it.
+    /// (Intents held, as before stop 24. Committed, the other's `mvp_bs` turn is in the
+    /// probe, and the shipped policy keeps separation too, as the last lines check.)
     #[test]
     fn the_pair_search_clears_a_head_on_pair_no_single_command_clears() {
         let scene = vec![
@@ -473,8 +511,10 @@ mod tests {
             env.metrics().los_events
         };
         let (mut pair, mut single) = (
-            MvpBsArcPolicy::new(),
-            MvpBsArcPolicy::new().without_pair_search(),
+            MvpBsArcPolicy::new().with_commit(false),
+            MvpBsArcPolicy::new()
+                .without_pair_search()
+                .with_commit(false),
         );
         assert_eq!(fly(&mut single), 1);
         let c = single.counts();
@@ -482,6 +522,8 @@ mod tests {
         assert_eq!(fly(&mut pair), 0);
         let c = pair.counts();
         assert!(c.found == 0 && c.paired_found > 0, "{c:?}");
+        let mut committed = MvpBsArcPolicy::new();
+        assert_eq!(fly(&mut committed), 0, "{:?}", committed.counts());
     }
 
     /// 10 NM inside the east edge, heading north-east with its target due north: the

@@ -25,7 +25,7 @@
 //! each command given this step, and then each the searches choose, replaces the flight's
 //! command in force in the path the later probes fly it along. `mvp_bs` resolves a pair
 //! with both flights turning; a search that assumed the other would hold its command
-//! resolved the conflict twice. Committed, the base loses 16% less at realistic-50 and
+//! resolved the conflict twice. Committed, the base loses 15-16% less at realistic-50 and
 //! flies 8% less extra distance at realistic-25 (docs/results-dense.md).
 
 use super::arc_probe::ArcProbe;

@@ -5,8 +5,9 @@
 //!
 //! `cargo run --release -p airsep --example arc_veto -- EPISODES PRESET V/S,V/S,.. [--set K=V ...]`
 //! (defaults: 100 episodes, realistic-50, `45/0,45/90`: veto 45 s, search off or 90 s); a
-//! case `V/S/single` flies it without the pair search, `V/S/xE` with the exit guard over E s, `V/S/held` with intents held (each
-//! probe flies the others toward their commands in force, the base before stop 24).
+//! case `V/S/single` flies it without the pair search, `V/S/xE` with the exit guard over
+//! E s, `V/S/held` with intents held (each probe flies the others toward their commands in
+//! force: the base before stop 24); suffixes combine (`45/90/held/x60`).
 
 mod common;
 
@@ -21,14 +22,14 @@ fn main() {
     let cases: Vec<(f64, f64, bool, f64, bool)> = std::iter::once("0".to_string())
         .chain(args.get(2, "45/0,45/90").split(',').map(String::from))
         .map(|c| {
-            let mut parts = c.split('/');
-            let mut horizon = || {
+            let parts: Vec<&str> = c.split('/').collect();
+            let horizon = |k: usize| {
                 parts
-                    .next()
+                    .get(k)
                     .map_or(0.0, |h| h.parse::<f64>().expect("horizon, s"))
             };
-            let (veto_s, search_s) = (horizon(), horizon());
-            let rest: Vec<&str> = c.split('/').skip(2).collect();
+            let (veto_s, search_s) = (horizon(0), horizon(1));
+            let rest = parts.get(2..).unwrap_or_default();
             let single = rest.contains(&"single");
             let commit = !rest.contains(&"held");
             let exit_s = rest

@@ -57,32 +57,20 @@ impl ArcProbe {
     /// every active flight's path under its command in force. Does nothing without bank
     /// dynamics (the probe needs them; its users refuse instant turns).
     pub fn prepare(&mut self, env: &Env, k: usize) {
-        let Some(bank) = env.si().bank else {
+        if env.si().bank.is_none() {
             return;
-        };
+        }
         self.nb.build(env);
         self.stride = k + 1;
-        let (flights, seen) = (env.flights(), env.seen_flights());
+        let flights = env.flights();
         self.paths
             .resize(flights.len() * self.stride, Vec2::default());
-        let mut path = std::mem::take(&mut self.own);
         for (i, f) in flights.iter().enumerate() {
             if f.is_active() {
-                let in_force = (f.cmd_track_rad, f.cmd_speed_mps);
-                predict(
-                    &bank,
-                    env.si().dt_s,
-                    &seen[i],
-                    in_force,
-                    in_force,
-                    0,
-                    k,
-                    &mut path,
-                );
-                self.paths[i * self.stride..(i + 1) * self.stride].copy_from_slice(&path);
+                // Toward the command in force all along: the delay changes nothing.
+                self.commit(env, i, (f.cmd_track_rad, f.cmd_speed_mps));
             }
         }
-        self.own = path;
     }
 
     /// Flight `i`'s path as the others' probes see it, re-predicted toward `then` (track

@@ -149,6 +149,15 @@ impl MvpBsArcPolicy {
         self
     }
 
+    /// Gives flight `i` command `c` and, with intents committed, flies it along `c` in
+    /// the later probes.
+    fn give(&mut self, env: &Env, st: &Steps, i: usize, c: Command) {
+        self.commands[i] = Some(c);
+        if self.commit {
+            self.probe.commit(env, i, c.applied(st));
+        }
+    }
+
     /// What the policy did since construction.
     pub fn counts(&self) -> ArcCounts {
         self.counts
@@ -213,12 +222,9 @@ impl MvpBsArcPolicy {
                     .map(|(cj, _)| (*ci, *cj))
             });
             if let Some((ci, cj)) = found {
-                (self.commands[i], self.commands[j]) = (Some(ci), Some(cj));
-                if self.commit {
-                    let st = env.si().steps();
-                    self.probe.commit(env, i, ci.applied(&st));
-                    self.probe.commit(env, j, cj.applied(&st));
-                }
+                let st = env.si().steps();
+                self.give(env, &st, i, ci);
+                self.give(env, &st, j, cj);
                 (done[i], done[j]) = (true, true);
                 self.counts.paired_found += 1;
             }
@@ -312,11 +318,9 @@ impl Policy for MvpBsArcPolicy {
             return;
         }
         let st = env.si().steps();
-        if self.commit {
-            for i in 0..self.commands.len() {
-                if let Some(c) = self.commands[i] {
-                    self.probe.commit(env, i, c.applied(&st));
-                }
+        for i in 0..self.commands.len() {
+            if let Some(c) = self.commands[i] {
+                self.give(env, &st, i, c);
             }
         }
         let mut failed = Vec::new();
@@ -333,11 +337,8 @@ impl Policy for MvpBsArcPolicy {
                 candidates(decided, &st).find(|c| !self.probe.loses(env, i, c.applied(&st), ks));
             match clean {
                 Some(c) => {
-                    self.commands[i] = Some(c);
+                    self.give(env, &st, i, c);
                     self.counts.found += 1;
-                    if self.commit {
-                        self.probe.commit(env, i, c.applied(&st));
-                    }
                 }
                 None => failed.push(i),
             }

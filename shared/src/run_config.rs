@@ -67,8 +67,10 @@ pub struct TrainConfig {
     /// Shield of the exploring policy: `none` (default), `exit` (as `exit_shield`) or
     /// `los` (exit, and no action that creates a loss of separation within
     /// `shield_horizon_s` that keeping would not), `los_base` (as `los`, judging a
-    /// correction against the residual base's decision), or `los_arc` (as `los_base`,
-    /// no correction whose bank-turn arc loses separation; needs bank dynamics). `exit_shield = true` with
+    /// correction against the residual base's decision), `los_arc` (as `los_base`,
+    /// no correction whose bank-turn arc loses separation; needs bank dynamics), or
+    /// `los_arc_commit` (as `los_arc`, each flight's path in the probe the one this
+    /// step gives it, as `mvp_bs_arc` commits intents). `exit_shield = true` with
     /// `shield = "none"` means `exit`.
     pub shield: crate::policy::shield::ShieldMode,
     /// Look-ahead of the LoS shield, s (default 60).
@@ -323,12 +325,10 @@ impl RunConfig {
                 );
             }
         }
-        if t.shield == crate::policy::shield::ShieldMode::LosArc
-            && self.sim.dynamics() != crate::config::Dynamics::Bank
-        {
+        if t.shield.probes_arcs() && self.sim.dynamics() != crate::config::Dynamics::Bank {
             return bad(
                 "shield",
-                "not \"los_arc\" under sim.dynamics = \"instant\": it probes bank-turn arcs, \
+                "not \"los_arc\" or \"los_arc_commit\" under sim.dynamics = \"instant\": it probes bank-turn arcs, \
                  which need sim.dynamics = \"bank\" (e.g. --preset realistic-25)",
             );
         }
@@ -719,6 +719,10 @@ mod tests {
                 "train.shield",
             ),
             (
+                &["train.residual=mvp", "train.shield=los_arc_commit"],
+                "train.shield",
+            ),
+            (
                 &["train.residual_correction_cost=1"],
                 "train.residual_correction_cost",
             ),
@@ -747,5 +751,7 @@ mod tests {
         assert_eq!(c.train.residual_correction_cost, 0.5);
         let c = set(&["sim.dynamics=bank", "train.shield=los_arc"]).unwrap();
         assert_eq!(c.train.levers().shield, ShieldMode::LosArc);
+        let c = set(&["sim.dynamics=bank", "train.shield=los_arc_commit"]).unwrap();
+        assert_eq!(c.train.levers().shield, ShieldMode::LosArcCommit);
     }
 }

@@ -79,7 +79,7 @@ impl LeverState {
             base: ResidualBase::of(levers.residual),
             los: matches!(levers.shield, ShieldMode::Los | ShieldMode::LosBase)
                 .then(|| LosShield::new(levers.shield_horizon_s)),
-            arc: (levers.shield == ShieldMode::LosArc).then(ArcProbe::default),
+            arc: levers.shield.probes_arcs().then(ArcProbe::default),
         }
     }
 
@@ -104,6 +104,26 @@ impl LeverState {
         let k = self.arc_steps(env);
         if let Some(a) = &mut self.arc {
             a.prepare(env, k);
+        }
+        if self.levers.shield == ShieldMode::LosArcCommit {
+            let mut arc = self.arc.take();
+            if let Some(a) = &mut arc {
+                for (i, f) in env.flights().iter().enumerate() {
+                    if f.is_active() {
+                        a.commit(env, i, self.intent(env, i, 0));
+                    }
+                }
+            }
+            self.arc = arc;
+        }
+    }
+
+    /// Where flight `i` flies for network action `a` (track rad, speed m/s): the base's
+    /// command, or the outcome of the simulator action flown.
+    fn intent(&self, env: &Env, i: usize, a: u8) -> (f64, f64) {
+        match self.command(i, a) {
+            Some(c) => c.applied(&env.si().steps()),
+            None => action_outcome(&env.flights()[i], self.flown(i, a), env.si()),
         }
     }
 
@@ -182,7 +202,7 @@ impl LeverState {
                                         )
                                 }
                                 // Strict: the correction's own arc must be clean.
-                                (_, ShieldMode::LosArc) => {
+                                (_, ShieldMode::LosArc | ShieldMode::LosArcCommit) => {
                                     let to = action_outcome(
                                         &env.flights()[i],
                                         self.flown(i, a),
@@ -201,6 +221,11 @@ impl LeverState {
                     .find(|&a| safe(a))
                     .or_else(|| candidates().find(|&a| inside(a)))
                     .unwrap_or(preferred);
+                if shield == ShieldMode::LosArcCommit && chosen != 0 {
+                    if let Some(a) = &mut arc {
+                        a.commit(env, i, self.intent(env, i, chosen));
+                    }
+                }
                 self.arc = arc;
                 chosen
             }
@@ -355,7 +380,7 @@ impl Policy for DqnPolicy {
         if self.levers.commands_flown() {
             return needs_bank("dqn (residual over a policy of commands)", cfg);
         }
-        if self.levers.levers().shield == ShieldMode::LosArc {
+        if self.levers.levers().shield.probes_arcs() {
             return needs_bank("dqn (behind the los_arc shield)", cfg);
         }
         Ok(())
@@ -639,6 +664,51 @@ mod lever_tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("los_arc") && e.contains("sim.dynamics"), "{e}");
+    }
+
+    #[test]
+    fn los_arc_commit_judges_a_correction_against_the_corrections_given_before_it() {
+        // Northbound at 450 kt, 7 NM apart. Flight 1 turning left 45 (action 7) swings
+        // across flight 0's straight path; if flight 0 turns left 45 too, in the same
+        // step, the two arcs are the same arc 7 NM apart.
+        let env = crate::test_util::bank_env_with(vec![
+            flight(0.0, 0.0, 0.0, 450.0),
+            flight(7.0, 0.0, 0.0, 450.0),
+        ]);
+        let levers = |shield| DqnLevers {
+            residual: Residual::None,
+            shield,
+            shield_horizon_s: 120.0,
+        };
+        let left_then_keep = q_ranking(&[7, 0]);
+        let (mut held, mut committed) = (
+            LeverState::new(levers(ShieldMode::LosArc)),
+            LeverState::new(levers(ShieldMode::LosArcCommit)),
+        );
+        for s in [&mut held, &mut committed] {
+            s.prepare(&env);
+            assert_eq!(s.shielded(&env, 0, 7, &left_then_keep), 7);
+        }
+        // Held: flight 1 is judged against flight 0 flying straight on, and keeps.
+        assert_eq!(held.shielded(&env, 1, 7, &left_then_keep), 0);
+        assert_eq!(committed.shielded(&env, 1, 7, &left_then_keep), 7);
+        // A flight that keeps commits nothing: with flight 0 kept, flight 1's turn is
+        // judged against the straight path again.
+        committed.prepare(&env);
+        assert_eq!(committed.shielded(&env, 0, 0, &q_ranking(&[0])), 0);
+        assert_eq!(committed.shielded(&env, 1, 7, &left_then_keep), 0);
+        assert_eq!(
+            committed.levers().describe(),
+            "residual=none shield=los_arc_commit/120s"
+        );
+        let p = DqnPolicy::new(Mlp::zeros(&[35, 4, NUM_ACTIONS]).unwrap(), 35)
+            .unwrap()
+            .with_levers(levers(ShieldMode::LosArcCommit));
+        let e = p
+            .check_config(&SimConfig::default())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sim.dynamics"), "{e}");
     }
 
     #[test]

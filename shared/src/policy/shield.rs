@@ -43,6 +43,13 @@ pub enum ShieldMode {
     /// same reason.
     #[serde(rename = "los_arc")]
     LosArc,
+    /// As `LosArc`, with intents committed, as `mvp_bs_arc` commits them: every flight's
+    /// path in the probe is the base's decision of this step, and each flight's shielded
+    /// choice replaces it, in flight order, before the next flight is judged. `los_arc`
+    /// judges each correction against the commands in force, which the base's own
+    /// decisions of the same step have already replaced. Appended.
+    #[serde(rename = "los_arc_commit")]
+    LosArcCommit,
 }
 
 impl ShieldMode {
@@ -54,6 +61,7 @@ impl ShieldMode {
             ShieldMode::Los => "los",
             ShieldMode::LosBase => "los_base",
             ShieldMode::LosArc => "los_arc",
+            ShieldMode::LosArcCommit => "los_arc_commit",
         }
     }
 
@@ -61,8 +69,13 @@ impl ShieldMode {
     pub fn probes_los(self) -> bool {
         matches!(
             self,
-            ShieldMode::Los | ShieldMode::LosBase | ShieldMode::LosArc
+            ShieldMode::Los | ShieldMode::LosBase | ShieldMode::LosArc | ShieldMode::LosArcCommit
         )
+    }
+
+    /// Whether the shield probes bank-turn arcs (and so needs bank dynamics).
+    pub fn probes_arcs(self) -> bool {
+        matches!(self, ShieldMode::LosArc | ShieldMode::LosArcCommit)
     }
 }
 

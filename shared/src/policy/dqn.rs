@@ -221,10 +221,11 @@ impl LeverState {
                     .find(|&a| safe(a))
                     .or_else(|| candidates().find(|&a| inside(a)))
                     .unwrap_or(preferred);
-                if shield == ShieldMode::LosArcCommit && chosen != 0 {
-                    if let Some(a) = &mut arc {
-                        a.commit(env, i, self.intent(env, i, chosen));
-                    }
+                if let Some(a) = arc
+                    .as_mut()
+                    .filter(|_| shield == ShieldMode::LosArcCommit && chosen != 0)
+                {
+                    a.commit(env, i, self.intent(env, i, chosen));
                 }
                 self.arc = arc;
                 chosen

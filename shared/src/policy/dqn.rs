@@ -109,8 +109,11 @@ impl LeverState {
             let mut arc = self.arc.take();
             if let Some(a) = &mut arc {
                 for (i, f) in env.flights().iter().enumerate() {
-                    if f.is_active() {
-                        a.commit(env, i, self.intent(env, i, 0));
+                    // `prepare` has just flown every path toward its command in force:
+                    // only a flight the base gives another needs a second prediction.
+                    let to = self.intent(env, i, 0);
+                    if f.is_active() && to != (f.cmd_track_rad, f.cmd_speed_mps) {
+                        a.commit(env, i, to);
                     }
                 }
             }
@@ -203,16 +206,13 @@ impl LeverState {
                                 }
                                 // Strict: the correction's own arc must be clean.
                                 (_, ShieldMode::LosArc | ShieldMode::LosArcCommit) => {
-                                    let to = action_outcome(
-                                        &env.flights()[i],
-                                        self.flown(i, a),
-                                        env.si(),
-                                    );
                                     a == 0
-                                        || !arc
-                                            .as_mut()
-                                            .expect("prepared under los_arc")
-                                            .loses(env, i, to, k)
+                                        || !arc.as_mut().expect("prepared under los_arc").loses(
+                                            env,
+                                            i,
+                                            self.intent(env, i, a),
+                                            k,
+                                        )
                                 }
                                 _ => true,
                             }

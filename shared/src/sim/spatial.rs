@@ -111,11 +111,11 @@ struct Found<'a> {
 }
 
 impl Found<'_> {
-    /// Room for `more` candidates past the pairs found, and the three slots past them
-    /// that the AVX2 test's last four lanes may write.
+    /// Room for `more` candidates past the pairs found, and the slots past them that
+    /// the lanes' last chunk may write (seven, of eight AVX-512 lanes).
     #[inline]
     fn room(&mut self, more: usize) {
-        let more = more + 4;
+        let more = more + 8;
         if self.buf.len() < self.len + more {
             self.buf
                 .resize((self.len + more).max(2 * self.buf.len()), BLANK);
@@ -502,9 +502,19 @@ mod tests {
                     }
                 }
             }
-            a.search_pairs(&pos, &ids, radius, true);
             b.search_pairs(&pos, &ids, radius, false);
-            assert_eq!(key(a.pairs()), key(b.pairs()), "round {round}");
+            // Both block kernels for cells of five to eight: AVX-512's where the CPU has
+            // it, and AVX2's two chunks.
+            for narrow in [false, true] {
+                spatial_lanes::NARROW_ONLY.store(narrow, std::sync::atomic::Ordering::Relaxed);
+                a.search_pairs(&pos, &ids, radius, true);
+                assert_eq!(
+                    key(a.pairs()),
+                    key(b.pairs()),
+                    "round {round}, narrow {narrow}"
+                );
+            }
+            spatial_lanes::NARROW_ONLY.store(false, std::sync::atomic::Ordering::Relaxed);
         }
     }
 

@@ -1,4 +1,5 @@
-//! The neighbour search's candidate test on AVX2 lanes: four candidates' squared
+//! The neighbour search's candidate test on AVX2 lanes (and, for cells of five to eight
+//! flights, AVX-512's eight where the CPU has them): four candidates' squared
 //! distances at a time (the same subtractions, squares and sum as the scalar loop, so the
 //! same bits), their pairs written in candidate order and kept by the same advance.
 
@@ -214,10 +215,13 @@ pub(super) unsafe fn cell_against_cell(
     let n = theirs.0.len();
     assert!(n <= 8 && mine.1.len() == mine.0.len() && mine.2.len() == mine.0.len());
     assert!(len + mine.0.len() * n + 4 <= buf.len());
-    // SAFETY: the CPU has AVX2 and POPCNT (the caller's); room asserted above.
+    // SAFETY: the CPU has AVX2 and POPCNT (the caller's), and AVX-512 where `wide`
+    // says so; room asserted above, and for the eight lanes' stores here.
     unsafe {
         if n <= 4 {
             against::<1>(buf, len, mine, Lanes::load(theirs), r2)
+        } else if wide() && len + mine.0.len() * n + 8 <= buf.len() {
+            wide::against(buf, len, mine, wide::Lanes8::load(theirs), r2)
         } else {
             against::<2>(buf, len, mine, Lanes::load(theirs), r2)
         }
@@ -274,13 +278,174 @@ pub(super) unsafe fn own_cell(
 ) -> usize {
     let n = cell.0.len();
     assert!(n <= 8 && len + n * n / 2 + 4 <= buf.len());
-    // SAFETY: the CPU has AVX2 and POPCNT (the caller's); room asserted above.
+    // SAFETY: as in `cell_against_cell`.
     unsafe {
         if n <= 4 {
             among::<1>(buf, len, cell, Lanes::load(cell), r2)
+        } else if wide() && len + n * n / 2 + 8 <= buf.len() {
+            wide::among(buf, len, cell, wide::Lanes8::load(cell), r2)
         } else {
             among::<2>(buf, len, cell, Lanes::load(cell), r2)
         }
+    }
+}
+
+/// Set by a test to take the AVX2 block kernels where the CPU has AVX-512 (every route
+/// gives the same pairs, so a test running beside it is not disturbed).
+#[cfg(test)]
+pub(super) static NARROW_ONLY: std::sync::atomic::AtomicBool =
+    std::sync::atomic::AtomicBool::new(false);
+
+/// Whether cells of five to eight flights go through one AVX-512 chunk (where the CPU
+/// has AVX-512 F, DQ and VL) instead of two of AVX2.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn wide() -> bool {
+    #[cfg(test)]
+    if NARROW_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
+        return false;
+    }
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+}
+
+/// The block kernels on eight AVX-512 lanes: a cell of up to eight flights in one
+/// vector, the kept pairs moved to the front by a compress (no table), written as
+/// pairs (ids, squared distance) eight at a time. The same subtractions, squares, sum
+/// and compare as the AVX2 lanes, so the same pairs, bits and order.
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::Pair;
+    use std::arch::x86_64::*;
+
+    /// Up to eight flights of one cell: ids in both halves of their 64-bit lane (as
+    /// `spread`), coordinates NaN past the cell's end, which no compare keeps.
+    #[derive(Clone, Copy)]
+    pub(super) struct Lanes8 {
+        ids: __m512i,
+        x: __m512d,
+        y: __m512d,
+    }
+
+    impl Lanes8 {
+        /// The flights `ids` (at `xs`, `ys`), at most eight of them.
+        ///
+        /// # Safety
+        /// The CPU has AVX-512 F and VL.
+        #[target_feature(enable = "avx512f,avx512vl")]
+        #[inline]
+        pub(super) unsafe fn load((ids, xs, ys): (&[u32], &[f64], &[f64])) -> Self {
+            let n = ids.len();
+            assert!(n <= 8 && xs.len() == n && ys.len() == n);
+            let m = ((1u32 << n) - 1) as __mmask8;
+            let nan = _mm512_set1_pd(f64::NAN);
+            // SAFETY: the masks cover only the first n lanes, inside the slices.
+            unsafe {
+                let id =
+                    _mm512_cvtepu32_epi64(_mm256_maskz_loadu_epi32(m, ids.as_ptr() as *const i32));
+                Lanes8 {
+                    ids: _mm512_or_si512(id, _mm512_slli_epi64::<32>(id)),
+                    x: _mm512_mask_loadu_pd(nan, m, xs.as_ptr()),
+                    y: _mm512_mask_loadu_pd(nan, m, ys.as_ptr()),
+                }
+            }
+        }
+    }
+
+    /// Writes the pairs of `vi` (the flight's id in all sixteen 32-bit lanes) and the
+    /// eight candidates `jid2` at squared distances `d2` at `out[2 * len..]` (f64 units),
+    /// the lanes of `bits` (those kept) moved to the front in order; returns the length
+    /// advanced past them.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512 F; `out` has room for eight pairs at `len`.
+    #[target_feature(enable = "avx512f,popcnt")]
+    #[inline]
+    unsafe fn keep(
+        out: *mut f64,
+        len: usize,
+        vi: __m512i,
+        jid2: __m512i,
+        d2: __m512d,
+        bits: __mmask8,
+    ) -> usize {
+        // Lower id in the low half (Pair::i), higher in the high one (Pair::j).
+        let ids = _mm512_mask_blend_epi32(
+            0xAAAA,
+            _mm512_min_epu32(vi, jid2),
+            _mm512_max_epu32(vi, jid2),
+        );
+        let ids = _mm512_castsi512_pd(_mm512_maskz_compress_epi64(bits, ids));
+        let d2 = _mm512_maskz_compress_pd(bits, d2);
+        let idx = |[a, b, c, d, e, f, g, h]: [i64; 8]| _mm512_setr_epi64(a, b, c, d, e, f, g, h);
+        // SAFETY: the caller's room for eight pairs (sixteen f64s) at `len`.
+        unsafe {
+            let lo = _mm512_permutex2var_pd(ids, idx([0, 8, 1, 9, 2, 10, 3, 11]), d2);
+            let hi = _mm512_permutex2var_pd(ids, idx([4, 12, 5, 13, 6, 14, 7, 15]), d2);
+            _mm512_storeu_pd(out.add(2 * len), lo);
+            _mm512_storeu_pd(out.add(2 * len + 8), hi);
+        }
+        len + bits.count_ones() as usize
+    }
+
+    /// `(xj - x)^2 + (yj - y)^2` per lane, as `super::dist2`.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn dist2(jx: __m512d, jy: __m512d, x: __m512d, y: __m512d) -> __m512d {
+        let (dx, dy) = (_mm512_sub_pd(jx, x), _mm512_sub_pd(jy, y));
+        _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy))
+    }
+
+    /// `super::against` with the other cell in one vector.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512 F and POPCNT; `buf` has room for every candidate plus eight
+    /// at `len`.
+    #[target_feature(enable = "avx512f,popcnt")]
+    pub(super) unsafe fn against(
+        buf: &mut [Pair],
+        mut len: usize,
+        (ids, xs, ys): (&[u32], &[f64], &[f64]),
+        theirs: Lanes8,
+        r2: f64,
+    ) -> usize {
+        let vr2 = _mm512_set1_pd(r2);
+        let out = buf.as_mut_ptr() as *mut f64;
+        for ((&i, &x), &y) in ids.iter().zip(xs).zip(ys) {
+            let d2 = dist2(theirs.x, theirs.y, _mm512_set1_pd(x), _mm512_set1_pd(y));
+            let bits = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(d2, vr2);
+            // SAFETY: len has advanced at most over the candidates before this flight's:
+            // the eight slots are in the room.
+            len = unsafe { keep(out, len, _mm512_set1_epi32(i as i32), theirs.ids, d2, bits) };
+        }
+        len
+    }
+
+    /// `super::among` with the cell in one vector: flight k keeps lanes above k only.
+    ///
+    /// # Safety
+    /// As `against`.
+    #[target_feature(enable = "avx512f,popcnt")]
+    pub(super) unsafe fn among(
+        buf: &mut [Pair],
+        mut len: usize,
+        (ids, xs, ys): (&[u32], &[f64], &[f64]),
+        cell: Lanes8,
+        r2: f64,
+    ) -> usize {
+        let vr2 = _mm512_set1_pd(r2);
+        let out = buf.as_mut_ptr() as *mut f64;
+        let n = ids.len();
+        for k in 0..n.saturating_sub(1) {
+            let d2 = dist2(cell.x, cell.y, _mm512_set1_pd(xs[k]), _mm512_set1_pd(ys[k]));
+            let after = (0xFFu32 << (k + 1)) as __mmask8;
+            let bits = _mm512_mask_cmp_pd_mask::<_CMP_LE_OQ>(after, d2, vr2);
+            let vi = _mm512_set1_epi32(ids[k] as i32);
+            // SAFETY: as in `against`.
+            len = unsafe { keep(out, len, vi, cell.ids, d2, bits) };
+        }
+        len
     }
 }
 

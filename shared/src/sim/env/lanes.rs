@@ -1,5 +1,5 @@
-//! What the AVX2 passes over flights share (`rows`, `sightings`): reading the kinematics
-//! of four flights at once, one field a vector.
+//! What the SIMD passes over flights share (`rows`, `sightings`): reading the kinematics
+//! of four flights (AVX2) or eight (AVX-512) at once, one field a vector.
 //!
 //! Two loads a flight and a transpose, not a gather a field: a flight's position,
 //! velocity, speed and track lie in two runs of f64s, so four flights' six fields are
@@ -68,5 +68,95 @@ pub(super) unsafe fn positions(p: [*const Flight; 4]) -> (__m256d, __m256d) {
         let a02 = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(at(0)), at(2));
         let a13 = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(at(1)), at(3));
         (_mm256_unpacklo_pd(a02, a13), _mm256_unpackhi_pd(a02, a13))
+    }
+}
+
+/// Whether this CPU runs the AVX-512 passes (F for the arithmetic and masks, DQ for the
+/// f64 logic and 128-bit inserts, VL for the masked 256-bit f32 and i32 results).
+pub(super) fn avx512_available() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512vl")
+}
+
+/// Eight flights' x, y, vx, vy, speed and track, one 512-bit vector a field, lane l
+/// holding flight `p[l]`'s: `kinematics` on eight lanes, the same two loads a flight.
+///
+/// # Safety
+/// Each `p[l]` points to a live `Flight`; the CPU has AVX-512 F and DQ.
+#[target_feature(enable = "avx512f,avx512dq")]
+#[inline]
+pub(super) unsafe fn kinematics8(p: [*const Flight; 8]) -> [__m512d; 6] {
+    let pos = offset_of!(Flight, pos);
+    let sp = offset_of!(Flight, speed_mps);
+    // SAFETY: the caller's pointers; both runs lie inside each Flight (checked above).
+    unsafe {
+        let run = |l: usize| _mm256_loadu_pd((p[l] as *const u8).add(pos) as *const f64);
+        let pair = |l: usize| _mm_loadu_pd((p[l] as *const u8).add(sp) as *const f64);
+        // [x y vx vy] of flights 2m and 2m + 1.
+        let two =
+            |m: usize| _mm512_insertf64x4::<1>(_mm512_castpd256_pd512(run(2 * m)), run(2 * m + 1));
+        let (a01, a23, a45, a67) = (two(0), two(1), two(2), two(3));
+        let idx = |[a, b, c, d, e, f, g, h]: [i64; 8]| _mm512_setr_epi64(a, b, c, d, e, f, g, h);
+        // [x0 x1 x2 x3 y0 y1 y2 y3] and [vx0 .. vx3 vy0 .. vy3], then of flights 4-7.
+        let (xy, vv) = (
+            idx([0, 4, 8, 12, 1, 5, 9, 13]),
+            idx([2, 6, 10, 14, 3, 7, 11, 15]),
+        );
+        let xy03 = _mm512_permutex2var_pd(a01, xy, a23);
+        let v03 = _mm512_permutex2var_pd(a01, vv, a23);
+        let xy47 = _mm512_permutex2var_pd(a45, xy, a67);
+        let v47 = _mm512_permutex2var_pd(a45, vv, a67);
+        let (lo, hi) = (
+            idx([0, 1, 2, 3, 8, 9, 10, 11]),
+            idx([4, 5, 6, 7, 12, 13, 14, 15]),
+        );
+        // [s t] of four flights a vector.
+        let four = |m: usize| {
+            let v = _mm512_castpd128_pd512(pair(4 * m));
+            let v = _mm512_insertf64x2::<1>(v, pair(4 * m + 1));
+            let v = _mm512_insertf64x2::<2>(v, pair(4 * m + 2));
+            _mm512_insertf64x2::<3>(v, pair(4 * m + 3))
+        };
+        let (b03, b47) = (four(0), four(1));
+        let (ev, od) = (
+            idx([0, 2, 4, 6, 8, 10, 12, 14]),
+            idx([1, 3, 5, 7, 9, 11, 13, 15]),
+        );
+        [
+            _mm512_permutex2var_pd(xy03, lo, xy47),
+            _mm512_permutex2var_pd(xy03, hi, xy47),
+            _mm512_permutex2var_pd(v03, lo, v47),
+            _mm512_permutex2var_pd(v03, hi, v47),
+            _mm512_permutex2var_pd(b03, ev, b47),
+            _mm512_permutex2var_pd(b03, od, b47),
+        ]
+    }
+}
+
+/// Eight flights' positions (x, y), m, lane l holding flight `p[l]`'s.
+///
+/// # Safety
+/// Each `p[l]` points to a live `Flight`; the CPU has AVX-512 F and DQ.
+#[target_feature(enable = "avx512f,avx512dq")]
+#[inline]
+pub(super) unsafe fn positions8(p: [*const Flight; 8]) -> (__m512d, __m512d) {
+    let pos = offset_of!(Flight, pos);
+    // SAFETY: the caller's pointers; pos is two f64s inside each Flight.
+    unsafe {
+        let at = |l: usize| _mm_loadu_pd((p[l] as *const u8).add(pos) as *const f64);
+        // [x y] of four flights a vector.
+        let four = |m: usize| {
+            let v = _mm512_castpd128_pd512(at(4 * m));
+            let v = _mm512_insertf64x2::<1>(v, at(4 * m + 1));
+            let v = _mm512_insertf64x2::<2>(v, at(4 * m + 2));
+            _mm512_insertf64x2::<3>(v, at(4 * m + 3))
+        };
+        let (a, b) = (four(0), four(1));
+        let idx = |[a, b, c, d, e, f, g, h]: [i64; 8]| _mm512_setr_epi64(a, b, c, d, e, f, g, h);
+        (
+            _mm512_permutex2var_pd(a, idx([0, 2, 4, 6, 8, 10, 12, 14]), b),
+            _mm512_permutex2var_pd(a, idx([1, 3, 5, 7, 9, 11, 13, 15]), b),
+        )
     }
 }

@@ -132,25 +132,33 @@ impl PairScan<'_> {
     /// Two passes over the pairs, separations then sightings: each keeps its few bases
     /// and running values in registers, where one loop doing both spilled and reloaded
     /// them every pair. What each writes depends only on its own pass's order.
-    fn run<const NOISY: bool, const SECTORS: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
-        let min_sep_m = self.separations(pairs, d_min_m);
+    /// `CLOSEST`: whether the separations pass lowers the flights' closest distances
+    /// (else the caller takes them from the sector winners, `closest_from_winners`).
+    fn run<const NOISY: bool, const SECTORS: bool, const CLOSEST: bool>(
+        &mut self,
+        pairs: &[Pair],
+        d_min_m: f64,
+    ) -> f64 {
+        let min_sep_m = self.separations::<CLOSEST>(pairs, d_min_m);
         if SECTORS {
             self.sightings::<NOISY>(pairs);
         }
         min_sep_m
     }
 
-    /// Each pair's separation into the flights' closest distances, and its conflict (in
-    /// pair order); the smallest separation, m.
-    fn separations(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
+    /// Each pair's separation into the flights' closest distances (if `CLOSEST`), and its
+    /// conflict (in pair order); the smallest separation, m.
+    fn separations<const CLOSEST: bool>(&mut self, pairs: &[Pair], d_min_m: f64) -> f64 {
         let n = self.d_closest.len();
         let d_closest = &mut self.d_closest[..n];
         let mut min_sep_m = f64::INFINITY;
         for p in pairs {
             let (i, j, d) = (p.i as usize, p.j as usize, p.d_m);
             lower(&mut min_sep_m, d);
-            lower(&mut d_closest[i], d);
-            lower(&mut d_closest[j], d);
+            if CLOSEST {
+                lower(&mut d_closest[i], d);
+                lower(&mut d_closest[j], d);
+            }
             if d < d_min_m {
                 self.conflict_pairs.push((p.i, p.j));
                 self.conflict_d.push(((p.i.min(p.j), p.i.max(p.j)), d));
@@ -228,17 +236,42 @@ impl Env {
             ever_in_conflict: &mut self.ever_in_conflict,
             sightings: &self.sightings,
         };
-        let min_sep_m = match (noisy, sectors) {
-            (true, true) => scan.run::<true, true>(self.grid.pairs(), si.d_min_m),
-            (false, true) => scan.run::<false, true>(self.grid.pairs(), si.d_min_m),
-            (_, false) => scan.run::<false, false>(self.grid.pairs(), si.d_min_m),
+        // Without noise, every pair is a sighting both ways at its true distance, so a
+        // flight's closest distance is its nearest sector winner's (or d_det): in dense
+        // traffic (two pairs a flight and more) six minima a flight are cheaper than two
+        // a pair, and give the same bits (the minimum of the same distances).
+        let pairs = self.grid.pairs();
+        let from_winners = sectors && !noisy && pairs.len() >= 2 * self.active_ids.len();
+        let min_sep_m = match (noisy, sectors, from_winners) {
+            (true, true, _) => scan.run::<true, true, true>(pairs, si.d_min_m),
+            (false, true, false) => scan.run::<false, true, true>(pairs, si.d_min_m),
+            (false, true, true) => scan.run::<false, true, false>(pairs, si.d_min_m),
+            (_, false, _) => scan.run::<false, false, true>(pairs, si.d_min_m),
         };
+        if from_winners {
+            self.closest_from_winners();
+        }
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
         self.traffic.update_los(&self.conflict_d, self.step);
         self.rewards_and_observations();
         if let Some(shape) = self.layout.knn_shape() {
             self.knn_observations(shape);
+        }
+    }
+
+    /// Each active flight's closest distance as its nearest sector winner's, at most
+    /// d_det (the pair loop's start): noiseless sector layouts only, where the winners'
+    /// distances are the true ones of every pair.
+    fn closest_from_winners(&mut self) {
+        let d_det_m = self.si.d_det_m;
+        for &i in &self.active_ids {
+            let i = i as usize;
+            let mut d = d_det_m;
+            for &w in &self.best[i] {
+                lower(&mut d, f64::from_bits((w >> 64) as u64));
+            }
+            self.d_closest_m[i] = d;
         }
     }
 
@@ -373,7 +406,8 @@ impl Env {
         } else {
             &self.flights
         };
-        fill_rows(&self.flights, seen, sc, &self.filled, &mut self.obs);
+        let simd = self.sightings.simd;
+        fill_rows(&self.flights, seen, sc, &self.filled, &mut self.obs, simd);
     }
 }
 

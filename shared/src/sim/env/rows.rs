@@ -1,13 +1,14 @@
-//! The observation rows of filled sectors, four at a time: at realistic-50 a flight has
+//! The observation rows of filled sectors, eight or four at a time: at realistic-50 a flight has
 //! about 4.4 of them a step, each an approximate atan2, a closest approach and five f32
 //! conversions, and none depends on another. `observe` lists them as it walks the
-//! sectors; `fill` then writes them through AVX2 lanes (where the CPU has it) doing the
-//! same IEEE operations in the same order as `fill_one`, and hands `fill_one` every lane
+//! sectors; `fill` then writes them through AVX-512 lanes, or AVX2's (the widest the CPU
+//! has, `Simd`), doing the same IEEE operations in the same order as `fill_one`, and hands `fill_one` every lane
 //! whose bits the lanes cannot vouch for (theta near an f32 rounding boundary or +-pi,
 //! as `theta_fast` declines, or a time to closest approach of zero or NaN, where
 //! `f64::max`'s choice between signed zeros is not the lanes' to copy).
 
 use super::observe::{theta_fast, theta_rad};
+use super::sightings::Simd;
 use crate::obs::{ObsScales, SECTOR_FEATURES, write_sector_row};
 use crate::sim::flight::Flight;
 
@@ -46,42 +47,28 @@ fn fill_one(flights: &[Flight], seen: &[Flight], sc: &ObsScales, r: &FilledRow, 
 }
 
 /// Writes every row of `rows` into `obs` (ownships in `flights`, intruders as perceived
-/// in `seen`), with AVX2 where the CPU has it.
+/// in `seen`) on the lanes of `simd`, a route `Simd::best` or `Simd::all` gave (tests
+/// compare the routes).
 pub(super) fn fill(
     flights: &[Flight],
     seen: &[Flight],
     sc: &ObsScales,
     rows: &[FilledRow],
     obs: &mut [f32],
-) {
-    fill_with(
-        flights,
-        seen,
-        sc,
-        rows,
-        obs,
-        super::sightings::simd_available(),
-    );
-}
-
-/// `fill`, with the AVX2 lanes only if `simd` (tests compare the two).
-pub(super) fn fill_with(
-    flights: &[Flight],
-    seen: &[Flight],
-    sc: &ObsScales,
-    rows: &[FilledRow],
-    obs: &mut [f32],
-    simd: bool,
+    simd: Simd,
 ) {
     // The lanes' time to closest approach takes min(t, cap) as a compare, which is
     // `f64::min` only for a positive cap (the configuration's is 300 s or so).
     #[cfg(target_arch = "x86_64")]
-    if simd && sc.tcpa_cap_s > 0.0 && !rows.is_empty() {
-        // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass it
-        // so only on such a CPU); the kernel indexes the flights through their slices and writes
-        // through bounds-checked slices.
-        unsafe { avx2::fill(flights, seen, sc, rows, obs) };
-        return;
+    if sc.tcpa_cap_s > 0.0 && !rows.is_empty() {
+        match simd {
+            // SAFETY: `Simd::best` gives each route only where the CPU has its features
+            // (tests take a route only on such a CPU); the kernels index the flights
+            // through their slices and write through bounds-checked slices.
+            Simd::Avx512 => return unsafe { avx512::fill(flights, seen, sc, rows, obs) },
+            Simd::Avx2 => return unsafe { avx2::fill(flights, seen, sc, rows, obs) },
+            Simd::Scalar => {}
+        }
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = simd;
@@ -265,6 +252,178 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use super::super::lanes::kinematics8;
+    use super::{FilledRow, fill_one};
+    use crate::geometry::{ATAN_P, ATAN_Q};
+    use crate::obs::{ObsScales, SECTOR_FEATURES};
+    use crate::sim::env::observe::THETA_TOL_RAD;
+    use crate::sim::flight::Flight;
+    use std::arch::x86_64::*;
+    use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI, TAU};
+
+    /// 1.0 where `mask` is set, +0.0 elsewhere: `atan2_approx`'s flags.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn flag(mask: __mmask8) -> __m512d {
+        _mm512_maskz_mov_pd(mask, _mm512_set1_pd(1.0))
+    }
+
+    /// `geometry::atan2_approx(y, x)` per lane, its operations in its order.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    #[inline]
+    fn atan2_approx(y: __m512d, x: __m512d) -> __m512d {
+        let k = _mm512_set1_pd;
+        let sign = k(-0.0);
+        let (ax, ay) = (_mm512_andnot_pd(sign, x), _mm512_andnot_pd(sign, y));
+        let ax_lt_ay = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, ay);
+        let lo = _mm512_mask_blend_pd(ax_lt_ay, ay, ax);
+        let hi = _mm512_mask_blend_pd(ax_lt_ay, ax, ay);
+        let mid = flag(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(
+            lo,
+            _mm512_mul_pd(k(0.66), hi),
+        ));
+        let t = _mm512_div_pd(
+            _mm512_sub_pd(lo, _mm512_mul_pd(mid, hi)),
+            _mm512_add_pd(hi, _mm512_mul_pd(mid, lo)),
+        );
+        let z = _mm512_mul_pd(t, t);
+        let mut p = _mm512_add_pd(_mm512_mul_pd(k(ATAN_P[0]), z), k(ATAN_P[1]));
+        for &c in &ATAN_P[2..] {
+            p = _mm512_add_pd(_mm512_mul_pd(p, z), k(c));
+        }
+        let mut q = _mm512_add_pd(z, k(ATAN_Q[0]));
+        for &c in &ATAN_Q[1..] {
+            q = _mm512_add_pd(_mm512_mul_pd(q, z), k(c));
+        }
+        let a = _mm512_add_pd(
+            _mm512_mul_pd(mid, k(FRAC_PI_4)),
+            _mm512_add_pd(t, _mm512_mul_pd(_mm512_mul_pd(t, z), _mm512_div_pd(p, q))),
+        );
+        let fold = |a: __m512d, f: __m512d, angle: f64| {
+            _mm512_add_pd(
+                _mm512_mul_pd(f, k(angle)),
+                _mm512_mul_pd(_mm512_sub_pd(k(1.0), _mm512_mul_pd(k(2.0), f)), a),
+            )
+        };
+        let a = fold(a, flag(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(ay, ax)), FRAC_PI_2);
+        let a = fold(
+            a,
+            flag(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, _mm512_setzero_pd())),
+            PI,
+        );
+        // copysign(a, y)
+        _mm512_or_pd(_mm512_andnot_pd(sign, a), _mm512_and_pd(sign, y))
+    }
+
+    /// `avx2::fill` eight rows at a time, masks where it blends.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512 F, DQ and VL.
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    pub(super) unsafe fn fill(
+        flights: &[Flight],
+        seen: &[Flight],
+        sc: &ObsScales,
+        rows: &[FilledRow],
+        obs: &mut [f32],
+    ) {
+        let k = _mm512_set1_pd;
+        let zero = _mm512_setzero_pd();
+        let v_span = sc.v_max_mps - sc.v_min_mps;
+        for c in (0..rows.len()).step_by(8) {
+            let live_n = (rows.len() - c).min(8);
+            let r: [&FilledRow; 8] =
+                std::array::from_fn(|l| &rows[c + l * usize::from(l < live_n)]);
+            let d = _mm512_setr_pd(
+                r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m, r[4].d_m, r[5].d_m, r[6].d_m, r[7].d_m,
+            );
+            // Indexed, so a row of a flight out of range panics before any read.
+            let own = std::array::from_fn(|l| &flights[r[l].own as usize] as *const Flight);
+            let intr = std::array::from_fn(|l| &seen[r[l].intr as usize] as *const Flight);
+            // SAFETY: pointers to flights of the two slices.
+            let (f, g) = unsafe { (kinematics8(own), kinematics8(intr)) };
+            let (rx, ry) = (_mm512_sub_pd(g[0], f[0]), _mm512_sub_pd(g[1], f[1]));
+            // theta_fast: the approximate bearing less the track, wrapped by a product.
+            let t = _mm512_sub_pd(atan2_approx(rx, ry), f[5]);
+            let wrap = flag(_mm512_cmp_pd_mask::<_CMP_LE_OQ>(t, k(-PI)));
+            let t = _mm512_add_pd(t, _mm512_mul_pd(k(TAU), wrap));
+            let same = _mm256_cmp_ps_mask::<_CMP_EQ_OQ>(
+                _mm512_cvtpd_ps(_mm512_sub_pd(t, k(THETA_TOL_RAD))),
+                _mm512_cvtpd_ps(_mm512_add_pd(t, k(THETA_TOL_RAD))),
+            );
+            let abs_t = _mm512_andnot_pd(k(-0.0), t);
+            let inside = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(abs_t, k(PI - 1e-9))
+                & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(zero, f[5])
+                & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(f[5], k(TAU));
+            // geometry::cpa on the relative velocity.
+            let (wx, wy) = (_mm512_sub_pd(g[2], f[2]), _mm512_sub_pd(g[3], f[3]));
+            let w2 = _mm512_add_pd(_mm512_mul_pd(wx, wx), _mm512_mul_pd(wy, wy));
+            let dot = _mm512_add_pd(_mm512_mul_pd(rx, wx), _mm512_mul_pd(ry, wy));
+            let x = _mm512_div_pd(_mm512_xor_pd(dot, k(-0.0)), w2);
+            let tiny = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(w2, k(1e-6));
+            let pos_x = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(x, zero);
+            let neg_x = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, zero);
+            // max(x, 0) for a nonzero x; +0 in formation.
+            let tc = _mm512_maskz_mov_pd(!tiny & pos_x, x);
+            let cap = k(sc.tcpa_cap_s);
+            let tc = _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(tc, cap), cap, tc);
+            let ex = _mm512_add_pd(rx, _mm512_mul_pd(wx, tc));
+            let ey = _mm512_add_pd(ry, _mm512_mul_pd(wy, tc));
+            let d_cpa = _mm512_sqrt_pd(_mm512_add_pd(_mm512_mul_pd(ex, ex), _mm512_mul_pd(ey, ey)));
+            let ok = inside & (tiny | pos_x | neg_x) & same;
+            let v_r = _mm512_div_pd(
+                _mm512_sub_pd(k(sc.v_max_mps), _mm512_sub_pd(f[4], g[4])),
+                k(v_span),
+            );
+            let feats = [
+                _mm512_cvtpd_ps(_mm512_div_pd(d_cpa, k(sc.d_min_m))),
+                _mm512_cvtpd_ps(_mm512_div_pd(tc, k(60.0))),
+                _mm512_cvtpd_ps(t),
+                _mm512_cvtpd_ps(_mm512_div_pd(d, k(sc.d_min_m))),
+                _mm512_cvtpd_ps(v_r),
+            ];
+            // Transposed to a row a 128-bit half (rows l and l + 4 in one vector): its
+            // first four features in one store, the fifth beside them.
+            let (t0, t1) = (
+                _mm256_unpacklo_ps(feats[0], feats[1]),
+                _mm256_unpacklo_ps(feats[2], feats[3]),
+            );
+            let (t2, t3) = (
+                _mm256_unpackhi_ps(feats[0], feats[1]),
+                _mm256_unpackhi_ps(feats[2], feats[3]),
+            );
+            let by_lane = [
+                _mm256_shuffle_ps::<0x44>(t0, t1),
+                _mm256_shuffle_ps::<0xEE>(t0, t1),
+                _mm256_shuffle_ps::<0x44>(t2, t3),
+                _mm256_shuffle_ps::<0xEE>(t2, t3),
+            ];
+            let mut fifth = [0f32; 8];
+            // SAFETY: `fifth` holds eight f32s.
+            unsafe { _mm256_storeu_ps(fifth.as_mut_ptr(), feats[4]) };
+            for (l, r) in rows[c..c + live_n].iter().enumerate() {
+                if ok & (1 << l) == 0 {
+                    fill_one(flights, seen, sc, r, obs);
+                    continue;
+                }
+                let off = r.off as usize;
+                let out = &mut obs[off..off + SECTOR_FEATURES];
+                let v = by_lane[l % 4];
+                let row = if l < 4 {
+                    _mm256_castps256_ps128(v)
+                } else {
+                    _mm256_extractf128_ps::<1>(v)
+                };
+                // SAFETY: `out` holds five f32s; the store writes the first four.
+                unsafe { _mm_storeu_ps(out.as_mut_ptr(), row) };
+                out[4] = fifth[l];
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -274,14 +433,15 @@ mod tests {
 
     use crate::test_util::active_flight as flight;
 
-    /// The AVX2 lanes write `fill_one`'s rows bit for bit: random traffic, and intruders
+    /// Every route's lanes write `fill_one`'s rows bit for bit: random traffic, and intruders
     /// dead ahead or astern (theta by 0 and +-pi), along the axes, on top of the ownship
     /// (atan2 of zero), in formation (no relative velocity), crossing square to the offset
     /// (a time to closest approach of -0) and closing fast (past the cap), tracks at 0 and
     /// just under 2pi, with and without noise and for row counts that leave spare lanes.
     #[test]
     fn simd_rows_match_scalar() {
-        if !super::super::sightings::simd_available() {
+        let routes = Simd::all();
+        if routes.len() == 1 {
             eprintln!("no AVX2 on this CPU: the scalar route is the only one");
             return;
         }
@@ -350,12 +510,14 @@ mod tests {
                     }
                 })
                 .collect();
-            let mut a = vec![f32::NAN; m * SECTOR_FEATURES];
-            let mut b = a.clone();
-            fill_with(&flights, &seen, &sc, &rows, &mut a, true);
-            fill_with(&flights, &seen, &sc, &rows, &mut b, false);
+            let mut want = vec![f32::NAN; m * SECTOR_FEATURES];
+            fill(&flights, &seen, &sc, &rows, &mut want, Simd::Scalar);
             let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&a), bits(&b), "round {round}");
+            for &route in &routes[1..] {
+                let mut got = vec![f32::NAN; m * SECTOR_FEATURES];
+                fill(&flights, &seen, &sc, &rows, &mut got, route);
+                assert_eq!(bits(&got), bits(&want), "round {round}, {route:?}");
+            }
         }
     }
 }

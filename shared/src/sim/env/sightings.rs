@@ -1,8 +1,8 @@
 //! The sector of every sighting of the pair loop, computed before the loop's minima: in
 //! dense traffic the products of `obs::sector_of_offset` are most of a pair's cost, and
-//! they depend on nothing the loop writes, so four pairs at a time go through AVX2 lanes
-//! (where the CPU has it) doing the same IEEE operations in the same order as the scalar
-//! code. The few sightings it declines (near a boundary) are then settled by the atan2
+//! they depend on nothing the loop writes, so eight pairs at a time go through AVX-512
+//! lanes, or four through AVX2's (the widest the CPU has, `Simd`), doing the same IEEE
+//! operations in the same order as the scalar code. The few sightings it declines (near a boundary) are then settled by the atan2
 //! route, so that the pair loop, which keeps the minima and winners in pair order, only
 //! reads a sector per sighting and calls nothing.
 
@@ -34,6 +34,8 @@ pub(super) struct Sightings {
     /// 32-aligned, and Python's allocator (pyo3 places a `Simulator`, `Env` inline, in
     /// memory it allocates) guarantees only 16, so the aligned loads faulted there.
     consts: Box<LaneConsts>,
+    /// The lanes this CPU runs, detected once.
+    pub simd: Simd,
 }
 
 /// The AVX2 classifier's constants, four lanes each, in memory the kernel reads them
@@ -80,11 +82,11 @@ fn classify(fo: &Flight, seen: &Flight, d_seen: f64) -> u32 {
 
 impl Sightings {
     /// Classifies every sighting of `pairs` (flights as perceived in `seen`; `noisy`:
-    /// perceived distances differ from the true ones), with AVX2 where the CPU has it,
+    /// perceived distances differ from the true ones), on the widest lanes the CPU has,
     /// the declined ones by the atan2 route: every slot then holds a sector below
     /// `NUM_SECTORS`.
     pub fn classify(&mut self, flights: &[Flight], seen: &[Flight], pairs: &[Pair], noisy: bool) {
-        self.classify_with(flights, seen, pairs, noisy, simd_available());
+        self.classify_with(flights, seen, pairs, noisy, self.simd);
         if self.declined {
             self.resolve(flights, seen, pairs);
         }
@@ -110,33 +112,44 @@ impl Sightings {
         self.declined = false;
     }
 
-    /// `classify`, with the AVX2 lanes only if `simd` (tests compare the two), the
-    /// declined sightings left `DECLINED`.
+    /// `classify` on the lanes of `simd`, a route `Simd::best` or `Simd::all` gave (tests
+    /// compare the routes), the declined
+    /// sightings left `DECLINED`.
     pub fn classify_with(
         &mut self,
         flights: &[Flight],
         seen: &[Flight],
         pairs: &[Pair],
         noisy: bool,
-        simd: bool,
+        simd: Simd,
     ) {
         assert_eq!(flights.len(), seen.len(), "one perceived state per flight");
         // Slots are u32: the flights' winners, flat, must be indexable by one.
         assert!(flights.len() < (u32::MAX as usize) / NUM_SECTORS - 1);
         let len = pairs.len();
-        // The lanes write whole chunks of four: room for the last one's spare lanes.
-        let room = if simd { len.next_multiple_of(4) } else { len };
+        // The lanes write whole chunks: room for the last one's spare lanes.
+        let room = match simd {
+            Simd::Scalar => len,
+            Simd::Avx2 => len.next_multiple_of(4),
+            Simd::Avx512 => len.next_multiple_of(8),
+        };
         self.sec_i.resize(room, 0);
         self.sec_j.resize(room, 0);
         let droom = if noisy { room } else { 0 };
         self.d_i.resize(droom, 0.0);
         self.d_j.resize(droom, 0.0);
         #[cfg(target_arch = "x86_64")]
-        if simd {
-            // SAFETY: `simd` is only true where `simd_available` found AVX2 (tests pass
-            // it so only on such a CPU); the kernel checks every id it reads flights by, and
-            // the buffers hold `room` lanes.
-            self.declined = unsafe { avx2::classify(flights, seen, pairs, noisy, self) };
+        if simd != Simd::Scalar {
+            // SAFETY: `Simd::best` gives each route only where the CPU has its features
+            // (tests take a route only on such a CPU); the kernels check every id they
+            // read flights by, and the buffers hold `room` lanes.
+            self.declined = unsafe {
+                if simd == Simd::Avx512 {
+                    avx512::classify(flights, seen, pairs, noisy, self)
+                } else {
+                    avx2::classify(flights, seen, pairs, noisy, self)
+                }
+            };
             self.sec_i.truncate(len);
             self.sec_j.truncate(len);
             self.d_i.truncate(if noisy { len } else { 0 });
@@ -170,15 +183,48 @@ fn slot(i: u32, sector: u32) -> u32 {
     i * NUM_SECTORS as u32 + sector
 }
 
-/// Whether this CPU runs the AVX2 classifier.
-pub(super) fn simd_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
+/// The lanes a pass over flights runs on: each route does the same IEEE operations in the
+/// same order, so all give the same bits (tests compare them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Simd {
+    /// No lanes: the scalar code.
+    Scalar,
+    /// Four f64 lanes.
+    Avx2,
+    /// Eight f64 lanes, with masks.
+    Avx512,
+}
+
+impl Default for Simd {
+    /// The widest route this CPU runs.
+    fn default() -> Self {
+        Self::best()
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+}
+
+impl Simd {
+    /// The widest route this CPU runs.
+    pub fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if super::lanes::avx512_available() {
+                return Self::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Self::Avx2;
+            }
+        }
+        Self::Scalar
+    }
+
+    /// Every route this CPU runs, the scalar one first.
+    #[cfg(test)]
+    pub fn all() -> Vec<Self> {
+        let best = Self::best();
+        [Self::Scalar, Self::Avx2, Self::Avx512]
+            .into_iter()
+            .filter(|&r| r as u8 <= best as u8)
+            .collect()
     }
 }
 
@@ -447,6 +493,180 @@ mod avx2 {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+mod avx512 {
+    use std::arch::x86_64::*;
+
+    use super::super::lanes::{kinematics8, positions8};
+    use super::{DECLINED, Sightings};
+    use crate::obs::{NUM_SECTORS, OFFSET_MARGIN, boundary_sin_cos};
+    use crate::sim::flight::Flight;
+    use crate::sim::spatial::Pair;
+
+    /// Lanes where `a > b` (false for NaN, as the scalar comparison).
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn gt(a: __m512d, b: __m512d) -> __mmask8 {
+        _mm512_cmp_pd_mask::<_CMP_GT_OQ>(a, b)
+    }
+
+    /// `(q - p).norm()` per lane: the squares summed x first, then the square root.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    fn dist(p: (__m512d, __m512d), q: (__m512d, __m512d)) -> __m512d {
+        let (rx, ry) = (_mm512_sub_pd(q.0, p.0), _mm512_sub_pd(q.1, p.1));
+        _mm512_sqrt_pd(_mm512_add_pd(_mm512_mul_pd(rx, rx), _mm512_mul_pd(ry, ry)))
+    }
+
+    /// `avx2::sectors` on eight lanes: `sector_of_offset` on each, the same operations
+    /// in the same order, `DECLINED` where it declines.
+    #[target_feature(enable = "avx512f,avx512dq")]
+    #[inline]
+    fn sectors(
+        p: (__m512d, __m512d),
+        v: (__m512d, __m512d),
+        sp: __m512d,
+        q: (__m512d, __m512d),
+        d: __m512d,
+    ) -> __m256i {
+        let k = _mm512_set1_pd;
+        let [(s15, c15), (s110, c110)] = boundary_sin_cos();
+        let sign = k(-0.0);
+        let (rx, ry) = (_mm512_sub_pd(q.0, p.0), _mm512_sub_pd(q.1, p.1));
+        let ahead = _mm512_add_pd(_mm512_mul_pd(rx, v.0), _mm512_mul_pd(ry, v.1));
+        let right = _mm512_sub_pd(_mm512_mul_pd(rx, v.1), _mm512_mul_pd(ry, v.0));
+        let m = _mm512_mul_pd(k(OFFSET_MARGIN), _mm512_mul_pd(d, sp));
+        let side = _mm512_andnot_pd(sign, right);
+        let p15 = _mm512_sub_pd(_mm512_mul_pd(k(c15), side), _mm512_mul_pd(k(s15), ahead));
+        let p110 = _mm512_sub_pd(_mm512_mul_pd(k(c110), side), _mm512_mul_pd(k(s110), ahead));
+        let clear =
+            gt(side, m) & gt(_mm512_andnot_pd(sign, p15), m) & gt(_mm512_andnot_pd(sign, p110), m);
+        let zero = _mm512_setzero_pd();
+        let one = k(1.0);
+        let kk = _mm512_add_pd(
+            _mm512_maskz_mov_pd(gt(p15, zero), one),
+            _mm512_maskz_mov_pd(gt(p110, zero), one),
+        );
+        // right > 0 ? k : 5 - k, then DECLINED where not clear.
+        let s = _mm512_mask_blend_pd(gt(right, zero), _mm512_sub_pd(k(5.0), kk), kk);
+        _mm512_cvttpd_epi32(_mm512_mask_blend_pd(clear, k(f64::from(DECLINED)), s))
+    }
+
+    /// `avx2::classify` eight pairs at a time: the spare lanes of the last chunk read
+    /// flight 0 and are written past the end, and their answers count for nothing.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512 F, DQ and VL; `out`'s buffers hold `pairs.len()` rounded up
+    /// to eight (`d_i`, `d_j` only if `noisy`).
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    pub(super) unsafe fn classify(
+        flights: &[Flight],
+        seen: &[Flight],
+        pairs: &[Pair],
+        noisy: bool,
+        out: &mut Sightings,
+    ) -> bool {
+        // One loop per noise setting: no test of it per chunk.
+        // SAFETY: the caller's features and buffers.
+        unsafe {
+            if noisy {
+                classify_as::<true>(flights, seen, pairs, out)
+            } else {
+                classify_as::<false>(flights, seen, pairs, out)
+            }
+        }
+    }
+
+    /// `classify` with the noise setting `NOISY` fixed.
+    ///
+    /// # Safety
+    /// As `classify`.
+    #[target_feature(enable = "avx512f,avx512dq,avx512vl")]
+    unsafe fn classify_as<const NOISY: bool>(
+        flights: &[Flight],
+        seen: &[Flight],
+        pairs: &[Pair],
+        out: &mut Sightings,
+    ) -> bool {
+        let n = flights.len();
+        let len = pairs.len();
+        if len == 0 {
+            return false;
+        }
+        let room = len.next_multiple_of(8);
+        assert!(out.sec_i.len() >= room && out.sec_j.len() >= room);
+        assert!(!NOISY || (out.d_i.len() >= room && out.d_j.len() >= room));
+        // Ids are checked as i32 lanes against n - 1: n > 0, or that would wrap and let
+        // any id through; `seen` is read by the same ids.
+        assert!(n > 0 && n < i32::MAX as usize && seen.len() == n);
+        let lim = _mm256_set1_epi32(n as i32 - 1);
+        let sectors_n = _mm256_set1_epi32(NUM_SECTORS as i32);
+        let (fb, gb) = (flights.as_ptr(), seen.as_ptr());
+        let idx = |[a, b, c, d, e, f, g, h]: [i64; 8]| _mm512_setr_epi64(a, b, c, d, e, f, g, h);
+        let (even, odd) = (
+            idx([0, 2, 4, 6, 8, 10, 12, 14]),
+            idx([1, 3, 5, 7, 9, 11, 13, 15]),
+        );
+        // The largest sector answered by a live lane: DECLINED is the largest value, so
+        // it says whether any sighting was declined.
+        let mut top_sector = _mm256_setzero_si256();
+        let pb = pairs.as_ptr() as *const f64;
+        for c in (0..len).step_by(8) {
+            let live_n = (len - c).min(8);
+            // Two f64 words a pair (ids, distance); the spare lanes load zeros: flight 0.
+            let words = |h: usize| {
+                let left = (2 * live_n).saturating_sub(8 * h).min(8);
+                let mask = ((1u32 << left) - 1) as __mmask8;
+                // SAFETY: the mask covers words of pairs c..len only.
+                unsafe { _mm512_maskz_loadu_pd(mask, pb.add(2 * c + 8 * h)) }
+            };
+            let (a, b) = (words(0), words(1));
+            let d = _mm512_permutex2var_pd(a, odd, b);
+            let ij = _mm512_castpd_si512(_mm512_permutex2var_pd(a, even, b));
+            let vi = _mm512_cvtepi64_epi32(ij);
+            let vj = _mm512_cvtepi64_epi32(_mm512_srli_epi64::<32>(ij));
+            // Unsigned max against n - 1: every id below n, or a panic before a read.
+            let top = _mm256_max_epu32(_mm256_max_epu32(vi, vj), lim);
+            assert!(
+                _mm256_movemask_epi8(_mm256_cmpeq_epi32(top, lim)) == -1,
+                "pair of a flight out of range"
+            );
+            let (mut ids_i, mut ids_j) = ([0u32; 8], [0u32; 8]);
+            // SAFETY: every id is at most `lim` (just checked); the stores land in `out`'s
+            // buffers of `room` >= c + 8 lanes (asserted above).
+            unsafe {
+                _mm256_storeu_si256(ids_i.as_mut_ptr() as *mut __m256i, vi);
+                _mm256_storeu_si256(ids_j.as_mut_ptr() as *mut __m256i, vj);
+                let at = |base: *const Flight, ids: &[u32; 8]| ids.map(|i| base.add(i as usize));
+                let [xi, yi, vxi, vyi, spi, _] = kinematics8(at(fb, &ids_i));
+                let [xj, yj, vxj, vyj, spj, _] = kinematics8(at(fb, &ids_j));
+                let (pi, pj) = ((xi, yi), (xj, yj));
+                let (si, sj, di, dj) = if NOISY {
+                    let (gi, gj) = (positions8(at(gb, &ids_i)), positions8(at(gb, &ids_j)));
+                    let (di, dj) = (dist(pi, gj), dist(pj, gi));
+                    _mm512_storeu_pd(out.d_i.as_mut_ptr().add(c), di);
+                    _mm512_storeu_pd(out.d_j.as_mut_ptr().add(c), dj);
+                    (gi, gj, di, dj)
+                } else {
+                    (pi, pj, d, d)
+                };
+                let ci = sectors(pi, (vxi, vyi), spi, sj, di);
+                let cj = sectors(pj, (vxj, vyj), spj, si, dj);
+                // The slots, `slot` on each lane.
+                let slot_i = _mm256_add_epi32(_mm256_mullo_epi32(vi, sectors_n), ci);
+                let slot_j = _mm256_add_epi32(_mm256_mullo_epi32(vj, sectors_n), cj);
+                _mm256_storeu_si256(out.sec_i.as_mut_ptr().add(c) as *mut __m256i, slot_i);
+                _mm256_storeu_si256(out.sec_j.as_mut_ptr().add(c) as *mut __m256i, slot_j);
+                let live = ((1u32 << live_n) - 1) as __mmask8;
+                let top = _mm256_maskz_mov_epi32(live, _mm256_max_epu32(ci, cj));
+                top_sector = _mm256_max_epu32(top_sector, top);
+            }
+        }
+        let declined = _mm256_cmpeq_epi32(top_sector, _mm256_set1_epi32(DECLINED as i32));
+        _mm256_movemask_epi8(declined) != 0
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -460,7 +680,8 @@ mod tests {
     /// without noise and for pair counts that leave a scalar remainder.
     #[test]
     fn simd_sightings_match_scalar() {
-        if !simd_available() {
+        let routes = Simd::all();
+        if routes.len() == 1 {
             eprintln!("no AVX2 on this CPU: the scalar route is the only one");
             return;
         }
@@ -507,14 +728,18 @@ mod tests {
             }
             let noisy = round % 2 == 1;
             let seen = if noisy { &seen[..] } else { &flights[..] };
-            let (mut a, mut b) = (Sightings::default(), Sightings::default());
-            a.classify_with(&flights, seen, &pairs, noisy, true);
-            b.classify_with(&flights, seen, &pairs, noisy, false);
-            assert_eq!(a.sec_i, b.sec_i);
-            assert_eq!(a.sec_j, b.sec_j);
+            let mut b = Sightings::default();
+            b.classify_with(&flights, seen, &pairs, noisy, Simd::Scalar);
             let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&a.d_i), bits(&b.d_i));
-            assert_eq!(bits(&a.d_j), bits(&b.d_j));
+            let mut a = Sightings::default();
+            for &route in &routes[1..] {
+                a.classify_with(&flights, seen, &pairs, noisy, route);
+                assert_eq!(a.sec_i, b.sec_i, "{route:?}");
+                assert_eq!(a.sec_j, b.sec_j, "{route:?}");
+                assert_eq!(a.declined, b.declined, "{route:?}");
+                assert_eq!(bits(&a.d_i), bits(&b.d_i), "{route:?}");
+                assert_eq!(bits(&a.d_j), bits(&b.d_j), "{route:?}");
+            }
             let declined_at = |k: usize| a.sec_i[k] == slot(pairs[k].i, DECLINED);
             declined += (0..pairs.len()).filter(|&k| declined_at(k)).count();
         }

@@ -392,7 +392,8 @@ mod avx2 {
                     _mm256_castsi256_si128(ij),
                     _mm256_extracti128_si256::<1>(ij),
                 );
-                let top = chunk::<NOISY>(fb, gb, vi, vj, d, lim, k, &outs, c);
+                let top =
+                    chunk::<NOISY>(fb, gb, (vi, vj), ids_of(pairs, c, 4), d, lim, k, &outs, c);
                 top_sector = _mm_max_epu32(top_sector, top);
             }
         }
@@ -415,12 +416,24 @@ mod avx2 {
                     _mm_i32gather_epi32::<4>(pb.add(offset_of!(Pair, j)) as *const i32, step_u32);
                 let d =
                     _mm256_i32gather_pd::<8>(pb.add(offset_of!(Pair, d_m)) as *const f64, step_f64);
-                let top = chunk::<NOISY>(fb, gb, vi, vj, d, lim, k, &outs, c);
+                let ids = ids_of(pairs, c, len - c);
+                let top = chunk::<NOISY>(fb, gb, (vi, vj), ids, d, lim, k, &outs, c);
                 top_sector = _mm_max_epu32(top_sector, top);
             }
         }
         let declined = _mm_cmpeq_epi32(top_sector, _mm_set1_epi32(DECLINED as i32));
         _mm_movemask_epi8(declined) != 0
+    }
+
+    /// The ids of pairs `c..c + live_n` (at most four), the spare lanes pair c's: read
+    /// from the pairs, since lanes stored and read back one by one wait on the store.
+    #[inline]
+    fn ids_of(pairs: &[Pair], c: usize, live_n: usize) -> ([u32; 4], [u32; 4]) {
+        let pick = |l: usize| &pairs[c + l * usize::from(l < live_n)];
+        (
+            std::array::from_fn(|l| pick(l).i),
+            std::array::from_fn(|l| pick(l).j),
+        )
     }
 
     /// Where `chunk` writes: `out`'s buffers (`d_i`, `d_j` only if noisy).
@@ -431,20 +444,22 @@ mod avx2 {
         d_j: *mut f64,
     }
 
-    /// One chunk of four pairs (ids `vi`, `vj`, distances `d`) classified into `out` at
-    /// `c`; the largest sector of its lanes.
+    /// One chunk of four pairs (ids `vi`, `vj` in lanes and `ids_i`, `ids_j` in memory,
+    /// the same; distances `d`) classified into `out` at `c`; the largest sector of its
+    /// lanes.
     ///
     /// # Safety
     /// `fb`, `gb` start slices of `lim + 1` flights, and `out`'s buffers (`d_i`, `d_j`
-    /// if `NOISY`) hold at least `c + 4` lanes. Ids past `lim` panic before any read.
+    /// if `NOISY`) hold at least `c + 4` lanes; `(ids_i, ids_j)` are the lanes of
+    /// `(vi, vj)`. Ids past `lim` panic before any read.
     #[target_feature(enable = "avx2")]
     #[inline]
     #[allow(clippy::too_many_arguments)]
     unsafe fn chunk<const NOISY: bool>(
         fb: *const Flight,
         gb: *const Flight,
-        vi: __m128i,
-        vj: __m128i,
+        (vi, vj): (__m128i, __m128i),
+        (ids_i, ids_j): ([u32; 4], [u32; 4]),
         d: __m256d,
         lim: __m128i,
         k: &LaneConsts,
@@ -458,12 +473,19 @@ mod avx2 {
             _mm_movemask_epi8(_mm_cmpeq_epi32(top, lim)) == 0xFFFF,
             "pair of a flight out of range"
         );
-        let (mut ids_i, mut ids_j) = ([0u32; 4], [0u32; 4]);
-        // SAFETY: every id is at most `lim` (just checked); the stores land in `out`'s
-        // buffers of at least `c + 4` lanes (the caller's).
+        debug_assert!({
+            let mut lanes = [[0u32; 4]; 2];
+            // SAFETY: two stores of four u32s.
+            unsafe {
+                _mm_storeu_si128(lanes[0].as_mut_ptr() as *mut __m128i, vi);
+                _mm_storeu_si128(lanes[1].as_mut_ptr() as *mut __m128i, vj);
+            }
+            lanes == [ids_i, ids_j]
+        });
+        // SAFETY: every id is at most `lim` (just checked, and the ids in memory are the
+        // lanes'); the stores land in `out`'s buffers of at least `c + 4` lanes (the
+        // caller's).
         unsafe {
-            _mm_storeu_si128(ids_i.as_mut_ptr() as *mut __m128i, vi);
-            _mm_storeu_si128(ids_j.as_mut_ptr() as *mut __m128i, vj);
             let at = |base: *const Flight, ids: &[u32; 4]| ids.map(|i| base.add(i as usize));
             let (fi, fj) = (at(fb, &ids_i), at(fb, &ids_j));
             let [xi, yi, vxi, vyi, spi, _] = kinematics(fi);
@@ -631,12 +653,16 @@ mod avx512 {
                 _mm256_movemask_epi8(_mm256_cmpeq_epi32(top, lim)) == -1,
                 "pair of a flight out of range"
             );
-            let (mut ids_i, mut ids_j) = ([0u32; 8], [0u32; 8]);
-            // SAFETY: every id is at most `lim` (just checked); the stores land in `out`'s
-            // buffers of `room` >= c + 8 lanes (asserted above).
+            // The ids again, read from the pairs (the spare lanes repeat pair c): lanes
+            // stored and read back one by one wait on the store, loads from the pairs
+            // do not.
+            let pick = |l: usize| &pairs[c + l * usize::from(l < live_n)];
+            let ids_i: [u32; 8] = std::array::from_fn(|l| pick(l).i);
+            let ids_j: [u32; 8] = std::array::from_fn(|l| pick(l).j);
+            // SAFETY: every id is at most `lim` (just checked: the live lanes' are these,
+            // the spare lanes' pair c's); the stores land in `out`'s buffers of `room`
+            // >= c + 8 lanes (asserted above).
             unsafe {
-                _mm256_storeu_si256(ids_i.as_mut_ptr() as *mut __m256i, vi);
-                _mm256_storeu_si256(ids_j.as_mut_ptr() as *mut __m256i, vj);
                 let at = |base: *const Flight, ids: &[u32; 8]| ids.map(|i| base.add(i as usize));
                 let [xi, yi, vxi, vyi, spi, _] = kinematics8(at(fb, &ids_i));
                 let [xj, yj, vxj, vyj, spj, _] = kinematics8(at(fb, &ids_j));

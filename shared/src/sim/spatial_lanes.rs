@@ -305,9 +305,7 @@ fn wide() -> bool {
     if NARROW_ONLY.load(std::sync::atomic::Ordering::Relaxed) {
         return false;
     }
-    std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512dq")
-        && std::arch::is_x86_feature_detected!("avx512vl")
+    avx512_available()
 }
 
 /// The block kernels on eight AVX-512 lanes: a cell of up to eight flights in one
@@ -513,6 +511,16 @@ pub(super) unsafe fn sqrt_in_place(pairs: &mut [Pair]) {
     for q in &mut pairs[c..] {
         q.d_m = q.d_m.sqrt();
     }
+}
+
+/// Whether this CPU runs the simulator's AVX-512 passes, here and in `env`'s rows and
+/// sightings (F for the arithmetic and masks, DQ for the f64 logic and 128-bit inserts,
+/// VL for the masked 256-bit f32 and i32 results).
+#[cfg(target_arch = "x86_64")]
+pub(super) fn avx512_available() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512vl")
 }
 
 /// Whether this CPU runs the AVX2 candidate test.

@@ -21,6 +21,13 @@ const _: () = assert!(offset_of!(Vec2, x) == 0 && offset_of!(Vec2, y) == 8);
 const _: () = assert!(offset_of!(Flight, vel) == offset_of!(Flight, pos) + 16);
 const _: () = assert!(offset_of!(Flight, track_rad) == offset_of!(Flight, speed_mps) + 8);
 
+/// The `N` items of a lane chunk starting at `c`: `items[c..]`'s first `live_n` (at most
+/// `N`), the spare lanes past them repeating item `c`, whose answers count for nothing.
+#[inline]
+pub(super) fn chunk<T, const N: usize>(items: &[T], c: usize, live_n: usize) -> [&T; N] {
+    std::array::from_fn(|l| &items[c + l * usize::from(l < live_n)])
+}
+
 /// Four flights' x, y, vx, vy (m, m/s), speed (m/s) and track (rad), in that order, one
 /// vector a field, lane l holding flight `p[l]`'s.
 ///
@@ -69,14 +76,6 @@ pub(super) unsafe fn positions(p: [*const Flight; 4]) -> (__m256d, __m256d) {
         let a13 = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(at(1)), at(3));
         (_mm256_unpacklo_pd(a02, a13), _mm256_unpackhi_pd(a02, a13))
     }
-}
-
-/// Whether this CPU runs the AVX-512 passes (F for the arithmetic and masks, DQ for the
-/// f64 logic and 128-bit inserts, VL for the masked 256-bit f32 and i32 results).
-pub(super) fn avx512_available() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f")
-        && std::arch::is_x86_feature_detected!("avx512dq")
-        && std::arch::is_x86_feature_detected!("avx512vl")
 }
 
 /// Eight flights' x, y, vx, vy, speed and track, one 512-bit vector a field, lane l

@@ -96,6 +96,12 @@ const fn winner(d: f64, id: u32) -> Winner {
     ((d.to_bits() as u128) << 64) | id as u128
 }
 
+/// The (distance, intruder id) a winner key holds.
+#[inline(always)]
+const fn unpack(w: Winner) -> (f64, u32) {
+    (f64::from_bits((w >> 64) as u64), w as u32)
+}
+
 /// A sector with no intruder: infinitely far, id `u32::MAX`.
 pub(super) const NO_WINNER: Winner = winner(f64::INFINITY, u32::MAX);
 
@@ -269,7 +275,7 @@ impl Env {
             let i = i as usize;
             let mut d = d_det_m;
             for &w in &self.best[i] {
-                lower(&mut d, f64::from_bits((w >> 64) as u64));
+                lower(&mut d, unpack(w).0);
             }
             self.d_closest_m[i] = d;
         }
@@ -373,7 +379,7 @@ impl Env {
                 .zip(&self.empty_rows)
                 .enumerate()
             {
-                let (d, j) = (f64::from_bits((w >> 64) as u64), w as u32);
+                let (d, j) = unpack(w);
                 if j == u32::MAX {
                     out.copy_from_slice(empty);
                     continue;

@@ -79,7 +79,7 @@ pub(super) fn fill(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::super::lanes::kinematics;
+    use super::super::lanes::{chunk, kinematics};
     use super::{FilledRow, fill_one};
     use crate::geometry::{ATAN_P, ATAN_Q};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
@@ -165,8 +165,7 @@ mod avx2 {
         let v_span = sc.v_max_mps - sc.v_min_mps;
         for c in (0..rows.len()).step_by(4) {
             let live_n = (rows.len() - c).min(4);
-            let r: [&FilledRow; 4] =
-                std::array::from_fn(|l| &rows[c + l * usize::from(l < live_n)]);
+            let r: [&FilledRow; 4] = chunk(rows, c, live_n);
             let d = _mm256_setr_pd(r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m);
             // Indexed, so a row of a flight out of range panics before any read.
             let own = std::array::from_fn(|l| &flights[r[l].own as usize] as *const Flight);
@@ -254,7 +253,7 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::lanes::kinematics8;
+    use super::super::lanes::{chunk, kinematics8};
     use super::{FilledRow, fill_one};
     use crate::geometry::{ATAN_P, ATAN_Q};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
@@ -334,8 +333,7 @@ mod avx512 {
         let v_span = sc.v_max_mps - sc.v_min_mps;
         for c in (0..rows.len()).step_by(8) {
             let live_n = (rows.len() - c).min(8);
-            let r: [&FilledRow; 8] =
-                std::array::from_fn(|l| &rows[c + l * usize::from(l < live_n)]);
+            let r: [&FilledRow; 8] = chunk(rows, c, live_n);
             let d = _mm512_setr_pd(
                 r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m, r[4].d_m, r[5].d_m, r[6].d_m, r[7].d_m,
             );

@@ -183,6 +183,16 @@ fn slot(i: u32, sector: u32) -> u32 {
     i * NUM_SECTORS as u32 + sector
 }
 
+/// The ids of pairs `c..c + live_n` (at most `N`, one chunk of lanes), the spare lanes
+/// pair c's: read from the pairs, since lanes stored and read back one by one wait on
+/// the store, and loads from the pairs do not.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn ids_of<const N: usize>(pairs: &[Pair], c: usize, live_n: usize) -> ([u32; N], [u32; N]) {
+    let p: [&Pair; N] = super::lanes::chunk(pairs, c, live_n);
+    (p.map(|p| p.i), p.map(|p| p.j))
+}
+
 /// The lanes a pass over flights runs on: each route does the same IEEE operations in the
 /// same order, so all give the same bits (tests compare them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -207,7 +217,7 @@ impl Simd {
     pub fn best() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
-            if super::lanes::avx512_available() {
+            if crate::sim::spatial_lanes::avx512_available() {
                 return Self::Avx512;
             }
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -392,8 +402,17 @@ mod avx2 {
                     _mm256_castsi256_si128(ij),
                     _mm256_extracti128_si256::<1>(ij),
                 );
-                let top =
-                    chunk::<NOISY>(fb, gb, (vi, vj), ids_of(pairs, c, 4), d, lim, k, &outs, c);
+                let top = chunk::<NOISY>(
+                    fb,
+                    gb,
+                    (vi, vj),
+                    super::ids_of(pairs, c, 4),
+                    d,
+                    lim,
+                    k,
+                    &outs,
+                    c,
+                );
                 top_sector = _mm_max_epu32(top_sector, top);
             }
         }
@@ -416,24 +435,13 @@ mod avx2 {
                     _mm_i32gather_epi32::<4>(pb.add(offset_of!(Pair, j)) as *const i32, step_u32);
                 let d =
                     _mm256_i32gather_pd::<8>(pb.add(offset_of!(Pair, d_m)) as *const f64, step_f64);
-                let ids = ids_of(pairs, c, len - c);
+                let ids = super::ids_of(pairs, c, len - c);
                 let top = chunk::<NOISY>(fb, gb, (vi, vj), ids, d, lim, k, &outs, c);
                 top_sector = _mm_max_epu32(top_sector, top);
             }
         }
         let declined = _mm_cmpeq_epi32(top_sector, _mm_set1_epi32(DECLINED as i32));
         _mm_movemask_epi8(declined) != 0
-    }
-
-    /// The ids of pairs `c..c + live_n` (at most four), the spare lanes pair c's: read
-    /// from the pairs, since lanes stored and read back one by one wait on the store.
-    #[inline]
-    fn ids_of(pairs: &[Pair], c: usize, live_n: usize) -> ([u32; 4], [u32; 4]) {
-        let pick = |l: usize| &pairs[c + l * usize::from(l < live_n)];
-        (
-            std::array::from_fn(|l| pick(l).i),
-            std::array::from_fn(|l| pick(l).j),
-        )
     }
 
     /// Where `chunk` writes: `out`'s buffers (`d_i`, `d_j` only if noisy).
@@ -653,12 +661,8 @@ mod avx512 {
                 _mm256_movemask_epi8(_mm256_cmpeq_epi32(top, lim)) == -1,
                 "pair of a flight out of range"
             );
-            // The ids again, read from the pairs (the spare lanes repeat pair c): lanes
-            // stored and read back one by one wait on the store, loads from the pairs
-            // do not.
-            let pick = |l: usize| &pairs[c + l * usize::from(l < live_n)];
-            let ids_i: [u32; 8] = std::array::from_fn(|l| pick(l).i);
-            let ids_j: [u32; 8] = std::array::from_fn(|l| pick(l).j);
+            // The ids again, read from the pairs.
+            let (ids_i, ids_j) = super::ids_of::<8>(pairs, c, live_n);
             // SAFETY: every id is at most `lim` (just checked: the live lanes' are these,
             // the spare lanes' pair c's); the stores land in `out`'s buffers of `room`
             // >= c + 8 lanes (asserted above).

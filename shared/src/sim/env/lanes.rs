@@ -1,5 +1,6 @@
-//! What the SIMD passes over flights share (`rows`, `sightings`): reading the kinematics
-//! of four flights (AVX2) or eight (AVX-512) at once, one field a vector.
+//! What the SIMD passes over flights share (`rows`, `sightings`, `bearings`): reading the
+//! kinematics of four flights (AVX2) or eight (AVX-512) at once, one field a vector, and
+//! `geometry::atan2_approx` on those lanes (`rows`' theta, `bearings`' bearing).
 //!
 //! Two loads a flight and a transpose, not a gather a field: a flight's position,
 //! velocity, speed and track lie in two runs of f64s, so four flights' six fields are
@@ -10,8 +11,9 @@
 use std::arch::x86_64::*;
 use std::mem::offset_of;
 
-use crate::geometry::Vec2;
+use crate::geometry::{ATAN_P, ATAN_Q, Vec2};
 use crate::sim::flight::Flight;
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 // The loads below read [pos.x, pos.y, vel.x, vel.y] as one run of four f64s and
 // [speed, track] as another. Flight is not repr(C) (its field order is the Debug output
@@ -158,4 +160,116 @@ pub(super) unsafe fn positions8(p: [*const Flight; 8]) -> (__m512d, __m512d) {
             _mm512_permutex2var_pd(a, idx([1, 3, 5, 7, 9, 11, 13, 15]), b),
         )
     }
+}
+
+/// 1.0 where `mask` is set, 0.0 elsewhere: `atan2_approx`'s flags.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(super) fn flag4(mask: __m256d) -> __m256d {
+    _mm256_and_pd(mask, _mm256_set1_pd(1.0))
+}
+
+/// `geometry::atan2_approx(y, x)` per lane, its operations in its order.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(super) fn atan2_approx4(y: __m256d, x: __m256d) -> __m256d {
+    let sign = _mm256_set1_pd(-0.0);
+    let (ax, ay) = (_mm256_andnot_pd(sign, x), _mm256_andnot_pd(sign, y));
+    let ax_lt_ay = _mm256_cmp_pd::<_CMP_LT_OQ>(ax, ay);
+    let lo = _mm256_blendv_pd(ay, ax, ax_lt_ay);
+    let hi = _mm256_blendv_pd(ax, ay, ax_lt_ay);
+    let mid = flag4(_mm256_cmp_pd::<_CMP_GT_OQ>(
+        lo,
+        _mm256_mul_pd(_mm256_set1_pd(0.66), hi),
+    ));
+    let t = _mm256_div_pd(
+        _mm256_sub_pd(lo, _mm256_mul_pd(mid, hi)),
+        _mm256_add_pd(hi, _mm256_mul_pd(mid, lo)),
+    );
+    let z = _mm256_mul_pd(t, t);
+    let k = _mm256_set1_pd;
+    let mut p = _mm256_add_pd(_mm256_mul_pd(k(ATAN_P[0]), z), k(ATAN_P[1]));
+    for &c in &ATAN_P[2..] {
+        p = _mm256_add_pd(_mm256_mul_pd(p, z), k(c));
+    }
+    let mut q = _mm256_add_pd(z, k(ATAN_Q[0]));
+    for &c in &ATAN_Q[1..] {
+        q = _mm256_add_pd(_mm256_mul_pd(q, z), k(c));
+    }
+    let a = _mm256_add_pd(
+        _mm256_mul_pd(mid, k(FRAC_PI_4)),
+        _mm256_add_pd(t, _mm256_mul_pd(_mm256_mul_pd(t, z), _mm256_div_pd(p, q))),
+    );
+    let fold = |a: __m256d, f: __m256d, angle: f64| {
+        _mm256_add_pd(
+            _mm256_mul_pd(f, k(angle)),
+            _mm256_mul_pd(_mm256_sub_pd(k(1.0), _mm256_mul_pd(k(2.0), f)), a),
+        )
+    };
+    let a = fold(a, flag4(_mm256_cmp_pd::<_CMP_GT_OQ>(ay, ax)), FRAC_PI_2);
+    let a = fold(
+        a,
+        flag4(_mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_setzero_pd())),
+        PI,
+    );
+    // copysign(a, y)
+    _mm256_or_pd(_mm256_andnot_pd(sign, a), _mm256_and_pd(sign, y))
+}
+
+/// 1.0 where `mask` is set, +0.0 elsewhere: `atan2_approx`'s flags.
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(super) fn flag8(mask: __mmask8) -> __m512d {
+    _mm512_maskz_mov_pd(mask, _mm512_set1_pd(1.0))
+}
+
+/// `geometry::atan2_approx(y, x)` per lane, its operations in its order.
+#[target_feature(enable = "avx512f,avx512dq")]
+#[inline]
+pub(super) fn atan2_approx8(y: __m512d, x: __m512d) -> __m512d {
+    let k = _mm512_set1_pd;
+    let sign = k(-0.0);
+    let (ax, ay) = (_mm512_andnot_pd(sign, x), _mm512_andnot_pd(sign, y));
+    let ax_lt_ay = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, ay);
+    let lo = _mm512_mask_blend_pd(ax_lt_ay, ay, ax);
+    let hi = _mm512_mask_blend_pd(ax_lt_ay, ax, ay);
+    let mid = flag8(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(
+        lo,
+        _mm512_mul_pd(k(0.66), hi),
+    ));
+    let t = _mm512_div_pd(
+        _mm512_sub_pd(lo, _mm512_mul_pd(mid, hi)),
+        _mm512_add_pd(hi, _mm512_mul_pd(mid, lo)),
+    );
+    let z = _mm512_mul_pd(t, t);
+    let mut p = _mm512_add_pd(_mm512_mul_pd(k(ATAN_P[0]), z), k(ATAN_P[1]));
+    for &c in &ATAN_P[2..] {
+        p = _mm512_add_pd(_mm512_mul_pd(p, z), k(c));
+    }
+    let mut q = _mm512_add_pd(z, k(ATAN_Q[0]));
+    for &c in &ATAN_Q[1..] {
+        q = _mm512_add_pd(_mm512_mul_pd(q, z), k(c));
+    }
+    let a = _mm512_add_pd(
+        _mm512_mul_pd(mid, k(FRAC_PI_4)),
+        _mm512_add_pd(t, _mm512_mul_pd(_mm512_mul_pd(t, z), _mm512_div_pd(p, q))),
+    );
+    let fold = |a: __m512d, f: __m512d, angle: f64| {
+        _mm512_add_pd(
+            _mm512_mul_pd(f, k(angle)),
+            _mm512_mul_pd(_mm512_sub_pd(k(1.0), _mm512_mul_pd(k(2.0), f)), a),
+        )
+    };
+    let a = fold(
+        a,
+        flag8(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(ay, ax)),
+        FRAC_PI_2,
+    );
+    let a = fold(
+        a,
+        flag8(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, _mm512_setzero_pd())),
+        PI,
+    );
+    // copysign(a, y)
+    _mm512_or_pd(_mm512_andnot_pd(sign, a), _mm512_and_pd(sign, y))
 }

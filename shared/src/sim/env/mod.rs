@@ -23,6 +23,7 @@ use crate::units::{kt_to_mps, m_to_nm, nm_to_m, wrap_2pi};
 
 mod motion;
 use motion::advance;
+mod bearings;
 #[cfg(target_arch = "x86_64")]
 mod lanes;
 mod observe;
@@ -72,6 +73,9 @@ pub struct Env {
     empty_rows: [[f32; SECTOR_FEATURES]; NUM_SECTORS],
     /// Per flight: the bearing to its target as of its last reward, rad.
     bearing_tgt_rad: Vec<f64>,
+    /// Whether each acting flight's track is on its bearing to the target, as
+    /// `bearings::bearings` found it this step (`ON`, `OFF` or `UNSURE`).
+    on_track: Vec<u8>,
     /// This step's filled sector rows, written after the walk over the sectors.
     filled: Vec<rows::FilledRow>,
     obs: Vec<f32>,
@@ -136,6 +140,7 @@ impl Env {
             d_closest_seen_m: Vec::new(),
             empty_rows,
             bearing_tgt_rad: Vec::new(),
+            on_track: Vec::new(),
             filled: Vec::new(),
             obs: Vec::new(),
             knn: KnnPass::default(),
@@ -206,6 +211,7 @@ impl Env {
         self.d_closest_m.resize(n, 0.0);
         self.d_closest_seen_m.resize(n, 0.0);
         self.bearing_tgt_rad.resize(n, 0.0);
+        self.on_track.resize(n, bearings::UNSURE);
         self.best.resize(n, [observe::NO_WINNER; NUM_SECTORS]);
         self.obs.clear();
         self.obs.resize(n * self.layout.dim(), 0.0);

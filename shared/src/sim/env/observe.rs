@@ -8,6 +8,7 @@ use crate::obs::{NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, write_own_row
 use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
 
+use super::bearings::{ON, UNSURE, bearings};
 use super::rows::{FilledRow, fill as fill_rows};
 use super::sightings::Sightings;
 use super::{Env, Flight, FlightStatus};
@@ -52,7 +53,7 @@ pub(super) fn theta_fast(own: &Flight, seen: Vec2) -> Option<f64> {
 /// where the error is about 0 or pi, so both ends say on track or both say off across
 /// those (hence `tol_rad` must lie well inside (0, pi), as `bearing_fast_tol_ok` checks).
 #[inline]
-fn bearing_fast(f: &Flight, tol_rad: f64) -> Option<(f64, bool)> {
+pub(super) fn bearing_fast(f: &Flight, tol_rad: f64) -> Option<(f64, bool)> {
     use std::f64::consts::TAU;
     let rel = f.target - f.pos;
     let a = atan2_approx(rel.x, rel.y);
@@ -70,7 +71,7 @@ fn bearing_fast(f: &Flight, tol_rad: f64) -> Option<(f64, bool)> {
 
 /// Whether `bearing_fast` may decide the reward's `on_track` for tolerance `tol_rad`:
 /// far from 0 and pi, where the track error's branches change, by more than the band.
-fn bearing_fast_tol_ok(tol_rad: f64) -> bool {
+pub(super) fn bearing_fast_tol_ok(tol_rad: f64) -> bool {
     (1e-6..std::f64::consts::PI - 1e-6).contains(&tol_rad)
 }
 
@@ -319,16 +320,20 @@ impl Env {
         // Only thesis35 keeps nothing of the bearing but its f32 (boundary40's row takes
         // the track error in f64; the knn layouts take their own bearing).
         let fast = self.layout == ObsLayout::Thesis35 && bearing_fast_tol_ok(tol_rad);
+        if fast {
+            let simd = self.sightings.simd;
+            let (b, on) = (&mut self.bearing_tgt_rad, &mut self.on_track);
+            bearings(&self.flights, &self.acted_ids, tol_rad, simd, b, on);
+        }
         for &id in &self.acted_ids {
             let i = id as usize;
             let f = &self.flights[i];
-            let (bearing, on_track) = fast
-                .then(|| bearing_fast(f, tol_rad))
-                .flatten()
-                .unwrap_or_else(|| {
-                    let b = bearing_rad(f.pos, f.target);
-                    (b, wrap_pi(f.track_rad - b).abs() < tol_rad)
-                });
+            let (bearing, on_track) = if fast && self.on_track[i] != UNSURE {
+                (self.bearing_tgt_rad[i], self.on_track[i] == ON)
+            } else {
+                let b = bearing_rad(f.pos, f.target);
+                (b, wrap_pi(f.track_rad - b).abs() < tol_rad)
+            };
             self.bearing_tgt_rad[i] = bearing;
             let r = step_reward_on_track(
                 k,

@@ -12,6 +12,9 @@ use super::{Env, Flight, FlightStatus, SiConfig, TURN_EPS_RAD};
 /// Flight `f`'s motion over one step under action `a`, or under the continuous command
 /// `cmd` in its place: new (position, track, speed, commanded track, commanded speed,
 /// distance flown). `unit` is the flight's cache of its straight-leg direction.
+// Always inlined: called, its six results went through the stack and the step loop
+// waited on them (thesis-10 0.92x, realistic-50 0.96x inlined; the same bits).
+#[inline(always)]
 pub(super) fn advance(
     f: &Flight,
     a: Action,

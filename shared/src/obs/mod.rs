@@ -313,6 +313,7 @@ pub fn write_observation(
 
 /// Writes what follows the sector rows of a sector `layout`'s observation: the ownship
 /// row and the layout's extra rows.
+#[inline]
 pub fn write_own_rows(row: &mut [f32], layout: ObsLayout, sc: &ObsScales, own: &OwnView) {
     write_own_row(
         &mut row[NUM_SECTORS * SECTOR_FEATURES..THESIS35_DIM],

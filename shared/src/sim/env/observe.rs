@@ -361,7 +361,7 @@ impl Env {
         self.filled.clear();
         for &id in &self.active_ids {
             let i = id as usize;
-            let f = self.flights[i];
+            let f = &self.flights[i];
             debug_assert!(
                 (f.vel - velocity(f.speed_mps, f.track_rad)).norm() <= 1e-9 * f.speed_mps,
                 "velocity out of step with track and speed: sectors would be misread"

@@ -56,17 +56,12 @@ pub(super) fn bearings(
     }
 }
 
-/// The relative targets (x, y) and tracks of `N` flights, an array a field, for a
-/// vector load: the same subtraction per flight as `bearing_fast`'s.
+/// Pointers to the `N` flights of a chunk's ids, indexed: an id out of range panics
+/// before any read.
 #[cfg(target_arch = "x86_64")]
 #[inline(always)]
-fn inputs<const N: usize>(flights: &[Flight], id: &[&u32; N]) -> [[f64; N]; 3] {
-    let f: [&Flight; N] = std::array::from_fn(|l| &flights[*id[l] as usize]);
-    [
-        std::array::from_fn(|l| f[l].target.x - f[l].pos.x),
-        std::array::from_fn(|l| f[l].target.y - f[l].pos.y),
-        std::array::from_fn(|l| f[l].track_rad),
-    ]
+fn at<const N: usize>(flights: &[Flight], id: &[&u32; N]) -> [*const Flight; N] {
+    std::array::from_fn(|l| &flights[*id[l] as usize] as *const Flight)
 }
 
 /// Writes the lanes' answers for the live lanes of a chunk: `sure` lane by lane, the
@@ -93,8 +88,8 @@ fn scatter<const N: usize>(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::super::lanes::{atan2_approx4, chunk, flag4};
-    use super::{inputs, scatter};
+    use super::super::lanes::{atan2_approx4, chunk, flag4, kinematics, targets};
+    use super::{at, scatter};
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
     use std::arch::x86_64::*;
@@ -138,15 +133,11 @@ mod avx2 {
         for c in (0..ids.len()).step_by(4) {
             let live_n = (ids.len() - c).min(4);
             let id: [&u32; 4] = chunk(ids, c, live_n);
-            let [rx, ry, tr] = inputs(flights, &id);
-            // SAFETY: four f64s each.
-            let (rx, ry, tr) = unsafe {
-                (
-                    _mm256_loadu_pd(rx.as_ptr()),
-                    _mm256_loadu_pd(ry.as_ptr()),
-                    _mm256_loadu_pd(tr.as_ptr()),
-                )
-            };
+            let p = at(flights, &id);
+            // SAFETY: pointers to flights of the slice.
+            let (f, (tx, ty)) = unsafe { (kinematics(p), targets(p)) };
+            // bearing_fast's `f.target - f.pos`.
+            let (rx, ry, tr) = (_mm256_sub_pd(tx, f[0]), _mm256_sub_pd(ty, f[1]), f[5]);
             let a = atan2_approx4(rx, ry);
             let b = _mm256_add_pd(
                 a,
@@ -184,8 +175,8 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::lanes::{atan2_approx8, chunk, flag8};
-    use super::{inputs, scatter};
+    use super::super::lanes::{atan2_approx8, chunk, flag8, kinematics8, targets8};
+    use super::{at, scatter};
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
     use std::arch::x86_64::*;
@@ -225,15 +216,10 @@ mod avx512 {
         for c in (0..ids.len()).step_by(8) {
             let live_n = (ids.len() - c).min(8);
             let id: [&u32; 8] = chunk(ids, c, live_n);
-            let [rx, ry, tr] = inputs(flights, &id);
-            // SAFETY: eight f64s each.
-            let (rx, ry, tr) = unsafe {
-                (
-                    _mm512_loadu_pd(rx.as_ptr()),
-                    _mm512_loadu_pd(ry.as_ptr()),
-                    _mm512_loadu_pd(tr.as_ptr()),
-                )
-            };
+            let p = at(flights, &id);
+            // SAFETY: pointers to flights of the slice.
+            let (f, (tx, ty)) = unsafe { (kinematics8(p), targets8(p)) };
+            let (rx, ry, tr) = (_mm512_sub_pd(tx, f[0]), _mm512_sub_pd(ty, f[1]), f[5]);
             let a = atan2_approx8(rx, ry);
             let neg = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, _mm512_setzero_pd());
             let b = _mm512_add_pd(a, _mm512_mul_pd(k(TAU), flag8(neg)));

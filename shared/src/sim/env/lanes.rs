@@ -69,8 +69,29 @@ pub(super) unsafe fn kinematics(p: [*const Flight; 4]) -> [__m256d; 6] {
 #[target_feature(enable = "avx2")]
 #[inline]
 pub(super) unsafe fn positions(p: [*const Flight; 4]) -> (__m256d, __m256d) {
-    let pos = offset_of!(Flight, pos);
-    // SAFETY: the caller's pointers; pos is two f64s inside each Flight.
+    // SAFETY: the caller's pointers; `pos` is a Vec2 field.
+    unsafe { vec2s(p, offset_of!(Flight, pos)) }
+}
+
+/// Four flights' targets (x, y), m, lane l holding flight `p[l]`'s.
+///
+/// # Safety
+/// Each `p[l]` points to a live `Flight`.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(super) unsafe fn targets(p: [*const Flight; 4]) -> (__m256d, __m256d) {
+    // SAFETY: the caller's pointers; `target` is a Vec2 field.
+    unsafe { vec2s(p, offset_of!(Flight, target)) }
+}
+
+/// Four flights' `Vec2` field at byte offset `pos` (x, y), lane l holding flight `p[l]`'s.
+///
+/// # Safety
+/// Each `p[l]` points to a live `Flight`; `pos` is the offset of one of its `Vec2`s.
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn vec2s(p: [*const Flight; 4], pos: usize) -> (__m256d, __m256d) {
+    // SAFETY: the caller's pointers; the field is two f64s inside each Flight.
     unsafe {
         let at = |l: usize| _mm_loadu_pd((p[l] as *const u8).add(pos) as *const f64);
         // [x0 y0 x2 y2] and [x1 y1 x3 y3].
@@ -142,8 +163,31 @@ pub(super) unsafe fn kinematics8(p: [*const Flight; 8]) -> [__m512d; 6] {
 #[target_feature(enable = "avx512f,avx512dq")]
 #[inline]
 pub(super) unsafe fn positions8(p: [*const Flight; 8]) -> (__m512d, __m512d) {
-    let pos = offset_of!(Flight, pos);
-    // SAFETY: the caller's pointers; pos is two f64s inside each Flight.
+    // SAFETY: the caller's pointers; `pos` is a Vec2 field.
+    unsafe { vec2s8(p, offset_of!(Flight, pos)) }
+}
+
+/// Eight flights' targets (x, y), m, lane l holding flight `p[l]`'s.
+///
+/// # Safety
+/// Each `p[l]` points to a live `Flight`; the CPU has AVX-512 F and DQ.
+#[target_feature(enable = "avx512f,avx512dq")]
+#[inline]
+pub(super) unsafe fn targets8(p: [*const Flight; 8]) -> (__m512d, __m512d) {
+    // SAFETY: the caller's pointers; `target` is a Vec2 field.
+    unsafe { vec2s8(p, offset_of!(Flight, target)) }
+}
+
+/// Eight flights' `Vec2` field at byte offset `pos` (x, y), lane l holding flight
+/// `p[l]`'s.
+///
+/// # Safety
+/// Each `p[l]` points to a live `Flight`; `pos` is the offset of one of its `Vec2`s; the
+/// CPU has AVX-512 F and DQ.
+#[target_feature(enable = "avx512f,avx512dq")]
+#[inline]
+unsafe fn vec2s8(p: [*const Flight; 8], pos: usize) -> (__m512d, __m512d) {
+    // SAFETY: the caller's pointers; the field is two f64s inside each Flight.
     unsafe {
         let at = |l: usize| _mm_loadu_pd((p[l] as *const u8).add(pos) as *const f64);
         // [x y] of four flights a vector.

@@ -313,7 +313,10 @@ pub fn write_observation(
 
 /// Writes what follows the sector rows of a sector `layout`'s observation: the ownship
 /// row and the layout's extra rows.
-#[inline]
+// Always inlined, the boundary row apart: called, the caller's `OwnView` went through the
+// stack in 8-byte stores that the row's 16-byte loads waited on (a failed store
+// forward), 13% of a thesis-10 step.
+#[inline(always)]
 pub fn write_own_rows(row: &mut [f32], layout: ObsLayout, sc: &ObsScales, own: &OwnView) {
     write_own_row(
         &mut row[NUM_SECTORS * SECTOR_FEATURES..THESIS35_DIM],
@@ -325,17 +328,22 @@ pub fn write_own_rows(row: &mut [f32], layout: ObsLayout, sc: &ObsScales, own: &
         own.speed_mps,
     );
     if layout == ObsLayout::Boundary40 {
-        let (d_exit, d_edge) =
-            boundary_distances(own.vertices, own.pos, Vec2::from_compass(own.track_rad));
-        write_boundary_row(
-            &mut row[THESIS35_DIM..],
-            sc,
-            crate::units::wrap_pi(own.track_rad - own.bearing_rad),
-            d_exit,
-            own.d_target_m,
-            d_edge,
-        );
+        write_boundary_rows(row, sc, own);
     }
+}
+
+/// The boundary40 layout's extra row of `write_own_rows`.
+fn write_boundary_rows(row: &mut [f32], sc: &ObsScales, own: &OwnView) {
+    let (d_exit, d_edge) =
+        boundary_distances(own.vertices, own.pos, Vec2::from_compass(own.track_rad));
+    write_boundary_row(
+        &mut row[THESIS35_DIM..],
+        sc,
+        crate::units::wrap_pi(own.track_rad - own.bearing_rad),
+        d_exit,
+        own.d_target_m,
+        d_edge,
+    );
 }
 
 /// Where a ray from `p` (inside the convex polygon `vertices`, either orientation) along

@@ -71,6 +71,10 @@ pub struct Env {
     /// Each sector's empty-row filler, written once here rather than once a row (two
     /// divisions each, for five constants of the configuration).
     empty_rows: [[f32; SECTOR_FEATURES]; NUM_SECTORS],
+    /// Per flight: its distance to its target, m, `(target - pos).norm()` kept as it
+    /// moves: one square root a flight and step, where the step's progress and the
+    /// observation took three of the same.
+    d_target_m: Vec<f64>,
     /// Per flight: the bearing to its target as of its last reward, rad.
     bearing_tgt_rad: Vec<f64>,
     /// Whether each acting flight's track is on its bearing to the target, as
@@ -139,6 +143,7 @@ impl Env {
             best: Vec::new(),
             d_closest_seen_m: Vec::new(),
             empty_rows,
+            d_target_m: Vec::new(),
             bearing_tgt_rad: Vec::new(),
             on_track: Vec::new(),
             filled: Vec::new(),
@@ -204,6 +209,10 @@ impl Env {
         self.over = false;
         self.positions.clear();
         self.positions.extend(self.flights.iter().map(|f| f.pos));
+        // The planned distance is the same expression of the same position.
+        self.d_target_m.clear();
+        self.d_target_m
+            .extend(self.flights.iter().map(|f| f.planned_m));
         self.active_ids.clear();
         self.active_ids
             .extend((0..n as u32).filter(|&i| self.flights[i as usize].is_active()));

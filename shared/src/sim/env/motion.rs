@@ -193,9 +193,12 @@ impl Env {
             if f.track_rad != old_track || f.speed_mps != old_speed {
                 f.vel = velocity(f.speed_mps, f.track_rad);
             }
-            let before = (f.target - f.pos).norm();
+            let before = self.d_target_m[i];
+            debug_assert_eq!(before.to_bits(), (f.target - f.pos).norm().to_bits());
             f.pos = pos;
-            self.progress_m[i] = before - (f.target - f.pos).norm();
+            let after = (f.target - f.pos).norm();
+            self.d_target_m[i] = after;
+            self.progress_m[i] = before - after;
             f.flown_m += flown;
         }
         let airspace = self.airspace.as_ref().expect("reset before step");

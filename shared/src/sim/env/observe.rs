@@ -362,6 +362,7 @@ impl Env {
         for &id in &self.active_ids {
             let i = id as usize;
             let f = &self.flights[i];
+            debug_assert_eq!(self.d_target_m[i], (f.target - f.pos).norm());
             debug_assert!(
                 (f.vel - velocity(f.speed_mps, f.track_rad)).norm() <= 1e-9 * f.speed_mps,
                 "velocity out of step with track and speed: sectors would be misread"
@@ -398,7 +399,7 @@ impl Env {
             }
             let own = OwnView {
                 pos: f.pos,
-                d_target_m: (f.target - f.pos).norm(),
+                d_target_m: self.d_target_m[i],
                 bearing_rad: bearing,
                 track_rad: f.track_rad,
                 speed_mps: f.speed_mps,

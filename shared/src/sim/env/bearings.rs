@@ -56,14 +56,6 @@ pub(super) fn bearings(
     }
 }
 
-/// Pointers to the `N` flights of a chunk's ids, indexed: an id out of range panics
-/// before any read.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-fn at<const N: usize>(flights: &[Flight], id: &[&u32; N]) -> [*const Flight; N] {
-    std::array::from_fn(|l| &flights[*id[l] as usize] as *const Flight)
-}
-
 /// Writes the lanes' answers for the live lanes of a chunk: `sure` lane by lane, the
 /// bearing and `on`, else `UNSURE`.
 #[cfg(target_arch = "x86_64")]
@@ -88,8 +80,8 @@ fn scatter<const N: usize>(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::super::lanes::{atan2_approx4, chunk, flag4, kinematics, targets};
-    use super::{at, scatter};
+    use super::super::lanes::{atan2_approx4, chunk, flag4, kinematics, ptrs, targets};
+    use super::scatter;
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
     use std::arch::x86_64::*;
@@ -133,7 +125,7 @@ mod avx2 {
         for c in (0..ids.len()).step_by(4) {
             let live_n = (ids.len() - c).min(4);
             let id: [&u32; 4] = chunk(ids, c, live_n);
-            let p = at(flights, &id);
+            let p = ptrs(flights, |l| *id[l]);
             // SAFETY: pointers to flights of the slice.
             let (f, (tx, ty)) = unsafe { (kinematics(p), targets(p)) };
             // bearing_fast's `f.target - f.pos`.
@@ -175,8 +167,8 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::lanes::{atan2_approx8, chunk, flag8, kinematics8, targets8};
-    use super::{at, scatter};
+    use super::super::lanes::{atan2_approx8, chunk, flag8, kinematics8, ptrs, targets8};
+    use super::scatter;
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
     use std::arch::x86_64::*;
@@ -216,7 +208,7 @@ mod avx512 {
         for c in (0..ids.len()).step_by(8) {
             let live_n = (ids.len() - c).min(8);
             let id: [&u32; 8] = chunk(ids, c, live_n);
-            let p = at(flights, &id);
+            let p = ptrs(flights, |l| *id[l]);
             // SAFETY: pointers to flights of the slice.
             let (f, (tx, ty)) = unsafe { (kinematics8(p), targets8(p)) };
             let (rx, ry, tr) = (_mm512_sub_pd(tx, f[0]), _mm512_sub_pd(ty, f[1]), f[5]);

@@ -30,6 +30,16 @@ pub(super) fn chunk<T, const N: usize>(items: &[T], c: usize, live_n: usize) -> 
     std::array::from_fn(|l| &items[c + l * usize::from(l < live_n)])
 }
 
+/// Pointers to the `N` flights of `flights` that `id(l)` names for lane l, for the
+/// loaders below: indexed, so an id out of range panics before any read.
+#[inline(always)]
+pub(super) fn ptrs<const N: usize>(
+    flights: &[Flight],
+    id: impl Fn(usize) -> u32,
+) -> [*const Flight; N] {
+    std::array::from_fn(|l| &flights[id(l) as usize] as *const Flight)
+}
+
 /// Four flights' x, y, vx, vy (m, m/s), speed (m/s) and track (rad), in that order, one
 /// vector a field, lane l holding flight `p[l]`'s.
 ///

@@ -71,7 +71,7 @@ pub(super) fn bearing_fast(f: &Flight, tol_rad: f64) -> Option<(f64, bool)> {
 
 /// Whether `bearing_fast` may decide the reward's `on_track` for tolerance `tol_rad`:
 /// far from 0 and pi, where the track error's branches change, by more than the band.
-pub(super) fn bearing_fast_tol_ok(tol_rad: f64) -> bool {
+fn bearing_fast_tol_ok(tol_rad: f64) -> bool {
     (1e-6..std::f64::consts::PI - 1e-6).contains(&tol_rad)
 }
 

@@ -79,7 +79,9 @@ pub(super) fn fill(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::super::lanes::{atan2_approx4 as atan2_approx, chunk, flag4 as flag, kinematics};
+    use super::super::lanes::{
+        atan2_approx4 as atan2_approx, chunk, flag4 as flag, kinematics, ptrs,
+    };
     use super::{FilledRow, fill_one};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
     use crate::sim::env::observe::THETA_TOL_RAD;
@@ -113,8 +115,7 @@ mod avx2 {
             let r: [&FilledRow; 4] = chunk(rows, c, live_n);
             let d = _mm256_setr_pd(r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m);
             // Indexed, so a row of a flight out of range panics before any read.
-            let own = std::array::from_fn(|l| &flights[r[l].own as usize] as *const Flight);
-            let intr = std::array::from_fn(|l| &seen[r[l].intr as usize] as *const Flight);
+            let (own, intr) = (ptrs(flights, |l| r[l].own), ptrs(seen, |l| r[l].intr));
             // SAFETY: pointers to flights of the two slices.
             let (f, g) = unsafe { (kinematics(own), kinematics(intr)) };
             let (rx, ry) = (_mm256_sub_pd(g[0], f[0]), _mm256_sub_pd(g[1], f[1]));
@@ -198,7 +199,9 @@ mod avx2 {
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::lanes::{atan2_approx8 as atan2_approx, chunk, flag8 as flag, kinematics8};
+    use super::super::lanes::{
+        atan2_approx8 as atan2_approx, chunk, flag8 as flag, kinematics8, ptrs,
+    };
     use super::{FilledRow, fill_one};
     use crate::obs::{ObsScales, SECTOR_FEATURES};
     use crate::sim::env::observe::THETA_TOL_RAD;
@@ -228,8 +231,7 @@ mod avx512 {
                 r[0].d_m, r[1].d_m, r[2].d_m, r[3].d_m, r[4].d_m, r[5].d_m, r[6].d_m, r[7].d_m,
             );
             // Indexed, so a row of a flight out of range panics before any read.
-            let own = std::array::from_fn(|l| &flights[r[l].own as usize] as *const Flight);
-            let intr = std::array::from_fn(|l| &seen[r[l].intr as usize] as *const Flight);
+            let (own, intr) = (ptrs(flights, |l| r[l].own), ptrs(seen, |l| r[l].intr));
             // SAFETY: pointers to flights of the two slices.
             let (f, g) = unsafe { (kinematics8(own), kinematics8(intr)) };
             let (rx, ry) = (_mm512_sub_pd(g[0], f[0]), _mm512_sub_pd(g[1], f[1]));

@@ -223,7 +223,8 @@ pub(super) fn flag4(mask: __m256d) -> __m256d {
     _mm256_and_pd(mask, _mm256_set1_pd(1.0))
 }
 
-/// `geometry::atan2_approx(y, x)` per lane, its operations in its order.
+/// `geometry::atan2_approx(y, x)` per lane, bit for bit: its operations in its order but
+/// for its flags' products, taken as selects.
 #[target_feature(enable = "avx2")]
 #[inline]
 pub(super) fn atan2_approx4(y: __m256d, x: __m256d) -> __m256d {
@@ -232,16 +233,16 @@ pub(super) fn atan2_approx4(y: __m256d, x: __m256d) -> __m256d {
     let ax_lt_ay = _mm256_cmp_pd::<_CMP_LT_OQ>(ax, ay);
     let lo = _mm256_blendv_pd(ay, ax, ax_lt_ay);
     let hi = _mm256_blendv_pd(ax, ay, ax_lt_ay);
-    let mid = flag4(_mm256_cmp_pd::<_CMP_GT_OQ>(
-        lo,
-        _mm256_mul_pd(_mm256_set1_pd(0.66), hi),
-    ));
+    // The flags' products as blends: a product with 1 or +0 and the sum after it
+    // round as the blended operation does (lo, hi and the partial angles are never -0),
+    // in fewer cycles of the chain.
+    let k = _mm256_set1_pd;
+    let mid = _mm256_cmp_pd::<_CMP_GT_OQ>(lo, _mm256_mul_pd(k(0.66), hi));
     let t = _mm256_div_pd(
-        _mm256_sub_pd(lo, _mm256_mul_pd(mid, hi)),
-        _mm256_add_pd(hi, _mm256_mul_pd(mid, lo)),
+        _mm256_blendv_pd(lo, _mm256_sub_pd(lo, hi), mid),
+        _mm256_blendv_pd(hi, _mm256_add_pd(hi, lo), mid),
     );
     let z = _mm256_mul_pd(t, t);
-    let k = _mm256_set1_pd;
     let mut p = _mm256_add_pd(_mm256_mul_pd(k(ATAN_P[0]), z), k(ATAN_P[1]));
     for &c in &ATAN_P[2..] {
         p = _mm256_add_pd(_mm256_mul_pd(p, z), k(c));
@@ -250,22 +251,13 @@ pub(super) fn atan2_approx4(y: __m256d, x: __m256d) -> __m256d {
     for &c in &ATAN_Q[1..] {
         q = _mm256_add_pd(_mm256_mul_pd(q, z), k(c));
     }
-    let a = _mm256_add_pd(
-        _mm256_mul_pd(mid, k(FRAC_PI_4)),
-        _mm256_add_pd(t, _mm256_mul_pd(_mm256_mul_pd(t, z), _mm256_div_pd(p, q))),
-    );
-    let fold = |a: __m256d, f: __m256d, angle: f64| {
-        _mm256_add_pd(
-            _mm256_mul_pd(f, k(angle)),
-            _mm256_mul_pd(_mm256_sub_pd(k(1.0), _mm256_mul_pd(k(2.0), f)), a),
-        )
-    };
-    let a = fold(a, flag4(_mm256_cmp_pd::<_CMP_GT_OQ>(ay, ax)), FRAC_PI_2);
-    let a = fold(
-        a,
-        flag4(_mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_setzero_pd())),
-        PI,
-    );
+    let a = _mm256_add_pd(t, _mm256_mul_pd(_mm256_mul_pd(t, z), _mm256_div_pd(p, q)));
+    let a = _mm256_blendv_pd(a, _mm256_add_pd(a, k(FRAC_PI_4)), mid);
+    // The folds: angle - a where the flag is set.
+    let fold =
+        |a: __m256d, f: __m256d, angle: f64| _mm256_blendv_pd(a, _mm256_sub_pd(k(angle), a), f);
+    let a = fold(a, _mm256_cmp_pd::<_CMP_GT_OQ>(ay, ax), FRAC_PI_2);
+    let a = fold(a, _mm256_cmp_pd::<_CMP_LT_OQ>(x, _mm256_setzero_pd()), PI);
     // copysign(a, y)
     _mm256_or_pd(_mm256_andnot_pd(sign, a), _mm256_and_pd(sign, y))
 }
@@ -277,7 +269,8 @@ pub(super) fn flag8(mask: __mmask8) -> __m512d {
     _mm512_maskz_mov_pd(mask, _mm512_set1_pd(1.0))
 }
 
-/// `geometry::atan2_approx(y, x)` per lane, its operations in its order.
+/// `geometry::atan2_approx(y, x)` per lane, bit for bit: its operations in its order but
+/// for its flags' products, taken as selects.
 #[target_feature(enable = "avx512f,avx512dq")]
 #[inline]
 pub(super) fn atan2_approx8(y: __m512d, x: __m512d) -> __m512d {
@@ -287,13 +280,13 @@ pub(super) fn atan2_approx8(y: __m512d, x: __m512d) -> __m512d {
     let ax_lt_ay = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(ax, ay);
     let lo = _mm512_mask_blend_pd(ax_lt_ay, ay, ax);
     let hi = _mm512_mask_blend_pd(ax_lt_ay, ax, ay);
-    let mid = flag8(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(
-        lo,
-        _mm512_mul_pd(k(0.66), hi),
-    ));
+    // The flags' products as masked operations: a product with 1 or +0 and the sum
+    // after it round as the masked operation does (lo, hi and the partial angles are
+    // never -0), in fewer cycles of the chain.
+    let mid = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(lo, _mm512_mul_pd(k(0.66), hi));
     let t = _mm512_div_pd(
-        _mm512_sub_pd(lo, _mm512_mul_pd(mid, hi)),
-        _mm512_add_pd(hi, _mm512_mul_pd(mid, lo)),
+        _mm512_mask_sub_pd(lo, mid, lo, hi),
+        _mm512_mask_add_pd(hi, mid, hi, lo),
     );
     let z = _mm512_mul_pd(t, t);
     let mut p = _mm512_add_pd(_mm512_mul_pd(k(ATAN_P[0]), z), k(ATAN_P[1]));
@@ -304,26 +297,13 @@ pub(super) fn atan2_approx8(y: __m512d, x: __m512d) -> __m512d {
     for &c in &ATAN_Q[1..] {
         q = _mm512_add_pd(_mm512_mul_pd(q, z), k(c));
     }
-    let a = _mm512_add_pd(
-        _mm512_mul_pd(mid, k(FRAC_PI_4)),
-        _mm512_add_pd(t, _mm512_mul_pd(_mm512_mul_pd(t, z), _mm512_div_pd(p, q))),
-    );
-    let fold = |a: __m512d, f: __m512d, angle: f64| {
-        _mm512_add_pd(
-            _mm512_mul_pd(f, k(angle)),
-            _mm512_mul_pd(_mm512_sub_pd(k(1.0), _mm512_mul_pd(k(2.0), f)), a),
-        )
-    };
-    let a = fold(
-        a,
-        flag8(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(ay, ax)),
-        FRAC_PI_2,
-    );
-    let a = fold(
-        a,
-        flag8(_mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, _mm512_setzero_pd())),
-        PI,
-    );
+    let a = _mm512_add_pd(t, _mm512_mul_pd(_mm512_mul_pd(t, z), _mm512_div_pd(p, q)));
+    let a = _mm512_mask_add_pd(a, mid, a, k(FRAC_PI_4));
+    // The folds: angle - a where the flag is set.
+    let swap = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(ay, ax);
+    let a = _mm512_mask_sub_pd(a, swap, k(FRAC_PI_2), a);
+    let neg_x = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, _mm512_setzero_pd());
+    let a = _mm512_mask_sub_pd(a, neg_x, k(PI), a);
     // copysign(a, y)
     _mm512_or_pd(_mm512_andnot_pd(sign, a), _mm512_and_pd(sign, y))
 }

@@ -193,12 +193,11 @@ impl Env {
             if f.track_rad != old_track || f.speed_mps != old_speed {
                 f.vel = velocity(f.speed_mps, f.track_rad);
             }
-            let before = self.d_target_m[i];
-            debug_assert_eq!(before.to_bits(), (f.target - f.pos).norm().to_bits());
+            debug_assert_eq!(
+                self.d_target_m[i].to_bits(),
+                (f.target - f.pos).norm().to_bits()
+            );
             f.pos = pos;
-            let after = (f.target - f.pos).norm();
-            self.d_target_m[i] = after;
-            self.progress_m[i] = before - after;
             f.flown_m += flown;
         }
         let airspace = self.airspace.as_ref().expect("reset before step");
@@ -208,7 +207,13 @@ impl Env {
             let i = id as usize;
             let f = &mut self.flights[i];
             self.positions[i] = f.pos;
-            if (f.target - f.pos).norm2() <= si.tol_m * si.tol_m {
+            // The distance to the target after the move, from the square the arrival
+            // test takes (`norm` is its root): one pass over the flight, not two.
+            let d2_m2 = (f.target - f.pos).norm2();
+            let after = d2_m2.sqrt();
+            self.progress_m[i] = self.d_target_m[i] - after;
+            self.d_target_m[i] = after;
+            if d2_m2 <= si.tol_m * si.tol_m {
                 f.status = FlightStatus::Arrived;
                 self.terminal[i] = true;
             } else if !(inner.surely_inside(f.pos) || airspace.contains(f.pos)) {

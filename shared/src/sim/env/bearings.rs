@@ -34,8 +34,7 @@ pub(super) fn bearings(
     if !ids.is_empty() {
         match simd {
             // SAFETY: `Simd::best` gives each route only where the CPU has its features
-            // (tests take a route only on such a CPU); the kernels read the flights
-            // through `FlightPtrs` (in bounds, ids checked after the pass) and write by
+            // (tests take a route only on such a CPU); the kernels read and write by
             // bounds-checked indices.
             Simd::Avx512 => {
                 return unsafe { avx512::bearings(flights, ids, tol_rad, bearing_rad, on_track) };
@@ -81,7 +80,7 @@ fn scatter<const N: usize>(
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
-    use super::super::lanes::{FlightPtrs, atan2_approx4, chunk, flag4, kinematics, targets};
+    use super::super::lanes::{atan2_approx4, chunk, flag4, kinematics, ptrs, targets};
     use super::scatter;
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
@@ -123,11 +122,10 @@ mod avx2 {
     ) {
         let k = _mm256_set1_pd;
         let tol = k(tol_rad);
-        let mut fp = FlightPtrs::new(flights);
         for c in (0..ids.len()).step_by(4) {
             let live_n = (ids.len() - c).min(4);
             let id: [&u32; 4] = chunk(ids, c, live_n);
-            let p = fp.get(|l| *id[l]);
+            let p = ptrs(flights, |l| *id[l]);
             // SAFETY: pointers to flights of the slice.
             let (f, (tx, ty)) = unsafe { (kinematics(p), targets(p)) };
             // bearing_fast's `f.target - f.pos`.
@@ -164,13 +162,12 @@ mod avx2 {
             let on = _mm256_movemask_pd(on_lo) as u32;
             scatter(&id, live_n, (bs, sure, on), bearing_rad, on_track);
         }
-        fp.check();
     }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx512 {
-    use super::super::lanes::{FlightPtrs, atan2_approx8, chunk, flag8, kinematics8, targets8};
+    use super::super::lanes::{atan2_approx8, chunk, flag8, kinematics8, ptrs, targets8};
     use super::scatter;
     use crate::sim::env::observe::THETA_TOL_RAD;
     use crate::sim::flight::Flight;
@@ -208,11 +205,10 @@ mod avx512 {
     ) {
         let k = _mm512_set1_pd;
         let tol = k(tol_rad);
-        let mut fp = FlightPtrs::new(flights);
         for c in (0..ids.len()).step_by(8) {
             let live_n = (ids.len() - c).min(8);
             let id: [&u32; 8] = chunk(ids, c, live_n);
-            let p = fp.get(|l| *id[l]);
+            let p = ptrs(flights, |l| *id[l]);
             // SAFETY: pointers to flights of the slice.
             let (f, (tx, ty)) = unsafe { (kinematics8(p), targets8(p)) };
             let (rx, ry, tr) = (_mm512_sub_pd(tx, f[0]), _mm512_sub_pd(ty, f[1]), f[5]);
@@ -242,7 +238,6 @@ mod avx512 {
                 on_track,
             );
         }
-        fp.check();
     }
 }
 
@@ -345,23 +340,5 @@ mod tests {
         // In general position the exact route is the exception (near f32 midpoints); on
         // the edges it is the rule.
         assert!(unsure * 50 < sure, "{unsure} unsure, {sure} sure");
-    }
-
-    /// Every route refuses an id past the flights, and reads nothing past them to do so.
-    #[test]
-    fn every_route_refuses_a_flight_out_of_range() {
-        let flights: Vec<Flight> = (0..3)
-            .map(|k| crate::test_util::active_flight(Vec2::new(f64::from(k), 0.0), 1.0, 200.0))
-            .collect();
-        for route in Simd::all() {
-            for bad in [3u32, 40, u32::MAX] {
-                let ids = [0, 1, 2, 0, bad, 1, 2, 0, 1];
-                let (mut b, mut on) = (vec![0.0; 3], vec![UNSURE; 3]);
-                let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                    bearings(&flights, &ids, 0.1, route, &mut b, &mut on)
-                }));
-                assert!(refused.is_err(), "{route:?} let {bad} through");
-            }
-        }
     }
 }

@@ -30,52 +30,14 @@ pub(super) fn chunk<T, const N: usize>(items: &[T], c: usize, live_n: usize) -> 
     std::array::from_fn(|l| &items[c + l * usize::from(l < live_n)])
 }
 
-/// Lane pointers into a flight slice, for the loaders below, by ids that are all in range
-/// by construction (the `Env`'s own lists). Each lane's index is clamped into the slice, so
-/// every read is in bounds without a branch a lane (a bounds check a lane cost realistic-50
-/// ~5%: its panic paths kept registers and the lanes' chains apart), and the largest id
-/// asked for is kept, so that `check` panics after the pass if one was out of range: a
-/// wrong id is caught, never read past the slice.
-pub(super) struct FlightPtrs<'a> {
-    flights: &'a [Flight],
-    last: usize,
-    top: usize,
-}
-
-impl<'a> FlightPtrs<'a> {
-    /// A reader of `flights`, which must not be empty (there is no flight to clamp to).
-    #[inline(always)]
-    pub(super) fn new(flights: &'a [Flight]) -> Self {
-        assert!(!flights.is_empty(), "lanes over an empty flight slice");
-        Self {
-            flights,
-            last: flights.len() - 1,
-            top: 0,
-        }
-    }
-
-    /// Pointers to the `N` flights that `id(l)` names for lane l.
-    #[inline(always)]
-    pub(super) fn get<const N: usize>(&mut self, id: impl Fn(usize) -> u32) -> [*const Flight; N] {
-        let base = self.flights.as_ptr();
-        std::array::from_fn(|l| {
-            let i = id(l) as usize;
-            self.top = self.top.max(i);
-            // SAFETY: clamped to the last index of a non-empty slice.
-            unsafe { base.add(i.min(self.last)) }
-        })
-    }
-
-    /// Panics if an id asked for was out of range (its lane read the last flight).
-    #[inline(always)]
-    pub(super) fn check(self) {
-        assert!(
-            self.top <= self.last,
-            "flight id {} out of range ({} flights)",
-            self.top,
-            self.last + 1
-        );
-    }
+/// Pointers to the `N` flights of `flights` that `id(l)` names for lane l, for the
+/// loaders below: indexed, so an id out of range panics before any read.
+#[inline(always)]
+pub(super) fn ptrs<const N: usize>(
+    flights: &[Flight],
+    id: impl Fn(usize) -> u32,
+) -> [*const Flight; N] {
+    std::array::from_fn(|l| &flights[id(l) as usize] as *const Flight)
 }
 
 /// Four flights' x, y, vx, vy (m, m/s), speed (m/s) and track (rad), in that order, one
@@ -344,53 +306,4 @@ pub(super) fn atan2_approx8(y: __m512d, x: __m512d) -> __m512d {
     let a = _mm512_mask_sub_pd(a, neg_x, k(PI), a);
     // copysign(a, y)
     _mm512_or_pd(_mm512_andnot_pd(sign, a), _mm512_and_pd(sign, y))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::FlightPtrs;
-    use crate::geometry::Vec2;
-    use crate::sim::flight::Flight;
-    use crate::test_util::active_flight;
-    use std::panic::{AssertUnwindSafe, catch_unwind};
-
-    fn five() -> Vec<Flight> {
-        (0..5)
-            .map(|k| active_flight(Vec2::new(f64::from(k), 0.0), 0.0, 200.0))
-            .collect()
-    }
-
-    /// In-range ids point at the flights they name, whatever their order, and pass.
-    #[test]
-    fn flight_ptrs_point_at_the_named_flights() {
-        let flights = five();
-        let mut fp = FlightPtrs::new(&flights);
-        let ids = [3usize, 0, 4, 1, 4, 2, 0, 3];
-        let p: [*const Flight; 8] = fp.get(|l| ids[l] as u32);
-        for (l, &want) in ids.iter().enumerate() {
-            assert!(std::ptr::eq(p[l], &flights[want]), "lane {l}");
-        }
-        fp.check();
-    }
-
-    /// An id past the slice reads the last flight (never past it), and the check after
-    /// the pass refuses it, as it does an id that wraps a u32 index.
-    #[test]
-    fn flight_ptrs_clamp_an_id_out_of_range_then_refuse_it() {
-        let flights = five();
-        for bad in [5u32, 9, u32::MAX] {
-            let mut fp = FlightPtrs::new(&flights);
-            let p: [*const Flight; 4] = fp.get(|l| [1, bad, 2, 3][l]);
-            assert!(
-                std::ptr::eq(p[1], &flights[4]),
-                "clamped to the last flight"
-            );
-            let refused = catch_unwind(AssertUnwindSafe(|| fp.check()));
-            assert!(refused.is_err(), "id {bad} let through");
-        }
-        assert!(
-            catch_unwind(|| FlightPtrs::new(&[])).is_err(),
-            "no flight to clamp to"
-        );
-    }
 }

@@ -341,4 +341,22 @@ mod tests {
         // the edges it is the rule.
         assert!(unsure * 50 < sure, "{unsure} unsure, {sure} sure");
     }
+
+    /// Every route refuses an id past the flights.
+    #[test]
+    fn every_route_refuses_a_flight_out_of_range() {
+        let flights: Vec<Flight> = (0..3)
+            .map(|k| crate::test_util::active_flight(Vec2::new(f64::from(k), 0.0), 1.0, 200.0))
+            .collect();
+        for route in Simd::all() {
+            for bad in [3u32, 40, u32::MAX] {
+                let ids = [0, 1, 2, 0, bad, 1, 2, 0, 1];
+                let (mut b, mut on) = (vec![0.0; 3], vec![UNSURE; 3]);
+                let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    bearings(&flights, &ids, 0.1, route, &mut b, &mut on)
+                }));
+                assert!(refused.is_err(), "{route:?} let {bad} through");
+            }
+        }
+    }
 }

@@ -410,4 +410,44 @@ mod tests {
             }
         }
     }
+
+    /// Every route refuses a row naming a flight out of range, the ownship's or the
+    /// intruder's.
+    #[test]
+    fn every_route_refuses_a_flight_out_of_range() {
+        let sc = ObsScales {
+            d_min_m: 9260.0,
+            d_det_m: 74080.0,
+            v_min_mps: 100.0,
+            v_max_mps: 260.0,
+            tcpa_cap_s: 300.0,
+        };
+        let flights: Vec<Flight> = (0..3)
+            .map(|k| flight(Vec2::new(1e4 * f64::from(k), 0.0), 1.0, 200.0))
+            .collect();
+        for route in Simd::all() {
+            for (own, intr) in [(0, 3), (7, 1), (u32::MAX, 0)] {
+                let mut rows = vec![
+                    FilledRow {
+                        d_m: 1e4,
+                        own: 0,
+                        intr: 1,
+                        off: 0,
+                    };
+                    9
+                ];
+                rows[4] = FilledRow {
+                    d_m: 1e4,
+                    own,
+                    intr,
+                    off: 0,
+                };
+                let mut obs = vec![0.0; SECTOR_FEATURES];
+                let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    fill(&flights, &flights, &sc, &rows, &mut obs, route)
+                }));
+                assert!(refused.is_err(), "{route:?} let ({own}, {intr}) through");
+            }
+        }
+    }
 }

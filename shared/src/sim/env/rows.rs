@@ -323,6 +323,17 @@ mod tests {
 
     use crate::test_util::active_flight as flight;
 
+    /// Scales of a plausible configuration: 5 NM separation, 40 NM detection range.
+    fn scales() -> ObsScales {
+        ObsScales {
+            d_min_m: 9260.0,
+            d_det_m: 74080.0,
+            v_min_mps: 100.0,
+            v_max_mps: 260.0,
+            tcpa_cap_s: 300.0,
+        }
+    }
+
     /// Every route's lanes write `fill_one`'s rows bit for bit: random traffic, and intruders
     /// dead ahead or astern (theta by 0 and +-pi), along the axes, on top of the ownship
     /// (atan2 of zero), in formation (no relative velocity), crossing square to the offset
@@ -335,13 +346,7 @@ mod tests {
             eprintln!("no AVX2 on this CPU: the scalar route is the only one");
             return;
         }
-        let sc = ObsScales {
-            d_min_m: 9260.0,
-            d_det_m: 74080.0,
-            v_min_mps: 100.0,
-            v_max_mps: 260.0,
-            tcpa_cap_s: 300.0,
-        };
+        let sc = scales();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(23);
         for round in 0..3000 {
             let n = rng.random_range(1..40usize);
@@ -415,13 +420,7 @@ mod tests {
     /// intruder's.
     #[test]
     fn every_route_refuses_a_flight_out_of_range() {
-        let sc = ObsScales {
-            d_min_m: 9260.0,
-            d_det_m: 74080.0,
-            v_min_mps: 100.0,
-            v_max_mps: 260.0,
-            tcpa_cap_s: 300.0,
-        };
+        let sc = scales();
         let flights: Vec<Flight> = (0..3)
             .map(|k| flight(Vec2::new(1e4 * f64::from(k), 0.0), 1.0, 200.0))
             .collect();

@@ -2,6 +2,9 @@
 //! reward included), the cost per aircraft-step at 10, 50 and 200 flights at the same
 //! density, and the same cost under the realistic-traffic presets with its ratio to the
 //! thesis mode at 10 flights. Prints `name: value unit` lines; medians of repeated runs.
+//! `realistic-50@thesis-density` flies realistic-50's mechanics at thesis-10's mean density
+//! (its ratio to thesis-10 is what the mechanics cost; realistic-50's ratio over it, what
+//! the density's pair work does).
 //!
 //! `AIRSEP_SIM_BENCH_ONLY=realistic-50` runs one case (`thesis-N` or a preset name) once,
 //! for a profiler; `AIRSEP_SIM_BENCH_REPS` sets the repetitions (default 7). Both together
@@ -17,6 +20,7 @@ use airsep::config::SimConfig;
 use airsep::obs::ObsLayout;
 use airsep::sim::Env;
 use airsep::sim::dynamics::Command;
+use airsep::sim::scenario::Scenario;
 
 /// Runs roughly `min_steps` steps; returns (steps, active aircraft-steps, seconds).
 /// Episodes reset inside; flights that are done cost nothing, so the per-aircraft
@@ -50,16 +54,43 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
     (steps as f64 / elapsed, flight_steps as f64 / elapsed)
 }
 
-/// Realistic traffic (`preset`, e.g. "realistic-50", optionally "realistic-50/knn8"):
-/// (cost per active aircraft-step in ns, mean seconds per 60-minute episode), flying
-/// `episodes` episodes with action 0. The observation layout is thesis-10's (thesis35)
-/// unless the name gives one after a `/`: the presets' own knn8 (what their training
-/// reads) is computed on top of the thesis35 rows, and a ratio to thesis-10 is to
-/// measure the traffic, not a bigger observation.
+/// Thesis-10's mean density, flights per 10,000 NM^2: each seed's sector is a hull grown
+/// until it covers the minimum area, so its area is measured over 200 seeds.
+fn thesis_density() -> f64 {
+    let cfg = SimConfig::with_flights(10);
+    let nm2 = airsep::units::M_PER_NM * airsep::units::M_PER_NM;
+    let area_nm2: f64 = (0..200)
+        .map(|seed| {
+            Scenario::generate(&cfg, seed)
+                .expect("a thesis scenario")
+                .airspace
+                .area_m2()
+        })
+        .sum::<f64>()
+        / 200.0
+        / nm2;
+    10.0 * 10_000.0 / area_nm2
+}
+
+/// Realistic traffic (`preset`, e.g. "realistic-50", optionally "realistic-50/knn8" or
+/// "realistic-50@thesis-density"): (cost per active aircraft-step in ns, mean seconds per
+/// 60-minute episode), flying `episodes` episodes with action 0. The observation layout is
+/// thesis-10's (thesis35) unless the name gives one after a `/`: the presets' own knn8
+/// (what their training reads) is computed on top of the thesis35 rows, and a ratio to
+/// thesis-10 is to measure the traffic, not a bigger observation. After `@thesis-density`
+/// the preset flies at thesis-10's density (`thesis_density`) instead of its own.
 fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
+    let (preset, density) = match preset.split_once('@') {
+        Some((p, "thesis-density")) => (p, Some(thesis_density())),
+        Some((_, d)) => panic!("unknown density {d:?}: only @thesis-density"),
+        None => (preset, None),
+    };
     let (preset, layout) = preset.split_once('/').unwrap_or((preset, "thesis35"));
     let mut cfg = airsep::preset::load(Some(preset), None, &[]).expect("a shipped preset");
     cfg.sim.obs_layout = ObsLayout::from_name(layout).expect("a layout name");
+    if density.is_some() {
+        cfg.sim.density = density;
+    }
     let mut env = Env::new(cfg.sim.clone()).expect("valid config");
     let (mut elapsed, mut flight_steps) = (0.0, 0.0);
     for e in 0..episodes {
@@ -82,9 +113,10 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// The figure's name for a preset: "realistic-50+noise" -> "realistic_50_noise",
-/// "realistic-50/knn8" -> "realistic_50_knn8".
+/// "realistic-50/knn8" -> "realistic_50_knn8", "realistic-50@thesis-density" ->
+/// "realistic_50_at_thesis_density".
 fn tag(preset: &str) -> String {
-    preset.replace(['-', '+', '/'], "_")
+    preset.replace('@', "_at_").replace(['-', '+', '/'], "_")
 }
 
 /// A seeded stream of draws for the digest's actions (splitmix64).
@@ -247,6 +279,7 @@ fn main() {
         "realistic-50",
         "realistic-50+noise",
         "realistic-50/knn8",
+        "realistic-50@thesis-density",
     ];
     let (mut steps_10, mut thesis) = (Vec::new(), vec![Vec::new(); 3]);
     let mut ratio_200 = Vec::new();

@@ -55,21 +55,25 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
 }
 
 /// Thesis-10's mean density, flights per 10,000 NM^2: each seed's sector is a hull grown
-/// until it covers the minimum area, so its area is measured over 200 seeds.
+/// until it covers the minimum area, so its area is measured over 200 seeds, once per run
+/// (every repetition of the case reads the same value).
 fn thesis_density() -> f64 {
-    let cfg = SimConfig::with_flights(10);
-    let nm2 = airsep::units::M_PER_NM * airsep::units::M_PER_NM;
-    let area_nm2: f64 = (0..200)
-        .map(|seed| {
-            Scenario::generate(&cfg, seed)
-                .expect("a thesis scenario")
-                .airspace
-                .area_m2()
-        })
-        .sum::<f64>()
-        / 200.0
-        / nm2;
-    10.0 * 10_000.0 / area_nm2
+    static DENSITY: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
+    *DENSITY.get_or_init(|| {
+        let cfg = SimConfig::with_flights(10);
+        let nm2 = airsep::units::M_PER_NM * airsep::units::M_PER_NM;
+        let area_nm2: f64 = (0..200)
+            .map(|seed| {
+                Scenario::generate(&cfg, seed)
+                    .expect("a thesis scenario")
+                    .airspace
+                    .area_m2()
+            })
+            .sum::<f64>()
+            / 200.0
+            / nm2;
+        cfg.flights as f64 * 10_000.0 / area_nm2
+    })
 }
 
 /// Realistic traffic (`preset`, e.g. "realistic-50", optionally "realistic-50/knn8" or

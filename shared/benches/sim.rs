@@ -60,9 +60,10 @@ fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
 fn thesis_density() -> f64 {
     static DENSITY: std::sync::OnceLock<f64> = std::sync::OnceLock::new();
     *DENSITY.get_or_init(|| {
+        const SEEDS: u64 = 200;
         let cfg = SimConfig::with_flights(10);
         let nm2 = airsep::units::M_PER_NM * airsep::units::M_PER_NM;
-        let area_nm2: f64 = (0..200)
+        let area_nm2: f64 = (0..SEEDS)
             .map(|seed| {
                 Scenario::generate(&cfg, seed)
                     .expect("a thesis scenario")
@@ -70,7 +71,7 @@ fn thesis_density() -> f64 {
                     .area_m2()
             })
             .sum::<f64>()
-            / 200.0
+            / SEEDS as f64
             / nm2;
         cfg.flights as f64 * 10_000.0 / area_nm2
     })

@@ -426,21 +426,14 @@ mod tests {
             .collect();
         for route in Simd::all() {
             for (own, intr) in [(0, 3), (7, 1), (u32::MAX, 0)] {
-                let mut rows = vec![
-                    FilledRow {
-                        d_m: 1e4,
-                        own: 0,
-                        intr: 1,
-                        off: 0,
-                    };
-                    9
-                ];
-                rows[4] = FilledRow {
+                let row = |own, intr| FilledRow {
                     d_m: 1e4,
                     own,
                     intr,
                     off: 0,
                 };
+                let mut rows = vec![row(0, 1); 9];
+                rows[4] = row(own, intr);
                 let mut obs = vec![0.0; SECTOR_FEATURES];
                 let refused = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                     fill(&flights, &flights, &sc, &rows, &mut obs, route)

@@ -83,6 +83,10 @@ pub struct Env {
     /// This step's filled sector rows, written after the walk over the sectors.
     filled: Vec<rows::FilledRow>,
     obs: Vec<f32>,
+    /// Whether steps write `obs` (`set_observing`): a rule-based policy never reads it.
+    observing: bool,
+    /// Whether `obs` is out of date: a step skipped it, and none has written it since.
+    obs_stale: bool,
     /// Buffers of the knn layouts' observation pass.
     knn: KnnPass,
     rewards: Vec<f32>,
@@ -148,6 +152,8 @@ impl Env {
             on_track: Vec::new(),
             filled: Vec::new(),
             obs: Vec::new(),
+            observing: true,
+            obs_stale: false,
             knn: KnnPass::default(),
             rewards: Vec::new(),
             acted: Vec::new(),
@@ -373,13 +379,36 @@ impl Env {
         self.over
     }
     /// Every flight's observation, flat (zeros for done flights).
+    ///
+    /// # Panics
+    /// If the last step or reset skipped the observations (`set_observing(false)`).
     pub fn obs_all(&self) -> &[f32] {
+        self.check_fresh();
         &self.obs
     }
     /// Flight i's observation.
+    ///
+    /// # Panics
+    /// As `obs_all`.
     pub fn obs(&self, i: usize) -> &[f32] {
+        self.check_fresh();
         let d = self.layout.dim();
         &self.obs[i * d..(i + 1) * d]
+    }
+    /// Whether the next steps and resets write the observations (on from `new`). A policy
+    /// that never reads them (the rule-based ones) flies the same episode without them:
+    /// flights, pairs, rewards and metrics keep every bit, and at realistic densities the
+    /// observation is most of a step's cost. `obs` and `obs_all` refuse to answer until a
+    /// step or reset has written them again.
+    pub fn set_observing(&mut self, on: bool) {
+        self.observing = on;
+    }
+    /// `obs_all`'s guard: observations skipped are not to be read as if current.
+    fn check_fresh(&self) {
+        assert!(
+            !self.obs_stale,
+            "observations were skipped (Env::set_observing(false)); turn them on and step or reset first"
+        );
     }
     /// Each flight's reward for the last step (0 for flights that did not act).
     pub fn rewards(&self) -> &[f32] {
@@ -419,5 +448,7 @@ impl Env {
 #[cfg(test)]
 mod tests;
 
+#[cfg(test)]
+mod observing_tests;
 #[cfg(test)]
 mod realistic_tests;

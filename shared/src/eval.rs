@@ -100,19 +100,23 @@ pub fn evaluate_parallel(
 }
 
 /// One episode of `policy` on seed `s`, with the DEP reference of `none` on the same
-/// scenario (docs/model.md, Realistic traffic); `none` is its own reference.
+/// scenario (docs/model.md, Realistic traffic); `none` is its own reference. Neither
+/// episode writes observations nobody reads: a rule-based policy's metrics are the same
+/// with them, and at realistic densities they are most of the simulator's cost.
 fn fly_paired(
     env: &mut Env,
     policy: &mut dyn Policy,
     s: u64,
 ) -> Result<EpisodeMetrics, ScenarioError> {
     let none_events = if policy.name() != "none" {
+        env.set_observing(false);
         env.reset(s)?;
         fly_episode(env, &mut crate::policy::none::NonePolicy, |_, _| {});
         Some(env.traffic_stats().events.clone())
     } else {
         None
     };
+    env.set_observing(policy.reads_observations());
     env.reset(s)?;
     fly_episode(env, policy, |_, _| {});
     let mut m = *env.metrics();
@@ -305,6 +309,55 @@ mod tests {
 
     /// Worker threads change how fast, not what: MVP (which holds resolutions across steps)
     /// in continuous traffic gives the same episodes, in seed order, over 1 or 3 copies.
+    /// A policy flown as if it read the observations: evaluation then writes them.
+    struct Observing(Box<dyn Policy + Send + Sync>);
+
+    impl Policy for Observing {
+        fn name(&self) -> &str {
+            self.0.name()
+        }
+        fn act(&mut self, env: &Env, actions: &mut [u8]) {
+            // Read, as a learned policy would: a skipped observation would panic here.
+            std::hint::black_box(env.obs_all());
+            self.0.act(env, actions);
+        }
+        fn commands(&self) -> &[Option<crate::policy::Command>] {
+            self.0.commands()
+        }
+    }
+
+    /// Every rule-based policy says it reads no observation, and its evaluation (the
+    /// `none` reference episodes included) is the same as with them written: thesis and
+    /// realistic traffic with noise and delay, so every rule-based policy flies.
+    #[test]
+    fn rule_policies_evaluate_the_same_without_observations() {
+        use crate::policy::{Named, POLICY_NAMES, by_name};
+        let mut cfg = crate::preset::load(Some("realistic-25+noise+delay"), None, &[])
+            .unwrap()
+            .sim;
+        cfg.duration_min = Some(15.0);
+        for (cfg, bank) in [(SimConfig::default(), false), (cfg, true)] {
+            for name in POLICY_NAMES {
+                let rule = |n: &str| match by_name(n) {
+                    Some(Named::Rule(p)) => Some(p),
+                    _ => None,
+                };
+                let Some(p) = rule(name) else { continue };
+                if p.check_config(&cfg).is_err() {
+                    assert!(!bank, "{name} refuses a realistic preset");
+                    continue;
+                }
+                assert!(!p.reads_observations(), "{name}");
+                let without =
+                    evaluate(&cfg, rule(name).unwrap().as_mut(), 3, 2, |_, _| {}).unwrap();
+                let mut with = Observing(rule(name).unwrap());
+                assert!(with.reads_observations());
+                let with = evaluate(&cfg, &mut with, 3, 2, |_, _| {}).unwrap();
+                assert_eq!(without, with, "{name}, bank dynamics {bank}");
+            }
+        }
+    }
+
     #[test]
     fn parallel_evaluation_gives_the_sequential_metrics_in_seed_order() {
         let sets = crate::preset::overrides("realistic-10").unwrap();

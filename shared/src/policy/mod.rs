@@ -55,6 +55,12 @@ pub trait Policy {
     fn check_config(&self, _cfg: &SimConfig) -> Result<(), PolicyError> {
         Ok(())
     }
+    /// Whether `act` reads the observations (`Env::obs`): evaluation skips them for a
+    /// policy that does not ([`Env::set_observing`]). A policy that says no and reads
+    /// them anyway panics there, so the default is yes.
+    fn reads_observations(&self) -> bool {
+        true
+    }
 }
 
 /// The names of the built-in policies; each may carry [`SHIELD_SUFFIX`].

@@ -240,6 +240,9 @@ impl Policy for MvpPolicy {
     fn name(&self) -> &str {
         "mvp"
     }
+    fn reads_observations(&self) -> bool {
+        false
+    }
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         let e = self.core.prepare(env);
         for (i, f) in env.flights().iter().enumerate() {

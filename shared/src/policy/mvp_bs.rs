@@ -53,6 +53,9 @@ impl Policy for MvpBsPolicy {
     fn name(&self) -> &str {
         "mvp_bs"
     }
+    fn reads_observations(&self) -> bool {
+        false
+    }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         // `mvp_bs` may have its own look-ahead and margin (its best in the sweep differs

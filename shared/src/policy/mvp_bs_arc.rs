@@ -290,6 +290,9 @@ impl Policy for MvpBsArcPolicy {
     fn name(&self) -> &str {
         "mvp_bs_arc"
     }
+    fn reads_observations(&self) -> bool {
+        false
+    }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.inner.act(env, actions);

@@ -97,6 +97,9 @@ impl Policy for MvpBsVetoPolicy {
     fn name(&self) -> &str {
         "mvp_bs_veto"
     }
+    fn reads_observations(&self) -> bool {
+        false
+    }
 
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.inner.act(env, actions);

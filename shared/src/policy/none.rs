@@ -11,6 +11,9 @@ impl Policy for NonePolicy {
     fn name(&self) -> &str {
         "none"
     }
+    fn reads_observations(&self) -> bool {
+        false
+    }
     fn act(&mut self, _env: &Env, actions: &mut [u8]) {
         actions.fill(0);
     }

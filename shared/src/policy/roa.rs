@@ -222,6 +222,9 @@ impl Policy for RoaPolicy {
     fn name(&self) -> &str {
         "roa"
     }
+    fn reads_observations(&self) -> bool {
+        false
+    }
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.nb.build(env);
         super::act_each_active(env, actions, |i| self.decide(env, i));

@@ -172,6 +172,10 @@ impl<P: Policy> Policy for Shielded<P> {
         &self.name
     }
 
+    fn reads_observations(&self) -> bool {
+        self.inner.reads_observations()
+    }
+
     fn act(&mut self, env: &Env, actions: &mut [u8]) {
         self.inner.act(env, actions);
         for (i, f) in env.flights().iter().enumerate() {

@@ -263,17 +263,11 @@ impl Env {
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
         self.traffic.update_los(&self.conflict_d, self.step);
-        self.step_rewards();
+        self.rewards_and_observations();
         if !self.observing {
             self.obs_stale = true;
             return;
         }
-        if self.obs_stale {
-            // Flights done while the observations were off still hold their last rows.
-            self.obs.fill(0.0);
-            self.obs_stale = false;
-        }
-        self.observations();
         if let Some(shape) = self.layout.knn_shape() {
             self.knn_observations(shape);
         }
@@ -321,11 +315,19 @@ impl Env {
         );
     }
 
-    /// Each acting flight's reward (and its bearing to its target, which the
-    /// observation reads).
-    fn step_rewards(&mut self) {
+    /// Each acting flight's reward and, when observing, each active flight's observation
+    /// row (and zeros for the flights done).
+    pub(super) fn rewards_and_observations(&mut self) {
         let si = self.si;
+        let (dim, observing) = (self.layout.dim(), self.observing);
+        if observing && self.obs_stale {
+            // Flights done while the observations were off still hold their last rows.
+            self.obs.fill(0.0);
+            self.obs_stale = false;
+        }
         let k = &self.cfg.reward;
+        let airspace = self.airspace.as_ref().expect("reset before observe");
+        let noisy = self.surveillance.is_on();
         let tol_rad = k.track_tolerance_deg.to_radians();
         // Only thesis35 keeps nothing of the bearing but its f32 (boundary40's row takes
         // the track error in f64; the knn layouts take their own bearing).
@@ -359,25 +361,14 @@ impl Env {
                 f.status == FlightStatus::Exited,
             ) - workload_penalty(k, self.changed[i]);
             self.rewards[i] = r as f32;
-        }
-    }
-
-    /// Each active flight's observation row (the knn layouts' own pass writes theirs),
-    /// and zeros for the flights done in the last step.
-    fn observations(&mut self) {
-        let si = self.si;
-        let dim = self.layout.dim();
-        for &id in &self.acted_ids {
-            let i = id as usize;
-            if !self.flights[i].is_active() {
+            if observing && !f.is_active() {
                 self.obs[i * dim..(i + 1) * dim].fill(0.0);
             }
         }
-        if self.layout.knn_shape().is_some() {
+        if !observing || self.layout.knn_shape().is_some() {
+            // The knn pass writes those rows.
             return;
         }
-        let airspace = self.airspace.as_ref().expect("reset before observe");
-        let noisy = self.surveillance.is_on();
         let sc = &si.scales;
         self.filled.clear();
         for &id in &self.active_ids {

@@ -24,9 +24,11 @@ use airsep::sim::scenario::Scenario;
 
 /// Runs roughly `min_steps` steps; returns (steps, active aircraft-steps, seconds).
 /// Episodes reset inside; flights that are done cost nothing, so the per-aircraft
-/// figure counts only the flights that acted.
-fn run(n: usize, min_steps: u64, seed0: u64) -> (u64, u64, f64) {
+/// figure counts only the flights that acted. `observe`: whether the steps write the
+/// observations (off, as evaluation flies a rule-based policy).
+fn run(n: usize, min_steps: u64, seed0: u64, observe: bool) -> (u64, u64, f64) {
     let mut env = Env::new(SimConfig::with_flights(n)).expect("valid config");
+    env.set_observing(observe);
     let actions = vec![0u8; n];
     let mut seed = seed0;
     let mut steps = 0u64;
@@ -43,14 +45,14 @@ fn run(n: usize, min_steps: u64, seed0: u64) -> (u64, u64, f64) {
         }
         elapsed += t.elapsed().as_secs_f64();
         flight_steps += env.metrics().action_counts.iter().sum::<u64>();
-        std::hint::black_box(env.obs_all());
+        std::hint::black_box((env.rewards(), observe.then(|| env.obs_all())));
     }
     (steps, flight_steps, elapsed)
 }
 
-/// (steps per second, active aircraft-steps per second) of `run`.
+/// (steps per second, active aircraft-steps per second) of `run`, observing.
 fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
-    let (steps, flight_steps, elapsed) = run(n, min_steps, seed0);
+    let (steps, flight_steps, elapsed) = run(n, min_steps, seed0, true);
     (steps as f64 / elapsed, flight_steps as f64 / elapsed)
 }
 
@@ -81,9 +83,10 @@ fn thesis_density() -> f64 {
 /// "realistic-50@thesis-density"): (cost per active aircraft-step in ns, mean seconds per
 /// 60-minute episode), flying `episodes` episodes with action 0. The observation layout is
 /// thesis-10's (thesis35) unless the name gives one after a `/`: the presets' own knn8
-/// (what their training reads) is computed on top of the thesis35 rows, and a ratio to
-/// thesis-10 is to measure the traffic, not a bigger observation. After `@thesis-density`
-/// the preset flies at thesis-10's density (`thesis_density`) instead of its own.
+/// (what their training reads) has a cost of its own, and a ratio to thesis-10 is to
+/// measure the traffic, not a bigger observation; `/no-obs` writes no observation (as
+/// evaluation flies a rule-based policy). After `@thesis-density` the preset flies at
+/// thesis-10's density (`thesis_density`) instead of its own.
 fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
     let (preset, density) = match preset.split_once('@') {
         Some((p, "thesis-density")) => (p, Some(thesis_density())),
@@ -91,12 +94,15 @@ fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
         None => (preset, None),
     };
     let (preset, layout) = preset.split_once('/').unwrap_or((preset, "thesis35"));
+    let observe = layout != NO_OBS;
+    let layout = if observe { layout } else { "thesis35" };
     let mut cfg = airsep::preset::load(Some(preset), None, &[]).expect("a shipped preset");
     cfg.sim.obs_layout = ObsLayout::from_name(layout).expect("a layout name");
     if density.is_some() {
         cfg.sim.density = density;
     }
     let mut env = Env::new(cfg.sim.clone()).expect("valid config");
+    env.set_observing(observe);
     let (mut elapsed, mut flight_steps) = (0.0, 0.0);
     for e in 0..episodes {
         env.reset(seed0 + e).expect("scenario");
@@ -107,10 +113,13 @@ fn realistic(preset: &str, episodes: u64, seed0: u64) -> (f64, f64) {
         }
         elapsed += t.elapsed().as_secs_f64();
         flight_steps += env.traffic_stats().flight_s / cfg.sim.dt_s;
-        std::hint::black_box(env.obs_all());
+        std::hint::black_box((env.rewards(), observe.then(|| env.obs_all())));
     }
     (1e9 * elapsed / flight_steps, elapsed / episodes as f64)
 }
+
+/// The case suffix for steps that write no observation: "realistic-50/no-obs", "thesis-10/no-obs".
+const NO_OBS: &str = "no-obs";
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -248,14 +257,18 @@ fn main() {
         // the aircraft-steps it flew (what a profile's counts divide by); with it, the
         // case's median over that many full-length repetitions.
         let profile = given_reps.is_none();
-        let thesis_n: Option<usize> = only
+        let (thesis, observe) = match only.strip_suffix(NO_OBS) {
+            Some(t) if only.starts_with("thesis-") => (t.trim_end_matches('/'), false),
+            _ => (only.as_str(), true),
+        };
+        let thesis_n: Option<usize> = thesis
             .strip_prefix("thesis-")
-            .map(|n| n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N"));
+            .map(|n| n.parse().expect("AIRSEP_SIM_BENCH_ONLY=thesis-N[/no-obs]"));
         // (ns per aircraft-step, aircraft-steps) of repetition k.
         let rep = |k: u64| match thesis_n {
             Some(n) => {
                 let budget = if profile { 400_000 } else { 4_000_000 } / n as u64;
-                let (_, flight_steps, elapsed) = run(n, budget, k * 1000);
+                let (_, flight_steps, elapsed) = run(n, budget, k * 1000, observe);
                 let steps = flight_steps as f64;
                 (1e9 * elapsed / steps, steps)
             }
@@ -266,6 +279,11 @@ fn main() {
         };
         let runs: Vec<(f64, f64)> = (0..given_reps.unwrap_or(1)).map(rep).collect();
         let name = thesis_n.map_or_else(|| tag(&only), |n| format!("n{n}"));
+        let name = if observe {
+            name
+        } else {
+            format!("{name}_no_obs")
+        };
         let ns = median(runs.iter().map(|r| r.0).collect());
         println!("aircraft_step_cost_{name}: {ns:.1} ns");
         if profile {
@@ -285,13 +303,20 @@ fn main() {
         "realistic-50+noise",
         "realistic-50/knn8",
         "realistic-50@thesis-density",
+        "realistic-50/no-obs",
     ];
     let (mut steps_10, mut thesis) = (Vec::new(), vec![Vec::new(); 3]);
+    let mut thesis_no_obs = Vec::new();
     let mut ratio_200 = Vec::new();
     let mut real = vec![Vec::new(); presets.len()];
     let ns_10 = |k: u64| {
         let (steps, flights) = rates(10, 400_000, k * 1000);
         (steps, 1e9 / flights)
+    };
+    // thesis-10 writing no observation: the denominator of the `/no-obs` case's ratio.
+    let ns_10_no_obs = |k: u64| {
+        let (_, flights, elapsed) = run(10, 400_000, k * 1000, false);
+        1e9 * elapsed / flights as f64
     };
     for k in 0..reps {
         let (steps, ns10) = ns_10(k);
@@ -303,7 +328,13 @@ fn main() {
         ratio_200.push(thesis[2][k as usize] / ns10);
         // Realistic traffic: bank turns, continuous entries, 60 simulated minutes.
         for (p, preset) in presets.iter().enumerate() {
-            let (_, ns10) = ns_10(k);
+            let ns10 = if preset.ends_with(NO_OBS) {
+                let ns = ns_10_no_obs(k);
+                thesis_no_obs.push(ns);
+                ns
+            } else {
+                ns_10(k).1
+            };
             let (ns, ep_s) = realistic(preset, 4, k * 100);
             real[p].push((ns, ep_s, ns / ns10));
         }
@@ -316,13 +347,23 @@ fn main() {
         "aircraft_step_cost_ratio_200_vs_10: {:.2} x",
         median(ratio_200)
     );
+    println!(
+        "aircraft_step_cost_n10_no_obs: {:.1} ns",
+        median(thesis_no_obs)
+    );
     for (preset, runs) in presets.iter().zip(real) {
         let tag = tag(preset);
         let pick = |f: fn(&(f64, f64, f64)) -> f64| median(runs.iter().map(f).collect());
         println!("aircraft_step_cost_{tag}: {:.1} ns", pick(|r| r.0));
         println!("episode_60min_s_{tag}: {:.4} s", pick(|r| r.1));
+        // A case without observations is paired with thesis-10 without them.
+        let vs = if preset.ends_with(NO_OBS) {
+            "thesis_n10_no_obs"
+        } else {
+            "thesis_n10"
+        };
         println!(
-            "aircraft_step_cost_ratio_{tag}_vs_thesis_n10: {:.2} x",
+            "aircraft_step_cost_ratio_{tag}_vs_{vs}: {:.2} x",
             pick(|r| r.2)
         );
     }

@@ -307,8 +307,6 @@ mod tests {
         assert!(t.contains("d(none)"));
     }
 
-    /// Worker threads change how fast, not what: MVP (which holds resolutions across steps)
-    /// in continuous traffic gives the same episodes, in seed order, over 1 or 3 copies.
     /// A policy flown as if it read the observations: evaluation then writes them.
     struct Observing(Box<dyn Policy + Send + Sync>);
 
@@ -358,6 +356,8 @@ mod tests {
         }
     }
 
+    /// Worker threads change how fast, not what: MVP (which holds resolutions across steps)
+    /// in continuous traffic gives the same episodes, in seed order, over 1 or 3 copies.
     #[test]
     fn parallel_evaluation_gives_the_sequential_metrics_in_seed_order() {
         let sets = crate::preset::overrides("realistic-10").unwrap();

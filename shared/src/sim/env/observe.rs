@@ -263,11 +263,13 @@ impl Env {
         self.metrics.simultaneous_conflicts += self.conflict_pairs.len() as u32;
         self.metrics.min_separation_nm = self.metrics.min_separation_nm.min(m_to_nm(min_sep_m));
         self.traffic.update_los(&self.conflict_d, self.step);
-        self.rewards_and_observations();
+        // Two instances: the observing one is the loop as it was before the skip existed.
         if !self.observing {
+            self.rewards_and_observations::<false>();
             self.obs_stale = true;
             return;
         }
+        self.rewards_and_observations::<true>();
         if let Some(shape) = self.layout.knn_shape() {
             self.knn_observations(shape);
         }
@@ -317,9 +319,9 @@ impl Env {
 
     /// Each acting flight's reward and, when observing, each active flight's observation
     /// row (and zeros for the flights done).
-    pub(super) fn rewards_and_observations(&mut self) {
+    pub(super) fn rewards_and_observations<const OBSERVING: bool>(&mut self) {
         let si = self.si;
-        let (dim, observing) = (self.layout.dim(), self.observing);
+        let (dim, observing) = (self.layout.dim(), OBSERVING);
         if observing && self.obs_stale {
             // Flights done while the observations were off still hold their last rows.
             self.obs.fill(0.0);

@@ -269,6 +269,11 @@ impl Env {
             self.obs_stale = true;
             return;
         }
+        if self.obs_stale {
+            // Flights done while the observations were off still hold their last rows.
+            self.obs.fill(0.0);
+            self.obs_stale = false;
+        }
         self.rewards_and_observations::<true>();
         if let Some(shape) = self.layout.knn_shape() {
             self.knn_observations(shape);
@@ -321,12 +326,7 @@ impl Env {
     /// row (and zeros for the flights done).
     pub(super) fn rewards_and_observations<const OBSERVING: bool>(&mut self) {
         let si = self.si;
-        let (dim, observing) = (self.layout.dim(), OBSERVING);
-        if observing && self.obs_stale {
-            // Flights done while the observations were off still hold their last rows.
-            self.obs.fill(0.0);
-            self.obs_stale = false;
-        }
+        let dim = self.layout.dim();
         let k = &self.cfg.reward;
         let airspace = self.airspace.as_ref().expect("reset before observe");
         let noisy = self.surveillance.is_on();
@@ -363,12 +363,12 @@ impl Env {
                 f.status == FlightStatus::Exited,
             ) - workload_penalty(k, self.changed[i]);
             self.rewards[i] = r as f32;
-            if observing && !f.is_active() {
+            if OBSERVING && !f.is_active() {
                 self.obs[i * dim..(i + 1) * dim].fill(0.0);
             }
         }
-        if !observing || self.layout.knn_shape().is_some() {
-            // The knn pass writes those rows.
+        if !OBSERVING || self.layout.knn_shape().is_some() {
+            // No rows at all, or the knn pass writes them.
             return;
         }
         let sc = &si.scales;

@@ -50,9 +50,9 @@ fn run(n: usize, min_steps: u64, seed0: u64, observe: bool) -> (u64, u64, f64) {
     (steps, flight_steps, elapsed)
 }
 
-/// (steps per second, active aircraft-steps per second) of `run`, observing.
-fn rates(n: usize, min_steps: u64, seed0: u64) -> (f64, f64) {
-    let (steps, flight_steps, elapsed) = run(n, min_steps, seed0, true);
+/// (steps per second, active aircraft-steps per second) of `run`.
+fn rates(n: usize, min_steps: u64, seed0: u64, observe: bool) -> (f64, f64) {
+    let (steps, flight_steps, elapsed) = run(n, min_steps, seed0, observe);
     (steps as f64 / elapsed, flight_steps as f64 / elapsed)
 }
 
@@ -309,32 +309,26 @@ fn main() {
     let mut thesis_no_obs = Vec::new();
     let mut ratio_200 = Vec::new();
     let mut real = vec![Vec::new(); presets.len()];
-    let ns_10 = |k: u64| {
-        let (steps, flights) = rates(10, 400_000, k * 1000);
+    let ns_10 = |k: u64, observe: bool| {
+        let (steps, flights) = rates(10, 400_000, k * 1000, observe);
         (steps, 1e9 / flights)
     };
-    // thesis-10 writing no observation: the denominator of the `/no-obs` case's ratio.
-    let ns_10_no_obs = |k: u64| {
-        let (_, flights, elapsed) = run(10, 400_000, k * 1000, false);
-        1e9 * elapsed / flights as f64
-    };
     for k in 0..reps {
-        let (steps, ns10) = ns_10(k);
+        let (steps, ns10) = ns_10(k, true);
         steps_10.push(steps);
         thesis[0].push(ns10);
         for (m, n) in [(1, 50usize), (2, 200)] {
-            thesis[m].push(1e9 / rates(n, 4_000_000 / n as u64, k * 1000).1);
+            thesis[m].push(1e9 / rates(n, 4_000_000 / n as u64, k * 1000, true).1);
         }
         ratio_200.push(thesis[2][k as usize] / ns10);
         // Realistic traffic: bank turns, continuous entries, 60 simulated minutes.
         for (p, preset) in presets.iter().enumerate() {
-            let ns10 = if preset.ends_with(NO_OBS) {
-                let ns = ns_10_no_obs(k);
-                thesis_no_obs.push(ns);
-                ns
-            } else {
-                ns_10(k).1
-            };
+            // A case without observations is paired with thesis-10 without them.
+            let observe = !preset.ends_with(NO_OBS);
+            let (_, ns10) = ns_10(k, observe);
+            if !observe {
+                thesis_no_obs.push(ns10);
+            }
             let (ns, ep_s) = realistic(preset, 4, k * 100);
             real[p].push((ns, ep_s, ns / ns10));
         }

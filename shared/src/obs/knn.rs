@@ -6,7 +6,8 @@
 //! rows are ordered by the encounter, not by flight id, so renumbering flights does not
 //! change it either. Both are what a permutation-invariant encoder (nn::deepsets) relies on.
 
-use super::{BOUNDARY_FEATURES, ObsScales, boundary_distances, write_boundary_row};
+use super::sincos::sin_cos_f32_all;
+use super::{BOUNDARY_FEATURES, BoundaryEdges, ObsScales, write_boundary_distances};
 use crate::geometry::{Cpa, Vec2, bearing_rad, cpa};
 use crate::sim::Flight;
 use crate::units::wrap_pi;
@@ -43,16 +44,19 @@ impl KnnShape {
     }
 }
 
-/// One candidate intruder with its sort key, as the ownship perceives it.
+/// One candidate intruder as the ownship perceives it: its id, its CPA and its distance,
+/// kept for its row.
 #[derive(Debug, Clone, Copy)]
-struct Ranked {
-    /// The order (closing before diverging, then time to CPA, then distance) as one
-    /// integer: see [`rank_key`].
-    key: u128,
+struct Candidate {
     id: u32,
-    /// Its CPA, kept for its row.
     cpa: Cpa,
+    d_m: f64,
 }
+
+/// Candidates up to which the rows are placed by counting each one's rank (branch-free,
+/// n^2 comparisons of one integer each) rather than by sorting: at realistic-50 a flight
+/// has about 14, and a sort of so few mispredicts a branch for most of them.
+const RANK_BY_COUNT_MAX: usize = 32;
 
 /// `(diverging, t_cpa, d)` in their order as one integer, for a sort whose comparisons
 /// are an integer's instead of three chained ones: the top bit is `diverging`, then
@@ -61,20 +65,188 @@ struct Ranked {
 #[inline]
 fn rank_key(diverging: bool, t_cpa_s: f64, d_m: f64) -> u128 {
     let t = t_cpa_s.to_bits();
-    // total_cmp's order as an unsigned integer: negatives reversed below the positives.
-    let t_ord = if t >> 63 == 1 { !t } else { t | 1 << 63 };
+    // total_cmp's order as an unsigned integer: negatives reversed below the positives
+    // (!t for a negative t, t with its top bit set otherwise: an xor with a mask, since a
+    // branch on the sign, half the candidates diverging, mispredicts).
+    let t_ord = t ^ ((t as i64 >> 63) as u64 | 1 << 63);
     debug_assert!(d_m.to_bits() >> 63 == 0, "a distance is not negative");
     (u128::from(diverging) << 127) | (u128::from(t_ord) << 63) | u128::from(d_m.to_bits())
 }
 
+/// A key of one integer with [`rank_key`]'s order wherever two candidates' count keys
+/// differ: a closing candidate's positive time to CPA (whose bits sort as the number, below
+/// 2^63), or for a diverging one (time +0) 2^63 and its distance's bits (ordered as
+/// distances; every diverging key has the same time). Two closing candidates at the same
+/// time (as at the cap) or two diverging ones at the same distance tie, and rank_key's
+/// distance or the ids must decide. A time of -0 has none (false), since rank_key puts it
+/// apart.
+#[inline]
+fn count_key(t_cpa_s: f64, d_m: f64) -> (u64, bool) {
+    let t = t_cpa_s.to_bits();
+    // Branch-free, as in rank_key: t, or for t = +0 the diverging key.
+    let key = t | (u64::from(t == 0) * (1 << 63 | d_m.to_bits()));
+    (key, t >> 63 == 0)
+}
+
+/// The ranks of `counts` (at most [`RANK_BY_COUNT_MAX`]) as [`Ranking::counted`] gives them.
+fn counted_scalar(counts: &[u64], ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
+    let n = counts.len();
+    let mut sum = 0usize;
+    for (r, &ki) in ranks.iter_mut().zip(counts) {
+        let below: usize = counts.iter().map(|&kj| usize::from(kj < ki)).sum();
+        *r = below as u8;
+        sum += below;
+    }
+    (sum == n * n.saturating_sub(1) / 2).then_some(())
+}
+
+#[cfg(target_arch = "x86_64")]
+mod wide {
+    use super::RANK_BY_COUNT_MAX;
+    use std::arch::x86_64::*;
+
+    /// [`super::counted_scalar`] on eight keys a compare: the keys padded with u64::MAX,
+    /// which is below no key.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512F.
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn counted(
+        counts: &[u64],
+        ranks: &mut [u8; RANK_BY_COUNT_MAX],
+    ) -> Option<()> {
+        let n = counts.len();
+        debug_assert!(n <= RANK_BY_COUNT_MAX);
+        let mut padded = [u64::MAX; RANK_BY_COUNT_MAX];
+        padded[..n].copy_from_slice(counts);
+        let chunks = n.div_ceil(8);
+        // SAFETY: each chunk's eight keys lie inside `padded`.
+        let lanes: [__m512i; RANK_BY_COUNT_MAX / 8] = std::array::from_fn(|c| unsafe {
+            _mm512_loadu_si512(padded.as_ptr().add(c * 8) as *const _)
+        });
+        let mut sum = 0usize;
+        for (r, &ki) in ranks.iter_mut().zip(counts) {
+            let k = _mm512_set1_epi64(ki as i64);
+            let below: u32 = lanes[..chunks]
+                .iter()
+                .map(|&l| u32::from(_mm512_cmplt_epu64_mask(l, k)).count_ones())
+                .sum();
+            *r = below as u8;
+            sum += below as usize;
+        }
+        (sum == n * n.saturating_sub(1) / 2).then_some(())
+    }
+}
+
 /// The knn pass's buffers, reused across steps: each flight's candidate intruders (the
 /// detection-range pairs, as adjacency lists) and the ranking scratch.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct KnnPass {
     start: Vec<u32>,
     fill: Vec<u32>,
     cand: Vec<u32>,
-    ranked: Vec<Ranked>,
+    ranking: Ranking,
+    edges: BoundaryEdges,
+}
+
+impl Default for KnnPass {
+    fn default() -> Self {
+        Self {
+            start: Vec::new(),
+            fill: Vec::new(),
+            cand: Vec::new(),
+            ranking: Ranking {
+                wide: wide_available(),
+                count: true,
+                ..Ranking::default()
+            },
+            edges: BoundaryEdges::default(),
+        }
+    }
+}
+
+/// Whether this CPU counts ranks on AVX-512's eight u64 lanes.
+fn wide_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// One flight's candidates and their sort keys ([`rank_key`], [`count_key`]), side by side
+/// so that the rank count reads the keys contiguously.
+#[derive(Debug, Clone, Default)]
+struct Ranking {
+    keys: Vec<u128>,
+    /// Each candidate's [`count_key`] (meaningful while `countable`).
+    counts: Vec<u64>,
+    /// Whether every candidate so far had a [`count_key`].
+    countable: bool,
+    /// Whether ranks are counted on AVX-512 (the same integers as the scalar count).
+    wide: bool,
+    /// Whether ranks are counted at all (off: always sorted; tests compare the two).
+    count: bool,
+    cands: Vec<Candidate>,
+    /// Each row's candidate (the fallback's sorted order).
+    order: Vec<u32>,
+    /// The angles whose sin and cos the observation holds (each row's, then the
+    /// ownship's two), and those sines and cosines: taken together, on lanes.
+    angles: Vec<f64>,
+    trig: Vec<(f32, f32)>,
+}
+
+impl Ranking {
+    /// Clears the candidates for the next flight.
+    fn clear(&mut self) {
+        self.keys.clear();
+        self.counts.clear();
+        self.cands.clear();
+        self.countable = true;
+    }
+
+    /// Adds a candidate and its keys.
+    #[inline]
+    fn push(&mut self, cand: Candidate) {
+        let t_s = cand.cpa.t_s;
+        self.keys.push(rank_key(t_s <= 0.0, t_s, cand.d_m));
+        let (key, countable) = count_key(t_s, cand.d_m);
+        self.counts.push(key);
+        self.countable &= countable;
+        self.cands.push(cand);
+    }
+
+    /// The rank of each candidate in the order (key, id), or None when that cannot be
+    /// told from the count keys alone: the number of count keys below its own. The count
+    /// keys are all distinct exactly when the ranks sum to n (n - 1) / 2, since a tie
+    /// gives the tied keys the same, lowest, rank; then the count keys' order is the
+    /// keys' ([`count_key`]). Otherwise (and for any -0) [`Ranking::sort`] gives the order.
+    fn counted(&self, ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
+        let n = self.keys.len();
+        if !(self.count && self.countable) || n > RANK_BY_COUNT_MAX {
+            return None;
+        }
+        #[cfg(target_arch = "x86_64")]
+        if self.wide {
+            // SAFETY: `wide` is set only where the CPU has AVX-512F.
+            return unsafe { wide::counted(&self.counts, ranks) };
+        }
+        counted_scalar(&self.counts, ranks)
+    }
+
+    /// Puts the candidates' indices in `order`, in the order (key, id).
+    fn sort(&mut self) {
+        self.order.clear();
+        self.order.extend(0..self.keys.len() as u32);
+        let (keys, cands) = (&self.keys, &self.cands);
+        self.order.sort_unstable_by(|&a, &b| {
+            let (a, b) = (a as usize, b as usize);
+            keys[a].cmp(&keys[b]).then(cands[a].id.cmp(&cands[b].id))
+        });
+    }
 }
 
 /// Where the knn pass reads the scene: the true flights (ownship), what each flight
@@ -93,6 +265,16 @@ pub struct KnnScene<'a> {
 }
 
 impl KnnPass {
+    /// A pass that counts ranks (on AVX-512 where `wide` and the CPU has it) or always
+    /// sorts: every route gives the same rows.
+    #[cfg(test)]
+    fn with_routes(count: bool, wide: bool) -> Self {
+        let mut p = Self::default();
+        p.ranking.count = count;
+        p.ranking.wide &= wide;
+        p
+    }
+
     /// Writes the knn observation of every flight in `active` into `obs` (`dim` floats per
     /// flight, by id); the candidates of flight i are the other ends of `pairs` that name i.
     pub fn fill(
@@ -125,6 +307,7 @@ impl KnnPass {
                 *slot += 1;
             }
         }
+        self.edges.set(scene.vertices);
         let dim = shape.dim();
         for &id in active {
             let i = id as usize;
@@ -135,7 +318,8 @@ impl KnnPass {
                 scene,
                 i,
                 &self.cand[s..e],
-                &mut self.ranked,
+                &mut self.ranking,
+                &self.edges,
             );
         }
     }
@@ -157,11 +341,12 @@ fn write_knn_row(
     scene: &KnnScene<'_>,
     own: usize,
     cands: &[u32],
-    ranked: &mut Vec<Ranked>,
+    ranking: &mut Ranking,
+    edges: &BoundaryEdges,
 ) {
     let sc = scene.scales;
     let f = &scene.flights[own];
-    ranked.clear();
+    ranking.clear();
     let mut d_closest_m = sc.d_det_m;
     for &j in cands {
         let g = &scene.seen[j as usize];
@@ -169,25 +354,46 @@ fn write_knn_row(
         let c = cpa(r, w, sc.tcpa_cap_s);
         let d_m = r.norm();
         d_closest_m = d_closest_m.min(d_m);
-        ranked.push(Ranked {
-            key: rank_key(c.t_s <= 0.0, c.t_s, d_m),
-            id: j,
-            cpa: c,
-        });
+        ranking.push(Candidate { id: j, cpa: c, d_m });
     }
-    // Ids only break exact ties, which real encounters do not produce.
-    ranked.sort_unstable_by(|a, b| a.key.cmp(&b.key).then(a.id.cmp(&b.id)));
     let (intruders, own_row) = row.split_at_mut(shape.k * KNN_ROW_FEATURES);
     intruders.fill(0.0);
     // One sin_cos of the ownship's track for all its rows.
     let ahead = Vec2::from_compass(f.track_rad);
-    for (out, c) in intruders
-        .chunks_exact_mut(KNN_ROW_FEATURES)
-        .zip(ranked.iter())
-    {
-        write_intruder(out, sc, f, ahead, &scene.seen[c.id as usize], c.cpa);
+    let rows_n = cands.len().min(shape.k);
+    ranking.angles.clear();
+    ranking.angles.resize(rows_n, 0.0);
+    let mut ranks = [0u8; RANK_BY_COUNT_MAX];
+    if ranking.counted(&mut ranks).is_some() {
+        // Each candidate straight into its row; those ranked k and below have none.
+        for (c, &r) in ranking.cands.iter().zip(&ranks) {
+            let r = usize::from(r);
+            if r < shape.k {
+                let out = &mut intruders[r * KNN_ROW_FEATURES..(r + 1) * KNN_ROW_FEATURES];
+                let g = &scene.seen[c.id as usize];
+                ranking.angles[r] = write_intruder(out, sc, f, ahead, g, *c);
+            }
+        }
+    } else {
+        // Ids only break exact ties, which real encounters do not produce.
+        ranking.sort();
+        let rows = intruders.chunks_exact_mut(KNN_ROW_FEATURES);
+        for (r, (out, &c)) in rows.zip(&ranking.order).enumerate() {
+            let c = ranking.cands[c as usize];
+            let g = &scene.seen[c.id as usize];
+            ranking.angles[r] = write_intruder(out, sc, f, ahead, g, c);
+        }
     }
-    write_own(own_row, sc, f, ahead, d_closest_m, scene.vertices);
+    let (cmd_err, track_err) = write_own(own_row, sc, f, ahead, d_closest_m, edges);
+    ranking.angles.extend([cmd_err, track_err]);
+    ranking.trig.resize(ranking.angles.len(), (0.0, 0.0));
+    sin_cos_f32_all(&ranking.angles, &mut ranking.trig);
+    let (rows_trig, own_trig) = ranking.trig.split_last_chunk::<2>().expect("own angles");
+    for (out, &(s, c)) in intruders.chunks_exact_mut(KNN_ROW_FEATURES).zip(rows_trig) {
+        (out[8], out[9]) = (s, c);
+    }
+    (own_row[3], own_row[4]) = own_trig[0];
+    (own_row[6], own_row[7]) = own_trig[1];
 }
 
 /// Scaled speed in [0, 1] over the configured speed range.
@@ -199,9 +405,18 @@ fn speed_unit(sc: &ObsScales, v_mps: f64) -> f32 {
 /// One intruder row: present flag 1, position (ahead, right) / d_det, velocity relative to
 /// the ownship (ahead, right) / v_max, distance / d_det, time to CPA / cap, distance at CPA /
 /// d_det, sin and cos of its commanded track relative to the ownship's track, its commanded
-/// speed over the speed range. `ahead` is the ownship's unit track vector and `c` the
-/// pair's CPA, as ranked.
-fn write_intruder(out: &mut [f32], sc: &ObsScales, f: &Flight, ahead: Vec2, g: &Flight, c: Cpa) {
+/// speed over the speed range. `ahead` is the ownship's unit track vector and `cand` the
+/// intruder as ranked, its CPA and distance. The sin and cos are the caller's, of the
+/// angle returned.
+fn write_intruder(
+    out: &mut [f32],
+    sc: &ObsScales,
+    f: &Flight,
+    ahead: Vec2,
+    g: &Flight,
+    cand: Candidate,
+) -> f64 {
+    let c = cand.cpa;
     let (r, w) = (g.pos - f.pos, g.vel - f.vel);
     let (ra, rr) = own_frame(r, ahead);
     let (wa, wr) = own_frame(w, ahead);
@@ -211,45 +426,37 @@ fn write_intruder(out: &mut [f32], sc: &ObsScales, f: &Flight, ahead: Vec2, g: &
     out[2] = (rr / sc.d_det_m) as f32;
     out[3] = (wa / sc.v_max_mps) as f32;
     out[4] = (wr / sc.v_max_mps) as f32;
-    out[5] = (r.norm() / sc.d_det_m) as f32;
+    out[5] = (cand.d_m / sc.d_det_m) as f32;
     out[6] = (c.t_s / sc.tcpa_cap_s) as f32;
     out[7] = (c.d_m / sc.d_det_m).min(1.0) as f32;
-    out[8] = rel_cmd.sin() as f32;
-    out[9] = rel_cmd.cos() as f32;
     out[10] = speed_unit(sc, g.cmd_speed_mps);
+    rel_cmd
 }
 
 /// The ownship row: distance to target / d_det, closest perceived intruder / d_det (1 when
 /// none), flown speed over the speed range, sin and cos of the commanded track's error
 /// against the bearing to target, commanded speed over the speed range; then the boundary40
 /// row (whose sin and cos are of the flown track's error).
-/// `ahead` is the ownship's unit track vector.
+/// `ahead` is the ownship's unit track vector. The two sines and cosines are the
+/// caller's, of the commanded and the flown track's errors returned.
 fn write_own(
     out: &mut [f32],
     sc: &ObsScales,
     f: &Flight,
     ahead: Vec2,
     d_closest_m: f64,
-    vertices: &[Vec2],
-) {
+    edges: &BoundaryEdges,
+) -> (f64, f64) {
     let d_target_m = (f.target - f.pos).norm();
     let bearing = bearing_rad(f.pos, f.target);
     let cmd_err = wrap_pi(f.cmd_track_rad - bearing);
     out[0] = (d_target_m / sc.d_det_m) as f32;
     out[1] = (d_closest_m.min(sc.d_det_m) / sc.d_det_m) as f32;
     out[2] = speed_unit(sc, f.speed_mps);
-    out[3] = cmd_err.sin() as f32;
-    out[4] = cmd_err.cos() as f32;
     out[5] = speed_unit(sc, f.cmd_speed_mps);
-    let (d_exit, d_edge) = boundary_distances(vertices, f.pos, ahead);
-    write_boundary_row(
-        &mut out[6..],
-        sc,
-        wrap_pi(f.track_rad - bearing),
-        d_exit,
-        d_target_m,
-        d_edge,
-    );
+    let (d_exit, d_edge) = edges.distances(f.pos, ahead);
+    write_boundary_distances(&mut out[8..], sc, d_exit, d_target_m, d_edge);
+    (cmd_err, wrap_pi(f.track_rad - bearing))
 }
 
 #[cfg(test)]

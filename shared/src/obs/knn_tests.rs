@@ -6,6 +6,7 @@ use crate::config::SimConfig;
 use crate::obs::ObsLayout;
 use crate::sim::{Airspace, Env, FlightInit, Scenario};
 use crate::test_util::{big_square, flight, nm};
+use rand::Rng;
 
 const ROW: usize = KNN_ROW_FEATURES;
 
@@ -272,4 +273,72 @@ fn the_rank_key_orders_as_the_chained_comparison() {
             assert_eq!(chained, keyed, "{a:?} against {b:?}");
         }
     }
+}
+
+#[test]
+fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
+    // Realistic-50 traffic (about 14 candidates a flight) and a hand-built scene with
+    // exact ties, which the count hands to the sort, flown under each route.
+    let mut cfg = crate::preset::load(Some("realistic-50+noise"), None, &[])
+        .expect("a shipped preset")
+        .sim;
+    cfg.duration_min = Some(10.0);
+    let mut dense = Env::new(cfg).unwrap();
+    dense.reset(3);
+    let mut tied = env_knn(
+        ObsLayout::Knn16,
+        big_square(),
+        tie_scene(),
+        SimConfig::default(),
+    );
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(5);
+    let mut routes = [(true, true), (true, false), (false, false)]
+        .map(|(count, wide)| KnnPass::with_routes(count, wide));
+    for step in 0..40 {
+        for env in [&dense, &tied] {
+            let layout = env.layout();
+            let shape = layout.knn_shape().expect("a knn layout");
+            let active: Vec<u32> = (0..env.flights().len() as u32)
+                .filter(|&i| env.flights()[i as usize].is_active())
+                .collect();
+            let scene = KnnScene {
+                flights: env.flights(),
+                seen: env.seen_flights(),
+                vertices: env.airspace().vertices(),
+                scales: &env.si().scales,
+            };
+            let pairs = env.neighbour_pairs().iter().map(|p| (p.i, p.j));
+            for pass in &mut routes {
+                let mut obs = vec![0f32; env.obs_all().len()];
+                pass.fill(&mut obs, shape, &scene, &active, pairs.clone());
+                for &i in &active {
+                    let want = env.obs(i as usize);
+                    let got = &obs[i as usize * shape.dim()..][..shape.dim()];
+                    assert_eq!(
+                        got.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                        want.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                        "step {step}, flight {i}"
+                    );
+                }
+            }
+        }
+        let n = dense.flights().len();
+        let acts: Vec<u8> = (0..n)
+            .map(|_| rng.random_range(0..crate::sim::action::NUM_ACTIONS as u8))
+            .collect();
+        dense.step(&acts);
+        tied.step(&vec![0; tied.flights().len()]);
+    }
+}
+
+/// An ownship with intruders that tie: two diverging at the same distance (mirrored left
+/// and right, flying away), and two closing at the same time to CPA (mirrored again).
+fn tie_scene() -> Vec<FlightInit> {
+    vec![
+        flight(0.0, 0.0, 0.0, 450.0),
+        flight(-10.0, 0.0, 270.0, 450.0),
+        flight(10.0, 0.0, 90.0, 450.0),
+        flight(-12.0, 16.0, 90.0, 450.0),
+        flight(12.0, 16.0, 270.0, 450.0),
+    ]
 }

@@ -5,6 +5,7 @@
 //! [`knn`].
 
 pub mod knn;
+pub mod sincos;
 
 use std::f64::consts::PI;
 
@@ -351,25 +352,63 @@ fn write_boundary_rows(row: &mut [f32], sc: &ObsScales, own: &OwnView) {
 /// `(along-ray distance to the boundary, perpendicular distance to the nearest edge)`.
 /// A point outside or on the boundary gives 0 for both.
 pub fn boundary_distances(vertices: &[Vec2], p: Vec2, u: Vec2) -> (f64, f64) {
-    let n = vertices.len();
-    if n < 3 {
+    if vertices.len() < 3 {
         return (0.0, 0.0);
     }
+    walk_edges(edges(vertices), p, u)
+}
+
+/// A polygon's edges as [`boundary_distances`] walks them, each a vertex and the edge's
+/// outward unit normal, for a pass that asks for every flight of a step: a square root
+/// and a division an edge fewer a flight, and the same bits.
+#[derive(Debug, Clone, Default)]
+pub struct BoundaryEdges {
+    vertices: Vec<Vec2>,
+    edges: Vec<(Vec2, Vec2)>,
+}
+
+impl BoundaryEdges {
+    /// Takes `vertices`' edges, unless they are the ones held already.
+    pub fn set(&mut self, vertices: &[Vec2]) {
+        if self.vertices != vertices {
+            self.vertices = vertices.to_vec();
+            self.edges = edges(vertices).collect();
+        }
+    }
+
+    /// [`boundary_distances`] of the polygon last [`set`](Self::set).
+    #[inline]
+    pub fn distances(&self, p: Vec2, u: Vec2) -> (f64, f64) {
+        if self.vertices.len() < 3 {
+            return (0.0, 0.0);
+        }
+        walk_edges(self.edges.iter().copied(), p, u)
+    }
+}
+
+/// The edges of `vertices` (three or more) of non-zero length, in order, each as (its
+/// first vertex, its outward unit normal).
+fn edges(vertices: &[Vec2]) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
+    let n = vertices.len();
     let area2: f64 = (0..n)
         .map(|i| vertices[i].cross(vertices[(i + 1) % n]))
         .sum();
     let orient = if area2 >= 0.0 { 1.0 } else { -1.0 };
-    let mut t_exit = f64::INFINITY;
-    let mut d_edge = f64::INFINITY;
-    for i in 0..n {
+    (0..n).filter_map(move |i| {
         let a = vertices[i];
         let e = vertices[(i + 1) % n] - a;
         let len = e.norm();
-        if len <= 0.0 {
-            continue;
-        }
         // Outward unit normal (counter-clockwise: (dy, -dx)).
-        let nrm = Vec2::new(e.y, -e.x) * (orient / len);
+        (len > 0.0).then(|| (a, Vec2::new(e.y, -e.x) * (orient / len)))
+    })
+}
+
+/// [`boundary_distances`] over `edges` (see [`edges`]).
+#[inline]
+fn walk_edges(edges: impl Iterator<Item = (Vec2, Vec2)>, p: Vec2, u: Vec2) -> (f64, f64) {
+    let mut t_exit = f64::INFINITY;
+    let mut d_edge = f64::INFINITY;
+    for (a, nrm) in edges {
         let inside = -nrm.dot(p - a); // > 0 inside this edge's half-plane
         if inside <= 0.0 {
             return (0.0, 0.0);
@@ -398,12 +437,23 @@ pub fn write_boundary_row(
     d_target_m: f64,
     d_edge_m: f64,
 ) {
+    (out[0], out[1]) = sincos::sin_cos_f32(track_error_rad);
+    write_boundary_distances(&mut out[2..], sc, d_exit_m, d_target_m, d_edge_m);
+}
+
+/// The boundary40 row past its sin and cos ([`write_boundary_row`]'s last three).
+#[inline]
+pub fn write_boundary_distances(
+    out: &mut [f32],
+    sc: &ObsScales,
+    d_exit_m: f64,
+    d_target_m: f64,
+    d_edge_m: f64,
+) {
     let cap = sc.d_det_m / sc.d_min_m;
-    out[0] = track_error_rad.sin() as f32;
-    out[1] = track_error_rad.cos() as f32;
-    out[2] = (d_exit_m / sc.d_min_m).min(cap) as f32;
-    out[3] = ((d_exit_m - d_target_m) / sc.d_min_m).clamp(-cap, cap) as f32;
-    out[4] = (d_edge_m / sc.d_min_m).min(cap) as f32;
+    out[0] = (d_exit_m / sc.d_min_m).min(cap) as f32;
+    out[1] = ((d_exit_m - d_target_m) / sc.d_min_m).clamp(-cap, cap) as f32;
+    out[2] = (d_edge_m / sc.d_min_m).min(cap) as f32;
 }
 
 #[cfg(test)]

@@ -284,7 +284,7 @@ fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
         .sim;
     cfg.duration_min = Some(10.0);
     let mut dense = Env::new(cfg).unwrap();
-    dense.reset(3);
+    dense.reset(3).expect("a preset scenario");
     let mut tied = env_knn(
         ObsLayout::Knn16,
         big_square(),

@@ -250,32 +250,6 @@ fn layout_and_encoder_are_config_values_that_peers_and_validation_compare() {
 }
 
 #[test]
-fn the_rank_key_orders_as_the_chained_comparison() {
-    // Closing before diverging, then time to CPA in total_cmp's order (-0 before +0),
-    // then distance: the order the rows were sorted in before the key existed.
-    let ts: [f64; 8] = [-0.0, 0.0, 1e-300, 0.5, 3.0, 80.0, 300.0, f64::MAX];
-    let ds: [f64; 6] = [0.0, 1e-12, 1.0, 5_000.0, 55_560.0, 1e300];
-    let mut all = Vec::new();
-    for &t in &ts {
-        for &d in &ds {
-            for diverging in [false, true] {
-                all.push((diverging, t, d));
-            }
-        }
-    }
-    for a in &all {
-        for b in &all {
-            let chained =
-                a.0.cmp(&b.0)
-                    .then(a.1.total_cmp(&b.1))
-                    .then(a.2.total_cmp(&b.2));
-            let keyed = rank_key(a.0, a.1, a.2).cmp(&rank_key(b.0, b.1, b.2));
-            assert_eq!(chained, keyed, "{a:?} against {b:?}");
-        }
-    }
-}
-
-#[test]
 fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
     // Realistic-50 traffic (about 14 candidates a flight) and a hand-built scene with
     // exact ties, which the count hands to the sort, flown under each route.

@@ -5,6 +5,7 @@
 //! [`knn`].
 
 pub mod knn;
+mod knn_rank;
 pub mod sincos;
 
 use std::f64::consts::PI;

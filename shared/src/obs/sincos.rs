@@ -120,6 +120,14 @@ pub fn sin_cos_f32(x: f64) -> (f32, f32) {
     if let ((s, true), (c, true), true) = (vouched(s), vouched(c), small) {
         return (s, c);
     }
+    libm_f32(x)
+}
+
+/// libm's sin and cos of `x`, to f32: out of line, since LLVM takes sin and cos for free
+/// of effects and, inlined, computed them for every lane before choosing.
+#[cold]
+#[inline(never)]
+fn libm_f32(x: f64) -> (f32, f32) {
     let (s, c) = x.sin_cos();
     (s as f32, c as f32)
 }
@@ -141,12 +149,7 @@ pub fn sin_cos_f32_all(xs: &[f64], out: &mut [(f32, f32)]) {
         #[cfg(not(target_arch = "x86_64"))]
         let (s, c, ok) = lanes(&x);
         for (l, o) in out.iter_mut().enumerate() {
-            *o = if ok[l] {
-                (s[l], c[l])
-            } else {
-                let (s, c) = xs[l].sin_cos();
-                (s as f32, c as f32)
-            };
+            *o = if ok[l] { (s[l], c[l]) } else { libm_f32(xs[l]) };
         }
     }
 }

@@ -11,6 +11,7 @@ use super::sincos::sin_cos_f32_all;
 use super::{BOUNDARY_FEATURES, BoundaryEdges, ObsScales, write_boundary_distances};
 use crate::geometry::{Vec2, bearing_rad};
 use crate::sim::Flight;
+use crate::sim::dynamics::UnitCache;
 use crate::units::wrap_pi;
 
 /// Features per intruder row.
@@ -73,6 +74,10 @@ pub struct KnnScene<'a> {
     pub seen: &'a [Flight],
     /// The sector.
     pub vertices: &'a [Vec2],
+    /// Each flight's cached unit vector of its straight leg, where there is one (bank
+    /// dynamics; empty otherwise): the ownship's unit track vector without a `sin_cos`
+    /// when its track is the one cached.
+    pub unit_track: &'a [UnitCache],
     /// Normalisation scales.
     pub scales: &'a ObsScales,
 }
@@ -146,8 +151,9 @@ impl KnnPass {
         let d_closest_m = ranking.take(f, scene.seen, cands, sc.tcpa_cap_s, sc.d_det_m);
         let (intruders, own_row) = row.split_at_mut(shape.k * KNN_ROW_FEATURES);
         intruders.fill(0.0);
-        // One sin_cos of the ownship's track for all its rows.
-        let ahead = Vec2::from_compass(f.track_rad);
+        // One sin_cos of the ownship's track for all its rows (none on a straight leg).
+        let ahead = (scene.unit_track.get(own).and_then(|u| u.cached(f.track_rad)))
+            .unwrap_or_else(|| Vec2::from_compass(f.track_rad));
         // Each candidate's row: its rank where they are counted, else its place in the
         // sorted order; those at k and past it have none.
         let row_of = &mut self.row_of;

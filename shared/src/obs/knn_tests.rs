@@ -279,6 +279,7 @@ fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
                 flights: env.flights(),
                 seen: env.seen_flights(),
                 vertices: env.airspace().vertices(),
+                unit_track: &[],
                 scales: &env.si().scales,
             };
             let pairs = env.neighbour_pairs().iter().map(|p| (p.i, p.j));

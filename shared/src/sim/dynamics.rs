@@ -116,6 +116,12 @@ impl UnitCache {
         }
         self.unit
     }
+
+    /// `Vec2::from_compass(angle_rad)` if it is the angle held, without computing it.
+    #[inline]
+    pub fn cached(&self, angle_rad: f64) -> Option<Vec2> {
+        (angle_rad.to_bits() == self.angle_rad.to_bits()).then_some(self.unit)
+    }
 }
 
 impl Bank {

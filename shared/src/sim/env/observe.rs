@@ -311,6 +311,7 @@ impl Env {
                 .as_ref()
                 .expect("reset before observe")
                 .vertices(),
+            unit_track: &self.unit_track,
             scales: &self.si.scales,
         };
         self.knn.fill(

@@ -78,8 +78,41 @@ pub struct KnnScene<'a> {
     /// dynamics; empty otherwise): the ownship's unit track vector without a `sin_cos`
     /// when its track is the one cached.
     pub unit_track: &'a [UnitCache],
+    /// What the step already took of each flight's way to its target (empty: none).
+    pub target: TargetKnown<'a>,
     /// Normalisation scales.
     pub scales: &'a ObsScales,
+}
+
+/// Each flight's distance to its target (`(target - pos).norm()`, as `Env` keeps it) and,
+/// for the flights whose reward took it this step, its bearing to it (`bearing_rad(pos,
+/// target)`): the same values, so the ownship rows need not take them again.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TargetKnown<'a> {
+    /// By flight id.
+    pub d_m: &'a [f64],
+    /// By flight id, where `known`.
+    pub bearing_rad: &'a [f64],
+    /// Whether `bearing_rad` holds this step's bearing.
+    pub known: &'a [bool],
+}
+
+impl TargetKnown<'_> {
+    /// Flight `i`'s (distance, bearing) to its target.
+    #[inline]
+    fn of(&self, i: usize, f: &Flight) -> (f64, f64) {
+        let d_m = self.d_m.get(i).copied();
+        let bearing = self
+            .known
+            .get(i)
+            .filter(|&&k| k)
+            .and(self.bearing_rad.get(i))
+            .copied();
+        (
+            d_m.unwrap_or_else(|| (f.target - f.pos).norm()),
+            bearing.unwrap_or_else(|| bearing_rad(f.pos, f.target)),
+        )
+    }
 }
 
 impl KnnPass {
@@ -152,8 +185,11 @@ impl KnnPass {
         let (intruders, own_row) = row.split_at_mut(shape.k * KNN_ROW_FEATURES);
         intruders.fill(0.0);
         // One sin_cos of the ownship's track for all its rows (none on a straight leg).
-        let ahead = (scene.unit_track.get(own).and_then(|u| u.cached(f.track_rad)))
-            .unwrap_or_else(|| Vec2::from_compass(f.track_rad));
+        let ahead = (scene
+            .unit_track
+            .get(own)
+            .and_then(|u| u.cached(f.track_rad)))
+        .unwrap_or_else(|| Vec2::from_compass(f.track_rad));
         // Each candidate's row: its rank where they are counted, else its place in the
         // sorted order; those at k and past it have none.
         let row_of = &mut self.row_of;
@@ -181,7 +217,15 @@ impl KnnPass {
             let g = &scene.seen[c.id as usize];
             angles[r] = write_intruder(out, sc, f, ahead, g, c);
         }
-        let (cmd_err, track_err) = write_own(own_row, sc, f, ahead, d_closest_m, &self.edges);
+        let (cmd_err, track_err) = write_own(
+            own_row,
+            sc,
+            f,
+            ahead,
+            d_closest_m,
+            &self.edges,
+            scene.target.of(own, f),
+        );
         angles.extend([cmd_err, track_err]);
         self.trig.resize(angles.len(), (0.0, 0.0));
         sin_cos_f32_all(angles, &mut self.trig);
@@ -244,8 +288,9 @@ fn write_intruder(
 /// none), flown speed over the speed range, sin and cos of the commanded track's error
 /// against the bearing to target, commanded speed over the speed range; then the boundary40
 /// row (whose sin and cos are of the flown track's error).
-/// `ahead` is the ownship's unit track vector. The two sines and cosines are the
-/// caller's, of the commanded and the flown track's errors returned.
+/// `ahead` is the ownship's unit track vector, and the last its distance and bearing to its
+/// target. The two sines and cosines are the caller's, of the commanded and the flown
+/// track's errors returned.
 fn write_own(
     out: &mut [f32],
     sc: &ObsScales,
@@ -253,9 +298,8 @@ fn write_own(
     ahead: Vec2,
     d_closest_m: f64,
     edges: &BoundaryEdges,
+    (d_target_m, bearing): (f64, f64),
 ) -> (f64, f64) {
-    let d_target_m = (f.target - f.pos).norm();
-    let bearing = bearing_rad(f.pos, f.target);
     let cmd_err = wrap_pi(f.cmd_track_rad - bearing);
     out[0] = (d_target_m / sc.d_det_m) as f32;
     out[1] = (d_closest_m.min(sc.d_det_m) / sc.d_det_m) as f32;

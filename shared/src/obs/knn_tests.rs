@@ -280,6 +280,7 @@ fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
                 seen: env.seen_flights(),
                 vertices: env.airspace().vertices(),
                 unit_track: &[],
+                target: Default::default(),
                 scales: &env.si().scales,
             };
             let pairs = env.neighbour_pairs().iter().map(|p| (p.i, p.j));

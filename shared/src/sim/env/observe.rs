@@ -3,7 +3,7 @@
 //! observation from what it perceives of the others.
 
 use crate::geometry::{Vec2, atan2_approx, bearing_rad, velocity};
-use crate::obs::knn::{KnnScene, KnnShape};
+use crate::obs::knn::{KnnScene, KnnShape, TargetKnown};
 use crate::obs::{NUM_SECTORS, ObsLayout, OwnView, SECTOR_FEATURES, write_own_rows};
 use crate::reward::{shaping_reward, step_reward_on_track, workload_penalty};
 use crate::units::{m_to_nm, wrap_pi};
@@ -312,6 +312,11 @@ impl Env {
                 .expect("reset before observe")
                 .vertices(),
             unit_track: &self.unit_track,
+            target: TargetKnown {
+                d_m: &self.d_target_m,
+                bearing_rad: &self.bearing_tgt_rad,
+                known: &self.acted,
+            },
             scales: &self.si.scales,
         };
         self.knn.fill(

@@ -72,6 +72,8 @@ pub(super) struct Ranking {
     countable: bool,
     /// Whether the CPAs and the count run on AVX-512 (the same bits as the scalar code).
     wide: bool,
+    /// Whether the count runs on AVX2 (where not on AVX-512).
+    avx2: bool,
     /// Whether ranks are counted at all (off: always sorted; tests compare the two).
     count: bool,
     /// The fallback's sorted order.
@@ -89,9 +91,22 @@ impl Default for Ranking {
             n: 0,
             countable: true,
             wide: wide_available(),
+            avx2: avx2_available(),
             count: true,
             order: Vec::new(),
         }
+    }
+}
+
+/// Whether this CPU runs AVX2.
+fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
     }
 }
 
@@ -116,6 +131,7 @@ impl Ranking {
         Self {
             count,
             wide: d.wide && wide,
+            avx2: d.avx2 && wide,
             ..d
         }
     }
@@ -219,6 +235,11 @@ impl Ranking {
             // SAFETY: `wide` is set only where the CPU has AVX-512F.
             return unsafe { wide::counted(&self.counts[..n], ranks) };
         }
+        #[cfg(target_arch = "x86_64")]
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2.
+            return unsafe { counted_avx2(&self.counts[..n], ranks) };
+        }
         counted_scalar(&self.counts[..n], ranks)
     }
 
@@ -241,7 +262,18 @@ pub(super) fn ranks() -> [u8; RANK_BY_COUNT_MAX] {
     [0; RANK_BY_COUNT_MAX]
 }
 
+/// [`counted_scalar`] compiled for AVX2 (which compares four keys at once).
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn counted_avx2(counts: &[u64], ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
+    counted_scalar(counts, ranks)
+}
+
 /// The ranks of `counts` (at most [`RANK_BY_COUNT_MAX`]) as [`Ranking::counted`] gives them.
+#[inline(always)]
 fn counted_scalar(counts: &[u64], ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
     let n = counts.len();
     let mut sum = 0usize;

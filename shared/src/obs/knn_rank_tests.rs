@@ -78,6 +78,12 @@ fn counted_ranks_are_the_sorted_places_and_ties_are_refused() {
             assert!(unsafe { wide::counted(&keys, &mut wide) }.is_some());
             assert_eq!(wide[..n], scalar[..n]);
         }
+        #[cfg(target_arch = "x86_64")]
+        if avx2_available() {
+            // SAFETY: the CPU has AVX2.
+            assert!(unsafe { counted_avx2(&keys, &mut wide) }.is_some());
+            assert_eq!(wide[..n], scalar[..n]);
+        }
         if n >= 2 {
             let mut tied = keys.clone();
             tied[n - 1] = tied[0];

@@ -89,7 +89,7 @@ fn lanes(x: &[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; LANES]) {
     (s, c, ok)
 }
 
-/// [`lanes`] compiled for AVX-512.
+/// [`lanes`] compiled for AVX-512 (one chunk of eight).
 ///
 /// # Safety
 /// The CPU has AVX-512F, DQ and VL.
@@ -99,18 +99,36 @@ unsafe fn lanes_avx512(x: &[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; 
     lanes(x)
 }
 
-/// Whether [`sin_cos_f32_all`] runs its lanes on AVX-512.
-fn wide() -> bool {
+/// [`lanes`] compiled for AVX2 (two chunks of four).
+///
+/// # Safety
+/// The CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn lanes_avx2(x: &[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; LANES]) {
+    lanes(x)
+}
+
+/// A compilation of [`lanes`].
+type Route = fn(&[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; LANES]);
+
+/// The widest [`lanes`] this CPU runs.
+fn lanes_fn() -> Route {
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx512f")
+        if std::arch::is_x86_feature_detected!("avx512f")
             && std::arch::is_x86_feature_detected!("avx512dq")
             && std::arch::is_x86_feature_detected!("avx512vl")
+        {
+            // SAFETY: the CPU has the features.
+            return |x| unsafe { lanes_avx512(x) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return |x| unsafe { lanes_avx2(x) };
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+    lanes
 }
 
 /// `(x.sin() as f32, x.cos() as f32)`, bit for bit, mostly without calling libm.
@@ -135,18 +153,10 @@ fn libm_f32(x: f64) -> (f32, f32) {
 /// [`sin_cos_f32`] of every angle in `xs`, into `out` (as long), eight at a time.
 pub fn sin_cos_f32_all(xs: &[f64], out: &mut [(f32, f32)]) {
     assert_eq!(xs.len(), out.len(), "an answer for each angle");
-    let wide = wide();
+    let lanes = lanes_fn();
     for (xs, out) in xs.chunks(LANES).zip(out.chunks_mut(LANES)) {
         let mut x = [0f64; LANES];
         x[..xs.len()].copy_from_slice(xs);
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `wide` says the CPU has the features.
-        let (s, c, ok) = if wide {
-            unsafe { lanes_avx512(&x) }
-        } else {
-            lanes(&x)
-        };
-        #[cfg(not(target_arch = "x86_64"))]
         let (s, c, ok) = lanes(&x);
         for (l, o) in out.iter_mut().enumerate() {
             *o = if ok[l] { (s[l], c[l]) } else { libm_f32(xs[l]) };
@@ -226,18 +236,27 @@ mod tests {
                     "{x:e}"
                 );
             }
-            // The lanes compiled without AVX-512 too.
-            for chunk in xs.chunks(LANES) {
-                let mut x = [0f64; LANES];
-                x[..chunk.len()].copy_from_slice(chunk);
-                let (s, c, ok) = lanes(&x);
-                for l in 0..chunk.len() {
-                    let want = sin_cos_f32(x[l]);
-                    if ok[l] {
-                        assert_eq!(
-                            (s[l].to_bits(), c[l].to_bits()),
-                            (want.0.to_bits(), want.1.to_bits())
-                        );
+            // Every route the CPU runs, not only the widest.
+            let mut routes: Vec<Route> = vec![lanes];
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2.
+                routes.push(|x| unsafe { lanes_avx2(x) });
+            }
+            routes.push(lanes_fn());
+            for route in routes {
+                for chunk in xs.chunks(LANES) {
+                    let mut x = [0f64; LANES];
+                    x[..chunk.len()].copy_from_slice(chunk);
+                    let (s, c, ok) = route(&x);
+                    for l in 0..chunk.len() {
+                        let want = sin_cos_f32(x[l]);
+                        if ok[l] {
+                            assert_eq!(
+                                (s[l].to_bits(), c[l].to_bits()),
+                                (want.0.to_bits(), want.1.to_bits())
+                            );
+                        }
                     }
                 }
             }

@@ -116,12 +116,12 @@ impl TargetKnown<'_> {
 }
 
 impl KnnPass {
-    /// A pass that counts ranks (on AVX-512 where `wide` and the CPU has it) or always
-    /// sorts: every route gives the same rows.
+    /// A pass on `lanes` (one the CPU runs) that counts ranks or always sorts: every route
+    /// gives the same rows.
     #[cfg(test)]
-    fn with_routes(count: bool, wide: bool) -> Self {
+    fn with_routes(count: bool, lanes: knn_rank::Lanes) -> Self {
         Self {
-            ranking: Ranking::with_routes(count, wide),
+            ranking: Ranking::with_routes(count, lanes),
             ..Self::default()
         }
     }

@@ -70,10 +70,8 @@ pub(super) struct Ranking {
     n: usize,
     /// Whether every candidate has a [`count_key`].
     countable: bool,
-    /// Whether the CPAs and the count run on AVX-512 (the same bits as the scalar code).
-    wide: bool,
-    /// Whether the count runs on AVX2 (where not on AVX-512).
-    avx2: bool,
+    /// The lanes the CPAs and the count run on (every route gives the same bits).
+    lanes: Lanes,
     /// Whether ranks are counted at all (off: always sorted; tests compare the two).
     count: bool,
     /// The fallback's sorted order.
@@ -90,49 +88,60 @@ impl Default for Ranking {
             counts: Vec::new(),
             n: 0,
             countable: true,
-            wide: wide_available(),
-            avx2: avx2_available(),
+            lanes: Lanes::best(),
             count: true,
             order: Vec::new(),
         }
     }
 }
 
-/// Whether this CPU runs AVX2.
-fn avx2_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx2")
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
-    }
+/// The lanes a ranking's kernels run on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Lanes {
+    /// The scalar code.
+    Scalar,
+    /// Four f64 lanes.
+    Avx2,
+    /// Eight f64 lanes, with masks.
+    Avx512,
 }
 
-/// Whether this CPU runs the AVX-512 route.
-fn wide_available() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        std::arch::is_x86_feature_detected!("avx512f")
+impl Lanes {
+    /// The widest this CPU runs.
+    pub fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Self::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Self::Avx2;
+            }
+        }
+        Self::Scalar
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+
+    /// Every route this CPU runs, the scalar one first.
+    #[cfg(test)]
+    pub fn all() -> Vec<Self> {
+        let best = Self::best();
+        [Self::Scalar, Self::Avx2, Self::Avx512]
+            .into_iter()
+            .filter(|&r| r as u8 <= best as u8)
+            .collect()
     }
 }
 
 impl Ranking {
-    /// A ranking that counts ranks (on AVX-512 where `wide` and the CPU has it) or always
-    /// sorts: every route gives the same order.
+    /// A ranking on `lanes` (one the CPU runs) that counts ranks or always sorts: every
+    /// route gives the same order.
     #[cfg(test)]
-    pub fn with_routes(count: bool, wide: bool) -> Self {
-        let d = Self::default();
+    pub fn with_routes(count: bool, lanes: Lanes) -> Self {
+        assert!(Lanes::all().contains(&lanes), "{lanes:?} on this CPU");
         Self {
             count,
-            wide: d.wide && wide,
-            avx2: d.avx2 && wide,
-            ..d
+            lanes,
+            ..Self::default()
         }
     }
 
@@ -170,20 +179,19 @@ impl Ranking {
         self.countable = true;
         // Byte offsets of the flights' fields must fit the gathers' i32 lanes.
         let gatherable = seen.len() < (i32::MAX as usize) / (2 * size_of::<Flight>());
-        #[cfg(target_arch = "x86_64")]
-        let wide = self.wide && gatherable;
-        #[cfg(not(target_arch = "x86_64"))]
-        let wide = false;
-        if wide {
+        // SAFETY (both): `lanes` is one the CPU runs (`best`, or checked in tests); the
+        // ids are checked (the spare ones repeat a checked one) and their offsets fit an i32.
+        match self.lanes {
             #[cfg(target_arch = "x86_64")]
-            // SAFETY: `wide` is set only where the CPU has AVX-512F; the ids are checked
-            // (the spare ones repeat a checked one) and their offsets fit an i32.
-            unsafe {
-                wide::take(self, n, f, seen, t_cap_s)
-            }
-        } else {
-            for c in 0..n {
-                self.take_one(c, f, &seen[ids[c] as usize], t_cap_s);
+            Lanes::Avx512 if gatherable => unsafe {
+                lanes::avx512::take(self, n, f, seen, t_cap_s)
+            },
+            #[cfg(target_arch = "x86_64")]
+            Lanes::Avx2 if gatherable => unsafe { lanes::avx2::take(self, n, f, seen, t_cap_s) },
+            _ => {
+                for c in 0..n {
+                    self.take_one(c, f, &seen[ids[c] as usize], t_cap_s);
+                }
             }
         }
         self.d_m[..n].iter().fold(d_max_m, |d, &x| d.min(x))
@@ -230,17 +238,15 @@ impl Ranking {
         if !(self.count && self.countable) || n > RANK_BY_COUNT_MAX {
             return None;
         }
-        #[cfg(target_arch = "x86_64")]
-        if self.wide {
-            // SAFETY: `wide` is set only where the CPU has AVX-512F.
-            return unsafe { wide::counted(&self.counts[..n], ranks) };
+        let counts = &self.counts[..n];
+        // SAFETY (both): `lanes` is one the CPU runs.
+        match self.lanes {
+            #[cfg(target_arch = "x86_64")]
+            Lanes::Avx512 => unsafe { lanes::avx512::counted(counts, ranks) },
+            #[cfg(target_arch = "x86_64")]
+            Lanes::Avx2 => unsafe { lanes::avx2::counted(counts, ranks) },
+            _ => counted_scalar(counts, ranks),
         }
-        #[cfg(target_arch = "x86_64")]
-        if self.avx2 {
-            // SAFETY: `avx2` is set only where the CPU has AVX2.
-            return unsafe { counted_avx2(&self.counts[..n], ranks) };
-        }
-        counted_scalar(&self.counts[..n], ranks)
     }
 
     /// The candidates' indices in the order (key, id).
@@ -262,16 +268,6 @@ pub(super) fn ranks() -> [u8; RANK_BY_COUNT_MAX] {
     [0; RANK_BY_COUNT_MAX]
 }
 
-/// [`counted_scalar`] compiled for AVX2 (which compares four keys at once).
-///
-/// # Safety
-/// The CPU has AVX2.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn counted_avx2(counts: &[u64], ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
-    counted_scalar(counts, ranks)
-}
-
 /// The ranks of `counts` (at most [`RANK_BY_COUNT_MAX`]) as [`Ranking::counted`] gives them.
 #[inline(always)]
 fn counted_scalar(counts: &[u64], ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
@@ -286,146 +282,8 @@ fn counted_scalar(counts: &[u64], ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option
 }
 
 #[cfg(target_arch = "x86_64")]
-mod wide {
-    use super::{RANK_BY_COUNT_MAX, Ranking};
-    use crate::sim::Flight;
-    use std::arch::x86_64::*;
-    use std::mem::{offset_of, size_of};
-
-    /// [`super::counted_scalar`] on eight keys a compare: the keys padded with u64::MAX,
-    /// which is below no key.
-    ///
-    /// # Safety
-    /// The CPU has AVX-512F.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn counted(
-        counts: &[u64],
-        ranks: &mut [u8; RANK_BY_COUNT_MAX],
-    ) -> Option<()> {
-        let n = counts.len();
-        debug_assert!(n <= RANK_BY_COUNT_MAX);
-        let mut padded = [u64::MAX; RANK_BY_COUNT_MAX];
-        padded[..n].copy_from_slice(counts);
-        let chunks = n.div_ceil(8);
-        // SAFETY: each chunk's eight keys lie inside `padded`.
-        let lanes: [__m512i; RANK_BY_COUNT_MAX / 8] = std::array::from_fn(|c| unsafe {
-            _mm512_loadu_si512(padded.as_ptr().add(c * 8) as *const _)
-        });
-        let mut sum = 0usize;
-        for (r, &ki) in ranks.iter_mut().zip(counts) {
-            let k = _mm512_set1_epi64(ki as i64);
-            let below: u32 = lanes[..chunks]
-                .iter()
-                .map(|&l| u32::from(_mm512_cmplt_epu64_mask(l, k)).count_ones())
-                .sum();
-            *r = below as u8;
-            sum += below as usize;
-        }
-        (sum == n * n.saturating_sub(1) / 2).then_some(())
-    }
-
-    /// [`Ranking::take_one`] of the `n` candidates, in chunks of eight (`r`'s vectors are
-    /// a whole number of chunks long). The operations are `geometry::cpa`'s in its order, with one exception
-    /// handed back to `take_one`: a quotient of exactly 0 (r . w = 0), whose
-    /// `max(q, 0.0)` may keep the sign of a -0 on one compiler and not another.
-    ///
-    /// # Safety
-    /// The CPU has AVX-512F, every id in `r.ids` indexes `seen`, and the byte offset of
-    /// the end of `seen` fits an i32.
-    #[target_feature(enable = "avx512f")]
-    pub(super) unsafe fn take(
-        r: &mut Ranking,
-        n: usize,
-        f: &Flight,
-        seen: &[Flight],
-        t_cap_s: f64,
-    ) {
-        debug_assert!(r.ids.len().is_multiple_of(8) && r.ids.len() >= n);
-        debug_assert!(
-            r.t_s
-                .len()
-                .min(r.d_cpa_m.len())
-                .min(r.d_m.len())
-                .min(r.counts.len())
-                >= r.ids.len()
-        );
-        let stride = size_of::<Flight>() as i32;
-        let (pos, vel) = (
-            offset_of!(Flight, pos) as i32,
-            offset_of!(Flight, vel) as i32,
-        );
-        let base = seen.as_ptr() as *const f64;
-        let (px, py) = (_mm512_set1_pd(f.pos.x), _mm512_set1_pd(f.pos.y));
-        let (vx, vy) = (_mm512_set1_pd(f.vel.x), _mm512_set1_pd(f.vel.y));
-        let (zero, cap, formation) = (
-            _mm512_setzero_pd(),
-            _mm512_set1_pd(t_cap_s),
-            _mm512_set1_pd(1e-6),
-        );
-        // The sign bit, to negate; the count keys' classes 1 and 2.
-        let top = _mm512_set1_epi64(i64::MIN);
-        let (class1, class2) = (_mm512_set1_epi64(1 << 62), _mm512_set1_epi64(i64::MIN));
-        let mut redo = Vec::new();
-        for c in (0..n).step_by(8) {
-            // SAFETY: c + 8 <= the ids' padded length; each id indexes `seen` (the caller's), so each
-            // gather reads inside a Flight; the stores are to chunks inside the vectors
-            // (resized to a multiple of eight).
-            unsafe {
-                let ids = _mm256_loadu_si256(r.ids.as_ptr().add(c) as *const __m256i);
-                let off = _mm256_mullo_epi32(ids, _mm256_set1_epi32(stride));
-                let at = |o: i32| _mm256_add_epi32(off, _mm256_set1_epi32(o));
-                let gx = _mm512_i32gather_pd::<1>(at(pos), base);
-                let gy = _mm512_i32gather_pd::<1>(at(pos + 8), base);
-                let gvx = _mm512_i32gather_pd::<1>(at(vel), base);
-                let gvy = _mm512_i32gather_pd::<1>(at(vel + 8), base);
-                let (rx, ry) = (_mm512_sub_pd(gx, px), _mm512_sub_pd(gy, py));
-                let (wx, wy) = (_mm512_sub_pd(gvx, vx), _mm512_sub_pd(gvy, vy));
-                let w2 = _mm512_add_pd(_mm512_mul_pd(wx, wx), _mm512_mul_pd(wy, wy));
-                let rw = _mm512_add_pd(_mm512_mul_pd(rx, wx), _mm512_mul_pd(ry, wy));
-                let neg_rw = _mm512_castsi512_pd(_mm512_xor_si512(_mm512_castpd_si512(rw), top));
-                let q = _mm512_div_pd(neg_rw, w2);
-                let moving = _mm512_cmp_pd_mask::<_CMP_NLT_UQ>(w2, formation);
-                let zero_q = _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(q, zero);
-                // max(q, 0) for q != 0; 0 in formation; then capped.
-                let t = _mm512_maskz_max_pd(moving, q, zero);
-                let t = _mm512_min_pd(t, cap);
-                let (cx, cy) = (
-                    _mm512_add_pd(rx, _mm512_mul_pd(wx, t)),
-                    _mm512_add_pd(ry, _mm512_mul_pd(wy, t)),
-                );
-                let d_cpa =
-                    _mm512_sqrt_pd(_mm512_add_pd(_mm512_mul_pd(cx, cx), _mm512_mul_pd(cy, cy)));
-                let d = _mm512_sqrt_pd(_mm512_add_pd(_mm512_mul_pd(rx, rx), _mm512_mul_pd(ry, ry)));
-                // count_key: the class in the top two bits, then t's or d's bits halved.
-                let tb = _mm512_castpd_si512(t);
-                let diverging = _mm512_cmpeq_epi64_mask(tb, _mm512_setzero_si512());
-                let capped = _mm512_cmpeq_epi64_mask(tb, _mm512_castpd_si512(cap));
-                let value = _mm512_mask_mov_epi64(tb, diverging | capped, _mm512_castpd_si512(d));
-                let value = _mm512_srli_epi64::<1>(value);
-                let key = _mm512_mask_or_epi64(value, capped, value, class1);
-                let key = _mm512_mask_or_epi64(key, diverging, key, class2);
-                _mm512_storeu_pd(r.t_s.as_mut_ptr().add(c), t);
-                _mm512_storeu_pd(r.d_cpa_m.as_mut_ptr().add(c), d_cpa);
-                _mm512_storeu_pd(r.d_m.as_mut_ptr().add(c), d);
-                _mm512_storeu_si512(r.counts.as_mut_ptr().add(c) as *mut _, key);
-                let live = if n - c >= 8 {
-                    0xff
-                } else {
-                    (1u8 << (n - c)) - 1
-                };
-                let mut odd = zero_q & moving & live;
-                while odd != 0 {
-                    redo.push(c + odd.trailing_zeros() as usize);
-                    odd &= odd - 1;
-                }
-            }
-        }
-        for c in redo {
-            let g = &seen[r.ids[c] as usize];
-            r.take_one(c, f, g, t_cap_s);
-        }
-    }
-}
+#[path = "knn_rank_lanes.rs"]
+mod lanes;
 
 #[cfg(test)]
 #[path = "knn_rank_tests.rs"]

@@ -72,26 +72,27 @@ fn counted_ranks_are_the_sorted_places_and_ties_are_refused() {
         for (k, &r) in keys.iter().zip(&scalar) {
             assert_eq!(sorted[usize::from(r)], *k);
         }
-        #[cfg(target_arch = "x86_64")]
-        if wide_available() {
-            // SAFETY: the CPU has AVX-512F.
-            assert!(unsafe { wide::counted(&keys, &mut wide) }.is_some());
-            assert_eq!(wide[..n], scalar[..n]);
-        }
-        #[cfg(target_arch = "x86_64")]
-        if avx2_available() {
-            // SAFETY: the CPU has AVX2.
-            assert!(unsafe { counted_avx2(&keys, &mut wide) }.is_some());
-            assert_eq!(wide[..n], scalar[..n]);
+        // Every route the CPU runs counts the same ranks.
+        for lanes in Lanes::all() {
+            let r = Ranking {
+                counts: keys.clone(),
+                n,
+                ..Ranking::with_routes(true, lanes)
+            };
+            assert!(r.counted(&mut wide).is_some(), "{lanes:?}");
+            assert_eq!(wide[..n], scalar[..n], "{lanes:?}");
         }
         if n >= 2 {
             let mut tied = keys.clone();
             tied[n - 1] = tied[0];
             assert!(counted_scalar(&tied, &mut scalar).is_none());
-            #[cfg(target_arch = "x86_64")]
-            if wide_available() {
-                // SAFETY: as above.
-                assert!(unsafe { wide::counted(&tied, &mut wide) }.is_none());
+            for lanes in Lanes::all() {
+                let r = Ranking {
+                    counts: tied.clone(),
+                    n,
+                    ..Ranking::with_routes(true, lanes)
+                };
+                assert!(r.counted(&mut wide).is_none(), "{lanes:?}");
             }
         }
     }

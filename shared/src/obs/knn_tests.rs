@@ -266,8 +266,12 @@ fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
         SimConfig::default(),
     );
     let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(5);
-    let mut routes = [(true, true), (true, false), (false, false)]
-        .map(|(count, wide)| KnnPass::with_routes(count, wide));
+    use crate::obs::knn_rank::Lanes;
+    let mut routes: Vec<KnnPass> = Lanes::all()
+        .into_iter()
+        .map(|lanes| KnnPass::with_routes(true, lanes))
+        .chain([KnnPass::with_routes(false, Lanes::Scalar)])
+        .collect();
     for step in 0..40 {
         for env in [&dense, &tied] {
             let layout = env.layout();

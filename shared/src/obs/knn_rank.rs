@@ -95,42 +95,9 @@ impl Default for Ranking {
     }
 }
 
-/// The lanes a ranking's kernels run on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Lanes {
-    /// The scalar code.
-    Scalar,
-    /// Four f64 lanes.
-    Avx2,
-    /// Eight f64 lanes, with masks.
-    Avx512,
-}
-
-impl Lanes {
-    /// The widest this CPU runs.
-    pub fn best() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Self::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2") {
-                return Self::Avx2;
-            }
-        }
-        Self::Scalar
-    }
-
-    /// Every route this CPU runs, the scalar one first.
-    #[cfg(test)]
-    pub fn all() -> Vec<Self> {
-        let best = Self::best();
-        [Self::Scalar, Self::Avx2, Self::Avx512]
-            .into_iter()
-            .filter(|&r| r as u8 <= best as u8)
-            .collect()
-    }
-}
+/// The lanes a ranking's kernels run on: those of the simulator's passes (AVX-512 needs
+/// F, DQ and VL there; these kernels use F alone, so they run wherever those do).
+pub(super) use crate::sim::env::Simd as Lanes;
 
 impl Ranking {
     /// A ranking on `lanes` (one the CPU runs) that counts ranks or always sorts: every

@@ -29,6 +29,7 @@ mod lanes;
 mod observe;
 mod rows;
 mod sightings;
+pub(crate) use sightings::Simd;
 
 pub use super::flight::{Flight, FlightStatus};
 pub use super::si_config::SiConfig;

@@ -194,9 +194,10 @@ fn ids_of<const N: usize>(pairs: &[Pair], c: usize, live_n: usize) -> ([u32; N],
 }
 
 /// The lanes a pass over flights runs on: each route does the same IEEE operations in the
-/// same order, so all give the same bits (tests compare them).
+/// same order, so all give the same bits (tests compare them). The knn ranking
+/// (`obs::knn_rank`) runs on them too.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(super) enum Simd {
+pub(crate) enum Simd {
     /// No lanes: the scalar code.
     Scalar,
     /// Four f64 lanes.

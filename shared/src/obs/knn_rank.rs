@@ -4,9 +4,10 @@
 //!
 //! At realistic-50 a flight has about 14 candidates. A sort of so few mispredicts a
 //! branch for most of them, so the ranks are counted instead, on one integer key a
-//! candidate ([`count_key`]), eight keys a compare on AVX-512; and the CPAs, a division
-//! and two square roots a candidate, are taken eight at a time. Both routes do the same
-//! IEEE operations as `geometry::cpa`, so every row keeps its bits.
+//! candidate ([`count_key`]), eight keys a compare on AVX-512 (four on AVX2); and the
+//! CPAs, a division and two square roots a candidate, are taken eight (four) at a time
+//! (`knn_rank_lanes.rs`). Every route does the same IEEE operations as `geometry::cpa`, so
+//! every row keeps its bits.
 
 use crate::geometry::{Cpa, cpa};
 use crate::sim::Flight;

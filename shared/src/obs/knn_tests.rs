@@ -250,7 +250,7 @@ fn layout_and_encoder_are_config_values_that_peers_and_validation_compare() {
 }
 
 #[test]
-fn ranks_counted_scalar_or_wide_give_the_sorted_rows() {
+fn ranks_counted_on_every_route_give_the_sorted_rows() {
     // Realistic-50 traffic (about 14 candidates a flight) and a hand-built scene with
     // exact ties, which the count hands to the sort, flown under each route.
     let mut cfg = crate::preset::load(Some("realistic-50+noise"), None, &[])

@@ -54,7 +54,6 @@ pub struct KnnPass {
     fill: Vec<u32>,
     cand: Vec<u32>,
     ranking: Ranking,
-    edges: BoundaryEdges,
     /// Each candidate's row (k and past: none).
     row_of: Vec<u32>,
     /// The angles whose sin and cos a flight's observation holds (each row's, then the
@@ -72,8 +71,8 @@ pub struct KnnScene<'a> {
     pub flights: &'a [Flight],
     /// Every flight as the others perceive it.
     pub seen: &'a [Flight],
-    /// The sector.
-    pub vertices: &'a [Vec2],
+    /// The sector's edges.
+    pub edges: &'a BoundaryEdges,
     /// Each flight's cached unit vector of its straight leg, where there is one (bank
     /// dynamics; empty otherwise): the ownship's unit track vector without a `sin_cos`
     /// when its track is the one cached.
@@ -158,7 +157,6 @@ impl KnnPass {
                 *slot += 1;
             }
         }
-        self.edges.set(scene.vertices);
         let dim = shape.dim();
         for &id in active {
             let i = id as usize;
@@ -223,7 +221,7 @@ impl KnnPass {
             f,
             ahead,
             d_closest_m,
-            &self.edges,
+            scene.edges,
             scene.target.of(own, f),
         );
         angles.extend([cmd_err, track_err]);

@@ -282,7 +282,7 @@ fn ranks_counted_on_every_route_give_the_sorted_rows() {
             let scene = KnnScene {
                 flights: env.flights(),
                 seen: env.seen_flights(),
-                vertices: env.airspace().vertices(),
+                edges: &crate::obs::BoundaryEdges::of(env.airspace().vertices()),
                 unit_track: &[],
                 target: Default::default(),
                 scales: &env.si().scales,

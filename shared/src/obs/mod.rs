@@ -277,8 +277,8 @@ pub struct OwnView<'a> {
     pub speed_mps: f64,
     /// Distance to the closest intruder as perceived, m.
     pub d_closest_m: f64,
-    /// The sector's vertices (for "boundary40").
-    pub vertices: &'a [Vec2],
+    /// The sector's edges (for "boundary40").
+    pub edges: &'a BoundaryEdges,
 }
 
 /// Writes one flight's whole observation in a sector `layout`: the sector rows (a contact
@@ -336,8 +336,9 @@ pub fn write_own_rows(row: &mut [f32], layout: ObsLayout, sc: &ObsScales, own: &
 
 /// The boundary40 layout's extra row of `write_own_rows`.
 fn write_boundary_rows(row: &mut [f32], sc: &ObsScales, own: &OwnView) {
-    let (d_exit, d_edge) =
-        boundary_distances(own.vertices, own.pos, Vec2::from_compass(own.track_rad));
+    let (d_exit, d_edge) = own
+        .edges
+        .distances(own.pos, Vec2::from_compass(own.track_rad));
     write_boundary_row(
         &mut row[THESIS35_DIM..],
         sc,
@@ -348,79 +349,65 @@ fn write_boundary_rows(row: &mut [f32], sc: &ObsScales, own: &OwnView) {
     );
 }
 
-/// Where a ray from `p` (inside the convex polygon `vertices`, either orientation) along
-/// the unit vector `u` leaves it, and how far `p` is from the nearest edge, both m:
-/// `(along-ray distance to the boundary, perpendicular distance to the nearest edge)`.
-/// A point outside or on the boundary gives 0 for both.
-pub fn boundary_distances(vertices: &[Vec2], p: Vec2, u: Vec2) -> (f64, f64) {
-    if vertices.len() < 3 {
-        return (0.0, 0.0);
-    }
-    walk_edges(edges(vertices), p, u)
-}
-
-/// A polygon's edges as [`boundary_distances`] walks them, each a vertex and the edge's
-/// outward unit normal, for a pass that asks for every flight of a step: a square root
-/// and a division an edge fewer a flight, and the same bits.
+/// A convex sector's edges, each a vertex and the edge's outward unit normal, taken once
+/// (when the sector is set) for [`BoundaryEdges::distances`], which every flight of every
+/// step of the boundary40 and knn layouts asks: a square root and a division an edge
+/// fewer a flight than taking them there.
 #[derive(Debug, Clone, Default)]
 pub struct BoundaryEdges {
-    vertices: Vec<Vec2>,
+    /// The edges of non-zero length, in order.
     edges: Vec<(Vec2, Vec2)>,
+    /// Fewer than three vertices: no polygon, and every distance 0.
+    degenerate: bool,
 }
 
 impl BoundaryEdges {
-    /// Takes `vertices`' edges, unless they are the ones held already.
-    pub fn set(&mut self, vertices: &[Vec2]) {
-        if self.vertices != vertices {
-            self.vertices = vertices.to_vec();
-            self.edges = edges(vertices).collect();
+    /// The edges of the polygon `vertices` (convex, either orientation).
+    pub fn of(vertices: &[Vec2]) -> Self {
+        let n = vertices.len();
+        let area2: f64 = (0..n)
+            .map(|i| vertices[i].cross(vertices[(i + 1) % n]))
+            .sum();
+        let orient = if area2 >= 0.0 { 1.0 } else { -1.0 };
+        let edges = (0..n)
+            .filter_map(|i| {
+                let a = vertices[i];
+                let e = vertices[(i + 1) % n] - a;
+                let len = e.norm();
+                // Outward unit normal (counter-clockwise: (dy, -dx)).
+                (len > 0.0).then(|| (a, Vec2::new(e.y, -e.x) * (orient / len)))
+            })
+            .collect();
+        Self {
+            edges,
+            degenerate: n < 3,
         }
     }
 
-    /// [`boundary_distances`] of the polygon last [`set`](Self::set).
+    /// Where a ray from `p` (inside the polygon) along the unit vector `u` leaves it, and
+    /// how far `p` is from the nearest edge, both m: `(along-ray distance to the boundary,
+    /// perpendicular distance to the nearest edge)`. A point outside or on the boundary
+    /// gives 0 for both.
     #[inline]
     pub fn distances(&self, p: Vec2, u: Vec2) -> (f64, f64) {
-        if self.vertices.len() < 3 {
+        if self.degenerate {
             return (0.0, 0.0);
         }
-        walk_edges(self.edges.iter().copied(), p, u)
-    }
-}
-
-/// The edges of `vertices` (three or more) of non-zero length, in order, each as (its
-/// first vertex, its outward unit normal).
-fn edges(vertices: &[Vec2]) -> impl Iterator<Item = (Vec2, Vec2)> + '_ {
-    let n = vertices.len();
-    let area2: f64 = (0..n)
-        .map(|i| vertices[i].cross(vertices[(i + 1) % n]))
-        .sum();
-    let orient = if area2 >= 0.0 { 1.0 } else { -1.0 };
-    (0..n).filter_map(move |i| {
-        let a = vertices[i];
-        let e = vertices[(i + 1) % n] - a;
-        let len = e.norm();
-        // Outward unit normal (counter-clockwise: (dy, -dx)).
-        (len > 0.0).then(|| (a, Vec2::new(e.y, -e.x) * (orient / len)))
-    })
-}
-
-/// [`boundary_distances`] over `edges` (see [`edges`]).
-#[inline]
-fn walk_edges(edges: impl Iterator<Item = (Vec2, Vec2)>, p: Vec2, u: Vec2) -> (f64, f64) {
-    let mut t_exit = f64::INFINITY;
-    let mut d_edge = f64::INFINITY;
-    for (a, nrm) in edges {
-        let inside = -nrm.dot(p - a); // > 0 inside this edge's half-plane
-        if inside <= 0.0 {
-            return (0.0, 0.0);
+        let mut t_exit = f64::INFINITY;
+        let mut d_edge = f64::INFINITY;
+        for &(a, nrm) in &self.edges {
+            let inside = -nrm.dot(p - a); // > 0 inside this edge's half-plane
+            if inside <= 0.0 {
+                return (0.0, 0.0);
+            }
+            d_edge = d_edge.min(inside);
+            let closing = nrm.dot(u);
+            if closing > 0.0 {
+                t_exit = t_exit.min(inside / closing);
+            }
         }
-        d_edge = d_edge.min(inside);
-        let closing = nrm.dot(u);
-        if closing > 0.0 {
-            t_exit = t_exit.min(inside / closing);
-        }
+        (t_exit.min(f64::MAX), d_edge)
     }
-    (t_exit.min(f64::MAX), d_edge)
 }
 
 /// Writes the "boundary40" extra row: sin and cos of the signed track error
@@ -599,21 +586,21 @@ mod tests {
         ];
         let p = Vec2::new(2.0, 3.0);
         let east = Vec2::from_compass(std::f64::consts::FRAC_PI_2);
-        let (t, d) = boundary_distances(&sq, p, east);
+        let (t, d) = BoundaryEdges::of(&sq).distances(p, east);
         assert!((t - 8.0).abs() < 1e-9, "{t}");
         assert!((d - 2.0).abs() < 1e-9, "{d}");
         let north = Vec2::from_compass(0.0);
-        let (t, _) = boundary_distances(&sq, p, north);
+        let (t, _) = BoundaryEdges::of(&sq).distances(p, north);
         assert!((t - 7.0).abs() < 1e-9, "{t}");
         let mut rev = sq;
         rev.reverse();
         assert_eq!(
-            boundary_distances(&rev, p, east),
-            boundary_distances(&sq, p, east)
+            BoundaryEdges::of(&rev).distances(p, east),
+            BoundaryEdges::of(&sq).distances(p, east)
         );
         // Outside: zeros.
         assert_eq!(
-            boundary_distances(&sq, Vec2::new(-1.0, 3.0), east),
+            BoundaryEdges::of(&sq).distances(Vec2::new(-1.0, 3.0), east),
             (0.0, 0.0)
         );
         let sc = ObsScales {

@@ -16,6 +16,7 @@ use super::spatial::{NeighbourGrid, Pair};
 use crate::config::{ConfigError, SimConfig};
 use crate::geometry::{Vec2, velocity};
 use crate::metrics::EpisodeMetrics;
+use crate::obs::BoundaryEdges;
 use crate::obs::knn::KnnPass;
 use crate::obs::{NUM_SECTORS, ObsLayout, SECTOR_FEATURES, write_empty_row};
 use crate::sim::action::Action;
@@ -52,6 +53,8 @@ pub struct Env {
     airspace: Option<Airspace>,
     /// A disk surely inside `airspace`: the exit test skips the edges for flights in it.
     inner: InnerDisk,
+    /// The sector's edges, for the boundary40 and knn rows.
+    edges: BoundaryEdges,
     flights: Vec<Flight>,
     step: u32,
     over: bool,
@@ -136,6 +139,7 @@ impl Env {
             layout,
             airspace: None,
             inner: InnerDisk::default(),
+            edges: BoundaryEdges::default(),
             flights: Vec::new(),
             step: 0,
             over: true,
@@ -212,6 +216,7 @@ impl Env {
             .unwrap_or(n);
         self.airspace = Some(s.airspace.clone());
         self.inner = InnerDisk::of(&s.airspace);
+        self.edges = BoundaryEdges::of(s.airspace.vertices());
         self.step = 0;
         self.over = false;
         self.positions.clear();

@@ -306,11 +306,7 @@ impl Env {
         let scene = KnnScene {
             flights: &self.flights,
             seen,
-            vertices: self
-                .airspace
-                .as_ref()
-                .expect("reset before observe")
-                .vertices(),
+            edges: &self.edges,
             unit_track: &self.unit_track,
             target: TargetKnown {
                 d_m: &self.d_target_m,
@@ -334,7 +330,6 @@ impl Env {
         let si = self.si;
         let dim = self.layout.dim();
         let k = &self.cfg.reward;
-        let airspace = self.airspace.as_ref().expect("reset before observe");
         let noisy = self.surveillance.is_on();
         let tol_rad = k.track_tolerance_deg.to_radians();
         // Only thesis35 keeps nothing of the bearing but its f32 (boundary40's row takes
@@ -428,7 +423,7 @@ impl Env {
                 } else {
                     self.d_closest_m[i]
                 },
-                vertices: airspace.vertices(),
+                edges: &self.edges,
             };
             write_own_rows(row, self.layout, sc, &own);
         }

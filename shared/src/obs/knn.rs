@@ -6,7 +6,7 @@
 //! rows are ordered by the encounter, not by flight id, so renumbering flights does not
 //! change it either. Both are what a permutation-invariant encoder (nn::deepsets) relies on.
 
-use super::knn_rank::{self, Candidate, Ranking};
+use super::knn_rank::{Candidate, Ranking};
 use super::sincos::sin_cos_f32_all;
 use super::{BOUNDARY_FEATURES, BoundaryEdges, ObsScales, write_boundary_distances};
 use crate::geometry::{Vec2, bearing_rad};
@@ -54,8 +54,6 @@ pub struct KnnPass {
     fill: Vec<u32>,
     cand: Vec<u32>,
     ranking: Ranking,
-    /// Each candidate's row (k and past: none).
-    row_of: Vec<u32>,
     /// The angles whose sin and cos a flight's observation holds (each row's, then the
     /// ownship's two), and those sines and cosines: taken together, on lanes.
     angles: Vec<f64>,
@@ -118,7 +116,7 @@ impl KnnPass {
     /// A pass on `lanes` (one the CPU runs) that counts ranks or always sorts: every route
     /// gives the same rows.
     #[cfg(test)]
-    fn with_routes(count: bool, lanes: knn_rank::Lanes) -> Self {
+    fn with_routes(count: bool, lanes: super::knn_rank::Lanes) -> Self {
         Self {
             ranking: Ranking::with_routes(count, lanes),
             ..Self::default()
@@ -188,25 +186,13 @@ impl KnnPass {
             .get(own)
             .and_then(|u| u.cached(f.track_rad)))
         .unwrap_or_else(|| Vec2::from_compass(f.track_rad));
-        // Each candidate's row: its rank where they are counted, else its place in the
-        // sorted order; those at k and past it have none.
-        let row_of = &mut self.row_of;
-        row_of.clear();
-        let mut ranks = knn_rank::ranks();
-        if ranking.counted(&mut ranks).is_some() {
-            row_of.extend(ranks[..ranking.len()].iter().map(|&r| u32::from(r)));
-        } else {
-            // Ids only break exact ties, which real encounters do not produce.
-            row_of.resize(ranking.len(), 0);
-            for (r, &c) in ranking.sorted().iter().enumerate() {
-                row_of[c as usize] = r as u32;
-            }
-        }
+        ranking.place();
         let angles = &mut self.angles;
         angles.clear();
         angles.resize(ranking.len().min(shape.k), 0.0);
-        for (c, &r) in row_of.iter().enumerate() {
-            let r = r as usize;
+        // Each candidate in its row; those placed k and past it have none.
+        for c in 0..ranking.len() {
+            let r = ranking.row(c);
             if r >= shape.k {
                 continue;
             }

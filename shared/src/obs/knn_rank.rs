@@ -77,6 +77,8 @@ pub(super) struct Ranking {
     count: bool,
     /// The fallback's sorted order.
     order: Vec<u32>,
+    /// Each candidate's place in the order, once [`Ranking::place`]d.
+    rows: Vec<u32>,
 }
 
 impl Default for Ranking {
@@ -92,6 +94,7 @@ impl Default for Ranking {
             lanes: Lanes::best(),
             count: true,
             order: Vec::new(),
+            rows: Vec::new(),
         }
     }
 }
@@ -195,13 +198,37 @@ impl Ranking {
         }
     }
 
+    /// Finds each candidate's place in the order (key, id), its row: the counted rank where
+    /// [`Ranking::counted`] can tell it, else its place in [`Ranking::sorted`]'s order.
+    pub fn place(&mut self) {
+        let n = self.len();
+        let mut ranks = ranks();
+        self.rows.clear();
+        if self.counted(&mut ranks).is_some() {
+            self.rows.extend(ranks[..n].iter().map(|&r| u32::from(r)));
+        } else {
+            // Ids only break exact ties, which real encounters do not produce.
+            self.sorted();
+            self.rows.resize(n, 0);
+            for (r, &c) in self.order.iter().enumerate() {
+                self.rows[c as usize] = r as u32;
+            }
+        }
+    }
+
+    /// Candidate `c`'s place in the order, as [`Ranking::place`] found it.
+    #[inline]
+    pub fn row(&self, c: usize) -> usize {
+        self.rows[c] as usize
+    }
+
     /// The rank of each candidate in the order (key, id), or None when that cannot be
     /// told from the count keys alone: the number of count keys below its own. The count
     /// keys are all distinct exactly when the ranks sum to n (n - 1) / 2, since a tie
     /// gives the tied keys the same, lowest, rank; then the count keys' order is the
     /// keys' ([`count_key`]). Otherwise (and for any -0) [`Ranking::sorted`] gives the
     /// order.
-    pub fn counted(&self, ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
+    fn counted(&self, ranks: &mut [u8; RANK_BY_COUNT_MAX]) -> Option<()> {
         let n = self.len();
         if !(self.count && self.countable) || n > RANK_BY_COUNT_MAX {
             return None;
@@ -217,8 +244,8 @@ impl Ranking {
         }
     }
 
-    /// The candidates' indices in the order (key, id).
-    pub fn sorted(&mut self) -> &[u32] {
+    /// Puts the candidates' indices in `order`, in the order (key, id).
+    fn sorted(&mut self) {
         self.order.clear();
         self.order.extend(0..self.len() as u32);
         let key = |c: u32| {
@@ -227,12 +254,11 @@ impl Ranking {
             (rank_key(t <= 0.0, t, self.d_m[c]), self.ids[c])
         };
         self.order.sort_unstable_by_key(|&c| key(c));
-        &self.order
     }
 }
 
 /// Room for every rank [`Ranking::counted`] gives.
-pub(super) fn ranks() -> [u8; RANK_BY_COUNT_MAX] {
+fn ranks() -> [u8; RANK_BY_COUNT_MAX] {
     [0; RANK_BY_COUNT_MAX]
 }
 

@@ -112,23 +112,17 @@ unsafe fn lanes_avx2(x: &[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; LA
 /// A compilation of [`lanes`].
 type Route = fn(&[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; LANES]);
 
-/// The widest [`lanes`] this CPU runs.
+/// The widest [`lanes`] this CPU runs (the simulator's `Simd` routes).
 fn lanes_fn() -> Route {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f")
-            && std::arch::is_x86_feature_detected!("avx512dq")
-            && std::arch::is_x86_feature_detected!("avx512vl")
-        {
-            // SAFETY: the CPU has the features.
-            return |x| unsafe { lanes_avx512(x) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return |x| unsafe { lanes_avx2(x) };
-        }
+    use crate::sim::env::Simd;
+    match Simd::best() {
+        // SAFETY (both): `best` is a route the CPU runs.
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx512 => |x| unsafe { lanes_avx512(x) },
+        #[cfg(target_arch = "x86_64")]
+        Simd::Avx2 => |x| unsafe { lanes_avx2(x) },
+        _ => lanes,
     }
-    lanes
 }
 
 /// `(x.sin() as f32, x.cos() as f32)`, bit for bit, mostly without calling libm.

@@ -9,8 +9,11 @@
 //! an ulp at most 2^-53). Both then lie in `[s - D, s + D]` with `D` their sum, and since
 //! rounding to f64 and then to f32 is monotone, when `s - D` and `s + D` round to the same
 //! f32 libm's result rounds to it too. Otherwise (about one angle in ten million, and
-//! angles within ~1e-7 rad of a multiple of pi/2, where the f32 grid is finer than `D`)
-//! libm is asked.
+//! angles within ~1e-7 rad of a nonzero multiple of pi/2, where the f32 grid is finer than
+//! `D`) libm is asked. Near 0 itself, where the ownship's track errors sit (a flight flying
+//! straight at its target has one of ~1e-16 rad) and where an intruder on the ownship's
+//! own track puts its relative track, sin's band is relative instead ([`sin_band`]), so
+//! those angles are answered too.
 
 use std::f64::consts::FRAC_2_PI;
 
@@ -24,6 +27,14 @@ const OWN_ERR: f64 = 1.0 / (1u64 << 50) as f64;
 const LIBM_ERR: f64 = 1.0 / (1u64 << 52) as f64;
 /// The half-width of the interval around our value that must round to one f32.
 const D: f64 = OWN_ERR + LIBM_ERR;
+/// A bound on both errors relative to sin's value where x is not reduced (k = 0, |x| <=
+/// pi/4, so r = x exactly): fdlibm's polynomial is within 2^-58 of sin r / r, its
+/// evaluation rounds to under 2^-52 |s| in all (the cubic term is at most 0.103 |r| and
+/// |s| >= 0.9 |r|), and libm's 2 ulp are at most 2^-51 |s| for a normal value; their sum is
+/// under 2^-50, and this allows four times that.
+const REL_ERR: f64 = 1.0 / (1u64 << 48) as f64;
+/// Below this |sin| the relative band is not used (the ulps of subnormals are not relative).
+const REL_FLOOR: f64 = 1e-300;
 
 /// pi/2's first 33 bits, its next part, as fdlibm's `__ieee754_rem_pio2` splits it.
 const PIO2_1: f64 = 1.570_796_326_734_125_6;
@@ -47,14 +58,16 @@ const C5: f64 = 2.087_572_321_298_175e-9;
 const C6: f64 = -1.135_964_755_778_819_5e-11;
 
 /// sin and cos of `x` to within [`OWN_ERR`] where |x| < 4.5 pi/2, with whether |x| is
-/// that small (otherwise the values mean nothing). Branch-free, for lanes.
+/// that small (otherwise the values mean nothing) and whether it was not reduced (k = 0,
+/// so that sin is also within [`REL_ERR`] of its value). Branch-free, for lanes.
 #[inline(always)]
-fn sin_cos_own(x: f64) -> (f64, f64, bool) {
+fn sin_cos_own(x: f64) -> (f64, f64, bool, bool) {
     // x 2/pi rounded to an integer k in the low bits of the sum's mantissa (k mod 4 in the
     // last two, negative k included).
     let shifted = x * FRAC_2_PI + ROUNDER;
     let kf = shifted - ROUNDER;
     let small = kf.abs() <= 4.0;
+    let unreduced = kf == 0.0;
     let r = (x - kf * PIO2_1) - kf * PIO2_1T;
     let z = r * r;
     let s = r + r * z * (S1 + z * (S2 + z * (S3 + z * (S4 + z * (S5 + z * S6)))));
@@ -64,13 +77,26 @@ fn sin_cos_own(x: f64) -> (f64, f64, bool) {
     let q = shifted.to_bits();
     let (a, b) = if q & 1 == 1 { (c, -s) } else { (s, c) };
     let (a, b) = if q & 2 == 2 { (-a, -b) } else { (a, b) };
-    (a, b, small)
+    (a, b, small, unreduced)
 }
 
-/// `v`'s f32 as libm's value would round, if every value within [`D`] of `v` rounds so.
+/// The half-width of the band around our sin `s`: [`D`], or where `x` was not reduced,
+/// the narrower of it and [`REL_ERR`] |s|. That is what vouches for a track error of
+/// 1e-16 rad, where f32s are ~1e-23 apart, far closer than `D`.
 #[inline(always)]
-fn vouched(v: f64) -> (f32, bool) {
-    let (lo, hi) = ((v - D) as f32, (v + D) as f32);
+fn sin_band(s: f64, unreduced: bool) -> f64 {
+    let rel = s.abs() * REL_ERR;
+    if unreduced && s.abs() >= REL_FLOOR && rel < D {
+        rel
+    } else {
+        D
+    }
+}
+
+/// `v`'s f32 as libm's value would round, if every value within `band` of `v` rounds so.
+#[inline(always)]
+fn vouched(v: f64, band: f64) -> (f32, bool) {
+    let (lo, hi) = ((v - band) as f32, (v + band) as f32);
     (lo, lo.to_bits() == hi.to_bits())
 }
 
@@ -82,8 +108,9 @@ const LANES: usize = 8;
 fn lanes(x: &[f64; LANES]) -> ([f32; LANES], [f32; LANES], [bool; LANES]) {
     let (mut s, mut c, mut ok) = ([0f32; LANES], [0f32; LANES], [false; LANES]);
     for l in 0..LANES {
-        let (s64, c64, small) = sin_cos_own(x[l]);
-        let ((s32, s_ok), (c32, c_ok)) = (vouched(s64), vouched(c64));
+        let (s64, c64, small, unreduced) = sin_cos_own(x[l]);
+        let (s32, s_ok) = vouched(s64, sin_band(s64, unreduced));
+        let (c32, c_ok) = vouched(c64, D);
         (s[l], c[l], ok[l]) = (s32, c32, small & s_ok & c_ok);
     }
     (s, c, ok)
@@ -128,8 +155,9 @@ fn lanes_fn() -> Route {
 /// `(x.sin() as f32, x.cos() as f32)`, bit for bit, mostly without calling libm.
 #[inline]
 pub fn sin_cos_f32(x: f64) -> (f32, f32) {
-    let (s, c, small) = sin_cos_own(x);
-    if let ((s, true), (c, true), true) = (vouched(s), vouched(c), small) {
+    let (s, c, small, unreduced) = sin_cos_own(x);
+    let (s, c) = (vouched(s, sin_band(s, unreduced)), vouched(c, D));
+    if let ((s, true), (c, true), true) = (s, c, small) {
         return (s, c);
     }
     libm_f32(x)
@@ -187,8 +215,8 @@ mod tests {
                 (want.0.to_bits(), want.1.to_bits()),
                 "x = {x:e}"
             );
-            let (s, c, small) = sin_cos_own(x);
-            own += usize::from(small && vouched(s).1 && vouched(c).1);
+            let (s, c, small, unreduced) = sin_cos_own(x);
+            own += usize::from(small && vouched(s, sin_band(s, unreduced)).1 && vouched(c, D).1);
         }
         // The point of it: nearly every angle of the first kind is answered without libm.
         assert!(own > n / 2, "{own} of {n} vouched");
@@ -286,10 +314,59 @@ mod tests {
         let mut worst = 0f64;
         for i in 0..200_000 {
             let x = -7.0 + 14.0 * i as f64 / 200_000.0;
-            let (s, c, small) = sin_cos_own(x);
+            let (s, c, small, _) = sin_cos_own(x);
             assert!(small, "{x}");
             worst = worst.max((s - x.sin()).abs()).max((c - x.cos()).abs());
         }
         assert!(worst < OWN_ERR / 2.0, "{worst:e}");
+    }
+
+    #[test]
+    fn unreduced_sines_are_within_their_relative_bound() {
+        // Against libm (itself within 1 ulp, 2^-52 |s|), over |x| <= pi/4 and down to tiny
+        // angles: well inside REL_ERR, as the band's proof says.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+        let mut worst = 0f64;
+        for i in 0..400_000 {
+            let x = match i % 2 {
+                0 => rng.random_range(-0.8..0.8),
+                _ => rng.random_range(-1.0..1.0) * 10f64.powi(-rng.random_range(1..300)),
+            };
+            let (s, _, _, unreduced) = sin_cos_own(x);
+            if !unreduced {
+                assert!(x.abs() > 0.78, "{x:e} reduced");
+                continue;
+            }
+            worst = worst.max(((s - x.sin()) / x.sin()).abs());
+        }
+        assert!(worst < REL_ERR / 8.0, "{worst:e}");
+    }
+
+    #[test]
+    fn track_errors_near_zero_are_answered_without_libm() {
+        // A flight flying straight at its target has a track error of a few 1e-16 rad, and
+        // an intruder on the ownship's own track a relative track of exactly 0: libm's
+        // bits, and nearly all of them vouched for.
+        let mut rng = rand::rngs::StdRng::seed_from_u64(10);
+        let n = 200_000;
+        let mut own = 0usize;
+        for i in 0..n {
+            let x: f64 = match i % 4 {
+                0 => rng.random_range(-1e-15..1e-15),
+                1 => rng.random_range(-1e-9..1e-9),
+                2 => rng.random_range(-1e-6..1e-6),
+                _ => [0.0, -0.0, 1e-300, -1e-310, 5e-324][i / 4 % 5],
+            };
+            let want = (x.sin() as f32, x.cos() as f32);
+            let got = sin_cos_f32(x);
+            assert_eq!(
+                (got.0.to_bits(), got.1.to_bits()),
+                (want.0.to_bits(), want.1.to_bits()),
+                "x = {x:e}"
+            );
+            let (s, c, small, unreduced) = sin_cos_own(x);
+            own += usize::from(small && vouched(s, sin_band(s, unreduced)).1 && vouched(c, D).1);
+        }
+        assert!(own > n * 7 / 10, "{own} of {n} vouched");
     }
 }

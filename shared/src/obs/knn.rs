@@ -189,17 +189,15 @@ impl KnnPass {
         ranking.place();
         let angles = &mut self.angles;
         angles.clear();
-        angles.resize(ranking.len().min(shape.k), 0.0);
-        // Each candidate in its row; those placed k and past it have none.
-        for c in 0..ranking.len() {
-            let r = ranking.row(c);
-            if r >= shape.k {
-                continue;
-            }
-            let out = &mut intruders[r * KNN_ROW_FEATURES..(r + 1) * KNN_ROW_FEATURES];
-            let c = ranking.candidate(c);
+        // The first k candidates in the order, each in its row; the rest have none.
+        for (r, out) in intruders
+            .chunks_exact_mut(KNN_ROW_FEATURES)
+            .take(ranking.len())
+            .enumerate()
+        {
+            let c = ranking.at_row(r);
             let g = &scene.seen[c.id as usize];
-            angles[r] = write_intruder(out, sc, f, ahead, g, c);
+            angles.push(write_intruder(out, sc, f, ahead, g, c));
         }
         let (cmd_err, track_err) = write_own(
             own_row,

@@ -75,10 +75,8 @@ pub(super) struct Ranking {
     lanes: Lanes,
     /// Whether ranks are counted at all (off: always sorted; tests compare the two).
     count: bool,
-    /// The fallback's sorted order.
+    /// The candidates in the order, once [`Ranking::place`]d (the fallback sorts into it).
     order: Vec<u32>,
-    /// Each candidate's place in the order, once [`Ranking::place`]d.
-    rows: Vec<u32>,
 }
 
 impl Default for Ranking {
@@ -94,7 +92,6 @@ impl Default for Ranking {
             lanes: Lanes::best(),
             count: true,
             order: Vec::new(),
-            rows: Vec::new(),
         }
     }
 }
@@ -198,28 +195,30 @@ impl Ranking {
         }
     }
 
-    /// Finds each candidate's place in the order (key, id), its row: the counted rank where
-    /// [`Ranking::counted`] can tell it, else its place in [`Ranking::sorted`]'s order.
+    /// Puts the candidates in the order (key, id): by their counted ranks where
+    /// [`Ranking::counted`] can tell them (the ranks are then a permutation), else by
+    /// [`Ranking::sorted`].
     pub fn place(&mut self) {
         let n = self.len();
         let mut ranks = ranks();
-        self.rows.clear();
         if self.counted(&mut ranks).is_some() {
-            self.rows.extend(ranks[..n].iter().map(|&r| u32::from(r)));
+            self.order.clear();
+            self.order.resize(n, 0);
+            for (c, &r) in ranks[..n].iter().enumerate() {
+                self.order[usize::from(r)] = c as u32;
+            }
         } else {
             // Ids only break exact ties, which real encounters do not produce.
             self.sorted();
-            self.rows.resize(n, 0);
-            for (r, &c) in self.order.iter().enumerate() {
-                self.rows[c as usize] = r as u32;
-            }
         }
     }
 
-    /// Candidate `c`'s place in the order, as [`Ranking::place`] found it.
+    /// The candidate placed `r`th, as [`Ranking::place`] found it: the rows are written
+    /// in their order, so that none is looked at only to be skipped (the k-th and later
+    /// were a branch a candidate that mispredicted often).
     #[inline]
-    pub fn row(&self, c: usize) -> usize {
-        self.rows[c] as usize
+    pub fn at_row(&self, r: usize) -> Candidate {
+        self.candidate(self.order[r] as usize)
     }
 
     /// The rank of each candidate in the order (key, id), or None when that cannot be

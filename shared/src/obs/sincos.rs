@@ -191,6 +191,20 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
 
+    /// Asserts that `sin_cos_f32(x)` is libm's f32s, bit for bit; returns whether it was
+    /// answered without libm.
+    fn answers_as_libm(x: f64) -> bool {
+        let want = (x.sin() as f32, x.cos() as f32);
+        let got = sin_cos_f32(x);
+        assert_eq!(
+            (got.0.to_bits(), got.1.to_bits()),
+            (want.0.to_bits(), want.1.to_bits()),
+            "x = {x:e}"
+        );
+        let (s, c, small, unreduced) = sin_cos_own(x);
+        small && vouched(s, sin_band(s, unreduced)).1 && vouched(c, D).1
+    }
+
     #[test]
     fn is_libm_rounded_to_f32_bit_for_bit() {
         let mut rng = rand::rngs::StdRng::seed_from_u64(7);
@@ -208,15 +222,7 @@ mod tests {
                         + rng.random_range(-1e-6..1e-6)
                 }
             };
-            let want = (x.sin() as f32, x.cos() as f32);
-            let got = sin_cos_f32(x);
-            assert_eq!(
-                (got.0.to_bits(), got.1.to_bits()),
-                (want.0.to_bits(), want.1.to_bits()),
-                "x = {x:e}"
-            );
-            let (s, c, small, unreduced) = sin_cos_own(x);
-            own += usize::from(small && vouched(s, sin_band(s, unreduced)).1 && vouched(c, D).1);
+            own += usize::from(answers_as_libm(x));
         }
         // The point of it: nearly every angle of the first kind is answered without libm.
         assert!(own > n / 2, "{own} of {n} vouched");
@@ -357,15 +363,7 @@ mod tests {
                 2 => rng.random_range(-1e-6..1e-6),
                 _ => [0.0, -0.0, 1e-300, -1e-310, 5e-324][i / 4 % 5],
             };
-            let want = (x.sin() as f32, x.cos() as f32);
-            let got = sin_cos_f32(x);
-            assert_eq!(
-                (got.0.to_bits(), got.1.to_bits()),
-                (want.0.to_bits(), want.1.to_bits()),
-                "x = {x:e}"
-            );
-            let (s, c, small, unreduced) = sin_cos_own(x);
-            own += usize::from(small && vouched(s, sin_band(s, unreduced)).1 && vouched(c, D).1);
+            own += usize::from(answers_as_libm(x));
         }
         assert!(own > n * 7 / 10, "{own} of {n} vouched");
     }

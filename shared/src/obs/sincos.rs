@@ -33,7 +33,8 @@ const D: f64 = OWN_ERR + LIBM_ERR;
 /// |s| >= 0.9 |r|), and libm's 2 ulp are at most 2^-51 |s| for a normal value; their sum is
 /// under 2^-50, and this allows four times that.
 const REL_ERR: f64 = 1.0 / (1u64 << 48) as f64;
-/// Below this |sin| the relative band is not used (the ulps of subnormals are not relative).
+/// Below this |sin| (but for 0) the relative band is not used (the ulps of subnormals are
+/// not relative).
 const REL_FLOOR: f64 = 1e-300;
 
 /// pi/2's first 33 bits, its next part, as fdlibm's `__ieee754_rem_pio2` splits it.
@@ -77,16 +78,19 @@ fn sin_cos_own(x: f64) -> (f64, f64, bool, bool) {
     let q = shifted.to_bits();
     let (a, b) = if q & 1 == 1 { (c, -s) } else { (s, c) };
     let (a, b) = if q & 2 == 2 { (-a, -b) } else { (a, b) };
+    // sin(+-0) is +-0 exactly (as in libm); the polynomial would give -0 + (-0 * S1) = +0.
+    let a = if x == 0.0 { x } else { a };
     (a, b, small, unreduced)
 }
 
 /// The half-width of the band around our sin `s`: [`D`], or where `x` was not reduced,
 /// the narrower of it and [`REL_ERR`] |s|. That is what vouches for a track error of
-/// 1e-16 rad, where f32s are ~1e-23 apart, far closer than `D`.
+/// 1e-16 rad, where f32s are ~1e-23 apart, far closer than `D`, and for an angle of
+/// exactly +-0 (the only one whose unreduced sine is 0), whose sine is itself.
 #[inline(always)]
 fn sin_band(s: f64, unreduced: bool) -> f64 {
     let rel = s.abs() * REL_ERR;
-    if unreduced && s.abs() >= REL_FLOOR && rel < D {
+    if unreduced && (s.abs() >= REL_FLOOR || s == 0.0) && rel < D {
         rel
     } else {
         D
@@ -97,7 +101,12 @@ fn sin_band(s: f64, unreduced: bool) -> f64 {
 #[inline(always)]
 fn vouched(v: f64, band: f64) -> (f32, bool) {
     let (lo, hi) = ((v - band) as f32, (v + band) as f32);
-    (lo, lo.to_bits() == hi.to_bits())
+    // A band of 0 (the sine of +-0) vouches for `v` itself, whose sign -0 + 0 would lose.
+    let exact = band == 0.0;
+    (
+        if exact { v as f32 } else { lo },
+        exact || lo.to_bits() == hi.to_bits(),
+    )
 }
 
 /// Angles a call of the lanes' kernel takes.
@@ -248,7 +257,7 @@ mod tests {
         for len in 0..40 {
             let xs: Vec<f64> = (0..len)
                 .map(|i| match i % 5 {
-                    0 => 0.0,
+                    0 => [0.0, -0.0][i / 5 % 2],
                     1 => rng.random_range(-1e-9..1e-9),
                     2 => 100.0,
                     _ => rng.random_range(0.0..tau) - rng.random_range(0.0..tau),
@@ -365,6 +374,9 @@ mod tests {
             };
             own += usize::from(answers_as_libm(x));
         }
-        assert!(own > n * 7 / 10, "{own} of {n} vouched");
+        // Exact zeros, signs included, are answered without libm.
+        assert!(answers_as_libm(0.0), "0");
+        assert!(answers_as_libm(-0.0), "-0");
+        assert!(own > n * 85 / 100, "{own} of {n} vouched");
     }
 }

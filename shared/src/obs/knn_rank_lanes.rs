@@ -2,12 +2,31 @@
 //! Each does `geometry::cpa`'s IEEE operations in its order, lane by lane, and counts ranks
 //! exactly, so every route gives the scalar code's bits (tests compare them).
 
+use super::Ranking;
+use crate::sim::Flight;
+use std::mem::{offset_of, size_of};
+
+/// The gathers' byte offsets: a flight's stride, and its position's and velocity's first
+/// fields (each field's second is 8 bytes on).
+const STRIDE: i32 = size_of::<Flight>() as i32;
+const POS: i32 = offset_of!(Flight, pos) as i32;
+const VEL: i32 = offset_of!(Flight, vel) as i32;
+
+/// Takes the candidates `cs` a kernel handed back (a quotient of exactly 0) by
+/// `Ranking::take_one`.
+fn redo(r: &mut Ranking, cs: &[usize], f: &Flight, seen: &[Flight], t_cap_s: f64) {
+    for &c in cs {
+        let g = &seen[r.ids[c] as usize];
+        r.take_one(c, f, g, t_cap_s);
+    }
+}
+
 /// AVX-512F: eight lanes, with masks.
 pub(super) mod avx512 {
     use super::super::{RANK_BY_COUNT_MAX, Ranking};
+    use super::{POS, STRIDE, VEL};
     use crate::sim::Flight;
     use std::arch::x86_64::*;
-    use std::mem::{offset_of, size_of};
 
     /// [`super::super::counted_scalar`] on eight keys a compare: the keys padded with u64::MAX,
     /// which is below no key.
@@ -66,11 +85,6 @@ pub(super) mod avx512 {
                 .min(r.counts.len())
                 >= r.ids.len()
         );
-        let stride = size_of::<Flight>() as i32;
-        let (pos, vel) = (
-            offset_of!(Flight, pos) as i32,
-            offset_of!(Flight, vel) as i32,
-        );
         let base = seen.as_ptr() as *const f64;
         let (px, py) = (_mm512_set1_pd(f.pos.x), _mm512_set1_pd(f.pos.y));
         let (vx, vy) = (_mm512_set1_pd(f.vel.x), _mm512_set1_pd(f.vel.y));
@@ -89,12 +103,12 @@ pub(super) mod avx512 {
             // (resized to a multiple of eight).
             unsafe {
                 let ids = _mm256_loadu_si256(r.ids.as_ptr().add(c) as *const __m256i);
-                let off = _mm256_mullo_epi32(ids, _mm256_set1_epi32(stride));
+                let off = _mm256_mullo_epi32(ids, _mm256_set1_epi32(STRIDE));
                 let at = |o: i32| _mm256_add_epi32(off, _mm256_set1_epi32(o));
-                let gx = _mm512_i32gather_pd::<1>(at(pos), base);
-                let gy = _mm512_i32gather_pd::<1>(at(pos + 8), base);
-                let gvx = _mm512_i32gather_pd::<1>(at(vel), base);
-                let gvy = _mm512_i32gather_pd::<1>(at(vel + 8), base);
+                let gx = _mm512_i32gather_pd::<1>(at(POS), base);
+                let gy = _mm512_i32gather_pd::<1>(at(POS + 8), base);
+                let gvx = _mm512_i32gather_pd::<1>(at(VEL), base);
+                let gvy = _mm512_i32gather_pd::<1>(at(VEL + 8), base);
                 let (rx, ry) = (_mm512_sub_pd(gx, px), _mm512_sub_pd(gy, py));
                 let (wx, wy) = (_mm512_sub_pd(gvx, vx), _mm512_sub_pd(gvy, vy));
                 let w2 = _mm512_add_pd(_mm512_mul_pd(wx, wx), _mm512_mul_pd(wy, wy));
@@ -137,19 +151,16 @@ pub(super) mod avx512 {
                 }
             }
         }
-        for c in redo {
-            let g = &seen[r.ids[c] as usize];
-            r.take_one(c, f, g, t_cap_s);
-        }
+        super::redo(r, &redo, f, seen, t_cap_s);
     }
 }
 
 /// AVX2: four lanes, with blends.
 pub(super) mod avx2 {
     use super::super::{RANK_BY_COUNT_MAX, Ranking, counted_scalar};
+    use super::{POS, STRIDE, VEL};
     use crate::sim::Flight;
     use std::arch::x86_64::*;
-    use std::mem::{offset_of, size_of};
 
     /// [`counted_scalar`] compiled for AVX2, which compares four keys at once.
     ///
@@ -177,11 +188,6 @@ pub(super) mod avx2 {
         t_cap_s: f64,
     ) {
         debug_assert!(r.ids.len().is_multiple_of(8) && r.ids.len() >= n);
-        let stride = size_of::<Flight>() as i32;
-        let (pos, vel) = (
-            offset_of!(Flight, pos) as i32,
-            offset_of!(Flight, vel) as i32,
-        );
         let base = seen.as_ptr() as *const f64;
         let (px, py) = (_mm256_set1_pd(f.pos.x), _mm256_set1_pd(f.pos.y));
         let (vx, vy) = (_mm256_set1_pd(f.vel.x), _mm256_set1_pd(f.vel.y));
@@ -199,12 +205,12 @@ pub(super) mod avx2 {
             // stores are to chunks inside the vectors.
             unsafe {
                 let ids = _mm_loadu_si128(r.ids.as_ptr().add(c) as *const __m128i);
-                let off = _mm_mullo_epi32(ids, _mm_set1_epi32(stride));
+                let off = _mm_mullo_epi32(ids, _mm_set1_epi32(STRIDE));
                 let at = |o: i32| _mm_add_epi32(off, _mm_set1_epi32(o));
-                let gx = _mm256_i32gather_pd::<1>(base, at(pos));
-                let gy = _mm256_i32gather_pd::<1>(base, at(pos + 8));
-                let gvx = _mm256_i32gather_pd::<1>(base, at(vel));
-                let gvy = _mm256_i32gather_pd::<1>(base, at(vel + 8));
+                let gx = _mm256_i32gather_pd::<1>(base, at(POS));
+                let gy = _mm256_i32gather_pd::<1>(base, at(POS + 8));
+                let gvx = _mm256_i32gather_pd::<1>(base, at(VEL));
+                let gvy = _mm256_i32gather_pd::<1>(base, at(VEL + 8));
                 let (rx, ry) = (_mm256_sub_pd(gx, px), _mm256_sub_pd(gy, py));
                 let (wx, wy) = (_mm256_sub_pd(gvx, vx), _mm256_sub_pd(gvy, vy));
                 let w2 = _mm256_add_pd(_mm256_mul_pd(wx, wx), _mm256_mul_pd(wy, wy));
@@ -244,9 +250,6 @@ pub(super) mod avx2 {
                 }
             }
         }
-        for c in redo {
-            let g = &seen[r.ids[c] as usize];
-            r.take_one(c, f, g, t_cap_s);
-        }
+        super::redo(r, &redo, f, seen, t_cap_s);
     }
 }
